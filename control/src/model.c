@@ -1,0 +1,170 @@
+#include "pendulum/model.h"
+
+#include <math.h>
+#include <stddef.h>
+
+void model_params_default(struct model_params *p)
+{
+    p->m0 = 4.0;
+    p->m1 = 0.36;
+    p->ls = 0.451;
+    p->theta = 0.0111;
+    p->fr = 10.0;
+    p->c = 0.00145;
+    p->fc = 0.0;
+    p->fc_vel = 0.01;
+    p->g = 9.81;
+}
+
+const char *model_params_check(const struct model_params *p)
+{
+    if (!(p->m0 > 0.0) || !isfinite(p->m0)) {
+        return "cart mass m0 must be positive";
+    }
+    if (!(p->m1 > 0.0) || !isfinite(p->m1)) {
+        return "rod mass m1 must be positive";
+    }
+    if (!(p->ls > 0.0) || !isfinite(p->ls)) {
+        return "rod centre-of-gravity distance ls must be positive";
+    }
+    if (!(p->theta >= 0.0) || !isfinite(p->theta)) {
+        return "rod inertia theta must not be negative";
+    }
+    if (!(p->fr >= 0.0) || !(p->c >= 0.0) || !(p->fc >= 0.0) || !isfinite(p->fr) ||
+        !isfinite(p->c) || !isfinite(p->fc)) {
+        return "friction coefficients must be finite and not negative";
+    }
+    if (!(p->fc_vel > 0.0) || !isfinite(p->fc_vel)) {
+        return "Coulomb smoothing velocity fc_vel must be positive";
+    }
+    if (!(p->g > 0.0) || !isfinite(p->g)) {
+        return "gravity g must be positive";
+    }
+    return NULL;
+}
+
+double model_pivot_inertia(const struct model_params *p)
+{
+    return p->theta + p->m1 * p->ls * p->ls;
+}
+
+/*
+ * Both accelerations and, when asked, their partial derivatives. The mass matrix of eq. 31 is
+ * H = [M, mlc; mlc, J] with M = m0 + m1, mlc = m1 ls cos q2, J = theta + m1 ls^2, so
+ * qdd = H^-1 (r1, r2) with r1 = F + m1 ls sin q2 q2d^2 - fr q1d - fc tanh(q1d / v),
+ * r2 = m1 ls g sin q2 - c q2d. The Coulomb term is smoothed so that the Jacobian exists.
+ */
+void model_jacobians(const struct model_params *p, const double x[MODEL_NX], double u,
+                     double A[MODEL_NX * MODEL_NX], double B[MODEL_NX], double xdot[MODEL_NX])
+{
+    const double ml = p->m1 * p->ls;
+    const double M = p->m0 + p->m1;
+    const double J = model_pivot_inertia(p);
+    const double s = sin(x[1]);
+    const double c = cos(x[1]);
+    const double q1d = x[2];
+    const double q2d = x[3];
+    const double th = tanh(q1d / p->fc_vel);
+
+    const double mlc = ml * c;
+    const double det = M * J - mlc * mlc;
+    const double r1 = u + ml * s * q2d * q2d - p->fr * q1d - p->fc * th;
+    const double r2 = ml * p->g * s - p->c * q2d;
+    const double n1 = J * r1 - mlc * r2;
+    const double n2 = M * r2 - mlc * r1;
+    const double q1dd = n1 / det;
+    const double q2dd = n2 / det;
+
+    if (xdot) {
+        xdot[0] = q1d;
+        xdot[1] = q2d;
+        xdot[2] = q1dd;
+        xdot[3] = q2dd;
+    }
+    if (A) {
+        /* d/dq2: mlc' = -ml s, det' = 2 ml^2 c s, r1' = ml c q2d^2, r2' = ml g c. */
+        const double dmlc = -ml * s;
+        const double ddet = 2.0 * ml * ml * c * s;
+        const double dr1 = ml * c * q2d * q2d;
+        const double dr2 = ml * p->g * c;
+        const double dn1 = J * dr1 - (dmlc * r2 + mlc * dr2);
+        const double dn2 = M * dr2 - (dmlc * r1 + mlc * dr1);
+        /* d/dq1d: r1 only. d/dq2d: r1 and r2. */
+        const double dr1_dq1d = -p->fr - p->fc * (1.0 - th * th) / p->fc_vel;
+        const double dr1_dq2d = 2.0 * ml * s * q2d;
+        const double dr2_dq2d = -p->c;
+
+        for (int i = 0; i < MODEL_NX * MODEL_NX; i++) {
+            A[i] = 0.0;
+        }
+        A[0 * 4 + 2] = 1.0;
+        A[1 * 4 + 3] = 1.0;
+        A[2 * 4 + 1] = (dn1 * det - n1 * ddet) / (det * det);
+        A[2 * 4 + 2] = J * dr1_dq1d / det;
+        A[2 * 4 + 3] = (J * dr1_dq2d - mlc * dr2_dq2d) / det;
+        A[3 * 4 + 1] = (dn2 * det - n2 * ddet) / (det * det);
+        A[3 * 4 + 2] = -mlc * dr1_dq1d / det;
+        A[3 * 4 + 3] = (M * dr2_dq2d - mlc * dr1_dq2d) / det;
+    }
+    if (B) {
+        B[0] = 0.0;
+        B[1] = 0.0;
+        B[2] = J / det;
+        B[3] = -mlc / det;
+    }
+}
+
+void model_f(const struct model_params *p, const double x[MODEL_NX], double u,
+             double xdot[MODEL_NX])
+{
+    model_jacobians(p, x, u, NULL, NULL, xdot);
+}
+
+void model_rk4_step(const struct model_params *p, double x[MODEL_NX], double u, double h)
+{
+    double k1[MODEL_NX], k2[MODEL_NX], k3[MODEL_NX], k4[MODEL_NX], xt[MODEL_NX];
+
+    model_f(p, x, u, k1);
+    for (int i = 0; i < MODEL_NX; i++) {
+        xt[i] = x[i] + 0.5 * h * k1[i];
+    }
+    model_f(p, xt, u, k2);
+    for (int i = 0; i < MODEL_NX; i++) {
+        xt[i] = x[i] + 0.5 * h * k2[i];
+    }
+    model_f(p, xt, u, k3);
+    for (int i = 0; i < MODEL_NX; i++) {
+        xt[i] = x[i] + h * k3[i];
+    }
+    model_f(p, xt, u, k4);
+    for (int i = 0; i < MODEL_NX; i++) {
+        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+}
+
+double model_force_for_accel(const struct model_params *p, const double x[MODEL_NX], double a)
+{
+    const double ml = p->m1 * p->ls;
+    const double J = model_pivot_inertia(p);
+    const double s = sin(x[1]);
+    const double c = cos(x[1]);
+    /* Second row of eq. 30 gives the rod's answer to the pivot acceleration; the first row
+     * then gives the force. */
+    const double q2dd = (ml * p->g * s - ml * c * a - p->c * x[3]) / J;
+    return (p->m0 + p->m1) * a + ml * c * q2dd - ml * s * x[3] * x[3] + p->fr * x[2] +
+           p->fc * tanh(x[2] / p->fc_vel);
+}
+
+double model_energy(const struct model_params *p, const double x[MODEL_NX])
+{
+    return 0.5 * model_pivot_inertia(p) * x[3] * x[3] + p->m1 * p->g * p->ls * (cos(x[1]) - 1.0);
+}
+
+double model_wrap_angle(double a)
+{
+    double w = fmod(a + M_PI, 2.0 * M_PI);
+    if (w <= 0.0) {
+        w += 2.0 * M_PI;
+    }
+    return w - M_PI;
+}

@@ -1,0 +1,37 @@
+# Message types, generated at build time for C, Python and Java (the jar is for lcm-spy).
+file(GLOB PENDULUM_LCM_FILES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.lcm)
+
+lcm_wrap_types(
+  C_HEADERS pendulum_c_headers
+  C_SOURCES pendulum_c_sources
+  DESTINATION ${CMAKE_BINARY_DIR}/lcmgen/c
+  ${PENDULUM_LCM_FILES})
+add_library(pendulum_lcmtypes STATIC ${pendulum_c_sources} ${pendulum_c_headers})
+target_include_directories(pendulum_lcmtypes PUBLIC ${CMAKE_BINARY_DIR}/lcmgen/c)
+target_link_libraries(pendulum_lcmtypes PUBLIC lcm-static Threads::Threads)
+set_target_properties(pendulum_lcmtypes PROPERTIES POSITION_INDEPENDENT_CODE ON)
+# lcm-gen's C output is not ours to fix.
+target_compile_options(pendulum_lcmtypes PRIVATE -Wno-unused-parameter -Wno-shadow)
+
+lcm_wrap_types(
+  PYTHON_SOURCES pendulum_py_sources
+  DESTINATION ${CMAKE_BINARY_DIR}/python
+  ${PENDULUM_LCM_FILES})
+add_custom_target(pendulum_lcmtypes_py ALL DEPENDS ${pendulum_py_sources})
+
+find_package(Java 17 COMPONENTS Development)
+if(Java_FOUND)
+  include(UseJava)
+  lcm_wrap_types(
+    JAVA_SOURCES pendulum_java_sources
+    DESTINATION ${CMAKE_BINARY_DIR}/lcmgen/java
+    ${PENDULUM_LCM_FILES})
+  get_target_property(PENDULUM_LCM_JAR lcm-java JAR_FILE)
+  add_jar(pendulum_lcmtypes_jar
+    SOURCES ${pendulum_java_sources}
+    INCLUDE_JARS ${PENDULUM_LCM_JAR}
+    OUTPUT_NAME pendulum_lcmtypes
+    OUTPUT_DIR ${CMAKE_BINARY_DIR}/share/java)
+else()
+  message(WARNING "No Java compiler: the lcm-spy type jar is not built")
+endif()

@@ -1,0 +1,183 @@
+// Every message round-trips through the generated C encoder and decoder, and a truncated,
+// corrupted or random buffer is rejected without a crash (run it in the asan preset too).
+#include <gtest/gtest.h>
+
+#include <cstring>
+#include <random>
+#include <vector>
+
+extern "C" {
+#include "pendulum_ctrl_status_t.h"
+#include "pendulum_drive_status_t.h"
+#include "pendulum_force_cmd_t.h"
+#include "pendulum_plant_truth_t.h"
+#include "pendulum_q8_sample_t.h"
+}
+
+namespace {
+
+template <typename T>
+struct Codec;
+
+#define PENDULUM_CODEC(T)                                                                   \
+    template <>                                                                             \
+    struct Codec<T> {                                                                       \
+        static int size(const T *m) { return T##_encoded_size(m); }                       \
+        static int encode(void *b, int n, const T *m) { return T##_encode(b, 0, n, m); }  \
+        static int decode(const void *b, int n, T *m) { return T##_decode(b, 0, n, m); }  \
+        static void cleanup(T *m) { T##_decode_cleanup(m); }                              \
+    }
+PENDULUM_CODEC(pendulum_q8_sample_t);
+PENDULUM_CODEC(pendulum_force_cmd_t);
+PENDULUM_CODEC(pendulum_plant_truth_t);
+PENDULUM_CODEC(pendulum_ctrl_status_t);
+PENDULUM_CODEC(pendulum_drive_status_t);
+
+template <typename T>
+std::vector<uint8_t> encode(const T &m)
+{
+    std::vector<uint8_t> buf(Codec<T>::size(&m));
+    EXPECT_EQ(Codec<T>::encode(buf.data(), (int)buf.size(), &m), (int)buf.size());
+    return buf;
+}
+
+// Every proper prefix must be rejected; every single-byte change of the fingerprint too;
+// random bytes must not crash the decoder.
+template <typename T>
+void expect_robust(const std::vector<uint8_t> &good)
+{
+    for (size_t n = 0; n < good.size(); n++) {
+        T out;
+        EXPECT_LT(Codec<T>::decode(good.data(), (int)n, &out), 0) << "prefix of " << n << " bytes";
+    }
+    for (size_t i = 0; i < 8; i++) {
+        std::vector<uint8_t> bad = good;
+        bad[i] ^= 0x5a;
+        T out;
+        EXPECT_LT(Codec<T>::decode(bad.data(), (int)bad.size(), &out), 0) << "fingerprint byte " << i;
+    }
+    std::mt19937 rng(42);
+    for (int trial = 0; trial < 2000; trial++) {
+        std::vector<uint8_t> junk = good;
+        // Keep the fingerprint so the decoder goes past it, then scramble the body.
+        for (size_t i = 8; i < junk.size(); i++) {
+            if (rng() % 4 == 0) {
+                junk[i] = (uint8_t)rng();
+            }
+        }
+        junk.resize(8 + rng() % (junk.size() - 7));
+        T out;
+        if (Codec<T>::decode(junk.data(), (int)junk.size(), &out) >= 0) {
+            Codec<T>::cleanup(&out);
+        }
+    }
+}
+
+TEST(Codec, Q8SampleRoundTrip)
+{
+    pendulum_q8_sample_t m = {123456789, 42, 0.042, 16777215, -5, 1, 6};
+    auto buf = encode(m);
+    pendulum_q8_sample_t d;
+    ASSERT_EQ(Codec<pendulum_q8_sample_t>::decode(buf.data(), (int)buf.size(), &d), (int)buf.size());
+    EXPECT_EQ(d.utime, m.utime);
+    EXPECT_EQ(d.seq, m.seq);
+    EXPECT_EQ(d.t_card, m.t_card);
+    EXPECT_EQ(d.enc_cart, m.enc_cart);
+    EXPECT_EQ(d.enc_pend, m.enc_pend);
+    EXPECT_EQ(d.lockstep, m.lockstep);
+    EXPECT_EQ(d.flags, m.flags);
+    expect_robust<pendulum_q8_sample_t>(buf);
+}
+
+TEST(Codec, ForceCmdRoundTrip)
+{
+    pendulum_force_cmd_t m = {1, 2, 3, -39.75, PENDULUM_CTRL_STATUS_T_MODE_BALANCE, 1};
+    auto buf = encode(m);
+    pendulum_force_cmd_t d;
+    ASSERT_EQ(Codec<pendulum_force_cmd_t>::decode(buf.data(), (int)buf.size(), &d), (int)buf.size());
+    EXPECT_EQ(d.sample_seq, 3);
+    EXPECT_EQ(d.force, -39.75);
+    EXPECT_EQ(d.mode, PENDULUM_CTRL_STATUS_T_MODE_BALANCE);
+    EXPECT_EQ(d.enable, 1);
+    expect_robust<pendulum_force_cmd_t>(buf);
+}
+
+TEST(Codec, PlantTruthRoundTrip)
+{
+    pendulum_plant_truth_t m = {7, 8, 1.25, {0.1, -3.0, 0.2, 5.5}, 12.5, 13.0, -3.1,
+                                PENDULUM_PLANT_TRUTH_T_FLAG_ENDSTOP_LEFT};
+    auto buf = encode(m);
+    pendulum_plant_truth_t d;
+    ASSERT_EQ(Codec<pendulum_plant_truth_t>::decode(buf.data(), (int)buf.size(), &d), (int)buf.size());
+    EXPECT_EQ(0, std::memcmp(d.x, m.x, sizeof m.x));
+    EXPECT_EQ(d.t, 1.25);
+    EXPECT_EQ(d.force, 12.5);
+    EXPECT_EQ(d.force_cmd, 13.0);
+    EXPECT_EQ(d.flags, PENDULUM_PLANT_TRUTH_T_FLAG_ENDSTOP_LEFT);
+    expect_robust<pendulum_plant_truth_t>(buf);
+}
+
+TEST(Codec, CtrlStatusRoundTrip)
+{
+    pendulum_ctrl_status_t m;
+    std::memset(&m, 0, sizeof m);
+    char mode_name[] = "BALANCE";
+    char reason[] = "cart near the track limit";
+    m.utime = 99;
+    m.seq = 5;
+    m.mode = PENDULUM_CTRL_STATUS_T_MODE_BALANCE;
+    m.mode_name = mode_name;
+    m.reason = reason;
+    m.n_gain = 5;
+    for (int i = 0; i < 5; i++) {
+        m.khat[i] = -10.0 * i;
+    }
+    m.x_est[1] = 0.01;
+    m.latency_p99_us = 81.5;
+    m.overruns = 3;
+    m.retries_left = 2;
+    auto buf = encode(m);
+    pendulum_ctrl_status_t d;
+    ASSERT_EQ(Codec<pendulum_ctrl_status_t>::decode(buf.data(), (int)buf.size(), &d), (int)buf.size());
+    EXPECT_STREQ(d.mode_name, "BALANCE");
+    EXPECT_STREQ(d.reason, reason);
+    EXPECT_EQ(0, std::memcmp(d.khat, m.khat, sizeof m.khat));
+    EXPECT_EQ(d.x_est[1], 0.01);
+    EXPECT_EQ(d.latency_p99_us, 81.5);
+    EXPECT_EQ(d.overruns, 3);
+    EXPECT_EQ(d.retries_left, 2);
+    Codec<pendulum_ctrl_status_t>::cleanup(&d);
+    expect_robust<pendulum_ctrl_status_t>(buf);
+}
+
+TEST(Codec, DriveStatusRoundTrip)
+{
+    pendulum_drive_status_t m;
+    std::memset(&m, 0, sizeof m);
+    char name[] = "FAULT";
+    m.statusword = 0x0008;
+    m.state = PENDULUM_DRIVE_STATUS_T_STATE_FAULT;
+    m.state_name = name;
+    m.torque_actual = -1000;
+    m.error_code = (int16_t)0x2310;
+    auto buf = encode(m);
+    pendulum_drive_status_t d;
+    ASSERT_EQ(Codec<pendulum_drive_status_t>::decode(buf.data(), (int)buf.size(), &d), (int)buf.size());
+    EXPECT_STREQ(d.state_name, "FAULT");
+    EXPECT_EQ(d.state, PENDULUM_DRIVE_STATUS_T_STATE_FAULT);
+    EXPECT_EQ(d.torque_actual, -1000);
+    EXPECT_EQ(d.error_code, (int16_t)0x2310);
+    Codec<pendulum_drive_status_t>::cleanup(&d);
+    expect_robust<pendulum_drive_status_t>(buf);
+}
+
+// A message of one type on another type's channel is foreign: its fingerprint differs.
+TEST(Codec, ForeignTypeRejected)
+{
+    pendulum_force_cmd_t fc = {1, 2, 3, 4.0, 1, 1};
+    auto buf = encode(fc);
+    pendulum_q8_sample_t q8;
+    EXPECT_LT(Codec<pendulum_q8_sample_t>::decode(buf.data(), (int)buf.size(), &q8), 0);
+}
+
+}  // namespace

@@ -1,0 +1,135 @@
+"""Shared helpers of the Python tests: private network namespaces, LCM on loopback, processes.
+
+Every test that sends LCM traffic calls `enter_private_netns()` first (pytest: in a module-level
+fixture or at import). It re-executes the test process under `unshare --net`, so the namespace is
+the test's own and disappears with it, then brings up `lo` with multicast and routes
+239.0.0.0/8 there. No traffic ever leaves loopback.
+"""
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+LCM_URL = "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=2097152"
+_NETNS_ENV = "PENDULUM_PRIVATE_NETNS"
+
+
+def build_dir():
+    return os.environ.get("PENDULUM_BUILD_DIR", os.path.join(source_dir(), "build"))
+
+
+def source_dir():
+    return os.environ.get(
+        "PENDULUM_SOURCE_DIR", os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "..")))
+
+
+def binary(name):
+    """Path of an executable of the build: build/bin/NAME, or build/tests/NAME for test tools."""
+    for sub in ("bin", "tests"):
+        p = os.path.join(build_dir(), sub, name)
+        if os.path.exists(p):
+            return p
+    raise FileNotFoundError(f"{name} is not built in {build_dir()}")
+
+
+def can_make_netns():
+    return os.geteuid() == 0 and shutil.which("unshare") and shutil.which("ip")
+
+
+def enter_private_netns():
+    """Re-run this process inside a network namespace of its own with LCM-ready loopback."""
+    if os.environ.get(_NETNS_ENV) == str(os.getpid()):
+        return
+    if os.environ.get(_NETNS_ENV, "").startswith("done"):
+        return
+    if not can_make_netns():
+        raise RuntimeError("private network namespaces need root, unshare and ip")
+    env = dict(os.environ)
+    env[_NETNS_ENV] = "setup"
+    if os.environ.get(_NETNS_ENV) != "setup":
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os.execvpe("unshare", ["unshare", "--net", "--", sys.executable] + sys.argv, env)
+    for cmd in (["ip", "link", "set", "lo", "up"],
+                ["ip", "link", "set", "lo", "multicast", "on"],
+                ["ip", "route", "add", "239.0.0.0/8", "dev", "lo"]):
+        subprocess.run(cmd, check=True)
+    os.environ[_NETNS_ENV] = "done:" + str(os.getpid())
+
+
+def lcm_instance():
+    import lcm
+    return lcm.LCM(LCM_URL)
+
+
+class Proc:
+    """A process the test started: stopped by its own PID when the test ends, output kept."""
+
+    def __init__(self, args, name=None, env=None, log_dir=None):
+        self.args = [str(a) for a in args]
+        self.name = name or os.path.basename(self.args[0])
+        e = dict(os.environ)
+        e.setdefault("PENDULUM_LCM_URL", LCM_URL)
+        if env:
+            e.update(env)
+        self.log_path = os.path.join(log_dir or build_dir(), f"{self.name}-{os.getpid()}-{id(self)}.log")
+        self.log = open(self.log_path, "w+b")
+        self.p = subprocess.Popen(self.args, stdout=self.log, stderr=subprocess.STDOUT, env=e)
+
+    @property
+    def pid(self):
+        return self.p.pid
+
+    def alive(self):
+        return self.p.poll() is None
+
+    def output(self):
+        self.log.flush()
+        with open(self.log_path, "rb") as f:
+            return f.read().decode(errors="replace")
+
+    def signal(self, sig):
+        if self.alive():
+            self.p.send_signal(sig)
+
+    def wait(self, timeout):
+        return self.p.wait(timeout=timeout)
+
+    def stop(self, timeout=5.0):
+        """SIGTERM, then SIGKILL after `timeout`; returns the exit status."""
+        if self.alive():
+            self.p.send_signal(signal.SIGTERM)
+            try:
+                self.p.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait()
+        return self.p.returncode
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+        self.log.close()
+
+
+def collect(lc, handlers, seconds, until=None):
+    """Handle LCM messages for up to `seconds` (or until `until()` is true).
+
+    `handlers` maps channel -> (type, list): each decoded message is appended to its list.
+    """
+    subs = []
+    for ch, (typ, out) in handlers.items():
+        subs.append(lc.subscribe(ch, lambda c, data, typ=typ, out=out: out.append(typ.decode(data))))
+    t_end = time.monotonic() + seconds
+    try:
+        while time.monotonic() < t_end:
+            lc.handle_timeout(20)
+            if until is not None and until():
+                break
+    finally:
+        for s in subs:
+            lc.unsubscribe(s)

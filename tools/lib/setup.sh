@@ -1,0 +1,77 @@
+# Shared set-up of tools/test and tools/demo: Debian packages, the project virtual environment,
+# configure and build. Idempotent: a second run installs nothing and rebuilds only what changed.
+# Sourced, not run; expects $PENDULUM_ROOT.
+
+# Each package and why it is here (README.md, "Dependencies", says the same).
+PENDULUM_APT_PACKAGES=(
+  cmake ninja-build gcc g++ pkg-config   # the build
+  libeigen3-dev                          # the dense and structured MPC solvers (Eigen shim)
+  libglib2.0-dev                         # the static liblcm links against GLib
+  libcjson-dev                           # JSON in and out of pendulum-mpc
+  libinih-dev                            # the INI config files of the daemon and the simulator
+  googletest libgtest-dev                # unit tests
+  openjdk-17-jdk-headless                # javac for the lcm-spy type jar
+  iproute2                               # private network namespaces for LCM tests
+  can-utils                              # candump/cansend for the CAN path
+  rt-tests                               # cyclictest, the yardstick for loop timing
+  python3-venv                           # the project virtual environment
+)
+
+pendulum_log() { printf '\033[1m[%s]\033[0m %s\n' "${PENDULUM_TOOL:-setup}" "$*" >&2; }
+pendulum_die() { pendulum_log "error: $*"; exit 1; }
+
+pendulum_apt() {
+  local missing=() p
+  for p in "${PENDULUM_APT_PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+  done
+  ((${#missing[@]})) || return 0
+  pendulum_log "installing Debian packages: ${missing[*]}"
+  local sudo=""
+  [[ $(id -u) -eq 0 ]] || sudo="sudo"
+  $sudo apt-get update -qq || pendulum_die "apt-get update failed"
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" \
+    >"$PENDULUM_ROOT/.cache/apt-install.log" 2>&1 \
+    || { tail -20 "$PENDULUM_ROOT/.cache/apt-install.log" >&2; pendulum_die "apt-get install failed"; }
+}
+
+pendulum_venv() {
+  local venv="$PENDULUM_ROOT/.venv" stamp want
+  want=$(sha256sum "$PENDULUM_ROOT/requirements.txt" | cut -d' ' -f1)
+  stamp="$venv/.requirements.sha256"
+  if [[ -x $venv/bin/python && -f $stamp && $(cat "$stamp") == "$want" ]]; then
+    return 0
+  fi
+  pendulum_log "making the project virtual environment .venv (lcm 1.5.3, numpy, matplotlib)"
+  [[ -x $venv/bin/python ]] || python3 -m venv "$venv" || pendulum_die "python3 -m venv failed"
+  "$venv/bin/python" -m pip install -q --disable-pip-version-check -r "$PENDULUM_ROOT/requirements.txt" \
+    || pendulum_die "pip install -r requirements.txt failed"
+  echo "$want" >"$stamp"
+}
+
+# pendulum_build PRESET: configure once, then build (ninja rebuilds only what changed).
+pendulum_build() {
+  local preset=$1 dir
+  dir=$(pendulum_build_dir "$preset")
+  if [[ ! -f $dir/CMakeCache.txt ]]; then
+    pendulum_log "configuring (preset $preset)"
+    cmake --preset "$preset" -S "$PENDULUM_ROOT" >"$PENDULUM_ROOT/.cache/configure-$preset.log" 2>&1 \
+      || { cat "$PENDULUM_ROOT/.cache/configure-$preset.log" >&2; pendulum_die "cmake configure failed"; }
+  fi
+  pendulum_log "building (preset $preset) in ${dir#$PENDULUM_ROOT/}"
+  cmake --build "$dir" || pendulum_die "build failed"
+}
+
+pendulum_build_dir() {
+  case $1 in
+    default) echo "$PENDULUM_ROOT/build" ;;
+    *) echo "$PENDULUM_ROOT/build-$1" ;;
+  esac
+}
+
+pendulum_setup() {
+  mkdir -p "$PENDULUM_ROOT/.cache"
+  pendulum_apt
+  pendulum_venv
+  pendulum_build "$1"
+}
