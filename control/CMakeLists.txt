@@ -1,7 +1,16 @@
 # The library the processes share: model, swing-up reference, LTV linearisation, MPC solvers
-# (a C++ shim over Eigen with a C API), state estimation.
-add_library(pendulum_control STATIC
-  src/model.c)
+# (a C++17 shim over Eigen with a C API), state estimation, the per-period controller.
+# Sources are globbed so that each module can be added without touching this file.
+file(GLOB PENDULUM_CONTROL_SOURCES CONFIGURE_DEPENDS src/*.c src/*.cpp)
+add_library(pendulum_control STATIC ${PENDULUM_CONTROL_SOURCES})
 target_include_directories(pendulum_control PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(pendulum_control PUBLIC m)
+target_link_libraries(pendulum_control PUBLIC m PRIVATE Eigen3::Eigen)
 set_target_properties(pendulum_control PROPERTIES POSITION_INDEPENDENT_CODE ON)
+# The shim stays free of exceptions and RTTI so that it behaves like the C around it.
+target_compile_options(pendulum_control PRIVATE $<$<COMPILE_LANGUAGE:CXX>:-fno-exceptions -fno-rtti>)
+# Linking C++ into the C executables needs libstdc++.
+set_target_properties(pendulum_control PROPERTIES LINKER_LANGUAGE CXX)
+
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/cli/CMakeLists.txt)
+  add_subdirectory(cli)
+endif()

@@ -1,0 +1,18 @@
+/*
+ * pendulum-mpc: a command-line tool over the control library, JSON on stdin and stdout.
+ * Each subcommand returns the exit status: 0 done, 2 invalid input (with a message on stderr
+ * naming what is wrong), 1 a failure of the computation itself.
+ */
+#ifndef PENDULUM_CLI_H
+#define PENDULUM_CLI_H
+
+#define CLI_EXIT_OK 0
+#define CLI_EXIT_FAILED 1
+#define CLI_EXIT_INPUT 2
+
+int cli_model(int argc, char **argv);      /* cli_model.c */
+int cli_reference(int argc, char **argv);  /* cli_reference.c */
+int cli_gain(int argc, char **argv);       /* cli_gain.c */
+int cli_bench(int argc, char **argv);      /* cli_bench.c */
+
+#endif

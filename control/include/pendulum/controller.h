@@ -1,0 +1,76 @@
+/*
+ * One control period of the paper's method, with all memory laid out at start:
+ * reference lookup, the LTV model along it (N Jacobians), the closed-form gain, and
+ * u = u0(t) - Khat (x - x0(t)) clipped to the force limit. The daemon adds timing, I/O and
+ * the supervisor around it; the in-process closed-loop tests use it directly.
+ */
+#ifndef PENDULUM_CONTROLLER_H
+#define PENDULUM_CONTROLLER_H
+
+#include <stddef.h>
+
+#include "pendulum/model.h"
+#include "pendulum/mpc.h"
+#include "pendulum/reference.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+struct ctl_config {
+    enum mpc_case mpc_case;        /* default 3 */
+    enum mpc_solver_kind solver;   /* default structured */
+    double lambda;                 /* default 0.1 */
+    double T;                      /* prediction step, s, a multiple of Tc (default 0.04) */
+    int N;                         /* horizon (default 30) */
+    double Tc;                     /* control period, s (default 0.005) */
+    double weights[MPC_NX_MAX];    /* diagonal state weights (default all 1) */
+    double force_max;              /* N (default 40) */
+    double ref_seconds_max;        /* longest swing-up reference the buffers hold, s */
+    struct ref_config ref;
+};
+
+void ctl_config_default(struct ctl_config *c);
+
+/** @return NULL when valid, else what is wrong (e.g. "T must be a multiple of Tc"). */
+const char *ctl_config_check(const struct ctl_config *c);
+
+struct ctl_output {
+    double u;                      /* commanded force after the limit, N */
+    double u_ff;                   /* u0(t), N */
+    double u_fb;                   /* -Khat dx, N (before the limit) */
+    double t_ref;                  /* time along the reference, s */
+    double x_ref[MODEL_NX];        /* x0(t) */
+    double dx[MPC_NX_MAX];         /* x - x0(t), angle wrapped; [4] the integrator in case 4 */
+    double khat[MPC_NX_MAX];
+    int n_gain;                    /* 4 or 5 */
+    int on_swingup;                /* 1 while the swing-up reference lasts, 0 balancing */
+    enum mpc_status status;        /* of the solve; not MPC_OK: u = 0 */
+};
+
+struct ctl;
+
+size_t ctl_memsize(const struct ctl_config *c);
+
+/** Lays the controller into @p mem. @return NULL on success, else what is wrong. */
+const char *ctl_create(const struct ctl_config *c, const struct model_params *p, void *mem,
+                       struct ctl **out);
+
+/** A new swing-up reference from the measured state @p x, starting at time @p t_now. */
+enum ref_status ctl_start_swingup(struct ctl *k, const double x[MODEL_NX], double t_now);
+
+/** Reference = the upright equilibrium nearest to @p x from @p t_now on. */
+void ctl_start_balance(struct ctl *k, const double x[MODEL_NX], double t_now);
+
+/** The current reference (read-only), e.g. for figures. */
+const struct ref_trajectory *ctl_reference(const struct ctl *k);
+
+/** One period at time @p t_now with the estimated state @p xhat. Does not allocate. */
+enum mpc_status ctl_step(struct ctl *k, double t_now, const double xhat[MODEL_NX],
+                         struct ctl_output *out);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif

@@ -1,0 +1,58 @@
+/*
+ * State estimation from what the Q8 card gives: cart and rod positions only (quantised).
+ * The full state (with both velocities) comes from an extended Kalman filter on the model,
+ * which knows the force it was given, or from a filtered differentiator (the simpler fallback).
+ */
+#ifndef PENDULUM_ESTIMATOR_H
+#define PENDULUM_ESTIMATOR_H
+
+#include "pendulum/model.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+enum est_kind {
+    EST_KALMAN = 0,        /* extended Kalman filter on the nonlinear model */
+    EST_DIFFERENTIATOR = 1,/* positions as measured, velocities by a filtered differentiator */
+};
+
+struct est_config {
+    enum est_kind kind;
+    double Tc;             /* update period, s */
+    double meas_std_q1;    /* cart position noise, m (about one count / sqrt(12)) */
+    double meas_std_q2;    /* rod angle noise, rad */
+    double accel_std_q1;   /* process noise: unmodelled cart acceleration, m/s^2 */
+    double accel_std_q2;   /* process noise: unmodelled rod acceleration, rad/s^2 */
+    double diff_cutoff_hz; /* differentiator: first-order low-pass cut-off, Hz */
+};
+
+void est_config_default(struct est_config *c);
+
+struct est {
+    struct est_config cfg;
+    struct model_params model;
+    double x[MODEL_NX];    /* estimate */
+    double P[MODEL_NX * MODEL_NX];
+    double prev_q[2];      /* differentiator memory */
+    int initialised;
+};
+
+/** @return NULL when valid, else what is wrong. */
+const char *est_init(struct est *e, const struct est_config *c, const struct model_params *p);
+
+/** Restarts from a known state (the daemon: hanging at rest at start). */
+void est_reset(struct est *e, const double x[MODEL_NX]);
+
+/**
+ * One period: predict over Tc with the force @p u_prev applied during the last period, then
+ * correct with the measured positions. Writes the estimate to @p xhat. Does not allocate.
+ */
+void est_update(struct est *e, double q1_meas, double q2_meas, double u_prev,
+                double xhat[MODEL_NX]);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif
