@@ -1,0 +1,107 @@
+/*
+ * One INI configuration format for the daemon and the simulator: a table of keys, each with
+ * its type, unit, default, range and help, so that --help, --check-config, the file parser and
+ * --set overrides all read the same table. Errors name the file, the line and the reason
+ * ("pendulumd.ini:12: mpc.horizon: 500 is above the maximum 200"); the programs then stop
+ * with exit status 78 (EX_CONFIG).
+ */
+#ifndef PENDULUM_CONFIG_H
+#define PENDULUM_CONFIG_H
+
+#include <stddef.h>
+#include <stdio.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define CFG_EXIT_CONFIG 78  /* sysexits.h EX_CONFIG */
+#define CFG_MAX_KEYS 256
+
+enum cfg_type {
+    CFG_DOUBLE,   /* double */
+    CFG_INT,      /* int */
+    CFG_BOOL,     /* int, 0 or 1; accepts true/false, yes/no, on/off, 1/0 */
+    CFG_STRING,   /* char[size] */
+    CFG_ENUM,     /* int, the index of the value in `names` */
+};
+
+struct cfg_key {
+    const char *section;
+    const char *key;
+    enum cfg_type type;
+    size_t offset;             /* of the value inside the target struct */
+    size_t size;               /* CFG_STRING: the buffer size */
+    const char *def;           /* default, as it would be written in the file */
+    double min, max;           /* CFG_DOUBLE and CFG_INT: the valid range, inclusive */
+    const char *unit;          /* "s", "N", "m", "" ... */
+    const char *help;
+    const char *const *names;  /* CFG_ENUM: NULL-terminated value names */
+};
+
+/* Table rows: CFG_D(struct, member, "section", "key", "default", min, max, "unit", "help"). */
+#define CFG_D(T, m, s, k, d, lo, hi, u, h) \
+    {s, k, CFG_DOUBLE, offsetof(T, m), 0, d, lo, hi, u, h, NULL}
+#define CFG_I(T, m, s, k, d, lo, hi, u, h) \
+    {s, k, CFG_INT, offsetof(T, m), 0, d, lo, hi, u, h, NULL}
+#define CFG_B(T, m, s, k, d, h) {s, k, CFG_BOOL, offsetof(T, m), 0, d, 0, 1, "", h, NULL}
+#define CFG_S(T, m, s, k, d, h) \
+    {s, k, CFG_STRING, offsetof(T, m), sizeof(((T *)0)->m), d, 0, 0, "", h, NULL}
+#define CFG_E(T, m, s, k, d, names, h) \
+    {s, k, CFG_ENUM, offsetof(T, m), 0, d, 0, 0, "", h, names}
+
+struct cfg_error {
+    char where[512];           /* "file:line", "--set", or "default" */
+    char msg[512];             /* "section.key: reason" */
+};
+
+struct cfg_origin {
+    const char *file;          /* a path from the command line, "--set", or NULL: default */
+    int line;
+};
+
+struct cfg {
+    const struct cfg_key *keys;
+    size_t n;
+    void *target;
+    struct cfg_origin origin[CFG_MAX_KEYS];
+    const char *loading;       /* file being parsed */
+    struct cfg_error *err;     /* first error of the file being parsed */
+    int failed;
+};
+
+/**
+ * Binds the table to @p target and writes every default into it.
+ * @return 0, or -1 with @p e filled (a default that does not parse is a bug of the table).
+ */
+int cfg_init(struct cfg *c, const struct cfg_key *keys, size_t n, void *target,
+             struct cfg_error *e);
+
+/** Reads an INI file over the current values. @return 0, or -1 with the first error in @p e. */
+int cfg_load_file(struct cfg *c, const char *path, struct cfg_error *e);
+
+/** Applies one "section.key=value". @return 0, or -1 with @p e filled. */
+int cfg_set(struct cfg *c, const char *assignment, struct cfg_error *e);
+
+/**
+ * Reports a check across keys (made by the program after loading) against the place that set
+ * @p section.@p key, e.g. "mpc.T: 0.042 s is not a multiple of the period 0.005 s".
+ * @return -1 always, so that `return cfg_fail(...)` reads well.
+ */
+int cfg_fail(const struct cfg *c, const char *section, const char *key, struct cfg_error *e,
+             const char *fmt, ...) __attribute__((format(printf, 5, 6)));
+
+/** "file:line: section.key: reason" on one line. */
+void cfg_error_print(FILE *f, const char *prog, const struct cfg_error *e);
+
+/** Every key: section, name, unit, default, range and help. */
+void cfg_print_help(FILE *f, const struct cfg *c);
+
+/** The effective configuration as an INI file, each key's unit and origin in a comment. */
+void cfg_write(FILE *f, const struct cfg *c);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif

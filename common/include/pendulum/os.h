@@ -1,0 +1,66 @@
+/*
+ * The operating-system layer of the daemon and the simulator: clocks, absolute sleeps,
+ * real-time scheduling, memory locking, CPU affinity, stop signals and the sd_notify protocol.
+ * Nothing here allocates after start-up; the functions marked "loop-safe" may be called from
+ * the 200 Hz loop.
+ */
+#ifndef PENDULUM_OS_H
+#define PENDULUM_OS_H
+
+#include <signal.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/** CLOCK_MONOTONIC in nanoseconds. Loop-safe. */
+int64_t os_mono_ns(void);
+
+/** CLOCK_REALTIME in microseconds since the Unix epoch (the utime of LCM messages). Loop-safe. */
+int64_t os_wall_us(void);
+
+/** Sleeps until the CLOCK_MONOTONIC time @p t_ns (absolute), through signals. Loop-safe. */
+void os_sleep_until(int64_t t_ns);
+
+/**
+ * SCHED_FIFO at @p priority, clamped to the valid range (the clamp is reported in @p msg).
+ * @return 0 when set, -1 when refused (reason in @p msg): the caller decides whether to go on.
+ */
+int os_set_realtime(int priority, char *msg, size_t msglen);
+
+/**
+ * Raises RLIMIT_MEMLOCK if it can, then mlockall(MCL_CURRENT | MCL_FUTURE), and prefaults
+ * @p stack_bytes of stack so that the loop takes no page fault.
+ * @return 0, or -1 with the reason in @p msg.
+ */
+int os_lock_memory(size_t stack_bytes, char *msg, size_t msglen);
+
+/** Pins the calling thread to @p cpu (>= 0). @return 0, or -1 with the reason in @p msg. */
+int os_set_affinity(int cpu, char *msg, size_t msglen);
+
+/**
+ * SIGTERM and SIGINT set @p *flag to the signal number (the handler does nothing else);
+ * SIGPIPE is ignored.
+ */
+void os_handle_stop_signals(volatile sig_atomic_t *flag);
+
+/**
+ * Sends @p state ("READY=1", "WATCHDOG=1", "STOPPING=1", "STATUS=...") to $NOTIFY_SOCKET.
+ * Without systemd (no NOTIFY_SOCKET) it does nothing. Loop-safe (one non-blocking sendto).
+ * @return 1 sent, 0 no systemd, -1 error.
+ */
+int os_notify(const char *state);
+
+/** The watchdog interval systemd asks for ($WATCHDOG_USEC), in ns, or 0 when none. */
+int64_t os_watchdog_ns(void);
+
+/** Minor and major page faults of this process so far (getrusage). Loop-safe. */
+void os_page_faults(long *minor, long *major);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif
