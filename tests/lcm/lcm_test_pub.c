@@ -23,7 +23,8 @@ int main(int argc, char **argv)
     }
     const int count = atoi(argv[1]);
     const int period_ms = atoi(argv[2]);
-    const char *url = getenv("PENDULUM_LCM_URL");
+    /* NULL: liblcm takes $LCM_DEFAULT_URL, which the tests set. */
+    const char *url = NULL;
     lcm_t *lcm = lcm_create(url);
     if (!lcm) {
         fprintf(stderr, "lcm_create(%s) failed\n", url ? url : "default");

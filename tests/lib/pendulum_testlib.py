@@ -71,7 +71,7 @@ class Proc:
         self.args = [str(a) for a in args]
         self.name = name or os.path.basename(self.args[0])
         e = dict(os.environ)
-        e.setdefault("PENDULUM_LCM_URL", LCM_URL)
+        e.setdefault("LCM_DEFAULT_URL", LCM_URL)
         if env:
             e.update(env)
         self.log_path = os.path.join(log_dir or build_dir(), f"{self.name}-{os.getpid()}-{id(self)}.log")

@@ -30,6 +30,11 @@ struct ref_config {
     double upright_angle;  /* truncation set: |wrap(q2)| below this, rad */
     double upright_rate;   /* ... and |q2dot| below this, rad/s */
     double upright_cart;   /* ... and |q1| below this, m, |q1dot| below this, m/s */
+    /* Added after the first contract: the stabilising phase near upright and the headroom. */
+    double catch_angle;    /* LQR takes over below this |wrap(q2)|, rad (0: energy control only) */
+    double catch_energy;   /* ... when also |E| below this, J */
+    double force_ref_max;  /* the reference's own force limit, N, <= force_max: the rest is
+                              left for the feedback around it */
 };
 
 enum ref_status {
