@@ -48,7 +48,8 @@ void os_handle_stop_signals(volatile sig_atomic_t *flag);
 
 /**
  * Sends @p state ("READY=1", "WATCHDOG=1", "STOPPING=1", "STATUS=...") to $NOTIFY_SOCKET.
- * Without systemd (no NOTIFY_SOCKET) it does nothing. Loop-safe (one non-blocking sendto).
+ * Without systemd (no NOTIFY_SOCKET) it does nothing. Opens a socket per call: not for the
+ * 200 Hz loop (the daemon notifies from its status thread).
  * @return 1 sent, 0 no systemd, -1 error.
  */
 int os_notify(const char *state);

@@ -1,0 +1,164 @@
+#include "pendulum/os.h"
+
+#include <alloca.h>
+#include <errno.h>
+#include <sched.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/mman.h>
+#include <sys/resource.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <time.h>
+#include <unistd.h>
+
+int64_t os_mono_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+int64_t os_wall_us(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    return (int64_t)ts.tv_sec * 1000000LL + ts.tv_nsec / 1000;
+}
+
+void os_sleep_until(int64_t t_ns)
+{
+    struct timespec ts = {.tv_sec = t_ns / 1000000000LL, .tv_nsec = t_ns % 1000000000LL};
+    /* An absolute deadline makes a retry after EINTR exact: no drift from the interruption. */
+    while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR) {
+    }
+}
+
+int os_set_realtime(int priority, char *msg, size_t msglen)
+{
+    const int lo = sched_get_priority_min(SCHED_FIFO);
+    const int hi = sched_get_priority_max(SCHED_FIFO);
+    int prio = priority;
+    msg[0] = '\0';
+    if (prio < lo || prio > hi) {
+        prio = prio < lo ? lo : hi;
+        snprintf(msg, msglen, "priority %d clamped to %d (SCHED_FIFO allows %d..%d); ", priority,
+                 prio, lo, hi);
+    }
+    struct sched_param sp = {.sched_priority = prio};
+    if (sched_setscheduler(0, SCHED_FIFO, &sp) != 0) {
+        size_t used = strlen(msg);
+        snprintf(msg + used, msglen - used, "SCHED_FIFO %d refused: %s", prio, strerror(errno));
+        return -1;
+    }
+    return 0;
+}
+
+int os_lock_memory(size_t stack_bytes, char *msg, size_t msglen)
+{
+    struct rlimit rl;
+    msg[0] = '\0';
+    /* Raising the limit works as root or with CAP_SYS_RESOURCE; otherwise LimitMEMLOCK of the
+     * unit must be large enough, and mlockall says so if it is not. */
+    if (getrlimit(RLIMIT_MEMLOCK, &rl) == 0 && rl.rlim_cur != RLIM_INFINITY) {
+        struct rlimit want = {RLIM_INFINITY, RLIM_INFINITY};
+        if (setrlimit(RLIMIT_MEMLOCK, &want) != 0 && rl.rlim_max != rl.rlim_cur) {
+            rl.rlim_cur = rl.rlim_max;
+            setrlimit(RLIMIT_MEMLOCK, &rl);
+        }
+    }
+    if (mlockall(MCL_CURRENT | MCL_FUTURE) != 0) {
+        snprintf(msg, msglen, "mlockall refused: %s", strerror(errno));
+        return -1;
+    }
+    /* Touch the stack the loop will use, so that its pages exist before the loop starts. */
+    if (stack_bytes > 0) {
+        volatile unsigned char *stack = alloca(stack_bytes);
+        for (size_t i = 0; i < stack_bytes; i += 4096) {
+            stack[i] = 0;
+        }
+    }
+    return 0;
+}
+
+int os_set_affinity(int cpu, char *msg, size_t msglen)
+{
+    cpu_set_t set;
+    CPU_ZERO(&set);
+    CPU_SET(cpu, &set);
+    if (sched_setaffinity(0, sizeof set, &set) != 0) {
+        snprintf(msg, msglen, "pinning to CPU %d refused: %s", cpu, strerror(errno));
+        return -1;
+    }
+    return 0;
+}
+
+static volatile sig_atomic_t *stop_flag;
+
+static void on_stop(int sig)
+{
+    *stop_flag = sig;
+}
+
+void os_handle_stop_signals(volatile sig_atomic_t *flag)
+{
+    struct sigaction sa;
+    stop_flag = flag;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_stop;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGTERM, &sa, NULL);
+    sigaction(SIGINT, &sa, NULL);
+    signal(SIGPIPE, SIG_IGN);
+}
+
+int os_notify(const char *state)
+{
+    const char *path = getenv("NOTIFY_SOCKET");
+    if (!path || !path[0]) {
+        return 0;
+    }
+    struct sockaddr_un sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sun_family = AF_UNIX;
+    size_t len = strlen(path);
+    if (len >= sizeof sa.sun_path) {
+        return -1;
+    }
+    memcpy(sa.sun_path, path, len);
+    /* '@' names an abstract socket: its first byte is NUL on the wire. */
+    if (sa.sun_path[0] == '@') {
+        sa.sun_path[0] = '\0';
+    }
+    int fd = socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
+    if (fd < 0) {
+        return -1;
+    }
+    socklen_t salen = (socklen_t)(offsetof(struct sockaddr_un, sun_path) + len);
+    ssize_t n = sendto(fd, state, strlen(state), MSG_NOSIGNAL, (struct sockaddr *)&sa, salen);
+    close(fd);
+    return n < 0 ? -1 : 1;
+}
+
+int64_t os_watchdog_ns(void)
+{
+    const char *usec = getenv("WATCHDOG_USEC");
+    const char *pid = getenv("WATCHDOG_PID");
+    if (!usec) {
+        return 0;
+    }
+    if (pid && strtol(pid, NULL, 10) != (long)getpid()) {
+        return 0;
+    }
+    long long us = strtoll(usec, NULL, 10);
+    return us > 0 ? (int64_t)us * 1000 : 0;
+}
+
+void os_page_faults(long *minor, long *major)
+{
+    struct rusage ru;
+    getrusage(RUSAGE_SELF, &ru);
+    *minor = ru.ru_minflt;
+    *major = ru.ru_majflt;
+}
