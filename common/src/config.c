@@ -140,7 +140,8 @@ int cfg_init(struct cfg *c, const struct cfg_key *keys, size_t n, void *target,
         return -1;
     }
     for (size_t i = 0; i < n; i++) {
-        if (parse_value(c, &keys[i], keys[i].def, e) != 0) {
+        /* No default text: the value already in the target (a library's default) stands. */
+        if (keys[i].def && parse_value(c, &keys[i], keys[i].def, e) != 0) {
             snprintf(e->where, sizeof e->where, "default");
             return -1;
         }
@@ -314,6 +315,8 @@ static void format_value(const struct cfg *c, const struct cfg_key *k, char *out
     }
 }
 
+static void format_value(const struct cfg *c, const struct cfg_key *k, char *out, size_t n);
+
 static void describe_range(const struct cfg_key *k, char *out, size_t n)
 {
     out[0] = '\0';
@@ -341,8 +344,10 @@ void cfg_print_help(FILE *f, const struct cfg *c)
             section = k->section;
             fprintf(f, "\n[%s]\n", section);
         }
+        char value[256];
         describe_range(k, range, sizeof range);
-        fprintf(f, "  %-22s %s (default %s; %s)\n", k->key, k->help, k->def, range);
+        format_value(c, k, value, sizeof value);
+        fprintf(f, "  %-22s %s (default %s; %s)\n", k->key, k->help, value, range);
     }
 }
 

@@ -32,7 +32,8 @@ struct cfg_key {
     enum cfg_type type;
     size_t offset;             /* of the value inside the target struct */
     size_t size;               /* CFG_STRING: the buffer size */
-    const char *def;           /* default, as it would be written in the file */
+    const char *def;           /* default, as it would be written in the file; NULL: the value
+                                * the target holds before cfg_init (a library's default) */
     double min, max;           /* CFG_DOUBLE and CFG_INT: the valid range, inclusive */
     const char *unit;          /* "s", "N", "m", "" ... */
     const char *help;
@@ -94,7 +95,7 @@ int cfg_fail(const struct cfg *c, const char *section, const char *key, struct c
 /** "file:line: section.key: reason" on one line. */
 void cfg_error_print(FILE *f, const char *prog, const struct cfg_error *e);
 
-/** Every key: section, name, unit, default, range and help. */
+/** Every key: section, name, unit, default (the value before any file or --set), range, help. */
 void cfg_print_help(FILE *f, const struct cfg *c);
 
 /** The effective configuration as an INI file, each key's unit and origin in a comment. */
