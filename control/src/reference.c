@@ -1,0 +1,427 @@
+/*
+ * Swing-up reference: energy control of the pivot acceleration (paper, eq. 32-38) with cart
+ * centring, then a short LQR phase near upright, simulated on the nonlinear model with the
+ * force held over each Tc. Every sample obeys x[k+1] = model_rk4_step(x[k], u[k], Tc) exactly,
+ * so the reference is a trajectory of the sampled plant and the controller's feedforward u0 is
+ * consistent with its x0.
+ */
+#include "pendulum/reference.h"
+
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+/* Above this |wrap(q2)| the catching LQR would need more force than the limit allows and the
+ * linearisation is poor, so energy control keeps going until the rod is closer to upright. */
+#define REF_CATCH_ANGLE_DEFAULT 0.35
+/* Catching needs the energy close to the upright's; otherwise the rod passes upright too fast
+ * for the LQR and energy control handles it better on the next swing. */
+#define REF_CATCH_ENERGY_DEFAULT 0.2
+
+const char *ref_status_name(enum ref_status s)
+{
+    switch (s) {
+    case REF_OK:
+        return "ok";
+    case REF_ERR_ARGUMENT:
+        return "argument";
+    case REF_ERR_CAPACITY:
+        return "capacity";
+    case REF_ERR_TRACK:
+        return "track";
+    case REF_ERR_FORCE:
+        return "force";
+    case REF_ERR_TIMEOUT:
+        return "timeout";
+    }
+    return "unknown";
+}
+
+void ref_config_default(struct ref_config *c)
+{
+    c->Tc = 0.005;
+    c->n_accel = 0.55;
+    c->k_energy = 20.0;
+    c->k_center_p = 6.0;
+    c->k_center_d = 5.0;
+    c->track_half = 0.5;
+    c->force_max = 40.0;
+    c->t_max = 15.0;
+    c->upright_angle = 0.01;
+    c->upright_rate = 0.05;
+    c->upright_cart = 0.02;
+    c->catch_angle = REF_CATCH_ANGLE_DEFAULT;
+    c->catch_energy = REF_CATCH_ENERGY_DEFAULT;
+    c->force_ref_max = 30.0;
+}
+
+static const char *ref_config_check(const struct ref_config *c)
+{
+    if (!(c->Tc > 0.0) || !isfinite(c->Tc)) {
+        return "Tc must be positive";
+    }
+    if (!(c->n_accel > 0.0) || !isfinite(c->n_accel)) {
+        return "n_accel must be positive";
+    }
+    if (!(c->k_energy > 0.0) || !isfinite(c->k_energy)) {
+        return "k_energy must be positive";
+    }
+    if (!(c->k_center_p >= 0.0) || !(c->k_center_d >= 0.0) || !isfinite(c->k_center_p) ||
+        !isfinite(c->k_center_d)) {
+        return "centring gains must be finite and not negative";
+    }
+    if (!(c->track_half > 0.0) || !isfinite(c->track_half)) {
+        return "track_half must be positive";
+    }
+    if (!(c->force_max > 0.0) || !isfinite(c->force_max)) {
+        return "force_max must be positive";
+    }
+    if (!(c->force_ref_max > 0.0) || !(c->force_ref_max <= c->force_max)) {
+        return "force_ref_max must be positive and not above force_max";
+    }
+    if (!(c->t_max > 0.0) || !isfinite(c->t_max)) {
+        return "t_max must be positive";
+    }
+    if (!(c->upright_angle > 0.0) || !(c->upright_rate > 0.0) || !(c->upright_cart > 0.0)) {
+        return "the truncation set (upright_angle, upright_rate, upright_cart) must be positive";
+    }
+    if (!(c->catch_angle >= 0.0) || !(c->catch_angle < 1.5) || !(c->catch_energy >= 0.0)) {
+        return "catch_angle must be in [0, 1.5) rad and catch_energy not negative";
+    }
+    return NULL;
+}
+
+size_t ref_memsize(int capacity)
+{
+    if (capacity < 0) {
+        return 0;
+    }
+    return (size_t)capacity * (MODEL_NX + 1) * sizeof(double);
+}
+
+void ref_init(struct ref_trajectory *r, int capacity, void *mem)
+{
+    memset(r, 0, sizeof *r);
+    r->capacity = capacity > 0 ? capacity : 0;
+    r->x = (double *)mem;
+    r->u = r->x + (size_t)r->capacity * MODEL_NX;
+    r->Tc = 0.005;
+    ref_set_upright(r, 0.0);
+}
+
+void ref_set_upright(struct ref_trajectory *r, double q2_upright)
+{
+    r->len = 0;
+    r->x_end[0] = 0.0;
+    r->x_end[1] = 2.0 * M_PI * round(q2_upright / (2.0 * M_PI));
+    r->x_end[2] = 0.0;
+    r->x_end[3] = 0.0;
+    r->status = REF_OK;
+    r->t_end = 0.0;
+    r->max_abs_force = 0.0;
+    r->max_abs_q1 = 0.0;
+}
+
+/* Discrete A, B of the model linearised at upright over one hold of h: the exponential series,
+ * because a hold of 5 ms on a 4.4 rad/s unstable pole wants better than Euler for the LQR. */
+static void ref_discretise(const struct model_params *p, double h, double Ad[16], double Bd[4])
+{
+    const double xu[MODEL_NX] = {0.0, 0.0, 0.0, 0.0};
+    double A[16], B[4], term[16], tmp[16], Ti[16];
+
+    model_jacobians(p, xu, 0.0, A, B, NULL);
+    /* Ad = sum (A h)^k / k!, Bd = sum A^k h^(k+1) / (k+1)! B. */
+    for (int i = 0; i < 16; i++) {
+        term[i] = (i % 5 == 0) ? 1.0 : 0.0;
+        Ad[i] = term[i];
+        Ti[i] = term[i] * h;
+    }
+    for (int k = 1; k < 12; k++) {
+        for (int i = 0; i < 4; i++) {
+            for (int j = 0; j < 4; j++) {
+                double s = 0.0;
+                for (int l = 0; l < 4; l++) {
+                    s += term[i * 4 + l] * A[l * 4 + j];
+                }
+                tmp[i * 4 + j] = s * h / k;
+            }
+        }
+        memcpy(term, tmp, sizeof term);
+        for (int i = 0; i < 16; i++) {
+            Ad[i] += term[i];
+            Ti[i] += term[i] * h / (k + 1);
+        }
+    }
+    for (int i = 0; i < 4; i++) {
+        double s = 0.0;
+        for (int l = 0; l < 4; l++) {
+            s += Ti[i * 4 + l] * B[l];
+        }
+        Bd[i] = s;
+    }
+}
+
+/* Infinite-horizon discrete LQR gain by Riccati iteration (single input, so no inversion). */
+static void ref_lqr(const struct model_params *p, double h, double K[4])
+{
+    static const double Qw[4] = {20.0, 40.0, 1.0, 1.0};
+    const double R = 0.05;
+    double Ad[16], Bd[4], P[16], PA[16], PB[4], Pn[16];
+
+    ref_discretise(p, h, Ad, Bd);
+    memset(P, 0, sizeof P);
+    for (int i = 0; i < 4; i++) {
+        P[i * 5] = Qw[i];
+    }
+    for (int it = 0; it < 20000; it++) {
+        double bpb = R;
+        for (int i = 0; i < 4; i++) {
+            double s = 0.0;
+            for (int l = 0; l < 4; l++) {
+                s += P[i * 4 + l] * Bd[l];
+            }
+            PB[i] = s;
+            for (int j = 0; j < 4; j++) {
+                double t = 0.0;
+                for (int l = 0; l < 4; l++) {
+                    t += P[i * 4 + l] * Ad[l * 4 + j];
+                }
+                PA[i * 4 + j] = t;
+            }
+        }
+        for (int i = 0; i < 4; i++) {
+            bpb += Bd[i] * PB[i];
+        }
+        /* K = (R + B'PB)^-1 B'PA */
+        for (int j = 0; j < 4; j++) {
+            double s = 0.0;
+            for (int l = 0; l < 4; l++) {
+                s += Bd[l] * PA[l * 4 + j];
+            }
+            K[j] = s / bpb;
+        }
+        double apb[4];
+        for (int i = 0; i < 4; i++) {
+            double t = 0.0;
+            for (int l = 0; l < 4; l++) {
+                t += Ad[l * 4 + i] * PB[l];
+            }
+            apb[i] = t;
+        }
+        for (int i = 0; i < 4; i++) {
+            for (int j = 0; j < 4; j++) {
+                double apa = 0.0;
+                for (int l = 0; l < 4; l++) {
+                    apa += Ad[l * 4 + i] * PA[l * 4 + j];
+                }
+                Pn[i * 4 + j] = (i == j ? Qw[i] : 0.0) + apa - apb[i] * K[j];
+            }
+        }
+        /* Symmetrise: rounding would otherwise grow an antisymmetric part without bound. */
+        double change = 0.0;
+        for (int i = 0; i < 4; i++) {
+            for (int j = 0; j < 4; j++) {
+                const double v = 0.5 * (Pn[i * 4 + j] + Pn[j * 4 + i]);
+                change = fmax(change, fabs(v - P[i * 4 + j]));
+                P[i * 4 + j] = v;
+            }
+        }
+        if (change < 1e-12 * (1.0 + fabs(P[5]))) {
+            break;
+        }
+    }
+}
+
+static double ref_sat(double v, double lim)
+{
+    if (v > lim) {
+        return lim;
+    }
+    if (v < -lim) {
+        return -lim;
+    }
+    return v;
+}
+
+/* The energy-control force of eq. 38 with the centring term, before the force limit. */
+static double ref_energy_force(const struct ref_config *c, const struct model_params *p,
+                               const double x[MODEL_NX])
+{
+    const double amax = c->n_accel * p->g;
+    const double E = model_energy(p, x);
+    const double w = x[3] * cos(x[1]);
+    /* dE/dt = -m1 ls a q2dot cos q2: a of the sign of E w pumps energy in while E < 0 and out
+     * while E > 0. Near rest any sign starts the swing: the first push of energy control is
+     * the longest (the swing is slow at small amplitude), so aim it towards the centre. */
+    double sgn = (w >= 0.0) ? 1.0 : -1.0;
+    if (fabs(w) < 1e-3) {
+        sgn = (x[0] > 0.0) ? 1.0 : -1.0;
+    }
+    double a = ref_sat(c->k_energy * E * sgn, amax);
+    /* Energy control alone lets the cart drift; a spring and damper towards the centre keeps it
+     * on the track at the price of a slower swing-up. */
+    a -= c->k_center_p * x[0] + c->k_center_d * x[2];
+    a = ref_sat(a, amax);
+    return model_force_for_accel(p, x, a);
+}
+
+static int ref_in_truncation_set(const struct ref_config *c, const double x[MODEL_NX])
+{
+    return fabs(model_wrap_angle(x[1])) < c->upright_angle && fabs(x[3]) < c->upright_rate &&
+           fabs(x[0]) < c->upright_cart && fabs(x[2]) < c->upright_cart;
+}
+
+static enum ref_status ref_generate_once(const struct ref_config *c,
+                                        const struct model_params *p, const double x0[MODEL_NX],
+                                        double catch_angle, const double K[4],
+                                        struct ref_trajectory *r)
+{
+    double x[MODEL_NX];
+    int catching = 0;
+
+    r->len = 0;
+    r->t_end = 0.0;
+    r->max_abs_force = 0.0;
+    r->max_abs_q1 = 0.0;
+    if (ref_config_check(c) || model_params_check(p)) {
+        r->status = REF_ERR_ARGUMENT;
+        return r->status;
+    }
+    for (int i = 0; i < MODEL_NX; i++) {
+        if (!isfinite(x0[i])) {
+            r->status = REF_ERR_ARGUMENT;
+            return r->status;
+        }
+    }
+    r->Tc = c->Tc;
+    const double steps = ceil(c->t_max / c->Tc - 1e-9);
+    if (steps + 1.0 > (double)r->capacity) {
+        r->status = REF_ERR_CAPACITY;
+        return r->status;
+    }
+    if (fabs(x0[0]) >= c->track_half) {
+        r->status = REF_ERR_TRACK;
+        return r->status;
+    }
+    memcpy(x, x0, sizeof x);
+    const int kmax = (int)steps;
+    enum ref_status st = REF_ERR_TIMEOUT;
+    for (int k = 0; k <= kmax; k++) {
+        double *xk = r->x + (size_t)k * MODEL_NX;
+        memcpy(xk, x, sizeof x);
+        r->len = k + 1;
+        r->max_abs_q1 = fmax(r->max_abs_q1, fabs(x[0]));
+        if (fabs(x[0]) >= c->track_half) {
+            r->u[k] = 0.0;
+            st = REF_ERR_TRACK;
+            break;
+        }
+        if (ref_in_truncation_set(c, x)) {
+            /* The last sample is the truncation point; the controller's reference jumps from
+             * it to x_end, which the truncation set keeps small. */
+            r->u[k] = 0.0;
+            st = REF_OK;
+            break;
+        }
+        if (k == kmax) {
+            r->u[k] = 0.0;
+            break;
+        }
+        const double e = model_wrap_angle(x[1]);
+        if (!catching && catch_angle > 0.0 && fabs(e) < catch_angle &&
+            fabs(model_energy(p, x)) < c->catch_energy) {
+            /* Latched: once caught, energy control would only fight the LQR. */
+            catching = 1;
+        }
+        double u;
+        if (catching) {
+            const double d[4] = {x[0], e, x[2], x[3]};
+            u = -(K[0] * d[0] + K[1] * d[1] + K[2] * d[2] + K[3] * d[3]);
+        } else {
+            u = ref_energy_force(c, p, x);
+        }
+        if (!isfinite(u)) {
+            st = REF_ERR_FORCE;
+            r->u[k] = 0.0;
+            break;
+        }
+        /* The reference keeps force_max - force_ref_max for the feedback around it. */
+        u = ref_sat(u, c->force_ref_max);
+        r->u[k] = u;
+        r->max_abs_force = fmax(r->max_abs_force, fabs(u));
+        model_rk4_step(p, x, u, c->Tc);
+    }
+    r->t_end = (r->len - 1) * c->Tc;
+    const double *xl = r->x + (size_t)(r->len - 1) * MODEL_NX;
+    r->x_end[0] = 0.0;
+    r->x_end[1] = 2.0 * M_PI * round(xl[1] / (2.0 * M_PI));
+    r->x_end[2] = 0.0;
+    r->x_end[3] = 0.0;
+    r->status = st;
+    return st;
+}
+
+enum ref_status ref_generate(const struct ref_config *c, const struct model_params *p,
+                             const double x0[MODEL_NX], struct ref_trajectory *r)
+{
+    double K[4];
+    enum ref_status st;
+
+    r->len = 0;
+    if (ref_config_check(c) || model_params_check(p)) {
+        r->status = REF_ERR_ARGUMENT;
+        return r->status;
+    }
+    ref_lqr(p, c->Tc, K);
+    /* A rod caught while it falls away from upright fast, or with the cart off-centre, can
+     * drive the LQR off the track; a smaller catch region lets energy control take it round
+     * once more instead. A handful of 15 s simulations cost well under a millisecond. */
+    static const double scale[] = {1.0, 0.5, 0.25};
+    for (size_t i = 0; i < sizeof scale / sizeof scale[0]; i++) {
+        st = ref_generate_once(c, p, x0, scale[i] * c->catch_angle, K, r);
+        if (st != REF_ERR_TRACK && st != REF_ERR_TIMEOUT) {
+            break;
+        }
+    }
+    return st;
+}
+
+void ref_at(const struct ref_trajectory *r, double t, double x[MODEL_NX], double *u)
+{
+    if (r->len <= 0 || t > r->t_end || !(t == t)) {
+        memcpy(x, r->x_end, sizeof r->x_end);
+        if (u) {
+            *u = 0.0;
+        }
+        return;
+    }
+    if (t <= 0.0) {
+        memcpy(x, r->x, MODEL_NX * sizeof(double));
+        if (u) {
+            *u = r->u[0];
+        }
+        return;
+    }
+    const double s = t / r->Tc;
+    /* t = k Tc computed by the caller may land a hair below the grid point: that is still
+     * sample k, whose force is held from there on. */
+    int k = (int)floor(s + 1e-9);
+    if (k >= r->len - 1) {
+        /* t == t_end within rounding: the last sample. */
+        k = r->len - 1;
+        memcpy(x, r->x + (size_t)k * MODEL_NX, MODEL_NX * sizeof(double));
+        if (u) {
+            *u = r->u[k];
+        }
+        return;
+    }
+    const double f = fmax(s - k, 0.0);
+    const double *a = r->x + (size_t)k * MODEL_NX;
+    const double *b = a + MODEL_NX;
+    for (int i = 0; i < MODEL_NX; i++) {
+        x[i] = a[i] + f * (b[i] - a[i]);
+    }
+    if (u) {
+        *u = r->u[k];
+    }
+}

@@ -1,0 +1,176 @@
+// The model: analytic Jacobians against central differences, energy conservation without
+// friction, the force-for-acceleration inverse, angle wrapping.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "pendulum/model.h"
+
+namespace {
+
+// Central differences with a step scaled to each variable; the truncation error is O(h^2) and
+// rounding O(eps/h), so h ~ 1e-5 leaves both near 1e-10 of the entries.
+void numeric_jacobians(const model_params &p, const double x[4], double u, double A[16],
+                       double B[4])
+{
+    for (int j = 0; j < 4; j++) {
+        const double h = 1e-5 * (1.0 + std::fabs(x[j]));
+        double xp[4], xm[4], fp[4], fm[4];
+        for (int i = 0; i < 4; i++) {
+            xp[i] = x[i];
+            xm[i] = x[i];
+        }
+        xp[j] += h;
+        xm[j] -= h;
+        model_f(&p, xp, u, fp);
+        model_f(&p, xm, u, fm);
+        for (int i = 0; i < 4; i++) {
+            A[i * 4 + j] = (fp[i] - fm[i]) / (2.0 * h);
+        }
+    }
+    const double h = 1e-5 * (1.0 + std::fabs(u));
+    double fp[4], fm[4];
+    model_f(&p, x, u + h, fp);
+    model_f(&p, x, u - h, fm);
+    for (int i = 0; i < 4; i++) {
+        B[i] = (fp[i] - fm[i]) / (2.0 * h);
+    }
+}
+
+void check_jacobians(const model_params &p, unsigned seed)
+{
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<double> pos(-0.5, 0.5), ang(-7.0, 7.0), vel(-2.0, 2.0),
+        rate(-10.0, 10.0), force(-40.0, 40.0);
+    for (int n = 0; n < 500; n++) {
+        const double x[4] = {pos(rng), ang(rng), vel(rng), rate(rng)};
+        const double u = force(rng);
+        double A[16], B[4], An[16], Bn[4], f[4], f2[4];
+        model_jacobians(&p, x, u, A, B, f);
+        model_f(&p, x, u, f2);
+        numeric_jacobians(p, x, u, An, Bn);
+        // Scale of a row: the largest entry, so a zero entry is judged against its row.
+        for (int i = 0; i < 4; i++) {
+            EXPECT_EQ(f[i], f2[i]);
+            double scale = 1e-3;
+            for (int j = 0; j < 4; j++) {
+                scale = std::fmax(scale, std::fabs(An[i * 4 + j]));
+            }
+            for (int j = 0; j < 4; j++) {
+                EXPECT_NEAR(A[i * 4 + j], An[i * 4 + j], 1e-6 * scale)
+                    << "A(" << i << "," << j << ") at sample " << n;
+            }
+            EXPECT_NEAR(B[i], Bn[i], 1e-6 * std::fmax(1e-3, std::fabs(Bn[i])))
+                << "B(" << i << ") at sample " << n;
+        }
+    }
+}
+
+}  // namespace
+
+TEST(Model, JacobiansMatchCentralDifferences)
+{
+    model_params p;
+    model_params_default(&p);
+    check_jacobians(p, 1);
+}
+
+TEST(Model, JacobiansMatchCentralDifferencesWithCoulombFriction)
+{
+    model_params p;
+    model_params_default(&p);
+    p.fc = 2.0;
+    p.fc_vel = 0.5;  // smooth enough that differences of 1e-5 resolve the tanh
+    check_jacobians(p, 2);
+}
+
+TEST(Model, UprightIsAnEquilibrium)
+{
+    model_params p;
+    model_params_default(&p);
+    const double x[4] = {0.3, 2.0 * M_PI, 0.0, 0.0};
+    double f[4];
+    model_f(&p, x, 0.0, f);
+    for (double v : f) {
+        EXPECT_NEAR(v, 0.0, 1e-12);
+    }
+}
+
+TEST(Model, EnergyConservedWithoutFriction)
+{
+    model_params p;
+    model_params_default(&p);
+    p.fr = 0.0;
+    p.c = 0.0;
+    p.fc = 0.0;
+    double x[4] = {0.0, 2.0, 0.0, 0.0};
+    // Without friction and force the rod energy alone is not conserved (the cart moves), but
+    // the total is: E_rod + 1/2 M q1d^2 + m1 ls cos q2 q1d q2d.
+    auto total = [&](const double *s) {
+        const double M = p.m0 + p.m1;
+        return model_energy(&p, s) + 0.5 * M * s[2] * s[2] +
+               p.m1 * p.ls * std::cos(s[1]) * s[2] * s[3];
+    };
+    const double E0 = total(x);
+    double worst = 0.0;
+    for (int k = 0; k < 10000; k++) {
+        model_rk4_step(&p, x, 0.0, 1e-3);
+        worst = std::fmax(worst, std::fabs(total(x) - E0));
+    }
+    EXPECT_LT(worst, 1e-8 * std::fabs(E0) + 1e-10);
+    // And with the cart held still (infinite mass) the rod energy is conserved on its own.
+    model_params q = p;
+    q.m0 = 1e12;
+    double y[4] = {0.0, 3.0, 0.0, 0.0};
+    const double Er = model_energy(&q, y);
+    for (int k = 0; k < 10000; k++) {
+        model_rk4_step(&q, y, 0.0, 1e-3);
+    }
+    EXPECT_NEAR(model_energy(&q, y), Er, 1e-8);
+}
+
+TEST(Model, EnergyValues)
+{
+    model_params p;
+    model_params_default(&p);
+    const double up[4] = {0, 0, 0, 0}, down[4] = {0, M_PI, 0, 0};
+    EXPECT_DOUBLE_EQ(model_energy(&p, up), 0.0);
+    EXPECT_NEAR(model_energy(&p, down), -2.0 * p.m1 * p.g * p.ls, 1e-12);
+}
+
+TEST(Model, ForceForAccelGivesThatAccel)
+{
+    model_params p;
+    model_params_default(&p);
+    p.fc = 1.5;
+    std::mt19937 rng(3);
+    std::uniform_real_distribution<double> d(-3.0, 3.0);
+    for (int n = 0; n < 200; n++) {
+        const double x[4] = {0.1 * d(rng), d(rng), d(rng), 3.0 * d(rng)};
+        const double a = 2.0 * d(rng);
+        const double F = model_force_for_accel(&p, x, a);
+        double f[4];
+        model_f(&p, x, F, f);
+        EXPECT_NEAR(f[2], a, 1e-10 * (1.0 + std::fabs(a)));
+    }
+}
+
+TEST(Model, WrapAngle)
+{
+    EXPECT_DOUBLE_EQ(model_wrap_angle(M_PI), M_PI);
+    EXPECT_DOUBLE_EQ(model_wrap_angle(-M_PI), M_PI);
+    EXPECT_NEAR(model_wrap_angle(3.0 * M_PI / 2.0), -M_PI / 2.0, 1e-15);
+    EXPECT_NEAR(model_wrap_angle(2.0 * M_PI + 0.1), 0.1, 1e-15);
+    EXPECT_NEAR(model_wrap_angle(-4.0 * M_PI - 0.1), -0.1, 1e-14);
+    EXPECT_DOUBLE_EQ(model_wrap_angle(0.0), 0.0);
+}
+
+TEST(Model, ParamsCheck)
+{
+    model_params p;
+    model_params_default(&p);
+    EXPECT_EQ(model_params_check(&p), nullptr);
+    p.m1 = -1.0;
+    EXPECT_NE(model_params_check(&p), nullptr);
+}
