@@ -1,0 +1,58 @@
+/*
+ * Private to the MPC shim: the solver object and the two back ends. Not for the C side.
+ */
+#ifndef PENDULUM_MPC_INTERNAL_HPP
+#define PENDULUM_MPC_INTERNAL_HPP
+
+#include <cstddef>
+
+#include "pendulum/mpc.h"
+
+/*
+ * Relative pivot floor of the Cholesky factorisations: a pivot below this times the largest
+ * diagonal entry means the matrix is singular to working precision (e.g. the terminal Gramian
+ * of a horizon shorter than the state dimension), so the solve stops with MPC_ERR_SINGULAR
+ * instead of returning digits that are rounding noise.
+ */
+#define MPC_PIVOT_REL 1e-13
+
+struct mpc {
+    int N;
+    int nx;
+    enum mpc_case mpc_case;
+    enum mpc_solver_kind solver;
+    double *work;          /* the back end's buffers, inside the caller's memory */
+    size_t work_doubles;
+};
+
+/* Inputs already checked by mpc_solve(): pointers set, values finite, settings in range. */
+struct mpc_problem {
+    const double *A;       /* N row-major 4x4 */
+    const double *B;       /* N 4-vectors */
+    const double *dx0;     /* nx */
+    const double *w;       /* nx weights, never NULL here */
+    double lambda;         /* 0 for cases 1 and 2 */
+    double T;
+};
+
+/** Doubles of work memory the dense back end needs. */
+size_t mpc_dense_work(int N, int nx);
+
+/** Doubles of work memory the structured back end needs. */
+size_t mpc_structured_work(int N, int nx);
+
+/** The dense back end; @p dU and @p dx_N are never NULL here (mpc_solve() gives scratch). */
+enum mpc_status mpc_dense_solve(struct mpc *m, const struct mpc_problem *p, double *khat,
+                                double *dU, double *dx_N);
+
+/** The structured back end; same contract as mpc_dense_solve(). */
+enum mpc_status mpc_structured_solve(struct mpc *m, const struct mpc_problem *p, double *khat,
+                                     double *dU, double *dx_N);
+
+/* Rounds a count of doubles up to whole 64-byte lines, so every buffer starts aligned. */
+static inline size_t mpc_round8(size_t n)
+{
+    return (n + 7) & ~static_cast<size_t>(7);
+}
+
+#endif
