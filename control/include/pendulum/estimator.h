@@ -2,6 +2,18 @@
  * State estimation from what the Q8 card gives: cart and rod positions only (quantised).
  * The full state (with both velocities) comes from an extended Kalman filter on the model,
  * which knows the force it was given, or from a filtered differentiator (the simpler fallback).
+ *
+ * Why an EKF: the rod encoder has 4096 counts per turn, so one count is 1.53 mrad and a
+ * one-period difference over Tc = 5 ms jumps by about 0.3 rad/s per count. The MPC gain on
+ * q2dot is of the order of 10-40 N s/rad, so raw differences make the force chatter by several
+ * newtons every period. The filter integrates the model with the force actually applied and
+ * corrects with both positions; its velocity error is a few hundredths of a rad/s with no
+ * lag on a plant that follows the model (tests/control/test_estimator.cc). The differentiator
+ * trades that noise for the lag of its low-pass (20 Hz by default).
+ *
+ * The defaults (est_config_default) take the PS600 Q8 quantisation: cart 22.75 um per count,
+ * rod 2 pi / 4096 rad per count, each with the std of a uniform error, count / sqrt(12).
+ * The measured angle is expected unwrapped (continuous over turns), as the counter gives it.
  */
 #ifndef PENDULUM_ESTIMATOR_H
 #define PENDULUM_ESTIMATOR_H

@@ -1,0 +1,214 @@
+/*
+ * State estimation from the quantised positions of the Q8 card. The EKF predicts with the same
+ * nonlinear model and RK4 as the reference, so a plant that follows the model is tracked
+ * without lag; the differentiator is the fallback that needs no model.
+ */
+#include "pendulum/estimator.h"
+
+#include <math.h>
+#include <stddef.h>
+#include <string.h>
+
+/* Q8 encoder resolutions of the PS600 (cart 22.75 um per count, rod 4096 counts per turn). */
+#define EST_CART_COUNT 22.75e-6
+#define EST_ROD_COUNT (2.0 * M_PI / 4096.0)
+
+void est_config_default(struct est_config *c)
+{
+    c->kind = EST_KALMAN;
+    c->Tc = 0.005;
+    /* Quantisation error is uniform over one count: std = count / sqrt(12). */
+    c->meas_std_q1 = EST_CART_COUNT / sqrt(12.0);
+    c->meas_std_q2 = EST_ROD_COUNT / sqrt(12.0);
+    /* Unmodelled accelerations: about a 2 N force error on the cart (Coulomb friction, mass
+     * error) and the rod's answer to it; larger makes the filter noisier, smaller makes it lag
+     * on a mismatched plant. */
+    c->accel_std_q1 = 0.5;
+    c->accel_std_q2 = 2.0;
+    c->diff_cutoff_hz = 20.0;
+}
+
+const char *est_init(struct est *e, const struct est_config *c, const struct model_params *p)
+{
+    const char *bad = model_params_check(p);
+    if (bad) {
+        return bad;
+    }
+    if (c->kind != EST_KALMAN && c->kind != EST_DIFFERENTIATOR) {
+        return "estimator kind must be kalman or differentiator";
+    }
+    if (!(c->Tc > 0.0) || !isfinite(c->Tc)) {
+        return "estimator Tc must be positive";
+    }
+    if (!(c->meas_std_q1 > 0.0) || !(c->meas_std_q2 > 0.0) || !isfinite(c->meas_std_q1) ||
+        !isfinite(c->meas_std_q2)) {
+        return "measurement noise std must be positive";
+    }
+    if (!(c->accel_std_q1 > 0.0) || !(c->accel_std_q2 > 0.0) || !isfinite(c->accel_std_q1) ||
+        !isfinite(c->accel_std_q2)) {
+        return "process noise std must be positive";
+    }
+    if (!(c->diff_cutoff_hz > 0.0) || !(c->diff_cutoff_hz < 0.5 / c->Tc)) {
+        return "differentiator cut-off must be positive and below the Nyquist frequency";
+    }
+    memset(e, 0, sizeof *e);
+    e->cfg = *c;
+    e->model = *p;
+    const double x0[MODEL_NX] = {0.0, M_PI, 0.0, 0.0};
+    est_reset(e, x0);
+    return NULL;
+}
+
+void est_reset(struct est *e, const double x[MODEL_NX])
+{
+    memcpy(e->x, x, sizeof e->x);
+    memset(e->P, 0, sizeof e->P);
+    /* A known state to within a few counts and a small speed. */
+    e->P[0 * 5] = 1e-6;
+    e->P[1 * 5] = 1e-5;
+    e->P[2 * 5] = 1e-4;
+    e->P[3 * 5] = 1e-3;
+    e->prev_q[0] = x[0];
+    e->prev_q[1] = x[1];
+    e->initialised = 1;
+}
+
+/* C = A B for 4x4 row-major. */
+static void est_mul(const double *A, const double *B, double *C)
+{
+    for (int i = 0; i < 4; i++) {
+        for (int j = 0; j < 4; j++) {
+            double s = 0.0;
+            for (int l = 0; l < 4; l++) {
+                s += A[i * 4 + l] * B[l * 4 + j];
+            }
+            C[i * 4 + j] = s;
+        }
+    }
+}
+
+static void est_kalman(struct est *e, double q1, double q2, double u_prev)
+{
+    const double h = e->cfg.Tc;
+    double A[16], F[16], FP[16], Ft[16], Pn[16];
+
+    /* Covariance with the discrete Jacobian at the start of the period, second order: the
+     * rod's 4.4 rad/s pole over 5 ms makes the first-order term alone a few per cent off. */
+    model_jacobians(&e->model, e->x, u_prev, A, NULL, NULL);
+    double A2[16];
+    est_mul(A, A, A2);
+    for (int i = 0; i < 16; i++) {
+        F[i] = (i % 5 == 0 ? 1.0 : 0.0) + h * A[i] + 0.5 * h * h * A2[i];
+    }
+    model_rk4_step(&e->model, e->x, u_prev, h);
+    est_mul(F, e->P, FP);
+    for (int i = 0; i < 4; i++) {
+        for (int j = 0; j < 4; j++) {
+            Ft[i * 4 + j] = F[j * 4 + i];
+        }
+    }
+    est_mul(FP, Ft, Pn);
+    /* Piecewise-constant white acceleration on each axis: G = (h^2/2, h). */
+    const double sa[2] = {e->cfg.accel_std_q1, e->cfg.accel_std_q2};
+    for (int a = 0; a < 2; a++) {
+        const double v = sa[a] * sa[a];
+        Pn[a * 4 + a] += 0.25 * h * h * h * h * v;
+        Pn[a * 4 + (a + 2)] += 0.5 * h * h * h * v;
+        Pn[(a + 2) * 4 + a] += 0.5 * h * h * h * v;
+        Pn[(a + 2) * 4 + (a + 2)] += h * h * v;
+    }
+
+    /* Update with H = [I 0]: S = P[0:2,0:2] + R, K = P[:,0:2] S^-1. */
+    const double r1 = e->cfg.meas_std_q1 * e->cfg.meas_std_q1;
+    const double r2 = e->cfg.meas_std_q2 * e->cfg.meas_std_q2;
+    const double s00 = Pn[0] + r1, s01 = Pn[1], s10 = Pn[4], s11 = Pn[5] + r2;
+    const double det = s00 * s11 - s01 * s10;
+    const double i00 = s11 / det, i01 = -s01 / det, i10 = -s10 / det, i11 = s00 / det;
+    /* The measured angle is unwrapped (a continuous count), but compare modulo 2 pi anyway so
+     * that a reset to a different turn does not look like a 2 pi error. */
+    const double y0 = q1 - e->x[0];
+    const double y1 = model_wrap_angle(q2 - e->x[1]);
+    double K[4][2];
+    for (int i = 0; i < 4; i++) {
+        K[i][0] = Pn[i * 4 + 0] * i00 + Pn[i * 4 + 1] * i10;
+        K[i][1] = Pn[i * 4 + 0] * i01 + Pn[i * 4 + 1] * i11;
+        e->x[i] += K[i][0] * y0 + K[i][1] * y1;
+    }
+    /* Joseph form: P stays symmetric positive definite with the tiny R of the quantisation. */
+    double IKH[16], T1[16], T2[16];
+    for (int i = 0; i < 4; i++) {
+        for (int j = 0; j < 4; j++) {
+            double v = (i == j) ? 1.0 : 0.0;
+            if (j < 2) {
+                v -= K[i][j];
+            }
+            IKH[i * 4 + j] = v;
+        }
+    }
+    est_mul(IKH, Pn, T1);
+    for (int i = 0; i < 4; i++) {
+        for (int j = 0; j < 4; j++) {
+            T2[i * 4 + j] = IKH[j * 4 + i];
+        }
+    }
+    est_mul(T1, T2, e->P);
+    for (int i = 0; i < 4; i++) {
+        for (int j = 0; j < 4; j++) {
+            e->P[i * 4 + j] += K[i][0] * r1 * K[j][0] + K[i][1] * r2 * K[j][1];
+        }
+    }
+    for (int i = 0; i < 4; i++) {
+        for (int j = i + 1; j < 4; j++) {
+            const double v = 0.5 * (e->P[i * 4 + j] + e->P[j * 4 + i]);
+            e->P[i * 4 + j] = v;
+            e->P[j * 4 + i] = v;
+        }
+    }
+}
+
+static void est_differentiate(struct est *e, double q1, double q2)
+{
+    const double h = e->cfg.Tc;
+    /* Exact discretisation of a first-order low-pass at the cut-off. */
+    const double alpha = 1.0 - exp(-2.0 * M_PI * e->cfg.diff_cutoff_hz * h);
+    const double v1 = (q1 - e->prev_q[0]) / h;
+    const double v2 = model_wrap_angle(q2 - e->prev_q[1]) / h;
+    e->x[0] = q1;
+    e->x[1] = q2;
+    e->x[2] += alpha * (v1 - e->x[2]);
+    e->x[3] += alpha * (v2 - e->x[3]);
+    e->prev_q[0] = q1;
+    e->prev_q[1] = q2;
+}
+
+void est_update(struct est *e, double q1_meas, double q2_meas, double u_prev,
+                double xhat[MODEL_NX])
+{
+    if (!isfinite(q1_meas) || !isfinite(q2_meas)) {
+        /* A lost sample: carry the model forward (the differentiator holds) rather than
+         * correct with garbage. */
+        if (e->initialised && e->cfg.kind == EST_KALMAN) {
+            model_rk4_step(&e->model, e->x, u_prev, e->cfg.Tc);
+        }
+        if (!(isfinite(e->x[0]) && isfinite(e->x[1]) && isfinite(e->x[2]) && isfinite(e->x[3]))) {
+            memset(e->x, 0, sizeof e->x);
+            e->x[1] = M_PI;
+        }
+        memcpy(xhat, e->x, sizeof e->x);
+        return;
+    }
+    if (!e->initialised) {
+        const double x0[MODEL_NX] = {q1_meas, q2_meas, 0.0, 0.0};
+        est_reset(e, x0);
+    } else if (e->cfg.kind == EST_KALMAN) {
+        est_kalman(e, q1_meas, q2_meas, u_prev);
+    } else {
+        est_differentiate(e, q1_meas, q2_meas);
+    }
+    /* A diverged filter must not hand NaN to the controller: start again from the measurement. */
+    if (!(isfinite(e->x[0]) && isfinite(e->x[1]) && isfinite(e->x[2]) && isfinite(e->x[3]))) {
+        const double x0[MODEL_NX] = {q1_meas, q2_meas, 0.0, 0.0};
+        est_reset(e, x0);
+    }
+    memcpy(xhat, e->x, sizeof e->x);
+}

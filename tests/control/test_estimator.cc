@@ -1,0 +1,145 @@
+// The estimator against a simulated plant with quantised encoders: the EKF's velocities are
+// much better than one-period differences of the counts, also on a mismatched plant.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+
+#include "pendulum/estimator.h"
+
+namespace {
+
+const double kCart = 22.75e-6;
+const double kRod = 2.0 * M_PI / 4096.0;
+
+double quantise(double v, double count) { return std::floor(v / count) * count; }
+
+struct Errors {
+    double rms_v1, rms_v2, rms_diff_v1, rms_diff_v2, rms_q2;
+};
+
+// A swinging rod driven by a force of a few frequencies, plant at 1 kHz, estimator at 200 Hz.
+Errors run(const model_params &plant, const est_config &c, double seconds)
+{
+    model_params nominal;
+    model_params_default(&nominal);
+    est e;
+    EXPECT_EQ(est_init(&e, &c, &nominal), nullptr);
+    double x[4] = {0.0, M_PI, 0.0, 0.0};
+    est_reset(&e, x);
+    double u = 0.0, prev_q1 = quantise(x[0], kCart), prev_q2 = quantise(x[1], kRod);
+    double s1 = 0, s2 = 0, d1 = 0, d2 = 0, sq = 0;
+    int n = 0;
+    const int steps = (int)std::lround(seconds / c.Tc);
+    for (int k = 0; k < steps; k++) {
+        const double t = k * c.Tc;
+        for (int i = 0; i < 5; i++) {
+            model_rk4_step(&plant, x, u, c.Tc / 5);
+        }
+        const double q1 = quantise(x[0], kCart), q2 = quantise(x[1], kRod);
+        double xh[4];
+        est_update(&e, q1, q2, u, xh);
+        if (t > 1.0) {  // after the initial transient
+            s1 += (xh[2] - x[2]) * (xh[2] - x[2]);
+            s2 += (xh[3] - x[3]) * (xh[3] - x[3]);
+            const double v1 = (q1 - prev_q1) / c.Tc, v2 = (q2 - prev_q2) / c.Tc;
+            d1 += (v1 - x[2]) * (v1 - x[2]);
+            d2 += (v2 - x[3]) * (v2 - x[3]);
+            sq += (xh[1] - x[1]) * (xh[1] - x[1]);
+            n++;
+        }
+        prev_q1 = q1;
+        prev_q2 = q2;
+        // The next period's force, with a centring term so the cart stays near the middle.
+        u = 12.0 * std::sin(2.0 * M_PI * 0.7 * t) + 6.0 * std::sin(2.0 * M_PI * 2.3 * t) -
+            20.0 * x[0] - 10.0 * x[2];
+    }
+    return {std::sqrt(s1 / n), std::sqrt(s2 / n), std::sqrt(d1 / n), std::sqrt(d2 / n),
+            std::sqrt(sq / n)};
+}
+
+}  // namespace
+
+TEST(Estimator, KalmanBeatsDifferencesOnNominalPlant)
+{
+    model_params p;
+    model_params_default(&p);
+    est_config c;
+    est_config_default(&c);
+    const Errors er = run(p, c, 10.0);
+    std::printf("EKF nominal: rms q1dot %.4f m/s q2dot %.4f rad/s (differences %.4f, %.4f)\n",
+                er.rms_v1, er.rms_v2, er.rms_diff_v1, er.rms_diff_v2);
+    EXPECT_LT(er.rms_v2, 0.05);
+    EXPECT_LT(er.rms_v1, 0.005);
+    EXPECT_LT(er.rms_v2, 0.3 * er.rms_diff_v2);
+    EXPECT_LT(er.rms_v1, 0.5 * er.rms_diff_v1);
+    EXPECT_LT(er.rms_q2, 2.0 * kRod);
+}
+
+TEST(Estimator, KalmanOnMismatchedPlant)
+{
+    model_params p;
+    model_params_default(&p);
+    p.m1 *= 1.2;
+    p.fc = 2.0;
+    p.fc_vel = 0.01;
+    est_config c;
+    est_config_default(&c);
+    const Errors er = run(p, c, 10.0);
+    std::printf("EKF mismatched: rms q1dot %.4f m/s q2dot %.4f rad/s (differences %.4f, %.4f)\n",
+                er.rms_v1, er.rms_v2, er.rms_diff_v1, er.rms_diff_v2);
+    EXPECT_LT(er.rms_v2, 0.5 * er.rms_diff_v2);
+    EXPECT_LT(er.rms_v2, 0.15);
+}
+
+TEST(Estimator, DifferentiatorBeatsRawDifferences)
+{
+    model_params p;
+    model_params_default(&p);
+    est_config c;
+    est_config_default(&c);
+    c.kind = EST_DIFFERENTIATOR;
+    const Errors er = run(p, c, 10.0);
+    std::printf("differentiator: rms q1dot %.4f m/s q2dot %.4f rad/s (differences %.4f, %.4f)\n",
+                er.rms_v1, er.rms_v2, er.rms_diff_v1, er.rms_diff_v2);
+    EXPECT_LT(er.rms_v2, er.rms_diff_v2);
+}
+
+TEST(Estimator, ConfigCheck)
+{
+    model_params p;
+    model_params_default(&p);
+    est_config c;
+    est_config_default(&c);
+    est e;
+    EXPECT_EQ(est_init(&e, &c, &p), nullptr);
+    est_config bad = c;
+    bad.Tc = -1.0;
+    EXPECT_NE(est_init(&e, &bad, &p), nullptr);
+    bad = c;
+    bad.diff_cutoff_hz = 500.0;
+    EXPECT_NE(est_init(&e, &bad, &p), nullptr);
+    bad = c;
+    bad.meas_std_q2 = 0.0;
+    EXPECT_NE(est_init(&e, &bad, &p), nullptr);
+}
+
+TEST(Estimator, ResetAndNoNan)
+{
+    model_params p;
+    model_params_default(&p);
+    est_config c;
+    est_config_default(&c);
+    est e;
+    ASSERT_EQ(est_init(&e, &c, &p), nullptr);
+    const double x0[4] = {0.1, 0.2, 0.0, 0.0};
+    est_reset(&e, x0);
+    double xh[4];
+    est_update(&e, 0.1, 0.2, 0.0, xh);
+    EXPECT_NEAR(xh[0], 0.1, 1e-4);
+    EXPECT_NEAR(xh[1], 0.2, 1e-3);
+    est_update(&e, 0.1, NAN, 0.0, xh);
+    for (double v : xh) {
+        EXPECT_TRUE(std::isfinite(v));
+    }
+}
