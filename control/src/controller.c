@@ -1,0 +1,256 @@
+/*
+ * One control period of the paper's method (section 2): the reference at t, the LTV model
+ * along the next N T of it, the closed-form gain of the chosen case, and the feedback around
+ * the reference force. The gain is solved every period from the reference itself: no table,
+ * so a reference made at run time (after a fall) is controlled like the first.
+ */
+#include "pendulum/controller.h"
+
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+#include "pendulum/ltv.h"
+
+struct ctl {
+    struct ctl_config cfg;
+    struct model_params model;
+    struct ref_trajectory ref;
+    struct mpc *mpc;
+    double *A;            /* 16 N */
+    double *B;            /* 4 N */
+    double t_start;       /* time the current reference starts, s */
+    double x_int;         /* integral of the cart-position error, m s (case 4) */
+    int nx;               /* 4, or 5 in case 4 */
+};
+
+#define CTL_ALIGN 64
+
+static size_t ctl_round(size_t n)
+{
+    return (n + CTL_ALIGN - 1) & ~(size_t)(CTL_ALIGN - 1);
+}
+
+static int ctl_capacity(const struct ctl_config *c)
+{
+    return (int)ceil(c->ref_seconds_max / c->Tc - 1e-9) + 2;
+}
+
+void ctl_config_default(struct ctl_config *c)
+{
+    memset(c, 0, sizeof *c);
+    c->mpc_case = MPC_CASE_TERMINAL_WEIGHTED;
+    c->solver = MPC_SOLVER_STRUCTURED;
+    c->lambda = 0.1;
+    c->T = 0.04;
+    c->N = 30;
+    c->Tc = 0.005;
+    for (int i = 0; i < MPC_NX_MAX; i++) {
+        c->weights[i] = 1.0;
+    }
+    c->force_max = 40.0;
+    ref_config_default(&c->ref);
+    c->ref_seconds_max = c->ref.t_max;
+}
+
+const char *ctl_config_check(const struct ctl_config *c)
+{
+    if (c->mpc_case < MPC_CASE_FREE_END || c->mpc_case > MPC_CASE_INTEGRATOR) {
+        return "mpc_case must be 1, 2, 3 or 4";
+    }
+    if (c->solver != MPC_SOLVER_DENSE && c->solver != MPC_SOLVER_STRUCTURED) {
+        return "solver must be dense or structured";
+    }
+    if (!(c->lambda >= 0.0) || !isfinite(c->lambda)) {
+        return "lambda must be finite and not negative";
+    }
+    if (!(c->Tc > 0.0) || !isfinite(c->Tc)) {
+        return "Tc must be positive";
+    }
+    if (!(c->T >= c->Tc) || !isfinite(c->T)) {
+        return "T must be at least Tc";
+    }
+    const double ratio = c->T / c->Tc;
+    if (fabs(ratio - round(ratio)) > 1e-9 * ratio) {
+        return "T must be a multiple of Tc";
+    }
+    if (c->N < 1 || c->N > MPC_HORIZON_MAX) {
+        return "N must be between 1 and MPC_HORIZON_MAX (200)";
+    }
+    for (int i = 0; i < mpc_nx(c->mpc_case); i++) {
+        if (!(c->weights[i] > 0.0) || !isfinite(c->weights[i])) {
+            return "state weights must be positive and finite";
+        }
+    }
+    if (!(c->force_max > 0.0) || !isfinite(c->force_max)) {
+        return "force_max must be positive";
+    }
+    if (!(c->ref_seconds_max > 0.0) || !(c->ref_seconds_max / c->Tc < 1e7)) {
+        return "ref_seconds_max must be positive (and below 1e7 periods)";
+    }
+    if (fabs(c->ref.Tc - c->Tc) > 1e-12) {
+        return "ref.Tc must equal Tc (the reference is the force the loop holds over Tc)";
+    }
+    if (c->ref.t_max > c->ref_seconds_max) {
+        return "ref.t_max must not exceed ref_seconds_max";
+    }
+    if (!(c->ref.force_max <= c->force_max)) {
+        return "ref.force_max must not exceed force_max";
+    }
+    return NULL;
+}
+
+static struct mpc_dims ctl_dims(const struct ctl_config *c)
+{
+    struct mpc_dims d;
+    d.horizon = c->N;
+    d.mpc_case = c->mpc_case;
+    d.solver = c->solver;
+    return d;
+}
+
+size_t ctl_memsize(const struct ctl_config *c)
+{
+    if (ctl_config_check(c)) {
+        return 0;
+    }
+    const struct mpc_dims d = ctl_dims(c);
+    const size_t m = mpc_memsize(&d);
+    if (m == 0) {
+        return 0;
+    }
+    /* Slack for aligning the caller's pointer, then the parts, each on 64 bytes. */
+    return CTL_ALIGN + ctl_round(sizeof(struct ctl)) + ctl_round(ref_memsize(ctl_capacity(c))) +
+           ctl_round(16 * (size_t)c->N * sizeof(double)) +
+           ctl_round(4 * (size_t)c->N * sizeof(double)) + ctl_round(m);
+}
+
+const char *ctl_create(const struct ctl_config *c, const struct model_params *p, void *mem,
+                       struct ctl **out)
+{
+    if (!out) {
+        return "out must not be NULL";
+    }
+    *out = NULL;
+    const char *bad = ctl_config_check(c);
+    if (bad) {
+        return bad;
+    }
+    bad = model_params_check(p);
+    if (bad) {
+        return bad;
+    }
+    if (!mem) {
+        return "memory must not be NULL";
+    }
+    unsigned char *base = (unsigned char *)(((uintptr_t)mem + CTL_ALIGN - 1) &
+                                            ~(uintptr_t)(CTL_ALIGN - 1));
+    struct ctl *k = (struct ctl *)base;
+    memset(k, 0, sizeof *k);
+    unsigned char *at = base + ctl_round(sizeof(struct ctl));
+    const int cap = ctl_capacity(c);
+    ref_init(&k->ref, cap, at);
+    at += ctl_round(ref_memsize(cap));
+    k->A = (double *)at;
+    at += ctl_round(16 * (size_t)c->N * sizeof(double));
+    k->B = (double *)at;
+    at += ctl_round(4 * (size_t)c->N * sizeof(double));
+    const struct mpc_dims d = ctl_dims(c);
+    if (mpc_create(&d, at, &k->mpc) != MPC_OK) {
+        return "the MPC solver could not be created for these dimensions";
+    }
+    k->cfg = *c;
+    k->model = *p;
+    k->nx = mpc_nx(c->mpc_case);
+    k->ref.Tc = c->Tc;
+    ref_set_upright(&k->ref, 0.0);
+    *out = k;
+    return NULL;
+}
+
+enum ref_status ctl_start_swingup(struct ctl *k, const double x[MODEL_NX], double t_now)
+{
+    const enum ref_status st = ref_generate(&k->cfg.ref, &k->model, x, &k->ref);
+    k->t_start = t_now;
+    k->x_int = 0.0;
+    if (st != REF_OK) {
+        /* No feasible swing-up: hold the hanging equilibrium nearest to x with the cart in
+         * the middle, the one reference that is safe from anywhere below the horizontal.
+         * Balancing upright from here would throw the rod round. */
+        ref_set_upright(&k->ref, x[1]);
+        k->ref.x_end[1] = 2.0 * M_PI * floor(x[1] / (2.0 * M_PI)) + M_PI;
+        k->ref.status = st;
+    }
+    return st;
+}
+
+void ctl_start_balance(struct ctl *k, const double x[MODEL_NX], double t_now)
+{
+    ref_set_upright(&k->ref, x[1]);
+    k->t_start = t_now;
+    k->x_int = 0.0;
+}
+
+const struct ref_trajectory *ctl_reference(const struct ctl *k)
+{
+    return &k->ref;
+}
+
+enum mpc_status ctl_step(struct ctl *k, double t_now, const double xhat[MODEL_NX],
+                         struct ctl_output *out)
+{
+    const struct ctl_config *c = &k->cfg;
+    double u0;
+
+    memset(out, 0, sizeof *out);
+    out->t_ref = t_now - k->t_start;
+    out->n_gain = k->nx;
+    ref_at(&k->ref, out->t_ref, out->x_ref, &u0);
+    out->u_ff = u0;
+    out->on_swingup = k->ref.len > 0 && out->t_ref < k->ref.t_end;
+
+    for (int i = 0; i < MODEL_NX; i++) {
+        out->dx[i] = xhat[i] - out->x_ref[i];
+    }
+    out->dx[1] = model_wrap_angle(out->dx[1]);
+    if (k->nx == MPC_NX_MAX) {
+        out->dx[4] = k->x_int;
+    }
+
+    ltv_build(&k->model, &k->ref, out->t_ref, c->T, c->N, k->A, k->B);
+    struct mpc_settings s;
+    s.lambda = c->lambda;
+    s.T = c->T;
+    s.weights = c->weights;
+    out->status = mpc_solve(k->mpc, &s, k->A, k->B, out->dx, out->khat, NULL, NULL);
+    if (out->status != MPC_OK) {
+        /* The contract: no force from a failed solve; the supervisor decides what next. */
+        out->u = 0.0;
+        out->u_fb = 0.0;
+        return out->status;
+    }
+    double fb = 0.0;
+    for (int i = 0; i < k->nx; i++) {
+        fb -= out->khat[i] * out->dx[i];
+    }
+    out->u_fb = fb;
+    double u = u0 + fb;
+    int saturated = 0;
+    if (u > c->force_max) {
+        u = c->force_max;
+        saturated = 1;
+    } else if (u < -c->force_max) {
+        u = -c->force_max;
+        saturated = 1;
+    } else if (!isfinite(u)) {
+        u = 0.0;
+        saturated = 1;
+    }
+    out->u = u;
+    if (k->nx == MPC_NX_MAX && !saturated) {
+        /* Integrate over the coming period; not while saturated, so that the integrator does
+         * not wind up against the force limit. */
+        k->x_int += c->Tc * out->dx[0];
+    }
+    return MPC_OK;
+}
