@@ -58,8 +58,8 @@ static int parse_value(const struct cfg *c, const struct cfg_key *k, const char 
             return -1;
         }
         if (v < k->min || v > k->max) {
-            set_msg(e, "%s.%s: %g %s is outside [%g, %g]", k->section, k->key, v, k->unit, k->min,
-                    k->max);
+            set_msg(e, "%s.%s: %g%s%s is outside [%g, %g]", k->section, k->key, v,
+                    k->unit[0] ? " " : "", k->unit, k->min, k->max);
             return -1;
         }
         memcpy(slot, &v, sizeof v);
