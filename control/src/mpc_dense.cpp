@@ -54,22 +54,18 @@ layout make_layout(int N, int nx)
 
 /*
  * In-place lower Cholesky factor of the symmetric @p M (only its lower triangle is read).
- * @return false if a pivot falls under MPC_PIVOT_REL of the largest diagonal entry
+ * @return false if a pivot falls under MPC_PIVOT_REL of its diagonal entry
  */
 bool cholesky(MapM M)
 {
     const Eigen::Index n = M.rows();
-    double dmax = 0.0;
-    for (Eigen::Index i = 0; i < n; i++) {
-        dmax = std::fmax(dmax, std::fabs(M(i, i)));
-    }
-    const double pivot_floor = MPC_PIVOT_REL * dmax;
     for (Eigen::Index j = 0; j < n; j++) {
         double d = M(j, j);
+        const double pivot_floor = MPC_PIVOT_REL * d;
         for (Eigen::Index k = 0; k < j; k++) {
             d -= M(j, k) * M(j, k);
         }
-        if (!(d > pivot_floor)) {
+        if (!(d > pivot_floor) || !(d > 0.0)) {
             return false;
         }
         d = std::sqrt(d);

@@ -9,12 +9,14 @@
 #include "pendulum/mpc.h"
 
 /*
- * Relative pivot floor of the Cholesky factorisations: a pivot below this times the largest
- * diagonal entry means the matrix is singular to working precision (e.g. the terminal Gramian
- * of a horizon shorter than the state dimension), so the solve stops with MPC_ERR_SINGULAR
- * instead of returning digits that are rounding noise.
+ * Relative pivot floor of the Cholesky factorisations: pivot j must exceed this times the
+ * original diagonal entry j, a test on the diagonally scaled matrix, so that it does not depend
+ * on the units of the states (metres against radians per second, the integrator in m s). A
+ * rank-deficient Gramian (a horizon shorter than the state dimension) leaves pivots of 1e-12
+ * and below; the worst well-posed problem the tests know (the pendulum, case 4, N = 5) leaves
+ * 1e-6. Below the floor the solve stops with MPC_ERR_SINGULAR instead of returning noise.
  */
-#define MPC_PIVOT_REL 1e-13
+#define MPC_PIVOT_REL 1e-10
 
 struct mpc {
     int N;

@@ -55,13 +55,13 @@ template <> inline void stage<5>(const mpc_problem *p, int k, Mat<5> &A, Vec<5> 
  */
 template <int NX> bool cholesky(Mat<NX> &M)
 {
-    const double pivot_floor = MPC_PIVOT_REL * M.diagonal().cwiseAbs().maxCoeff();
     for (int j = 0; j < NX; j++) {
         double d = M(j, j);
+        const double pivot_floor = MPC_PIVOT_REL * d;
         for (int k = 0; k < j; k++) {
             d -= M(j, k) * M(j, k);
         }
-        if (!(d > pivot_floor)) {
+        if (!(d > pivot_floor) || !(d > 0.0)) {
             return false;
         }
         d = std::sqrt(d);

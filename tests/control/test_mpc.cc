@@ -691,6 +691,18 @@ TEST(Mpc, SingularProblemsSayWhy)
         const ltv l4 = random_ltv(rng, 4, kind::unstable);
         EXPECT_EQ(run(4, MPC_CASE_INTEGRATOR, sk, l4, dx0, 0.1, 0.04, nullptr).st,
                   MPC_ERR_SINGULAR);
+        /* The same on the pendulum, whose states differ in scale by orders of magnitude: the
+         * pivot test must not be fooled by the units (it was, relative to the largest one). */
+        for (double T : {0.04, 0.05}) {
+            const ltv p3 = pendulum_upright(3, T);
+            EXPECT_EQ(run(3, MPC_CASE_TERMINAL, sk, p3, dx0, 0.0, T, nullptr).st, MPC_ERR_SINGULAR);
+            const ltv p4 = pendulum_upright(4, T);
+            EXPECT_EQ(run(4, MPC_CASE_INTEGRATOR, sk, p4, dx0, 0.1, T, nullptr).st,
+                      MPC_ERR_SINGULAR);
+            EXPECT_EQ(run(4, MPC_CASE_TERMINAL, sk, p4, dx0, 0.0, T, nullptr).st, MPC_OK);
+            const ltv p5 = pendulum_upright(5, T);
+            EXPECT_EQ(run(5, MPC_CASE_INTEGRATOR, sk, p5, dx0, 0.1, T, nullptr).st, MPC_OK);
+        }
         /* No input at all: nothing to invert in any case. */
         ltv l0 = random_ltv(rng, 8, kind::stable);
         for (double &b : l0.B) {
