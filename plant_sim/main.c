@@ -1,0 +1,615 @@
+/*
+ * pendulum-sim: the PS600 cart-pole and its Quanser Q8 card, as the controller sees them over
+ * LCM. Publishes PENDULUM_Q8 (encoder counts) and PENDULUM_TRUTH (true state, analysis only),
+ * takes PENDULUM_FORCE as the card's analog output to the amplifier. Real time against the
+ * wall clock, or lockstep: one control period per force command, deterministic.
+ */
+#include <errno.h>
+#include <inttypes.h>
+#include <lcm/lcm.h>
+#include <math.h>
+#include <poll.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "pendulum/os.h"
+#include "pendulum_ctrl_status_t.h"
+#include "pendulum_drive_status_t.h"
+#include "pendulum_force_cmd_t.h"
+#include "pendulum_plant_truth_t.h"
+#include "pendulum_q8_sample_t.h"
+#include "plant.h"
+
+#define PROG "pendulum-sim"
+#define EXIT_USAGE 64 /* sysexits.h EX_USAGE */
+#define CH_Q8 "PENDULUM_Q8"
+#define CH_FORCE "PENDULUM_FORCE"
+#define CH_TRUTH "PENDULUM_TRUTH"
+#define QUEUE_LEN 8192 /* delayed samples in flight; 0.5 s at 1 kHz needs 500 */
+#define HIST_LEN 4096  /* encoder history for the lockstep delay, steps */
+#define DRAIN_MAX 256  /* messages handled per step at most, so a flood cannot stall the loop */
+
+struct counters {
+    int64_t commands;       /* force commands accepted */
+    int64_t malformed;      /* undecodable or with trailing bytes */
+    int64_t foreign;        /* another message type on PENDULUM_FORCE */
+    int64_t non_finite;     /* NaN or infinite force, dropped */
+    int64_t clamped;        /* beyond the DAC or amplifier range, clipped */
+    int64_t stale;          /* lockstep: answers to another sample than the awaited one */
+    int64_t overruns;       /* steps that ended after the next step's deadline */
+    int64_t slips;          /* real time given up after falling far behind (clock resync) */
+    int64_t samples;        /* Q8 samples published (republished ones not included) */
+    int64_t samples_lost;   /* samples dropped by the loss scenario */
+    int64_t republished;    /* lockstep: awaited samples sent again */
+    int64_t force_timeouts; /* times the held force ran out */
+    int64_t queue_overflow; /* delayed samples dropped because the queue was full */
+};
+
+struct queued {
+    int64_t due_ns;
+    pendulum_q8_sample_t msg;
+};
+
+struct sim {
+    struct sim_config cfg;
+    struct cfg cfgt;
+    struct plant pl;
+    lcm_t *lcm;
+    int64_t seq_q8;
+    int64_t seq_truth;
+
+    /* The latest accepted command, waiting to be applied at the next step. */
+    pendulum_force_cmd_t cmd;
+    int cmd_fresh;
+    int have_cmd;
+    int64_t cmd_mono_ns;
+    int timed_out;
+    int64_t awaited_seq; /* lockstep: the sample whose answer we wait for */
+
+    struct queued queue[QUEUE_LEN];
+    size_t q_head, q_len;
+    int64_t last_due_ns;
+
+    struct plant_reading hist[HIST_LEN];
+
+    struct counters n;
+};
+
+static struct sim sim; /* large (queues): static, allocated once before the loop */
+static volatile sig_atomic_t stop_flag;
+static volatile sig_atomic_t dump_flag;
+
+static void on_usr1(int sig)
+{
+    (void)sig;
+    dump_flag = 1;
+}
+
+static void print_counters(FILE *f, const struct sim *s)
+{
+    fprintf(f,
+            PROG ": counters: t=%.6f commands=%" PRId64 " malformed=%" PRId64 " foreign=%" PRId64
+                 " non_finite=%" PRId64 " clamped=%" PRId64 " stale=%" PRId64
+                 " overruns=%" PRId64 " slips=%" PRId64 " samples=%" PRId64
+                 " samples_lost=%" PRId64 " republished=%" PRId64 " force_timeouts=%" PRId64
+                 " queue_overflow=%" PRId64 " endstop_hits=%" PRId64 " dac_saturated=%" PRId64
+                 " amp_saturated=%" PRId64 "\n",
+            s->pl.t, s->n.commands, s->n.malformed, s->n.foreign, s->n.non_finite, s->n.clamped,
+            s->n.stale, s->n.overruns, s->n.slips, s->n.samples, s->n.samples_lost,
+            s->n.republished, s->n.force_timeouts, s->n.queue_overflow, s->pl.count.endstop_hits,
+            s->pl.count.dac_saturated, s->pl.count.amp_saturated);
+    fflush(f);
+}
+
+/* ---- bus input ---- */
+
+static int64_t be64(const uint8_t *p)
+{
+    uint64_t v = 0;
+    for (int i = 0; i < 8; i++) {
+        v = (v << 8) | p[i];
+    }
+    return (int64_t)v;
+}
+
+static void on_force(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
+{
+    struct sim *s = user;
+    pendulum_force_cmd_t m;
+    (void)channel;
+
+    const int n = pendulum_force_cmd_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m);
+    if (n < 0) {
+        /* The fingerprint of another of our types is a message on the wrong channel; anything
+         * else (garbage, truncation) is damage. */
+        const int64_t h = rbuf->data_size >= 8 ? be64(rbuf->data) : 0;
+        if (h != 0 && (h == __pendulum_q8_sample_t_get_hash() ||
+                       h == __pendulum_plant_truth_t_get_hash() ||
+                       h == __pendulum_ctrl_status_t_get_hash() ||
+                       h == __pendulum_drive_status_t_get_hash())) {
+            s->n.foreign++;
+        } else {
+            s->n.malformed++;
+        }
+        return;
+    }
+    if ((uint32_t)n != rbuf->data_size) {
+        s->n.malformed++;
+        return;
+    }
+    if (!isfinite(m.force)) {
+        /* No voltage corresponds to NaN: the card keeps its last output. */
+        s->n.non_finite++;
+        return;
+    }
+    if (s->cfg.mode == SIM_LOCKSTEP && m.sample_seq != s->awaited_seq) {
+        s->n.stale++;
+        return;
+    }
+    s->n.commands++;
+    s->cmd = m;
+    s->cmd_fresh = 1;
+    s->have_cmd = 1;
+    s->cmd_mono_ns = os_mono_ns();
+}
+
+/* Handles what is waiting on the LCM socket now, without blocking. */
+static void drain_lcm(struct sim *s)
+{
+    struct pollfd pfd = {.fd = lcm_get_fileno(s->lcm), .events = POLLIN};
+    for (int i = 0; i < DRAIN_MAX; i++) {
+        if (poll(&pfd, 1, 0) <= 0 || !(pfd.revents & POLLIN)) {
+            return;
+        }
+        lcm_handle(s->lcm);
+    }
+}
+
+/* The fresh command through the card, or zero once the held one is too old (real time). */
+static void apply_command(struct sim *s, int64_t now_ns)
+{
+    if (s->cmd_fresh) {
+        s->cmd_fresh = 0;
+        s->timed_out = 0;
+        if (plant_command(&s->pl, s->cmd.force, s->cmd.enable)) {
+            s->n.clamped++;
+        }
+        return;
+    }
+    if (s->cfg.mode == SIM_REALTIME && !s->timed_out &&
+        (!s->have_cmd || now_ns - s->cmd_mono_ns > (int64_t)(s->cfg.force_timeout * 1e9))) {
+        plant_command(&s->pl, 0.0, 0);
+        s->timed_out = 1;
+        if (s->have_cmd) {
+            s->n.force_timeouts++;
+        }
+    }
+}
+
+/* ---- bus output ---- */
+
+static void publish_truth(struct sim *s)
+{
+    pendulum_plant_truth_t m;
+    memset(&m, 0, sizeof m);
+    m.utime = os_wall_us();
+    m.seq = s->seq_truth++;
+    m.t = s->pl.t;
+    memcpy(m.x, s->pl.x, sizeof m.x);
+    m.force = s->pl.force;
+    m.force_cmd = s->pl.force_cmd;
+    m.energy = model_energy(&s->pl.p, s->pl.x);
+    m.flags = plant_flags(&s->pl) | (s->timed_out ? PLANT_FLAG_FORCE_TIMEOUT : 0);
+    pendulum_plant_truth_t_publish(s->lcm, CH_TRUTH, &m);
+}
+
+static void make_sample(struct sim *s, const struct plant_reading *r, int64_t seq,
+                        pendulum_q8_sample_t *m)
+{
+    memset(m, 0, sizeof *m);
+    m->seq = seq;
+    m->t_card = r->t;
+    m->enc_cart = r->enc[0];
+    m->enc_pend = r->enc[1];
+    m->lockstep = s->cfg.mode == SIM_LOCKSTEP;
+    m->flags = r->flags;
+}
+
+static void publish_sample(struct sim *s, pendulum_q8_sample_t *m)
+{
+    m->utime = os_wall_us();
+    pendulum_q8_sample_t_publish(s->lcm, CH_Q8, m);
+}
+
+static void flush_queue(struct sim *s, int64_t now_ns)
+{
+    while (s->q_len > 0 && s->queue[s->q_head].due_ns <= now_ns) {
+        publish_sample(s, &s->queue[s->q_head].msg);
+        s->n.samples++;
+        s->q_head = (s->q_head + 1) % QUEUE_LEN;
+        s->q_len--;
+    }
+}
+
+static void enqueue(struct sim *s, const pendulum_q8_sample_t *m, int64_t due_ns)
+{
+    if (s->q_len == QUEUE_LEN) {
+        s->n.queue_overflow++;
+        return;
+    }
+    /* A serial link keeps the order: jitter delays a sample, never overtakes one. */
+    if (due_ns < s->last_due_ns) {
+        due_ns = s->last_due_ns;
+    }
+    s->last_due_ns = due_ns;
+    struct queued *q = &s->queue[(s->q_head + s->q_len) % QUEUE_LEN];
+    q->due_ns = due_ns;
+    q->msg = *m;
+    s->q_len++;
+}
+
+static int duration_reached(const struct sim *s)
+{
+    return s->cfg.duration > 0.0 && s->pl.t + 0.5 * s->cfg.step >= s->cfg.duration;
+}
+
+/* ---- real time ---- */
+
+static int run_realtime(struct sim *s)
+{
+    const int64_t step_ns = (int64_t)llround(s->cfg.step * 1e9);
+    const int64_t sample_every = llround(s->cfg.sample_period / s->cfg.step);
+    /* Further behind than this and catching up would be a burst of samples: start afresh. */
+    const int64_t slip_ns = 100000000;
+    int64_t t0 = os_mono_ns();
+
+    while (!stop_flag && !duration_reached(s)) {
+        if (dump_flag) {
+            dump_flag = 0;
+            print_counters(stderr, s);
+        }
+        drain_lcm(s);
+        apply_command(s, os_mono_ns());
+        if (s->pl.steps % sample_every == 0) {
+            struct plant_reading r;
+            pendulum_q8_sample_t m;
+            plant_read(&s->pl, &r);
+            const int lost = plant_sample_lost(&s->pl);
+            const double delay = plant_sample_delay(&s->pl);
+            make_sample(s, &r, s->seq_q8++, &m);
+            if (lost) {
+                s->n.samples_lost++;
+            } else {
+                enqueue(s, &m, t0 + s->pl.steps * step_ns + (int64_t)llround(delay * 1e9));
+            }
+            if (s->cfg.truth_every == SIM_TRUTH_SAMPLE) {
+                publish_truth(s);
+            }
+        }
+        if (s->cfg.truth_every == SIM_TRUTH_STEP) {
+            publish_truth(s);
+        }
+        flush_queue(s, os_mono_ns());
+        plant_step(&s->pl);
+
+        const int64_t deadline = t0 + s->pl.steps * step_ns;
+        int64_t now = os_mono_ns();
+        if (now > deadline) {
+            s->n.overruns++;
+            if (now - deadline > slip_ns) {
+                s->n.slips++;
+                t0 += now - deadline;
+                s->last_due_ns = 0;
+            }
+        }
+        /* Sleep to the next step, waking for delayed samples that fall due before it. */
+        while (!stop_flag && (now = os_mono_ns()) < deadline) {
+            int64_t next = deadline;
+            if (s->q_len > 0 && s->queue[s->q_head].due_ns < next) {
+                next = s->queue[s->q_head].due_ns;
+            }
+            os_sleep_until(next);
+            flush_queue(s, os_mono_ns());
+        }
+    }
+    return 0;
+}
+
+/* ---- lockstep ---- */
+
+/* @return 0 with the answer to the awaited sample, 1 when stopped, 2 when given up. */
+static int await_command(struct sim *s, pendulum_q8_sample_t *m)
+{
+    const int64_t republish_ns = (int64_t)llround(s->cfg.lockstep_republish * 1e9);
+    const int64_t give_up_ns = (int64_t)llround(s->cfg.lockstep_give_up * 1e9);
+    const int64_t start = os_mono_ns();
+    int64_t sent = start;
+    struct pollfd pfd = {.fd = lcm_get_fileno(s->lcm), .events = POLLIN};
+
+    while (!stop_flag) {
+        if (dump_flag) {
+            dump_flag = 0;
+            print_counters(stderr, s);
+        }
+        drain_lcm(s);
+        if (s->cmd_fresh) {
+            return 0;
+        }
+        int64_t now = os_mono_ns();
+        if (give_up_ns > 0 && now - start >= give_up_ns) {
+            return 2;
+        }
+        if (now - sent >= republish_ns) {
+            /* A controller that started after this sample was sent still gets going. */
+            publish_sample(s, m);
+            s->n.republished++;
+            sent = now;
+        }
+        int64_t wait_ns = sent + republish_ns - now;
+        int ms = (int)((wait_ns + 999999) / 1000000);
+        if (ms < 1) {
+            ms = 1;
+        }
+        poll(&pfd, 1, ms);
+    }
+    return 1;
+}
+
+static void lockstep_reading(struct sim *s, struct plant_reading *r)
+{
+    if (s->cfg.delay_mean <= 0.0) {
+        plant_read(&s->pl, r);
+        return;
+    }
+    /* Deterministic measurement delay: the encoders as they were `delay` of sim time ago. */
+    const double delay = plant_sample_delay(&s->pl);
+    int64_t back = llround(delay / s->cfg.step);
+    if (back > s->pl.steps) {
+        back = s->pl.steps;
+    }
+    if (back >= HIST_LEN) {
+        back = HIST_LEN - 1;
+    }
+    *r = s->hist[(s->pl.steps - back) % HIST_LEN];
+}
+
+static int run_lockstep(struct sim *s)
+{
+    const int64_t substeps = llround(s->cfg.control_period / s->cfg.step);
+    const int use_hist = s->cfg.delay_mean > 0.0;
+
+    if (use_hist) {
+        plant_read(&s->pl, &s->hist[0]);
+    }
+    for (int64_t k = 0; !stop_flag; k++) {
+        struct plant_reading r;
+        pendulum_q8_sample_t m;
+        lockstep_reading(s, &r);
+        const int lost = plant_sample_lost(&s->pl);
+        if (s->cfg.truth_every == SIM_TRUTH_SAMPLE || s->pl.steps == 0) {
+            publish_truth(s);
+        }
+        if (duration_reached(s)) {
+            break;
+        }
+        make_sample(s, &r, s->seq_q8++, &m);
+        s->awaited_seq = m.seq;
+        if (lost) {
+            /* The controller never sees this sample: the card keeps its last output. */
+            s->n.samples_lost++;
+        } else {
+            publish_sample(s, &m);
+            s->n.samples++;
+            const int rc = await_command(s, &m);
+            if (rc == 1) {
+                break;
+            }
+            if (rc == 2) {
+                fprintf(stderr, PROG ": no force command for sample %" PRId64 " within %g s\n",
+                        m.seq, s->cfg.lockstep_give_up);
+                return 1;
+            }
+            apply_command(s, 0);
+        }
+        for (int64_t i = 0; i < substeps; i++) {
+            plant_step(&s->pl);
+            if (use_hist) {
+                plant_read(&s->pl, &s->hist[s->pl.steps % HIST_LEN]);
+            }
+            if (s->cfg.truth_every == SIM_TRUTH_STEP) {
+                publish_truth(s);
+            }
+        }
+    }
+    return 0;
+}
+
+/* ---- start-up ---- */
+
+static void usage(FILE *f)
+{
+    fprintf(f,
+            "usage: " PROG " [options]\n"
+            "The PS600 cart-pole and its Quanser Q8 card over LCM: PENDULUM_Q8 (encoder counts),\n"
+            "PENDULUM_TRUTH (true state), PENDULUM_FORCE in (the card's analog output).\n\n"
+            "options:\n"
+            "  --config FILE         INI file read over the defaults (before any --set)\n"
+            "  --set SECTION.KEY=V   one key, after the file; repeatable, in order\n"
+            "  --drive lcm|can       = --set drive.source=...; can is not built yet (exit 78)\n"
+            "  --lockstep            = --set sim.mode=lockstep\n"
+            "  --realtime            = --set sim.mode=realtime\n"
+            "  --duration S          = --set sim.duration=S (simulated seconds, then exit 0)\n"
+            "  --seed N              = --set sim.seed=N\n"
+            "  --check-config        validate, print the effective configuration, exit 0 or 78\n"
+            "  --help                this text and every configuration key\n\n"
+            "exit status: 0 done or stopped by SIGTERM/SIGINT, 1 run-time failure,\n"
+            "64 bad command line, 78 bad configuration. SIGUSR1 prints the counters.\n\n"
+            "configuration keys (section, key: help (default; range unit)):\n");
+}
+
+/* The option's value: "--opt=V" or "--opt V". NULL when missing. */
+static const char *opt_value(int argc, char **argv, int *i, const char *name)
+{
+    const size_t n = strlen(name);
+    if (strncmp(argv[*i], name, n) != 0) {
+        return NULL;
+    }
+    if (argv[*i][n] == '=') {
+        return argv[*i] + n + 1;
+    }
+    if (argv[*i][n] == '\0' && *i + 1 < argc) {
+        return argv[++*i];
+    }
+    return NULL;
+}
+
+static int is_opt(const char *arg, const char *name)
+{
+    const size_t n = strlen(name);
+    return !strncmp(arg, name, n) && (arg[n] == '\0' || arg[n] == '=');
+}
+
+/* @return -1 to go on, else the exit status. */
+static int configure(struct sim *s, int argc, char **argv, int *check_only)
+{
+    struct cfg_error e;
+    if (sim_config_init(&s->cfgt, &s->cfg, &e) != 0) {
+        cfg_error_print(stderr, PROG, &e);
+        return CFG_EXIT_CONFIG;
+    }
+    /* Files first, so that every --set wins wherever it stands on the line. */
+    for (int i = 1; i < argc; i++) {
+        if (is_opt(argv[i], "--config")) {
+            const char *v = opt_value(argc, argv, &i, "--config");
+            if (!v) {
+                fprintf(stderr, PROG ": --config needs a FILE\n");
+                return EXIT_USAGE;
+            }
+            if (cfg_load_file(&s->cfgt, v, &e) != 0) {
+                cfg_error_print(stderr, PROG, &e);
+                return CFG_EXIT_CONFIG;
+            }
+        }
+    }
+    for (int i = 1; i < argc; i++) {
+        char buf[600];
+        const char *a = argv[i];
+        const char *v;
+        buf[0] = '\0';
+        if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
+            usage(stdout);
+            cfg_print_help(stdout, &s->cfgt);
+            return 0;
+        } else if (is_opt(a, "--config")) {
+            opt_value(argc, argv, &i, "--config");
+            continue;
+        } else if (!strcmp(a, "--check-config")) {
+            *check_only = 1;
+            continue;
+        } else if (!strcmp(a, "--lockstep")) {
+            snprintf(buf, sizeof buf, "sim.mode=lockstep");
+        } else if (!strcmp(a, "--realtime")) {
+            snprintf(buf, sizeof buf, "sim.mode=realtime");
+        } else if (is_opt(a, "--set")) {
+            if (!(v = opt_value(argc, argv, &i, "--set"))) {
+                fprintf(stderr, PROG ": --set needs SECTION.KEY=VALUE\n");
+                return EXIT_USAGE;
+            }
+            snprintf(buf, sizeof buf, "%s", v);
+        } else if (is_opt(a, "--drive")) {
+            if (!(v = opt_value(argc, argv, &i, "--drive"))) {
+                fprintf(stderr, PROG ": --drive needs lcm or can\n");
+                return EXIT_USAGE;
+            }
+            snprintf(buf, sizeof buf, "drive.source=%s", v);
+        } else if (is_opt(a, "--duration")) {
+            if (!(v = opt_value(argc, argv, &i, "--duration"))) {
+                fprintf(stderr, PROG ": --duration needs seconds\n");
+                return EXIT_USAGE;
+            }
+            snprintf(buf, sizeof buf, "sim.duration=%s", v);
+        } else if (is_opt(a, "--seed")) {
+            if (!(v = opt_value(argc, argv, &i, "--seed"))) {
+                fprintf(stderr, PROG ": --seed needs a number\n");
+                return EXIT_USAGE;
+            }
+            snprintf(buf, sizeof buf, "sim.seed=%s", v);
+        } else {
+            fprintf(stderr, PROG ": unknown option '%s' (see --help)\n", a);
+            return EXIT_USAGE;
+        }
+        if (cfg_set(&s->cfgt, buf, &e) != 0) {
+            cfg_error_print(stderr, PROG, &e);
+            return CFG_EXIT_CONFIG;
+        }
+    }
+    if (sim_config_check(&s->cfgt, &s->cfg, &e) != 0) {
+        cfg_error_print(stderr, PROG, &e);
+        return CFG_EXIT_CONFIG;
+    }
+    if (s->cfg.drive == SIM_DRIVE_CAN) {
+        cfg_fail(&s->cfgt, "drive", "source", &e,
+                 "can: the CAN drive path is not built yet (use lcm)");
+        cfg_error_print(stderr, PROG, &e);
+        return CFG_EXIT_CONFIG;
+    }
+    return -1;
+}
+
+int main(int argc, char **argv)
+{
+    struct sim *s = &sim;
+    int check_only = 0;
+    const int rc = configure(s, argc, argv, &check_only);
+    if (rc >= 0) {
+        return rc;
+    }
+    if (check_only) {
+        cfg_write(stdout, &s->cfgt);
+        return 0;
+    }
+
+    s->lcm = lcm_create(s->cfg.lcm_url[0] ? s->cfg.lcm_url : NULL);
+    if (!s->lcm) {
+        fprintf(stderr, PROG ": lcm_create(%s) failed\n",
+                s->cfg.lcm_url[0] ? s->cfg.lcm_url : "default");
+        return 1;
+    }
+    lcm_subscription_t *fsub = lcm_subscribe(s->lcm, CH_FORCE, on_force, s);
+    if (!fsub) {
+        fprintf(stderr, PROG ": cannot subscribe to " CH_FORCE "\n");
+        lcm_destroy(s->lcm);
+        return 1;
+    }
+    os_handle_stop_signals(&stop_flag);
+    signal(SIGUSR1, on_usr1);
+
+    /* After lcm_create, so that LCM's reader thread keeps normal scheduling. */
+    if (s->cfg.mode == SIM_REALTIME && s->cfg.rt_priority > 0) {
+        char msg[256];
+        if (os_set_realtime(s->cfg.rt_priority, msg, sizeof msg) != 0) {
+            fprintf(stderr, PROG ": warning: %s; running without real-time priority\n", msg);
+        } else if (msg[0]) {
+            fprintf(stderr, PROG ": %s\n", msg);
+        }
+    }
+
+    plant_init(&s->pl, &s->cfg);
+    s->timed_out = 1; /* no command yet: zero force */
+    fprintf(stderr, PROG ": %s, step %g s, %s %g s, stops at +-%g m\n",
+            s->cfg.mode == SIM_LOCKSTEP ? "lockstep" : "real time", s->cfg.step,
+            s->cfg.mode == SIM_LOCKSTEP ? "control period" : "sample period",
+            s->cfg.mode == SIM_LOCKSTEP ? s->cfg.control_period : s->cfg.sample_period,
+            s->pl.stop);
+    os_notify("READY=1");
+
+    const int status = s->cfg.mode == SIM_LOCKSTEP ? run_lockstep(s) : run_realtime(s);
+
+    os_notify("STOPPING=1");
+    print_counters(stderr, s);
+    lcm_unsubscribe(s->lcm, fsub);
+    lcm_destroy(s->lcm);
+    return status;
+}

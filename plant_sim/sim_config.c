@@ -1,0 +1,191 @@
+#include <math.h>
+#include <stddef.h>
+
+#include "plant.h"
+
+#define S struct sim_config
+
+static const char *const mode_names[] = {"realtime", "lockstep", NULL};
+static const char *const truth_names[] = {"sample", "step", NULL};
+static const char *const drive_names[] = {"lcm", "can", NULL};
+static const char *const glitch_names[] = {"none", "stuck", "jump", NULL};
+static const char *const channel_names[] = {"cart", "pend", "both", NULL};
+static const char *const coulomb_names[] = {"stick", "smooth", NULL};
+
+/* One row per key: the file, --set, --help and --check-config all read this table. */
+static const struct cfg_key keys[] = {
+    CFG_S(S, lcm_url, "lcm", "url", "",
+          "LCM URL (empty: liblcm's default, which honours $LCM_DEFAULT_URL)"),
+
+    CFG_E(S, mode, "sim", "mode", "realtime", mode_names,
+          "realtime: against the wall clock; lockstep: one control period per force command"),
+    CFG_D(S, step, "sim", "step", "0.001", 1e-5, 0.01, "s", "RK4 integration step"),
+    CFG_D(S, sample_period, "sim", "sample_period", "0.001", 1e-5, 1.0, "s",
+          "Q8 sample period in real time (a multiple of the step)"),
+    CFG_D(S, control_period, "sim", "control_period", "0.005", 1e-5, 1.0, "s",
+          "Tc: time integrated per force command in lockstep (a multiple of the step)"),
+    CFG_D(S, duration, "sim", "duration", "0", 0, 1e7, "s",
+          "simulated time after which the simulator exits 0 (0: until stopped)"),
+    CFG_D(S, x0[0], "sim", "x0_q1", "0", -10, 10, "m", "initial cart position"),
+    CFG_D(S, x0[1], "sim", "x0_q2", "3.141592653589793", -100, 100, "rad",
+          "initial rod angle (0 upright, pi hanging)"),
+    CFG_D(S, x0[2], "sim", "x0_q1dot", "0", -10, 10, "m/s", "initial cart velocity"),
+    CFG_D(S, x0[3], "sim", "x0_q2dot", "0", -100, 100, "rad/s", "initial rod angular velocity"),
+    CFG_E(S, truth_every, "sim", "truth", "sample", truth_names,
+          "PENDULUM_TRUTH every Q8 sample (lockstep: every control period) or every step"),
+    CFG_I(S, rt_priority, "sim", "rt_priority", "0", 0, 99, "",
+          "SCHED_FIFO priority of the loop in real time (0: normal scheduling)"),
+    CFG_I(S, seed, "sim", "seed", "1", 0, 2147483647, "",
+          "seed of every random scenario (noise, loss, jitter)"),
+
+    CFG_D(S, plant.m0, "plant", "m0", "4.0", 0.01, 1000, "kg", "cart mass"),
+    CFG_D(S, plant.m1, "plant", "m1", "0.36", 0.001, 100, "kg", "rod mass"),
+    CFG_D(S, plant.ls, "plant", "ls", "0.451", 0.001, 10, "m",
+          "pivot to the rod's centre of gravity"),
+    CFG_D(S, plant.theta, "plant", "theta", "0.0111", 0, 100, "kg m^2",
+          "rod inertia about its centre of gravity"),
+    CFG_D(S, plant.fr, "plant", "fr", "10.0", 0, 1000, "kg/s", "cart viscous friction"),
+    CFG_D(S, plant.c, "plant", "c", "0.00145", 0, 10, "kg m^2/s", "rod viscous friction"),
+    CFG_D(S, plant.fc, "plant", "fc", "0", 0, 100, "N", "cart Coulomb friction"),
+    CFG_D(S, plant.fc_vel, "plant", "fc_vel", "0.01", 1e-4, 1, "m/s",
+          "velocity over which the Coulomb force is smoothed (tanh; coulomb = smooth only)"),
+    CFG_E(S, coulomb, "plant", "coulomb", "stick", coulomb_names,
+          "stick: true stick-slip (held at rest while |holding force| <= fc); smooth: the "
+          "controller model's fc tanh(q1dot / fc_vel)"),
+    CFG_D(S, plant.g, "plant", "g", "9.81", 0.1, 100, "m/s^2", "gravity"),
+
+    CFG_D(S, track_half, "track", "half_length", "0.5", 0.01, 10, "m",
+          "half-length of the usable track"),
+    CFG_D(S, track_margin, "track", "margin", "0.05", 0, 1, "m",
+          "usable track end to the hard end stop"),
+
+    CFG_I(S, q8.counter_bits, "q8", "counter_bits", "24", 8, 31, "bits",
+          "encoder counter width (counters wrap)"),
+    CFG_D(S, q8.cart_m_per_count, "q8", "cart_m_per_count", "22.75e-6", 1e-9, 0.01, "m",
+          "cart travel per encoder count"),
+    CFG_I(S, q8.pend_counts_per_rev, "q8", "pend_counts_per_rev", "4096", 4, 1 << 24, "counts",
+          "pendulum encoder counts per revolution"),
+    CFG_D(S, enc_phase, "q8", "enc_phase", "0.5", 0, 0.999999, "counts",
+          "fraction of a count at which the power-on position sits (floor quantisation)"),
+    CFG_I(S, q8.dac_bits, "q8", "dac_bits", "16", 2, 24, "bits", "analog output resolution"),
+    CFG_D(S, q8.dac_volts_max, "q8", "dac_volts_max", "10", 0.1, 100, "V",
+          "analog output range, +-"),
+    CFG_D(S, q8.amp_newton_per_volt, "q8", "amp_newton_per_volt", "5", 0.01, 1000, "N/V",
+          "drive amplifier gain"),
+    CFG_D(S, q8.amp_force_max, "q8", "amp_force_max", "45", 0.1, 10000, "N",
+          "drive amplifier saturation, +-"),
+
+    CFG_E(S, drive, "drive", "source", "lcm", drive_names,
+          "where the force comes from: lcm (PENDULUM_FORCE, as the Q8 analog output) or can"),
+    CFG_D(S, force_timeout, "drive", "force_timeout", "0.05", 0.001, 10, "s",
+          "real time: a command is held at most this long, then zero force"),
+
+    CFG_D(S, lockstep_republish, "lockstep", "republish", "0.1", 0.001, 10, "s",
+          "re-send the awaited sample after this long without an answer (wall clock)"),
+    CFG_D(S, lockstep_give_up, "lockstep", "give_up", "0", 0, 1e6, "s",
+          "exit 1 after this long without an answer (0: wait forever)"),
+
+    CFG_D(S, noise_cart, "noise", "cart_std", "0", 0, 0.1, "m",
+          "cart position noise before quantisation, 1 sigma"),
+    CFG_D(S, noise_pend, "noise", "pend_std", "0", 0, 1, "rad",
+          "rod angle noise before quantisation, 1 sigma"),
+
+    CFG_E(S, glitch_mode, "glitch", "mode", "none", glitch_names,
+          "encoder glitch: none, stuck (counter frozen) or jump (counter offset)"),
+    CFG_E(S, glitch_channel, "glitch", "channel", "pend", channel_names,
+          "encoder the glitch hits"),
+    CFG_D(S, glitch_start, "glitch", "start", "1", 0, 1e7, "s", "glitch start"),
+    CFG_D(S, glitch_duration, "glitch", "duration", "0.1", 0, 1e7, "s", "glitch length"),
+    CFG_I(S, glitch_jump, "glitch", "jump_counts", "100", -8388608, 8388607, "counts",
+          "counts added to the counter while a jump glitch lasts"),
+
+    CFG_D(S, loss_percent, "loss", "percent", "0", 0, 100, "%", "samples dropped at random"),
+    CFG_D(S, loss_burst_start, "loss", "burst_start", "0", 0, 1e7, "s", "burst start"),
+    CFG_D(S, loss_burst_duration, "loss", "burst_duration", "0", 0, 1e7, "s",
+          "every sample latched in the burst is dropped (0: no burst)"),
+
+    CFG_D(S, delay_mean, "delay", "mean", "0", 0, 0.5, "s",
+          "latch-to-publish delay (lockstep: the sample shows the encoders this long ago)"),
+    CFG_D(S, delay_jitter, "delay", "jitter", "0", 0, 0.5, "s",
+          "uniform +- spread of the delay (at most the mean)"),
+
+    CFG_D(S, push_time, "push", "time", "1", 0, 1e7, "s", "start of the push"),
+    CFG_D(S, push_force, "push", "force", "0", -10000, 10000, "N",
+          "external force on the cart, beside the amplifier's (0: no push)"),
+    CFG_D(S, push_duration, "push", "duration", "0.01", 0, 100, "s", "length of the push"),
+
+    CFG_D(S, change_time, "change", "time", "1", 0, 1e7, "s", "time of the parameter change"),
+    CFG_D(S, change_m0_add, "change", "m0_add", "0", 0, 1000, "kg", "mass added to the cart"),
+    CFG_D(S, change_tip_mass, "change", "tip_mass", "0", 0, 100, "kg",
+          "point mass added on the rod"),
+    CFG_D(S, change_tip_distance, "change", "tip_distance", "0.902", 0, 10, "m",
+          "distance of that mass from the pivot"),
+};
+
+const struct cfg_key *sim_config_keys(size_t *n)
+{
+    *n = sizeof keys / sizeof keys[0];
+    return keys;
+}
+
+int sim_config_init(struct cfg *c, struct sim_config *s, struct cfg_error *e)
+{
+    size_t n;
+    const struct cfg_key *k = sim_config_keys(&n);
+    return cfg_init(c, k, n, s, e);
+}
+
+static int multiple_of(double a, double step)
+{
+    const double r = a / step;
+    return fabs(r - nearbyint(r)) < 1e-6 && nearbyint(r) >= 1.0;
+}
+
+int sim_config_check(const struct cfg *c, const struct sim_config *s, struct cfg_error *e)
+{
+    const char *why = model_params_check(&s->plant);
+    if (why) {
+        return cfg_fail(c, "plant", "m0", e, "%s", why);
+    }
+    why = q8_config_check(&s->q8);
+    if (why) {
+        return cfg_fail(c, "q8", "counter_bits", e, "%s", why);
+    }
+    if (!multiple_of(s->sample_period, s->step)) {
+        return cfg_fail(c, "sim", "sample_period", e, "%g s is not a multiple of the step %g s",
+                        s->sample_period, s->step);
+    }
+    if (!multiple_of(s->control_period, s->step)) {
+        return cfg_fail(c, "sim", "control_period", e, "%g s is not a multiple of the step %g s",
+                        s->control_period, s->step);
+    }
+    /* The smoothed Coulomb term is a stiff spring in velocity: RK4 needs its rate well inside
+     * the stability region. */
+    const double rate = s->plant.fc / (s->plant.fc_vel * s->plant.m0);
+    if (s->coulomb == SIM_COULOMB_SMOOTH && rate * s->step > 1.0) {
+        return cfg_fail(c, "plant", "fc_vel", e,
+                        "%g m/s with fc = %g N is too stiff for the step %g s (need fc / (fc_vel "
+                        "m0) * step <= 1)",
+                        s->plant.fc_vel, s->plant.fc, s->step);
+    }
+    const double stop = s->track_half + s->track_margin;
+    if (fabs(s->x0[0]) >= stop) {
+        return cfg_fail(c, "sim", "x0_q1", e, "%g m is beyond the end stops at +-%g m", s->x0[0],
+                        stop);
+    }
+    if (s->delay_jitter > s->delay_mean) {
+        return cfg_fail(c, "delay", "jitter", e, "%g s is more than the mean delay %g s",
+                        s->delay_jitter, s->delay_mean);
+    }
+    if (s->change_tip_mass > 0.0 && !(s->change_tip_distance > 0.0)) {
+        return cfg_fail(c, "change", "tip_distance", e, "must be positive with a tip mass");
+    }
+    const double amp_at_dac_max = s->q8.dac_volts_max * s->q8.amp_newton_per_volt;
+    if (amp_at_dac_max < 40.0 || s->q8.amp_force_max < 40.0) {
+        /* Not an error of the plant, but the controller's 40 N would be clipped: say so. */
+        fprintf(stderr, "pendulum-sim: warning: the force path tops out at %g N, below the "
+                        "controller's 40 N\n",
+                fmin(amp_at_dac_max, s->q8.amp_force_max));
+    }
+    return 0;
+}

@@ -1,0 +1,3 @@
+# The plant simulator: its library called directly (unit), and the process started as a user
+# would in a private network namespace (system: real time, so SERIAL).
+pendulum_add_gtest(plant_sim_unit SOURCES test_plant.cc LIBS pendulum_plant LABELS unit)
