@@ -1,0 +1,492 @@
+#include "loop.h"
+
+#include <lcm/lcm.h>
+#include <math.h>
+#include <poll.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/resource.h>
+
+#include "alloc_count.h"
+#include "pendulum/estimator.h"
+#include "pendulum/os.h"
+#include "pendulum/q8.h"
+#include "pendulum_ctrl_status_t.h"
+#include "pendulum_drive_status_t.h"
+#include "pendulum_force_cmd_t.h"
+#include "pendulum_q8_sample_t.h"
+
+/* At most this many queued LCM messages are handled in one period: bounded work. */
+#define DRAIN_MAX 64
+
+struct loop {
+    const struct daemon_settings *s;
+    struct loop_shared *sh;
+    lcm_t *lcm;
+    struct ctl *ctl;
+    void *ctl_mem;
+    struct est est;
+
+    /* The newest sample, filled by the LCM handler. */
+    pendulum_q8_sample_t sample;
+    int64_t sample_seq_seen;     /* newest seq handled; -1 none */
+    int fresh;                   /* a new sample arrived since the last period */
+    int64_t last_sample_ns;      /* CLOCK_MONOTONIC of the newest sample's arrival */
+    int plant_restarted;         /* the sample sequence went backwards */
+    int have_plant;
+    int drive_fault;
+    int drive_code;
+
+    /* Encoder zeroing and unwrapping. */
+    struct q8_unwrap uw_cart, uw_pend;
+    int zeroed;
+
+    /* Supervisor. */
+    int mode;
+    int fault_code;
+    char reason[128];
+    double rest_time;            /* s the plant has been at rest */
+    double t;                    /* loop time, s: periods x Tc */
+    double u_prev;               /* force sent last period */
+    int64_t force_seq;
+
+    struct loop_snapshot snap;
+    struct ctl_output out;
+    int out_valid;               /* `out` is from the last period's solve on this reference */
+    struct rusage ru0;
+    int64_t alloc0;
+};
+
+static void set_mode(struct loop *l, int mode, int fault_code, const char *reason)
+{
+    if (mode == PENDULUM_CTRL_STATUS_T_MODE_SAFE || mode == PENDULUM_CTRL_STATUS_T_MODE_FAULT) {
+        if (l->mode != mode) {
+            l->snap.n.faults++;
+        }
+    }
+    l->mode = mode;
+    l->fault_code = fault_code;
+    snprintf(l->reason, sizeof l->reason, "%s", reason);
+    l->rest_time = 0.0;
+    l->out_valid = 0;
+}
+
+static void on_q8(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
+{
+    struct loop *l = user;
+    pendulum_q8_sample_t m;
+    (void)channel;
+    if (pendulum_q8_sample_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) < 0) {
+        l->snap.n.msgs_malformed++;
+        return;
+    }
+    if (l->sample_seq_seen >= 0 && m.seq <= l->sample_seq_seen) {
+        if (m.seq == l->sample_seq_seen) {
+            /* Lockstep re-sends a sample it is still waiting on: answer it again. */
+            l->fresh = l->s->lockstep ? 2 : l->fresh;
+            return;
+        }
+        /* The sequence went backwards: the card was powered up again. */
+        l->plant_restarted = 1;
+    } else if (l->sample_seq_seen >= 0 && m.seq > l->sample_seq_seen + 1) {
+        l->snap.n.samples_lost += m.seq - l->sample_seq_seen - 1;
+    }
+    l->sample = m;
+    l->sample_seq_seen = m.seq;
+    l->fresh = 1;
+    l->have_plant = 1;
+    l->last_sample_ns = os_mono_ns();
+    l->snap.n.samples_received++;
+}
+
+static void on_drive(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
+{
+    struct loop *l = user;
+    pendulum_drive_status_t m;
+    (void)channel;
+    if (pendulum_drive_status_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) < 0) {
+        l->snap.n.msgs_malformed++;
+        return;
+    }
+    l->drive_fault = m.state == PENDULUM_DRIVE_STATUS_T_STATE_FAULT ||
+                     m.state == PENDULUM_DRIVE_STATUS_T_STATE_FAULT_REACTION;
+    l->drive_code = (uint16_t)m.error_code;
+    pendulum_drive_status_t_decode_cleanup(&m);
+}
+
+/* Messages on the channels we publish ourselves, or that others send us by mistake, are
+ * only decoded to count the malformed ones. */
+static void on_force_echo(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
+{
+    struct loop *l = user;
+    pendulum_force_cmd_t m;
+    (void)channel;
+    if (pendulum_force_cmd_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) < 0) {
+        l->snap.n.msgs_malformed++;
+    }
+}
+
+struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, char *msg,
+                       size_t msglen)
+{
+    struct loop *l = calloc(1, sizeof *l);
+    if (!l) {
+        snprintf(msg, msglen, "out of memory");
+        return NULL;
+    }
+    l->s = s;
+    l->sh = sh;
+    l->sample_seq_seen = -1;
+    l->force_seq = 0;
+    l->mode = PENDULUM_CTRL_STATUS_T_MODE_WAITING;
+    snprintf(l->reason, sizeof l->reason, "waiting for the first Q8 sample");
+
+    struct ctl_config cc;
+    settings_ctl_config(s, &cc);
+    size_t n = ctl_memsize(&cc);
+    /* 64-byte alignment: the solver's fixed-size Eigen blocks like it. */
+    if (posix_memalign(&l->ctl_mem, 64, n) != 0) {
+        snprintf(msg, msglen, "cannot allocate %zu bytes for the controller", n);
+        free(l);
+        return NULL;
+    }
+    memset(l->ctl_mem, 0, n);
+    const char *why = ctl_create(&cc, &s->model, l->ctl_mem, &l->ctl);
+    if (why) {
+        snprintf(msg, msglen, "controller: %s", why);
+        free(l->ctl_mem);
+        free(l);
+        return NULL;
+    }
+    why = est_init(&l->est, &s->est, &s->model);
+    if (why) {
+        snprintf(msg, msglen, "estimator: %s", why);
+        free(l->ctl_mem);
+        free(l);
+        return NULL;
+    }
+    l->snap.n.retries_left = s->max_retries;
+    return l;
+}
+
+void loop_finalise(struct loop *l)
+{
+    if (!l) {
+        return;
+    }
+    if (l->lcm) {
+        lcm_destroy(l->lcm);
+    }
+    free(l->ctl_mem);
+    free(l);
+}
+
+static void publish_force(struct loop *l, double force, int enable)
+{
+    pendulum_force_cmd_t m = {
+        .utime = os_wall_us(),
+        .seq = l->force_seq++,
+        .sample_seq = l->sample_seq_seen,
+        .force = enable ? force : 0.0,
+        .mode = (int8_t)l->mode,
+        .enable = (int8_t)enable,
+    };
+    /* Encoded on the stack: the generated _publish() would malloc a buffer. */
+    uint8_t buf[128];
+    int len = pendulum_force_cmd_t_encode(buf, 0, sizeof buf, &m);
+    if (len > 0) {
+        lcm_publish(l->lcm, "PENDULUM_FORCE", buf, (unsigned)len);
+    }
+    l->u_prev = m.force;
+}
+
+/* Handles what LCM has queued, without waiting. */
+static void drain(struct loop *l)
+{
+    int fd = lcm_get_fileno(l->lcm);
+    for (int i = 0; i < DRAIN_MAX; i++) {
+        struct pollfd p = {.fd = fd, .events = POLLIN};
+        if (poll(&p, 1, 0) <= 0 || !(p.revents & POLLIN)) {
+            return;
+        }
+        lcm_handle(l->lcm);
+    }
+}
+
+static int state_valid(const struct loop *l, const double x[4])
+{
+    for (int i = 0; i < 4; i++) {
+        if (!isfinite(x[i])) {
+            return 0;
+        }
+    }
+    return fabs(x[3]) < l->s->max_rate && fabs(x[2]) < 50.0;
+}
+
+/* Starts a swing-up from the estimated state; on an infeasible reference, SAFE. */
+static void begin_swingup(struct loop *l, const double x[4])
+{
+    enum ref_status rs = ctl_start_swingup(l->ctl, x, l->t);
+    l->snap.n.swingups++;
+    l->out_valid = 0;
+    if (rs != REF_OK) {
+        char why[128];
+        snprintf(why, sizeof why, "no feasible swing-up reference: %s", ref_status_name(rs));
+        set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_SAFE, PENDULUM_CTRL_STATUS_T_FAULT_REFERENCE, why);
+        return;
+    }
+    set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_SWINGUP, 0, "");
+}
+
+/* One control period. Returns the force to send and whether the drive may apply it. */
+static double period(struct loop *l, int *enable)
+{
+    const struct daemon_settings *s = l->s;
+    const double Tc = s->period;
+    double x[4];
+    *enable = 0;
+    l->snap.have_output = 0;
+
+    if (!l->fresh) {
+        l->snap.n.samples_stale++;
+    }
+    const double age = l->have_plant ? (os_mono_ns() - l->last_sample_ns) * 1e-9 : INFINITY;
+    if (l->plant_restarted) {
+        l->plant_restarted = 0;
+        l->zeroed = 0;
+        set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_WAITING, 0, "the plant restarted: zeroing again");
+    }
+    if (age > s->stale_timeout && !s->lockstep) {
+        if (l->mode != PENDULUM_CTRL_STATUS_T_MODE_FAULT &&
+            l->mode != PENDULUM_CTRL_STATUS_T_MODE_WAITING) {
+            char why[128];
+            snprintf(why, sizeof why, "no Q8 sample for %.0f ms", age * 1e3);
+            set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_WAITING,
+                     PENDULUM_CTRL_STATUS_T_FAULT_STALE_SAMPLES, why);
+        }
+        l->fresh = 0;
+        return 0.0;
+    }
+    if (!l->have_plant) {
+        return 0.0;
+    }
+
+    /* Counts to SI. The zero is where the plant is at the first sample: cart centred,
+     * rod hanging (q2 = pi), as the card counts from power-on. */
+    const int bits = s->q8.counter_bits;
+    if (!l->zeroed) {
+        q8_unwrap_reset(&l->uw_cart);
+        q8_unwrap_reset(&l->uw_pend);
+    }
+    const int64_t cc = q8_unwrap_step(&l->uw_cart, bits, l->sample.enc_cart);
+    const int64_t pc = q8_unwrap_step(&l->uw_pend, bits, l->sample.enc_pend);
+    const double q1 = q8_cart_position(&s->q8, cc);
+    const double q2 = q8_pend_angle(&s->q8, pc);
+    if (!l->zeroed) {
+        const double x0[4] = {q1, q2, 0.0, 0.0};
+        est_reset(&l->est, x0);
+        l->zeroed = 1;
+        l->rest_time = 0.0;
+    }
+    est_update(&l->est, q1, q2, l->u_prev, x);
+    l->fresh = 0;
+    memcpy(l->snap.x_est, x, sizeof x);
+
+    const int valid = state_valid(l, x);
+    const int at_rest = valid && fabs(x[2]) < s->rest_rate && fabs(x[3]) < s->rest_rate;
+    l->rest_time = at_rest ? l->rest_time + Tc : 0.0;
+
+    switch (l->mode) {
+    case PENDULUM_CTRL_STATUS_T_MODE_WAITING:
+        if (l->rest_time >= s->settle_time) {
+            begin_swingup(l, x);
+        }
+        break;
+    case PENDULUM_CTRL_STATUS_T_MODE_SAFE:
+        /* Recover once the cause is gone and the rod hangs still. */
+        if (l->rest_time >= s->settle_time && !l->drive_fault && fabs(x[0]) < s->track_limit) {
+            if (l->snap.n.retries_left <= 0) {
+                set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_FAULT, l->fault_code,
+                         "automatic retries used up: restart the daemon");
+            } else {
+                l->snap.n.retries_left--;
+                begin_swingup(l, x);
+            }
+        }
+        break;
+    case PENDULUM_CTRL_STATUS_T_MODE_SWINGUP:
+    case PENDULUM_CTRL_STATUS_T_MODE_BALANCE:
+        break;
+    default:
+        break;
+    }
+    if (l->mode != PENDULUM_CTRL_STATUS_T_MODE_SWINGUP &&
+        l->mode != PENDULUM_CTRL_STATUS_T_MODE_BALANCE) {
+        return 0.0;
+    }
+
+    /* Conditions that cut the force at once. */
+    char why[128];
+    if (!valid) {
+        set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_SAFE, PENDULUM_CTRL_STATUS_T_FAULT_BAD_STATE,
+                 "impossible state estimate (NaN, infinite or too fast)");
+        return 0.0;
+    }
+    if (fabs(x[0]) > s->track_limit) {
+        snprintf(why, sizeof why, "cart at %.3f m, beyond the track limit %.3f m", x[0],
+                 s->track_limit);
+        set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_SAFE, PENDULUM_CTRL_STATUS_T_FAULT_TRACK_LIMIT, why);
+        return 0.0;
+    }
+    if (l->drive_fault) {
+        snprintf(why, sizeof why, "the drive reports a fault (error code 0x%04x)", l->drive_code);
+        set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_SAFE, PENDULUM_CTRL_STATUS_T_FAULT_DRIVE, why);
+        return 0.0;
+    }
+    /* Fallen while balancing, or far off the swing-up reference: a new reference from here. */
+    if (l->mode == PENDULUM_CTRL_STATUS_T_MODE_BALANCE &&
+        fabs(model_wrap_angle(x[1])) > s->fall_angle) {
+        begin_swingup(l, x);
+    } else if (l->mode == PENDULUM_CTRL_STATUS_T_MODE_SWINGUP && l->out_valid &&
+               fabs(l->out.dx[1]) > s->track_error_max) {
+        begin_swingup(l, x);
+    }
+    if (l->mode != PENDULUM_CTRL_STATUS_T_MODE_SWINGUP &&
+        l->mode != PENDULUM_CTRL_STATUS_T_MODE_BALANCE) {
+        return 0.0;
+    }
+
+    enum mpc_status st = ctl_step(l->ctl, l->t, x, &l->out);
+    if (st != MPC_OK || !isfinite(l->out.u)) {
+        snprintf(why, sizeof why, "predictive control solve failed: %s", mpc_status_name(st));
+        set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_SAFE, PENDULUM_CTRL_STATUS_T_FAULT_SOLVER, why);
+        return 0.0;
+    }
+    l->snap.out = l->out;
+    l->snap.have_output = 1;
+    l->out_valid = 1;
+    if (l->mode == PENDULUM_CTRL_STATUS_T_MODE_SWINGUP && !l->out.on_swingup) {
+        set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_BALANCE, 0, "");
+    }
+    *enable = 1;
+    return l->out.u;
+}
+
+static void finish_period(struct loop *l)
+{
+    l->snap.mode = l->mode;
+    l->snap.fault_code = l->fault_code;
+    memcpy(l->snap.reason, l->reason, sizeof l->reason);
+    l->snap.t = l->t;
+    l->snap.n.periods++;
+    if ((l->snap.n.periods & 15) == 0) {
+        struct rusage ru;
+        getrusage(RUSAGE_THREAD, &ru);
+        l->snap.n.loop_page_faults =
+            (ru.ru_minflt - l->ru0.ru_minflt) + (ru.ru_majflt - l->ru0.ru_majflt);
+        l->snap.n.loop_allocations = alloc_count_get() - l->alloc0;
+    }
+    snapshot_write(&l->sh->snap, &l->snap);
+    l->t += l->s->period;
+}
+
+static void run_period(struct loop *l)
+{
+    int enable;
+    double u = period(l, &enable);
+    publish_force(l, u, enable);
+    if (l->mode == PENDULUM_CTRL_STATUS_T_MODE_SWINGUP ||
+        l->mode == PENDULUM_CTRL_STATUS_T_MODE_BALANCE) {
+        atomic_store(&l->sh->ready, 1);
+    }
+    finish_period(l);
+}
+
+static void start_counting(struct loop *l)
+{
+    getrusage(RUSAGE_THREAD, &l->ru0);
+    l->alloc0 = alloc_count_get();
+    alloc_count_watch_this_thread();
+}
+
+static void run_realtime(struct loop *l)
+{
+    const int64_t Tc_ns = (int64_t)llround(l->s->period * 1e9);
+    int64_t next = os_mono_ns() + Tc_ns;
+    start_counting(l);
+    while (!atomic_load_explicit(&l->sh->stop, memory_order_relaxed)) {
+        os_sleep_until(next);
+        const int64_t wake = os_mono_ns();
+        atomic_fetch_add_explicit(&l->sh->heartbeat, 1, memory_order_relaxed);
+        drain(l);
+        run_period(l);
+        const int64_t end = os_mono_ns();
+        struct timing tm = {.latency_ns = (int32_t)(wake - next), .compute_ns = (int32_t)(end - wake)};
+        timing_push(&l->sh->timing, tm);
+        next += Tc_ns;
+        if (end > next) {
+            /* Missed deadlines are counted, and the grid moves on rather than bursting. */
+            const int64_t missed = (end - next) / Tc_ns + 1;
+            l->snap.n.overruns += missed;
+            next += missed * Tc_ns;
+        }
+    }
+}
+
+static void run_lockstep(struct loop *l)
+{
+    const int fd = lcm_get_fileno(l->lcm);
+    start_counting(l);
+    while (!atomic_load_explicit(&l->sh->stop, memory_order_relaxed)) {
+        struct pollfd p = {.fd = fd, .events = POLLIN};
+        /* In lockstep the samples are the clock: waiting for one is the loop's sleep. */
+        int r = poll(&p, 1, 50);
+        atomic_fetch_add_explicit(&l->sh->heartbeat, 1, memory_order_relaxed);
+        if (r <= 0) {
+            continue;
+        }
+        const int64_t wake = os_mono_ns();
+        lcm_handle(l->lcm);
+        drain(l);
+        if (l->fresh == 2) {
+            /* The simulator repeated a sample it waits on: send the same answer again. */
+            publish_force(l, l->u_prev, l->u_prev != 0.0);
+            l->fresh = 0;
+            continue;
+        }
+        if (!l->fresh) {
+            continue;
+        }
+        run_period(l);
+        struct timing tm = {.latency_ns = 0, .compute_ns = (int32_t)(os_mono_ns() - wake)};
+        timing_push(&l->sh->timing, tm);
+    }
+}
+
+int loop_run(struct loop *l)
+{
+    l->lcm = lcm_create(l->s->lcm_url[0] ? l->s->lcm_url : NULL);
+    if (!l->lcm) {
+        atomic_store(&l->sh->exited, 1);
+        return -1;
+    }
+    lcm_subscribe(l->lcm, "PENDULUM_Q8", on_q8, l);
+    lcm_subscribe(l->lcm, "PENDULUM_DRIVE", on_drive, l);
+    lcm_subscribe(l->lcm, "PENDULUM_FORCE", on_force_echo, l);
+
+    if (l->s->lockstep) {
+        run_lockstep(l);
+    } else {
+        run_realtime(l);
+    }
+
+    /* The last command on the bus is zero, twice in case one datagram is lost. */
+    l->mode = PENDULUM_CTRL_STATUS_T_MODE_STOPPED;
+    snprintf(l->reason, sizeof l->reason, "stopped by signal");
+    publish_force(l, 0.0, 0);
+    publish_force(l, 0.0, 0);
+    finish_period(l);
+    atomic_store(&l->sh->exited, 1);
+    return 0;
+}

@@ -1,0 +1,174 @@
+#include "settings.h"
+
+#include <math.h>
+#include <string.h>
+
+typedef struct daemon_settings S;
+
+static const char *const rt_names[] = {"off", "preferred", "required", NULL};
+static const char *const solver_names[] = {"dense", "structured", NULL};
+static const char *const est_names[] = {"kalman", "differentiator", NULL};
+
+/* Defaults are the paper's (Table 2, Tc 5 ms, T 40 ms, N 30) where it gives them; NULL
+ * defaults keep the library's own (the swing-up gains live with the reference). */
+static const struct cfg_key keys[] = {
+    CFG_D(S, period, "loop", "period", "0.005", 0.001, 0.05, "s", "control period Tc"),
+    CFG_I(S, priority, "loop", "priority", "50", 0, 1000, "", "SCHED_FIFO priority (clamped to 1..99)"),
+    CFG_E(S, realtime, "loop", "realtime", "preferred", rt_names,
+          "real-time scheduling and locked memory: off, preferred (warn if refused), required"),
+    CFG_I(S, cpu, "loop", "cpu", "-1", -1, 1023, "", "CPU to pin the loop to (-1: none)"),
+    CFG_B(S, lock_memory, "loop", "lock_memory", "true", "mlockall and prefault before the loop"),
+    CFG_B(S, lockstep, "loop", "lockstep", "false",
+          "tick on each Q8 sample instead of the clock (with pendulum-sim --lockstep)"),
+
+    CFG_I(S, mpc_case, "mpc", "case", "3", 1, 4, "", "closed-form case of the paper, 1..4"),
+    CFG_E(S, solver, "mpc", "solver", "structured", solver_names, "gain solver"),
+    CFG_D(S, lambda, "mpc", "lambda", "0.1", 0, 1e6, "", "input weight (cases 3 and 4)"),
+    CFG_D(S, T, "mpc", "T", "0.04", 0.001, 1, "s", "prediction step, a multiple of the period"),
+    CFG_I(S, horizon, "mpc", "horizon", "30", 2, MPC_HORIZON_MAX, "steps", "prediction horizon N"),
+    CFG_D(S, weights[0], "mpc", "weight_q1", "1", 0, 1e6, "", "state weight of the cart position"),
+    CFG_D(S, weights[1], "mpc", "weight_q2", "1", 0, 1e6, "", "state weight of the rod angle"),
+    CFG_D(S, weights[2], "mpc", "weight_q1dot", "1", 0, 1e6, "", "state weight of the cart velocity"),
+    CFG_D(S, weights[3], "mpc", "weight_q2dot", "1", 0, 1e6, "", "state weight of the rod rate"),
+    CFG_D(S, weights[4], "mpc", "weight_integral", "1", 0, 1e6, "",
+          "state weight of the cart-position integral (case 4)"),
+
+    CFG_D(S, force_max, "limits", "force_max", "40", 0.1, 1000, "N", "force limit"),
+    CFG_D(S, track_half, "limits", "track_half", "0.5", 0.05, 10, "m",
+          "half-length of the track the swing-up reference must stay inside"),
+    CFG_D(S, track_limit, "limits", "track_limit", "0.47", 0.05, 10, "m",
+          "|q1| beyond which the supervisor cuts the force"),
+
+    CFG_D(S, stale_timeout, "supervisor", "stale_timeout", "0.025", 0.002, 10, "s",
+          "no fresh Q8 sample for this long: zero force, wait for the plant"),
+    CFG_D(S, settle_time, "supervisor", "settle_time", "0.5", 0, 60, "s",
+          "at rest this long before a swing-up starts"),
+    CFG_D(S, rest_rate, "supervisor", "rest_rate", "0.05", 0, 100, "rad/s",
+          "rates below this count as at rest (m/s for the cart)"),
+    CFG_D(S, fall_angle, "supervisor", "fall_angle", "0.6", 0.05, 3.1, "rad",
+          "|rod angle| beyond this while balancing: fallen, swing up again"),
+    CFG_D(S, track_error_max, "supervisor", "track_error_max", "1.0", 0.05, 6.3, "rad",
+          "rod angle error beyond this during swing-up: new reference from where it is"),
+    CFG_I(S, max_retries, "supervisor", "max_retries", "5", 0, 1000000, "",
+          "automatic recoveries from SAFE before FAULT (restart needed)"),
+    CFG_D(S, max_rate, "supervisor", "max_rate", "60", 1, 1000, "rad/s",
+          "a rod rate beyond this is impossible: bad state"),
+
+    CFG_D(S, status_rate, "status", "rate", "10", 0.1, 200, "Hz", "PENDULUM_CTRL publication rate"),
+    CFG_S(S, lcm_url, "lcm", "url", "", "LCM URL (empty: $LCM_DEFAULT_URL or liblcm's default)"),
+
+    CFG_D(S, model.m0, "model", "m0", NULL, 0.01, 1000, "kg", "cart mass"),
+    CFG_D(S, model.m1, "model", "m1", NULL, 0.001, 100, "kg", "rod mass"),
+    CFG_D(S, model.ls, "model", "ls", NULL, 0.01, 10, "m", "pivot to the rod's centre of gravity"),
+    CFG_D(S, model.theta, "model", "theta", NULL, 0, 100, "kg m^2", "rod inertia about its centre"),
+    CFG_D(S, model.fr, "model", "fr", NULL, 0, 1000, "kg/s", "cart viscous friction"),
+    CFG_D(S, model.c, "model", "c", NULL, 0, 10, "kg m^2/s", "rod viscous friction"),
+    CFG_D(S, model.fc, "model", "fc", NULL, 0, 100, "N", "cart Coulomb friction"),
+    CFG_D(S, model.fc_vel, "model", "fc_vel", NULL, 1e-6, 10, "m/s", "Coulomb smoothing velocity"),
+    CFG_D(S, model.g, "model", "g", NULL, 0.1, 100, "m/s^2", "gravity"),
+
+    CFG_D(S, ref.n_accel, "reference", "n_accel", NULL, 0.05, 10, "g",
+          "pivot acceleration limit of the energy control, multiples of g"),
+    CFG_D(S, ref.k_energy, "reference", "k_energy", NULL, 0, 1e6, "(m/s^2)/J",
+          "energy gain k (eq. 38)"),
+    CFG_D(S, ref.k_center_p, "reference", "k_center_p", NULL, 0, 1e4, "1/s^2",
+          "cart centring, position gain"),
+    CFG_D(S, ref.k_center_d, "reference", "k_center_d", NULL, 0, 1e4, "1/s",
+          "cart centring, velocity gain"),
+    CFG_D(S, ref.t_max, "reference", "t_max", NULL, 0.1, 120, "s",
+          "longest swing-up reference"),
+
+    CFG_E(S, est_kind, "estimator", "kind", "kalman", est_names,
+          "state estimator: extended Kalman filter or filtered differentiator"),
+
+    CFG_I(S, q8.counter_bits, "q8", "counter_bits", "24", 8, 31, "bits", "encoder counter width"),
+    CFG_D(S, q8.cart_m_per_count, "q8", "cart_m_per_count", "22.75e-6", 1e-9, 1e-2, "m",
+          "cart encoder resolution"),
+    CFG_I(S, q8.pend_counts_per_rev, "q8", "pend_counts_per_rev", "4096", 16, 1 << 24, "counts",
+          "pendulum encoder counts per revolution"),
+};
+
+static const size_t n_keys = sizeof keys / sizeof keys[0];
+
+int settings_load(struct daemon_settings *s, struct cfg *c, const char *config_path,
+                  char *const *sets, int nsets, struct cfg_error *e)
+{
+    memset(s, 0, sizeof *s);
+    /* The library defaults first, for every field the table does not name. */
+    model_params_default(&s->model);
+    ref_config_default(&s->ref);
+    est_config_default(&s->est);
+    q8_config_default(&s->q8);
+    if (cfg_init(c, keys, n_keys, s, e) != 0) {
+        return -1;
+    }
+    if (config_path && cfg_load_file(c, config_path, e) != 0) {
+        return -1;
+    }
+    for (int i = 0; i < nsets; i++) {
+        if (cfg_set(c, sets[i], e) != 0) {
+            return -1;
+        }
+    }
+
+    /* Checks across keys, reported against the key a user would change. */
+    const double ratio = s->T / s->period;
+    if (fabs(ratio - round(ratio)) > 1e-9 * ratio) {
+        return cfg_fail(c, "mpc", "T", e, "%g s is not a multiple of the period %g s", s->T,
+                        s->period);
+    }
+    if (s->track_limit > s->track_half + 0.2) {
+        return cfg_fail(c, "limits", "track_limit", e, "%g m is far outside the track (%g m)",
+                        s->track_limit, s->track_half);
+    }
+    const char *why = model_params_check(&s->model);
+    if (why) {
+        return cfg_fail(c, "model", "m0", e, "%s", why);
+    }
+    s->ref.Tc = s->period;
+    s->ref.track_half = s->track_half;
+    s->ref.force_max = s->force_max;
+    s->est.Tc = s->period;
+    s->est.kind = (enum est_kind)s->est_kind;
+    struct ctl_config cc;
+    settings_ctl_config(s, &cc);
+    why = ctl_config_check(&cc);
+    if (why) {
+        return cfg_fail(c, "mpc", "case", e, "%s", why);
+    }
+    return 0;
+}
+
+void settings_ctl_config(const struct daemon_settings *s, struct ctl_config *cc)
+{
+    ctl_config_default(cc);
+    cc->mpc_case = (enum mpc_case)s->mpc_case;
+    cc->solver = (enum mpc_solver_kind)s->solver;
+    cc->lambda = s->lambda;
+    cc->T = s->T;
+    cc->N = s->horizon;
+    cc->Tc = s->period;
+    for (int i = 0; i < MPC_NX_MAX; i++) {
+        cc->weights[i] = s->weights[i];
+    }
+    cc->force_max = s->force_max;
+    cc->ref = s->ref;
+    if (cc->ref_seconds_max < s->ref.t_max + 1.0) {
+        cc->ref_seconds_max = s->ref.t_max + 1.0;
+    }
+}
+
+void settings_print_help(FILE *f)
+{
+    struct daemon_settings s;
+    struct cfg c;
+    struct cfg_error e;
+    memset(&s, 0, sizeof s);
+    model_params_default(&s.model);
+    ref_config_default(&s.ref);
+    est_config_default(&s.est);
+    q8_config_default(&s.q8);
+    if (cfg_init(&c, keys, n_keys, &s, &e) == 0) {
+        cfg_print_help(f, &c);
+    }
+}

@@ -1,0 +1,74 @@
+/*
+ * Everything a user of pendulumd may change, in one INI file (the paper's values as defaults),
+ * validated at start: a bad value stops the start with file:line and the reason, exit 78.
+ */
+#ifndef PENDULUMD_SETTINGS_H
+#define PENDULUMD_SETTINGS_H
+
+#include <stdio.h>
+
+#include "pendulum/config.h"
+#include "pendulum/controller.h"
+#include "pendulum/estimator.h"
+#include "pendulum/model.h"
+#include "pendulum/q8.h"
+
+enum rt_policy {
+    RT_OFF = 0,        /* normal scheduling (development machines, CI without privileges) */
+    RT_PREFERRED = 1,  /* SCHED_FIFO if allowed, else a warning and run on */
+    RT_REQUIRED = 2,   /* SCHED_FIFO and locked memory or no start */
+};
+
+struct daemon_settings {
+    /* [loop] */
+    double period;             /* Tc, s */
+    int priority;              /* SCHED_FIFO priority */
+    int realtime;              /* enum rt_policy */
+    int cpu;                   /* -1: no pinning */
+    int lock_memory;
+    int lockstep;              /* tick on each sample instead of the clock */
+    /* [mpc] */
+    int mpc_case;              /* 1..4 */
+    int solver;                /* enum mpc_solver_kind */
+    double lambda;
+    double T;
+    int horizon;
+    double weights[5];
+    /* [limits] */
+    double force_max;          /* N */
+    double track_half;         /* m: the reference's track */
+    double track_limit;        /* m: beyond this |q1| the supervisor cuts the force */
+    /* [supervisor] */
+    double stale_timeout;      /* s without a fresh sample: zero force, waiting */
+    double settle_time;        /* s at rest before a (new) swing-up starts */
+    double rest_rate;          /* rad/s and m/s below which the plant counts as at rest */
+    double fall_angle;         /* rad: |wrap(q2)| beyond this while balancing = fallen */
+    double track_error_max;    /* rad: swing-up angle error beyond this = new reference */
+    int max_retries;           /* automatic recoveries from SAFE before FAULT */
+    double max_rate;           /* rad/s: a rod rate beyond this is impossible = bad state */
+    /* [status] */
+    double status_rate;        /* Hz */
+    /* [lcm] */
+    char lcm_url[256];
+    /* the library's structures, filled from the keys above and their own sections */
+    struct model_params model;
+    struct ref_config ref;
+    struct est_config est;
+    struct q8_config q8;
+    int est_kind;
+};
+
+/**
+ * Defaults, then @p config_path (may be NULL), then the --set assignments, then the checks
+ * across keys. @return 0, or -1 with @p e filled.
+ */
+int settings_load(struct daemon_settings *s, struct cfg *c, const char *config_path,
+                  char *const *sets, int nsets, struct cfg_error *e);
+
+/** The controller's configuration from the settings. */
+void settings_ctl_config(const struct daemon_settings *s, struct ctl_config *cc);
+
+/** The key table, for --help. */
+void settings_print_help(FILE *f);
+
+#endif

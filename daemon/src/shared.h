@@ -1,0 +1,113 @@
+/*
+ * What the real-time loop hands to the status thread, without locks: a seqlock snapshot of the
+ * latest period, and a single-producer single-consumer ring of per-period timings.
+ */
+#ifndef PENDULUMD_SHARED_H
+#define PENDULUMD_SHARED_H
+
+#include <stdatomic.h>
+#include <stdint.h>
+#include <string.h>
+
+#include "pendulum/controller.h"
+
+struct loop_counters {
+    int64_t periods;
+    int64_t overruns;
+    int64_t samples_received;
+    int64_t samples_stale;
+    int64_t samples_lost;
+    int64_t msgs_malformed;
+    int64_t swingups;
+    int64_t faults;
+    int64_t retries_left;
+    int64_t loop_allocations;   /* heap allocations made by the loop thread since it started */
+    int64_t loop_page_faults;   /* page faults taken by the loop thread since it started */
+};
+
+struct loop_snapshot {
+    int mode;
+    int fault_code;
+    char reason[128];
+    double t;                   /* loop time, s */
+    double x_est[4];
+    struct ctl_output out;
+    int have_output;
+    struct loop_counters n;
+};
+
+struct snapshot_lock {
+    atomic_uint seq;
+    struct loop_snapshot data;
+};
+
+static inline void snapshot_write(struct snapshot_lock *l, const struct loop_snapshot *s)
+{
+    unsigned v = atomic_load_explicit(&l->seq, memory_order_relaxed);
+    atomic_store_explicit(&l->seq, v + 1, memory_order_relaxed);
+    atomic_thread_fence(memory_order_release);
+    memcpy(&l->data, s, sizeof *s);
+    atomic_thread_fence(memory_order_release);
+    atomic_store_explicit(&l->seq, v + 2, memory_order_release);
+}
+
+/** @return 1 when @p out is a consistent copy, 0 when the writer was busy (try again). */
+static inline int snapshot_read(struct snapshot_lock *l, struct loop_snapshot *out)
+{
+    unsigned v1 = atomic_load_explicit(&l->seq, memory_order_acquire);
+    if (v1 & 1u) {
+        return 0;
+    }
+    memcpy(out, &l->data, sizeof *out);
+    atomic_thread_fence(memory_order_acquire);
+    return atomic_load_explicit(&l->seq, memory_order_relaxed) == v1;
+}
+
+#define TIMING_RING 4096  /* 20 s of periods at 200 Hz: the status thread drains it at 10 Hz */
+
+struct timing {
+    int32_t latency_ns;         /* wake-up time minus deadline */
+    int32_t compute_ns;         /* work of the period */
+};
+
+struct timing_ring {
+    atomic_uint head;           /* written by the loop */
+    atomic_uint tail;           /* written by the status thread */
+    atomic_long dropped;
+    struct timing item[TIMING_RING];
+};
+
+static inline void timing_push(struct timing_ring *r, struct timing t)
+{
+    unsigned h = atomic_load_explicit(&r->head, memory_order_relaxed);
+    unsigned tl = atomic_load_explicit(&r->tail, memory_order_acquire);
+    if (h - tl >= TIMING_RING) {
+        atomic_fetch_add_explicit(&r->dropped, 1, memory_order_relaxed);
+        return;
+    }
+    r->item[h % TIMING_RING] = t;
+    atomic_store_explicit(&r->head, h + 1, memory_order_release);
+}
+
+static inline int timing_pop(struct timing_ring *r, struct timing *t)
+{
+    unsigned tl = atomic_load_explicit(&r->tail, memory_order_relaxed);
+    unsigned h = atomic_load_explicit(&r->head, memory_order_acquire);
+    if (tl == h) {
+        return 0;
+    }
+    *t = r->item[tl % TIMING_RING];
+    atomic_store_explicit(&r->tail, tl + 1, memory_order_release);
+    return 1;
+}
+
+struct loop_shared {
+    atomic_int stop;            /* set by the main thread: send zero and leave */
+    atomic_int ready;           /* the first good period is done */
+    atomic_int exited;          /* the loop has sent its last zero and left */
+    atomic_uint_fast64_t heartbeat;  /* +1 at every wake-up of the loop */
+    struct snapshot_lock snap;
+    struct timing_ring timing;
+};
+
+#endif

@@ -1,0 +1,42 @@
+/*
+ * The status side of the daemon (normal priority): turns the loop's snapshots and timings into
+ * PENDULUM_CTRL at about 10 Hz, keeps whole-run timing figures, and feeds the systemd watchdog
+ * while the loop is healthy.
+ */
+#ifndef PENDULUMD_STATUS_H
+#define PENDULUMD_STATUS_H
+
+#include <lcm/lcm.h>
+#include <stdio.h>
+
+#include "settings.h"
+#include "shared.h"
+
+/* Whole-run distribution of one timing, 1 us bins up to 20 ms. */
+#define STATUS_HIST_BINS 20000
+
+struct timing_stats {
+    double min_us, max_us, sum_us;
+    long n;
+    unsigned hist[STATUS_HIST_BINS];
+};
+
+struct status {
+    const struct daemon_settings *s;
+    struct loop_shared *sh;
+    lcm_t *lcm;                  /* its own instance: never contends with the loop's */
+    int64_t seq;
+    struct timing_stats lat_run, comp_run;
+};
+
+int status_init(struct status *st, const struct daemon_settings *s, struct loop_shared *sh);
+
+/** Drains the timing ring and publishes one PENDULUM_CTRL. */
+void status_publish(struct status *st);
+
+/** Whole-run figures: latency and compute min / mean / p99 / max, overruns. */
+void status_print_summary(struct status *st, FILE *f);
+
+void status_finalise(struct status *st);
+
+#endif
