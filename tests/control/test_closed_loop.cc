@@ -3,12 +3,50 @@
 // the nominal plant and on mismatched ones (the controller's model stays nominal).
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <vector>
 
 #include "pendulum/controller.h"
 #include "pendulum/estimator.h"
+
+/*
+ * Counting heap hook (as in test_mpc.cc): ctl_step, est_update and ctl_start_swingup run in
+ * the 200 Hz loop and must not allocate.
+ */
+extern "C" void *__libc_malloc(size_t);
+extern "C" void *__libc_calloc(size_t, size_t);
+extern "C" void *__libc_realloc(void *, size_t);
+
+static std::atomic<long> g_allocs{0};
+static std::atomic<bool> g_counting{false};
+
+static void count_one()
+{
+    if (g_counting.load(std::memory_order_relaxed)) {
+        g_allocs.fetch_add(1, std::memory_order_relaxed);
+    }
+}
+
+extern "C" void *malloc(size_t n)
+{
+    count_one();
+    return __libc_malloc(n);
+}
+
+extern "C" void *calloc(size_t n, size_t s)
+{
+    count_one();
+    return __libc_calloc(n, s);
+}
+
+extern "C" void *realloc(void *p, size_t n)
+{
+    count_one();
+    return __libc_realloc(p, n);
+}
 
 namespace {
 
@@ -16,6 +54,11 @@ const double kCart = 22.75e-6;
 const double kRod = 2.0 * M_PI / 4096.0;
 
 double quantise(double v, double count) { return std::floor(v / count) * count; }
+
+struct Disturbance {
+    double t_kick = -1.0;  // a blow on the rod at this time, s ...
+    double rate = 0.0;     // ... that adds this much to q2dot, rad/s (plant only)
+};
 
 struct Result {
     double rms_angle;    // last 5 s, rad, |wrap(q2)|
@@ -26,9 +69,13 @@ struct Result {
     double t_ref_end;    // the reference's truncation time
     int solve_failures;
     bool swingup_flag_ok;
+    double max_track_err;  // |wrap(q2 - q2_ref)| during the first swing-up, rad
+    int restarts;          // swing-ups started by the supervisor after a fall
+    long allocs;           // heap allocations inside the loop
 };
 
-Result run(const ctl_config &cc, const model_params &plant, double seconds, const char *name)
+Result run(const ctl_config &cc, const model_params &plant, double seconds, const char *name,
+           const Disturbance &dist = Disturbance())
 {
     model_params nominal;
     model_params_default(&nominal);
@@ -56,20 +103,39 @@ Result run(const ctl_config &cc, const model_params &plant, double seconds, cons
     const int periods = (int)std::lround(seconds / cc.Tc);
     const int sub = (int)std::lround(cc.Tc / 0.001);
     double u = 0.0, sa = 0.0, sc = 0.0;
-    int n = 0;
+    int n = 0, out_prev_swingup = 1;
+    g_allocs = 0;
     for (int j = 0; j < periods; j++) {
         const double t = j * cc.Tc;
         double xh[4];
-        est_update(&e, quantise(x[0], kCart), quantise(x[1], kRod), u, xh);
         ctl_output out;
+        g_counting = true;
+        est_update(&e, quantise(x[0], kCart), quantise(x[1], kRod), u, xh);
+        // The daemon's supervisor in its simplest form: a fall from balance restarts the
+        // swing-up from the estimated state.
+        if (!out_prev_swingup && std::fabs(model_wrap_angle(xh[1])) > 0.6) {
+            EXPECT_EQ(ctl_start_swingup(k, xh, t), REF_OK);
+            res.restarts++;
+        }
         if (ctl_step(k, t, xh, &out) != MPC_OK) {
             res.solve_failures++;
         }
-        if (out.on_swingup != (t < res.t_ref_end)) {
-            res.swingup_flag_ok = false;
+        g_counting = false;
+        out_prev_swingup = out.on_swingup;
+        if (res.restarts == 0) {
+            if (out.on_swingup != (t < res.t_ref_end)) {
+                res.swingup_flag_ok = false;
+            }
+            if (out.on_swingup) {
+                res.max_track_err = std::fmax(res.max_track_err,
+                                              std::fabs(model_wrap_angle(x[1] - out.x_ref[1])));
+            }
         }
         u = out.u;
         res.max_force = std::fmax(res.max_force, std::fabs(u));
+        if (dist.t_kick >= 0.0 && t <= dist.t_kick && t + cc.Tc > dist.t_kick) {
+            x[3] += dist.rate;
+        }
         for (int i = 0; i < sub; i++) {
             model_rk4_step(&plant, x, u, cc.Tc / sub);
         }
@@ -82,12 +148,13 @@ Result run(const ctl_config &cc, const model_params &plant, double seconds, cons
             n++;
         }
     }
+    res.allocs = g_allocs.load();
     res.rms_angle = std::sqrt(sa / n);
     res.rms_cart = std::sqrt(sc / n);
     std::printf("%-28s ref end %.3f s, last 5 s: rms angle %.5f rad (max %.5f), rms cart %.5f m "
-                "(max %.5f), max |F| %.1f N\n",
+                "(max %.5f), max |F| %.1f N, swing-up tracking %.3f rad, restarts %d\n",
                 name, res.t_ref_end, res.rms_angle, res.max_angle, res.rms_cart, res.max_cart,
-                res.max_force);
+                res.max_force, res.max_track_err, res.restarts);
     return res;
 }
 
@@ -98,6 +165,7 @@ void expect_balanced(const Result &r)
     EXPECT_LT(r.max_angle, 0.05);
     EXPECT_LT(r.max_cart, 0.1);
     EXPECT_LE(r.max_force, 40.0);
+    EXPECT_EQ(r.allocs, 0);
 }
 
 ctl_config nominal_config()
@@ -151,6 +219,33 @@ TEST(ClosedLoop, Case3T50ms)
     expect_balanced(run(c, p, 20.0, "case 3 T = 50 ms"));
 }
 
+TEST(ClosedLoop, Case3NominalTracksTheSwingUp)
+{
+    model_params p;
+    model_params_default(&p);
+    const Result r = run(nominal_config(), p, 20.0, "case 3 nominal (tracking)");
+    EXPECT_EQ(r.restarts, 0);
+    EXPECT_LT(r.max_track_err, 0.1);
+}
+
+TEST(ClosedLoop, FallAndSwingUpAgain)
+{
+    // A blow on the balanced rod throws it down; the supervisor makes a new reference from
+    // the estimated, moving state and the controller swings it up again.
+    model_params p;
+    model_params_default(&p);
+    for (double rate : {4.0, -6.0, 8.0}) {
+        Disturbance d;
+        d.t_kick = 10.0;
+        d.rate = rate;
+        char name[64];
+        std::snprintf(name, sizeof name, "case 3 kick %+.0f rad/s at 10 s", rate);
+        const Result r = run(nominal_config(), p, 30.0, name, d);
+        EXPECT_GE(r.restarts, 1);
+        expect_balanced(r);
+    }
+}
+
 TEST(ClosedLoop, ConfigCheck)
 {
     ctl_config c = nominal_config();
@@ -193,4 +288,15 @@ TEST(ClosedLoop, BalanceReferenceAndOutputs)
     EXPECT_NEAR(out.u_fb, -(out.khat[0] * 0.01 + out.khat[1] * out.dx[1]), 1e-12);
     // Leaning right (q2 > 0) needs the cart pushed right under it.
     EXPECT_GT(out.u, 0.0);
+}
+
+TEST(ClosedLoop, HeapHookIsLive)
+{
+    // Otherwise the zero counts of the loop above would prove nothing.
+    g_allocs = 0;
+    g_counting = true;
+    void *volatile probe = std::malloc(32);
+    g_counting = false;
+    std::free(probe);
+    EXPECT_EQ(g_allocs.load(), 1);
 }
