@@ -3,6 +3,15 @@
  * reference lookup, the LTV model along it (N Jacobians), the closed-form gain, and
  * u = u0(t) - Khat (x - x0(t)) clipped to the force limit. The daemon adds timing, I/O and
  * the supervisor around it; the in-process closed-loop tests use it directly.
+ *
+ * The gain is solved every period from the reference itself (N Jacobians and one closed-form
+ * solve, no table), so a reference made at run time after a fall is controlled like the first.
+ * What to expect from the gains (tests/control/test_closed_loop.cc, nominal PS600): |Khat| up
+ * to about 300 in balance and 600 on the swing-up (they peak and change sign where the
+ * reference rod passes the horizontal), case 4 several times larger; above lambda ~ 1e-2 the
+ * terminal constraint dominates and lambda changes little. With the EKF the force moves by
+ * about 1 N rms per period in balance from the encoder quantisation, with the differentiator
+ * by about 7 N.
  */
 #ifndef PENDULUM_CONTROLLER_H
 #define PENDULUM_CONTROLLER_H
@@ -50,22 +59,40 @@ struct ctl_output {
 
 struct ctl;
 
+/** Bytes for ctl_create(), any alignment (it aligns inside); 0 if @p c is invalid. */
 size_t ctl_memsize(const struct ctl_config *c);
 
 /** Lays the controller into @p mem. @return NULL on success, else what is wrong. */
 const char *ctl_create(const struct ctl_config *c, const struct model_params *p, void *mem,
                        struct ctl **out);
 
-/** A new swing-up reference from the measured state @p x, starting at time @p t_now. */
+/**
+ * A new swing-up reference from the measured state @p x, starting at time @p t_now (the same
+ * clock as ctl_step's). Resets the case-4 integrator. Does not allocate (a few ms of CPU at
+ * most: it simulates up to ref.t_max).
+ * @return REF_OK, or why no swing-up fits the limits from @p x; then the reference is the
+ *         hanging equilibrium nearest to @p x with the cart centred (never upright: balancing
+ *         from below would throw the rod round), ctl_reference()->status keeps the reason, and
+ *         on_swingup is 0. The supervisor may simply try again from a later state.
+ */
 enum ref_status ctl_start_swingup(struct ctl *k, const double x[MODEL_NX], double t_now);
 
-/** Reference = the upright equilibrium nearest to @p x from @p t_now on. */
+/** Reference = the upright equilibrium nearest to @p x (cart centred) from @p t_now on.
+ * Resets the case-4 integrator. */
 void ctl_start_balance(struct ctl *k, const double x[MODEL_NX], double t_now);
 
 /** The current reference (read-only), e.g. for figures. */
 const struct ref_trajectory *ctl_reference(const struct ctl *k);
 
-/** One period at time @p t_now with the estimated state @p xhat. Does not allocate. */
+/**
+ * One period at time @p t_now with the estimated state @p xhat. Does not allocate.
+ * Fills @p out completely. on_swingup is 1 while t_ref < the reference's t_end; after it the
+ * reference is x_end and the controller is LTI. In case 4 the integral of the cart-position
+ * error is kept here (integrated over Tc after each period, not while the force is at its
+ * limit) and is dx[4]. The force to feed back to est_update next period is the one actually
+ * applied (after the daemon's own limits), not necessarily out->u.
+ * @return the solver status; not MPC_OK: out->u = 0.
+ */
 enum mpc_status ctl_step(struct ctl *k, double t_now, const double xhat[MODEL_NX],
                          struct ctl_output *out);
 
