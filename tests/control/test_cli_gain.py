@@ -205,7 +205,7 @@ BAD = [
     ("case", _with(case=5)),
     ("case", _with(case=2.5)),
     ("case", _with(case="3")),
-    ("lambda", _with(lambda_=None) if False else _with(**{"lambda": -0.1})),
+    ("lambda", _with(**{"lambda": -0.1})),
     ("lambda", _with(**{"lambda": "big"})),
     ("lambda", _with(**{"lambda": _DROP})),
     ("T", dict(_with(case=4, dx0=[0.1, 0, 0, 0, 0]), T="x")),
