@@ -12,13 +12,13 @@
  *   G_k = G_{k+1} + r_k h_k h_k^T.
  * F_k maps x_k to the terminal state under the feedback and G_k is the Gramian of mu, so
  * x_N = F_0 dx0 - G_0 mu and the constraint fixes mu = G_0^-1 F_0 dx0 (an n x n system; G_0 is
- * the dense solver's Q_N L^-1 Q_N^T). Keeping W in P_N costs nothing under x_N = 0 and keeps
+ * the dense solver's Q_N L^-1 Q_N^T), refined once against the forward simulation of the
+ * closed loop (see solve()). Keeping W in P_N costs nothing under x_N = 0 and keeps
  * r_{N-1} = B^T W B > 0 when lambda = 0 (cases 1 and 2).
  */
 #include <cmath>
 
 #include <Eigen/Core>
-#include <Eigen/Cholesky>
 
 #include "mpc_internal.hpp"
 
@@ -77,22 +77,134 @@ template <int NX> bool cholesky(Mat<NX> &M)
     return true;
 }
 
-template <int NX> void cholesky_solve(const Mat<NX> &C, Vec<NX> &x)
+/* Overwrites the columns of @p X with (C C^T)^-1 X for the factor C left by cholesky(). */
+template <int NX, typename Derived> void cholesky_solve(const Mat<NX> &C, Eigen::MatrixBase<Derived> &X)
 {
-    for (int i = 0; i < NX; i++) {
-        double v = x(i);
-        for (int k = 0; k < i; k++) {
-            v -= C(i, k) * x(k);
+    for (int c = 0; c < X.cols(); c++) {
+        for (int i = 0; i < NX; i++) {
+            double v = X(i, c);
+            for (int k = 0; k < i; k++) {
+                v -= C(i, k) * X(k, c);
+            }
+            X(i, c) = v / C(i, i);
         }
-        x(i) = v / C(i, i);
-    }
-    for (int i = NX - 1; i >= 0; i--) {
-        double v = x(i);
-        for (int k = i + 1; k < NX; k++) {
-            v -= C(k, i) * x(k);
+        for (int i = NX - 1; i >= 0; i--) {
+            double v = X(i, c);
+            for (int k = i + 1; k < NX; k++) {
+                v -= C(k, i) * X(k, c);
+            }
+            X(i, c) = v / C(i, i);
         }
-        x(i) = v / C(i, i);
     }
+}
+
+/*
+ * The backward pass. P and F are stacked into one (2n) x n matrix S = [P; F] so that each stage
+ * is one product S B, one rank-one update S - (S B) (P B)^T / r (which turns P into
+ * P - P B B^T P / r and F into F (I - B B^T P / r)), one product with A and one with A^T: 3 n^3
+ * multiply-adds a stage, in few and long fixed-size products that Eigen unrolls.
+ */
+template <int NX, bool CONSTRAINED>
+mpc_status backward(mpc *m, const mpc_problem *p, Mat<NX> &F, Mat<NX> &G)
+{
+    constexpr int R = CONSTRAINED ? 2 * NX : NX;
+    double *gains = m->work;
+    const Eigen::Map<const Vec<NX>> w(p->w);
+    Eigen::Matrix<double, R, NX> S;
+    S.template topRows<NX>() = w.asDiagonal();
+    if constexpr (CONSTRAINED) {
+        S.template bottomRows<R - NX>().setIdentity();
+        G.setZero();
+    }
+    Mat<NX> A;
+    Vec<NX> B;
+    for (int k = m->N - 1; k >= 0; k--) {
+        stage<NX>(p, k, A, B);
+        const Eigen::Matrix<double, R, 1> SB = S * B;
+        const Vec<NX> PB = SB.template head<NX>();
+        const double r = p->lambda + B.dot(PB);
+        /* r is a sum of non-negative terms; relative to them it must not vanish. */
+        if (!(r > MPC_PIVOT_REL *
+                      (p->lambda + B.squaredNorm() * S.template topRows<NX>().diagonal().maxCoeff()))) {
+            return MPC_ERR_SINGULAR;
+        }
+        const double rinv = 1.0 / r;
+        Eigen::Map<RowV<NX>> k_out(gains + 2 * NX * k);
+        k_out.noalias() = rinv * (PB.transpose() * A);
+        if constexpr (CONSTRAINED) {
+            const Vec<NX> FB = SB.template tail<R - NX>();
+            Eigen::Map<Vec<NX>> h_out(gains + 2 * NX * k + NX);
+            h_out = rinv * FB;
+            G.noalias() += FB * h_out.transpose();
+        }
+        S.noalias() -= (rinv * SB) * PB.transpose();
+        const Eigen::Matrix<double, R, NX> SA = S * A;
+        if constexpr (CONSTRAINED) {
+            F = SA.template bottomRows<R - NX>();
+        }
+        if (k > 0) {
+            /* P_0 is never used: the cost of dx0 is fixed. */
+            S.template topRows<NX>().noalias() = A.transpose() * SA.template topRows<NX>();
+            S.template topRows<NX>().diagonal() += w;
+            if constexpr (CONSTRAINED) {
+                S.template bottomRows<R - NX>() = F;
+            }
+        }
+    }
+    return MPC_OK;
+}
+
+/* The closed loop u_k = -k_k x_k - h_k^T mu from dx0: fills dU, returns x_N. */
+template <int NX>
+Vec<NX> forward(const mpc_problem *p, const double *gains, int N, bool constrained,
+                const Vec<NX> &x0, const Vec<NX> &mu, double *dU)
+{
+    Mat<NX> A;
+    Vec<NX> B;
+    Vec<NX> x = x0;
+    for (int k = 0; k < N; k++) {
+        stage<NX>(p, k, A, B);
+        double u = -Eigen::Map<const RowV<NX>>(gains + 2 * NX * k).dot(x);
+        if (constrained) {
+            u -= Eigen::Map<const Vec<NX>>(gains + 2 * NX * k + NX).dot(mu);
+        }
+        dU[k] = u;
+        const Vec<NX> xn = A * x + B * u;
+        x = xn;
+    }
+    return x;
+}
+
+/*
+ * The two residuals of the refinement in one loop: x_N of the closed loop from dx0 under mu
+ * (forward, into @p xN) and z^T X_N by the adjoint (backward, returned). The two chains do not
+ * depend on each other, so interleaving them hides the latency of each.
+ */
+template <int NX>
+RowV<NX> refine(const mpc_problem *p, const double *gains, int N, const Vec<NX> &x0,
+                const Vec<NX> &mu, const Vec<NX> &z, const Mat<NX> &M, Vec<NX> &xN)
+{
+    Mat<NX> A, Ab;
+    Vec<NX> B, Bb;
+    Vec<NX> x = x0;
+    Vec<NX> l = z;
+    RowV<NX> acc = RowV<NX>::Zero();
+    for (int j = 0; j < N; j++) {
+        const int k = N - 1 - j;
+        stage<NX>(p, j, A, B);
+        stage<NX>(p, k, Ab, Bb);
+        const double u = -Eigen::Map<const RowV<NX>>(gains + 2 * NX * j).dot(x) -
+                         Eigen::Map<const Vec<NX>>(gains + 2 * NX * j + NX).dot(mu);
+        const double bl = Bb.dot(l);
+        acc += bl * Eigen::Map<const Vec<NX>>(gains + 2 * NX * k + NX).transpose();
+        const Vec<NX> xn = A * x + B * u;
+        const Vec<NX> ln =
+            Ab.transpose() * l - bl * Eigen::Map<const RowV<NX>>(gains + 2 * NX * k).transpose();
+        x = xn;
+        l = ln;
+    }
+    xN = x;
+    return l.transpose() - acc * M;
 }
 
 template <int NX>
@@ -101,73 +213,44 @@ mpc_status solve(mpc *m, const mpc_problem *p, double *khat, double *dU, double 
     const int N = m->N;
     const bool constrained = m->mpc_case != MPC_CASE_FREE_END;
     /* Per stage: the feedback row k_k, then h_k (the response to mu). */
-    double *gains = m->work;
-    const Eigen::Map<const Vec<NX>> w(p->w);
+    const double *gains = m->work;
     const Eigen::Map<const Vec<NX>> x0(p->dx0);
-
-    Mat<NX> P = w.asDiagonal();
-    Mat<NX> F = Mat<NX>::Identity();
-    Mat<NX> G = Mat<NX>::Zero();
-    Mat<NX> A;
-    Vec<NX> B;
-    for (int k = N - 1; k >= 0; k--) {
-        stage<NX>(p, k, A, B);
-        const Vec<NX> PB = P * B;
-        const double bpb = B.dot(PB);
-        const double r = p->lambda + bpb;
-        /* r is a sum of non-negative terms; relative to them it must not vanish. */
-        if (!(r > MPC_PIVOT_REL * (p->lambda + B.squaredNorm() * P.diagonal().maxCoeff()))) {
-            return MPC_ERR_SINGULAR;
-        }
-        const double rinv = 1.0 / r;
-        const RowV<NX> bpa = PB.transpose() * A;
-        const RowV<NX> kk = rinv * bpa;
-        Eigen::Map<RowV<NX>> k_out(gains + 2 * NX * k);
-        k_out = kk;
-        if (constrained) {
-            const Vec<NX> FB = F * B;
-            const Vec<NX> h = rinv * FB;
-            Eigen::Map<Vec<NX>> h_out(gains + 2 * NX * k + NX);
-            h_out = h;
-            G.noalias() += FB * h.transpose();
-            const Mat<NX> FA = F * A;
-            F.noalias() = FA - FB * kk;
-        }
-        if (k > 0) {
-            /* P_0 is never used: the cost of dx0 is fixed. */
-            const Mat<NX> PA = P * A;
-            P.noalias() = A.transpose() * PA;
-            P.noalias() -= bpa.transpose() * kk;
-            P.diagonal() += w;
-        }
+    Mat<NX> F, G;
+    const mpc_status st = constrained ? backward<NX, true>(m, p, F, G) : backward<NX, false>(m, p, F, G);
+    if (st != MPC_OK) {
+        return st;
     }
-
     Vec<NX> mu = Vec<NX>::Zero();
     RowV<NX> kh = Eigen::Map<const RowV<NX>>(gains);
     if (constrained) {
         if (!cholesky<NX>(G)) {
             return MPC_ERR_SINGULAR;
         }
-        mu.noalias() = F * x0;
-        cholesky_solve<NX>(G, mu);
-        /* du_0 = -(k_0 + h_0^T G_0^-1 F_0) dx0. */
-        Vec<NX> g = Eigen::Map<const Vec<NX>>(gains + NX);
-        cholesky_solve<NX>(G, g);
-        kh.noalias() += g.transpose() * F;
+        /*
+         * mu = M dx0 with M = G_0^-1 F_0. G_0 is as ill-conditioned as the dense solver's
+         * Q_N L^-1 Q_N^T (1e8 for the pendulum with the integrator and N = 8), and summed by the
+         * recursion it loses more digits than the dense products do (1e-9 against 1e-10 of the
+         * exact dU). So mu and Khat get one step of iterative refinement against the closed
+         * loop itself: mu += G_0^-1 x_N(mu), with x_N simulated forward, and for Khat, whose
+         * mu-part is h_0^T M, M += G_0^-1 X_N(M) seen through z = G_0^-1 h_0 only, so that
+         * z^T X_N is one adjoint (vector) pass instead of n forward ones. Both vector passes
+         * run interleaved in refine(); the error drops to 1e-13.
+         */
+        Mat<NX> M = F;
+        cholesky_solve<NX>(G, M);
+        Vec<NX> z = Eigen::Map<const Vec<NX>>(gains + NX);
+        cholesky_solve<NX>(G, z);
+        kh.noalias() += Eigen::Map<const Vec<NX>>(gains + NX).transpose() * M;
+        mu.noalias() = M * x0;
+        Vec<NX> r;
+        kh += refine<NX>(p, gains, N, x0, mu, z, M, r);
+        cholesky_solve<NX>(G, r);
+        mu += r;
     }
     Eigen::Map<RowV<NX>> khat_out(khat);
     khat_out = kh;
 
-    Vec<NX> x = x0;
-    for (int k = 0; k < N; k++) {
-        stage<NX>(p, k, A, B);
-        const double u = -Eigen::Map<const RowV<NX>>(gains + 2 * NX * k).dot(x) -
-                         (constrained ? Eigen::Map<const Vec<NX>>(gains + 2 * NX * k + NX).dot(mu)
-                                      : 0.0);
-        dU[k] = u;
-        const Vec<NX> xn = A * x + B * u;
-        x = xn;
-    }
+    const Vec<NX> x = forward<NX>(p, gains, N, constrained, x0, mu, dU);
     Eigen::Map<Vec<NX>> xN_out(dx_N);
     xN_out = x;
     return MPC_OK;
