@@ -239,12 +239,19 @@ static void enqueue(struct sim *s, const pendulum_q8_sample_t *m, int64_t due_ns
         s->n.queue_overflow++;
         return;
     }
-    /* A serial link keeps the order: jitter delays a sample, never overtakes one. */
-    if (due_ns < s->last_due_ns) {
+    if (!s->cfg.delay_reorder && due_ns < s->last_due_ns) {
+        /* A serial link keeps the order: jitter delays a sample, never lets it overtake. */
         due_ns = s->last_due_ns;
     }
     s->last_due_ns = due_ns;
-    struct queued *q = &s->queue[(s->q_head + s->q_len) % QUEUE_LEN];
+    /* Sorted by due time; with reordering a sample moves back past the later ones (few: only
+     * those within the jitter band). */
+    size_t pos = s->q_len;
+    while (pos > 0 && s->queue[(s->q_head + pos - 1) % QUEUE_LEN].due_ns > due_ns) {
+        s->queue[(s->q_head + pos) % QUEUE_LEN] = s->queue[(s->q_head + pos - 1) % QUEUE_LEN];
+        pos--;
+    }
+    struct queued *q = &s->queue[(s->q_head + pos) % QUEUE_LEN];
     q->due_ns = due_ns;
     q->msg = *m;
     s->q_len++;
@@ -583,6 +590,9 @@ int main(int argc, char **argv)
         lcm_destroy(s->lcm);
         return 1;
     }
+    /* liblcm drops silently beyond its queue (30 by default): a deeper one lets a burst of
+     * bad messages reach on_force, where it is counted. */
+    lcm_subscription_set_queue_capacity(fsub, 1024);
     os_handle_stop_signals(&stop_flag);
     signal(SIGUSR1, on_usr1);
 

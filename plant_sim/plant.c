@@ -307,7 +307,10 @@ int32_t plant_flags(const struct plant *pl)
     } else if (pl->contact > 0) {
         f |= PLANT_FLAG_ENDSTOP_RIGHT;
     }
-    if (glitch_active(pl) || burst_active(pl) || pl->changed) {
+    const struct sim_config *c = pl->cfg;
+    const int change_due = (c->change_m0_add != 0.0 || c->change_tip_mass != 0.0) &&
+                           time_reached(pl, c->change_time);
+    if (glitch_active(pl) || burst_active(pl) || pl->changed || change_due) {
         f |= PLANT_FLAG_FAULT;
     }
     if (plant_push(pl, pl->t) != 0.0) {

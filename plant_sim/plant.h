@@ -80,6 +80,7 @@ struct sim_config {
 
     double delay_mean;        /* latch-to-publish delay, s */
     double delay_jitter;      /* uniform +- around the mean, s */
+    int delay_reorder;        /* real time: samples may overtake each other (else FIFO) */
 
     double push_time;         /* s */
     double push_force;        /* external force on the cart, N (0: no push) */

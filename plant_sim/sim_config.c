@@ -108,6 +108,9 @@ static const struct cfg_key keys[] = {
           "latch-to-publish delay (lockstep: the sample shows the encoders this long ago)"),
     CFG_D(S, delay_jitter, "delay", "jitter", "0", 0, 0.5, "s",
           "uniform +- spread of the delay (at most the mean)"),
+    CFG_B(S, delay_reorder, "delay", "reorder", "false",
+          "real time: jittered samples may overtake each other (a network); false: they keep "
+          "their order (a serial link), which lengthens some delays"),
 
     CFG_D(S, push_time, "push", "time", "1", 0, 1e7, "s", "start of the push"),
     CFG_D(S, push_force, "push", "force", "0", -10000, 10000, "N",

@@ -1,0 +1,131 @@
+"""Helpers of the pendulum-sim process tests: run the simulator in real time or lockstep, play
+the controller's side of the bus, read the counters it prints."""
+import math
+import re
+import time
+
+import pendulum_testlib as tl
+from pendulum import force_cmd_t, plant_truth_t, q8_sample_t
+
+COUNTS = 1 << 24
+CART_M_PER_COUNT = 22.75e-6
+PEND_CPR = 4096
+
+
+def sim_binary():
+    return tl.binary("pendulum-sim")
+
+
+def signed_counts(raw, bits=24):
+    """A single reading as counts since zero (valid within half the counter range)."""
+    raw &= (1 << bits) - 1
+    return raw - (1 << bits) if raw >= 1 << (bits - 1) else raw
+
+
+def cart_m(raw):
+    return signed_counts(raw) * CART_M_PER_COUNT
+
+
+def pend_rad(raw):
+    return math.pi + signed_counts(raw) * 2 * math.pi / PEND_CPR
+
+
+def force_path(force, gain=5.0, vmax=10.0, bits=16, fmax=45.0):
+    """The card and amplifier as q8.c models them, for checking the truth's force."""
+    lsb = 2 * vmax / (1 << bits)
+    hi = (1 << (bits - 1)) - 1
+    code = max(-hi - 1, min(hi, round(force / gain / lsb)))
+    return max(-fmax, min(fmax, code * lsb * gain))
+
+
+def counters(output):
+    """The last counters line the simulator printed, as a dict of ints (t as float)."""
+    lines = re.findall(r"counters: (.*)", output)
+    assert lines, output
+    out = {}
+    for kv in lines[-1].split():
+        k, v = kv.split("=")
+        out[k] = float(v) if k == "t" else int(v)
+    return out
+
+
+def make_cmd(seq, sample_seq, force, enable=1):
+    c = force_cmd_t()
+    c.utime = int(time.time() * 1e6)
+    c.seq = seq
+    c.sample_seq = sample_seq
+    c.force = force
+    c.mode = 1
+    c.enable = enable
+    return c
+
+
+class Bus:
+    """The test's LCM instance with Q8 and truth recorded (and arrival times of Q8)."""
+
+    def __init__(self):
+        self.lc = tl.lcm_instance()
+        self.q8 = []
+        self.q8_arrival = []
+        self.truth = []
+        self.on_sample = None
+        # liblcm drops beyond 30 queued messages per subscription: a Python subscriber that the
+        # scheduler holds up for 30 ms would lose samples that the simulator did send.
+        for ch, fn in (("PENDULUM_Q8", self._q8), ("PENDULUM_TRUTH", self._truth)):
+            self.lc.subscribe(ch, fn).set_queue_capacity(100000)
+        self.cmd_seq = 0
+
+    def _q8(self, ch, data):
+        self.q8_arrival.append(time.monotonic())
+        m = q8_sample_t.decode(data)
+        self.q8.append(m)
+        if self.on_sample:
+            self.on_sample(m)
+
+    def _truth(self, ch, data):
+        self.truth.append(plant_truth_t.decode(data))
+
+    def send(self, force, sample_seq=-1, enable=1):
+        self.cmd_seq += 1
+        self.lc.publish("PENDULUM_FORCE", make_cmd(self.cmd_seq, sample_seq, force, enable).encode())
+
+    def raw(self, channel, data):
+        self.lc.publish(channel, data)
+
+    def spin(self, seconds, until=None):
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            self.lc.handle_timeout(10)
+            if until is not None and until():
+                return True
+        return False
+
+
+def run_lockstep(args, force_fn, duration, timeout=30.0, answer_after=0.0):
+    """Runs pendulum-sim in lockstep, answering every new sample with force_fn(sample).
+
+    Returns (bus, proc output, exit status). Waits answer_after seconds before answering.
+    """
+    bus = Bus()
+    answered = set()
+    t_answer = [None]
+
+    def on_sample(m):
+        if not m.lockstep or m.seq in answered:
+            return
+        if t_answer[0] is None or time.monotonic() < t_answer[0]:
+            return
+        answered.add(m.seq)
+        bus.send(force_fn(m), sample_seq=m.seq)
+
+    bus.on_sample = on_sample
+    with tl.Proc([sim_binary(), "--lockstep", "--duration", duration] + list(args)) as p:
+        t_answer[0] = time.monotonic() + answer_after
+        bus.spin(timeout, until=lambda: not p.alive())
+        bus.spin(0.1)  # the last messages still in flight
+        rc = p.wait(5)
+        return bus, p.output(), rc
+
+
+def truth_key(m):
+    return (m.seq, m.t, tuple(m.x), m.force, m.force_cmd, m.flags)
