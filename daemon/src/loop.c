@@ -47,6 +47,9 @@ struct loop {
     int fault_code;
     char reason[128];
     double rest_time;            /* s the plant has been at rest */
+    double clear_time;           /* s the cause of SAFE has been gone */
+    int resume_mode;             /* mode before a gap in the samples began, 0: none */
+    double outage_start;         /* loop time the gap began, s */
     double t;                    /* loop time, s: periods x Tc */
     double u_prev;               /* force sent last period */
     int64_t force_seq;
@@ -69,6 +72,7 @@ static void set_mode(struct loop *l, int mode, int fault_code, const char *reaso
     l->fault_code = fault_code;
     snprintf(l->reason, sizeof l->reason, "%s", reason);
     l->rest_time = 0.0;
+    l->clear_time = 0.0;
     l->out_valid = 0;
 }
 
@@ -255,6 +259,7 @@ static double period(struct loop *l, int *enable)
     if (l->plant_restarted) {
         l->plant_restarted = 0;
         l->zeroed = 0;
+        l->resume_mode = 0;
         set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_WAITING, 0, "the plant restarted: zeroing again");
     }
     if (age > s->stale_timeout && !s->lockstep) {
@@ -262,14 +267,28 @@ static double period(struct loop *l, int *enable)
             l->mode != PENDULUM_CTRL_STATUS_T_MODE_WAITING) {
             char why[128];
             snprintf(why, sizeof why, "no Q8 sample for %.0f ms", age * 1e3);
+            const int was = l->mode;
             set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_WAITING,
                      PENDULUM_CTRL_STATUS_T_FAULT_STALE_SAMPLES, why);
+            if (was == PENDULUM_CTRL_STATUS_T_MODE_SWINGUP ||
+                was == PENDULUM_CTRL_STATUS_T_MODE_BALANCE) {
+                l->resume_mode = was;
+                l->outage_start = l->t;
+            }
         }
         l->fresh = 0;
         return 0.0;
     }
     if (!l->have_plant) {
         return 0.0;
+    }
+    /* Samples are back after a short gap on the same plant: carry on along the same reference
+     * (a long gap or a restarted plant means a new start from rest). */
+    if (l->resume_mode && l->mode == PENDULUM_CTRL_STATUS_T_MODE_WAITING) {
+        if (l->zeroed && l->t - l->outage_start <= s->resume_window) {
+            set_mode(l, l->resume_mode, 0, "samples back after a short gap");
+        }
+        l->resume_mode = 0;
     }
 
     /* Counts to SI. The zero is where the plant is at the first sample: cart centred,
@@ -304,8 +323,13 @@ static double period(struct loop *l, int *enable)
         }
         break;
     case PENDULUM_CTRL_STATUS_T_MODE_SAFE:
-        /* Recover once the cause is gone and the rod hangs still. */
-        if (l->rest_time >= s->settle_time && !l->drive_fault && fabs(x[0]) < s->track_limit) {
+        /* Recover once the cause has been gone for settle_time: a new swing-up from wherever the
+         * rod is (a lightly damped rod would take minutes to come to rest). The track limit
+         * clears with 5 cm of hysteresis so that the cart is not caught at the edge again. */
+        l->clear_time = (valid && !l->drive_fault && fabs(x[0]) < s->track_limit - 0.05)
+                            ? l->clear_time + Tc
+                            : 0.0;
+        if (l->clear_time >= s->settle_time) {
             if (l->snap.n.retries_left <= 0) {
                 set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_FAULT, l->fault_code,
                          "automatic retries used up: restart the daemon");

@@ -40,6 +40,7 @@ struct daemon_settings {
     double track_limit;        /* m: beyond this |q1| the supervisor cuts the force */
     /* [supervisor] */
     double stale_timeout;      /* s without a fresh sample: zero force, waiting */
+    double resume_window;      /* s: a gap in the samples shorter than this resumes control */
     double settle_time;        /* s at rest before a (new) swing-up starts */
     double rest_rate;          /* rad/s and m/s below which the plant counts as at rest */
     double fall_angle;         /* rad: |wrap(q2)| beyond this while balancing = fallen */

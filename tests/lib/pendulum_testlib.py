@@ -1,10 +1,11 @@
 """Shared helpers of the Python tests: private network namespaces, LCM on loopback, processes.
 
 Every test that sends LCM traffic calls `enter_private_netns()` first (pytest: in a module-level
-fixture or at import). It re-executes the test process under `unshare --net`, so the namespace is
-the test's own and disappears with it, then brings up `lo` with multicast and routes
-239.0.0.0/8 there. No traffic ever leaves loopback.
+fixture). It moves the test process into a network namespace of its own, which disappears with
+it, then brings up `lo` with multicast and routes 239.0.0.0/8 there. No traffic ever leaves
+loopback.
 """
+import ctypes
 import os
 import shutil
 import signal
@@ -13,7 +14,6 @@ import sys
 import time
 
 LCM_URL = "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=2097152"
-_NETNS_ENV = "PENDULUM_PRIVATE_NETNS"
 
 
 def build_dir():
@@ -35,28 +35,35 @@ def binary(name):
 
 
 def can_make_netns():
-    return os.geteuid() == 0 and shutil.which("unshare") and shutil.which("ip")
+    return os.geteuid() == 0 and shutil.which("ip")
+
+
+_in_private_netns = False
+_CLONE_NEWNET = 0x40000000
 
 
 def enter_private_netns():
-    """Re-run this process inside a network namespace of its own with LCM-ready loopback."""
-    if os.environ.get(_NETNS_ENV) == str(os.getpid()):
-        return
-    if os.environ.get(_NETNS_ENV, "").startswith("done"):
+    """Moves this process into a network namespace of its own with LCM-ready loopback.
+
+    unshare(2) in place rather than a re-exec under `unshare --net`: pytest has redirected the
+    output descriptors by the time a test runs, and a re-executed pytest would report into them
+    unseen. The namespace goes away with the process (ctest runs one test file per process), and
+    every process the test starts inherits it.
+    """
+    global _in_private_netns
+    if _in_private_netns:
         return
     if not can_make_netns():
-        raise RuntimeError("private network namespaces need root, unshare and ip")
-    env = dict(os.environ)
-    env[_NETNS_ENV] = "setup"
-    if os.environ.get(_NETNS_ENV) != "setup":
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os.execvpe("unshare", ["unshare", "--net", "--", sys.executable] + sys.argv, env)
+        raise RuntimeError("private network namespaces need root and ip (iproute2)")
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.unshare(_CLONE_NEWNET) != 0:
+        err = ctypes.get_errno()
+        raise RuntimeError("unshare(CLONE_NEWNET) failed: " + os.strerror(err))
     for cmd in (["ip", "link", "set", "lo", "up"],
                 ["ip", "link", "set", "lo", "multicast", "on"],
                 ["ip", "route", "add", "239.0.0.0/8", "dev", "lo"]):
         subprocess.run(cmd, check=True)
-    os.environ[_NETNS_ENV] = "done:" + str(os.getpid())
+    _in_private_netns = True
 
 
 def lcm_instance():

@@ -94,6 +94,10 @@ class Recorder:
             lc.subscribe("PENDULUM_FORCE", self._on_force),
             lc.subscribe("PENDULUM_Q8", self._on_q8),
         ]
+        # liblcm keeps 30 messages per subscription by default and drops the rest: a lockstep
+        # run outpaces Python for moments, and a figure must not be made of a thinned record.
+        for s in self.subs:
+            s.set_queue_capacity(200000)
 
     def _on_truth(self, ch, data):
         try:

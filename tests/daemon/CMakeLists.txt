@@ -1,0 +1,5 @@
+# The daemon: command line and configuration (unit), lockstep closed loops against the real
+# simulator (sim), real-time runs, faults and signals (system), the systemd unit (unit).
+pendulum_add_pytest(daemon_cli FILE tests/daemon/test_cli.py LABELS unit TIMEOUT 60)
+pendulum_add_pytest(daemon_systemd FILE tests/daemon/test_systemd.py LABELS unit TIMEOUT 120)
+pendulum_add_pytest(daemon_lockstep FILE tests/daemon/test_lockstep.py LABELS sim TIMEOUT 600)

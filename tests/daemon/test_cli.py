@@ -1,0 +1,59 @@
+"""pendulumd's command line: help, the example configuration, and configuration errors that stop
+the start with file:line and the reason, exit status 78."""
+import os
+import subprocess
+
+import pytest
+import pendulum_testlib as tl
+
+
+def run(*args, timeout=10):
+    return subprocess.run([tl.binary("pendulumd"), *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_help_lists_every_section():
+    r = run("--help")
+    assert r.returncode == 0
+    for section in ("[loop]", "[mpc]", "[limits]", "[supervisor]", "[model]", "[reference]",
+                    "[estimator]", "[q8]", "[lcm]"):
+        assert section in r.stdout, section
+
+
+def test_example_config_is_valid_and_complete():
+    path = os.path.join(tl.source_dir(), "daemon", "pendulumd.ini")
+    r = run("--config", path, "--check-config")
+    assert r.returncode == 0, r.stderr
+    # The example names every key the daemon has, with the defaults.
+    keys_in_example = {l.split("=")[0].strip() for l in open(path) if "=" in l and not l.startswith(";")}
+    keys_effective = {l.split("=")[0].strip() for l in r.stdout.splitlines() if "=" in l}
+    assert keys_effective == keys_in_example
+
+
+@pytest.mark.parametrize("text,line,reason", [
+    ("[mpc]\nhorizon = 30\nlambda = -1\n", 3, "mpc.lambda: -1 is outside"),
+    ("[mpc]\ncase = 7\n", 2, "mpc.case: 7 is outside [1, 4]"),
+    ("[mpc]\nT = 0.042\n", 2, "mpc.T: 0.042 s is not a multiple of the period 0.005 s"),
+    ("[loop]\nperiod = fast\n", 2, "loop.period: 'fast' is not a finite number"),
+    ("[loop]\nrealtime = always\n", 2, "not one of: off, preferred, required"),
+    ("[mpc]\nhorizn = 30\n", 2, "mpc.horizn: unknown key"),
+    ("[mdoel]\nm1 = 0.3\n", 2, "[mdoel]: unknown section"),
+    ("[model]\nm1 = 0\n", 2, "model.m1: 0 kg is outside"),
+    ("[limits]\nforce_max 40\n", 2, "not a 'key = value' line"),
+])
+def test_config_errors_stop_the_start(tmp_path, text, line, reason):
+    p = tmp_path / "bad.ini"
+    p.write_text(text)
+    r = run("--config", str(p))
+    assert r.returncode == 78, r.stderr
+    assert f"{p}:{line}: " in r.stderr, r.stderr
+    assert reason in r.stderr, r.stderr
+
+
+def test_bad_set_and_missing_file():
+    r = run("--set", "mpc.horizon=0")
+    assert r.returncode == 78 and "--set mpc.horizon=0" in r.stderr and "outside" in r.stderr
+    r = run("--config", "/nonexistent/pendulumd.ini")
+    assert r.returncode == 78 and "cannot open" in r.stderr
+    r = run("stray-argument")
+    assert r.returncode == 78 and "unexpected argument" in r.stderr

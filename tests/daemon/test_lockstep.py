@@ -1,0 +1,76 @@
+"""The real daemon against the real simulator in lockstep, as processes in a private network
+namespace: deterministic closed loops from hanging at rest, with pass/fail limits on the figures
+computed from the simulator's true state."""
+import json
+import os
+
+import numpy as np
+import pytest
+import pendulum_testlib as tl
+import pendulum_hil as hil
+
+DURATION = 20.0
+
+
+@pytest.fixture(scope="module", autouse=True)
+def netns():
+    tl.enter_private_netns()
+
+
+def run(tmp_path, sim_sets=(), ctl_sets=(), duration=DURATION):
+    with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=True, duration=duration,
+                    sim_sets=sim_sets, ctl_sets=ctl_sets) as r:
+        ok = r.run(wall_timeout=120)
+        rc = r.stop()
+        f = r.figures()
+        print(json.dumps({k: v for k, v in f.items()}, indent=1))
+        assert ok, "the simulation did not reach %g s:\n%s\n%s" % (
+            duration, r.sim.output()[-2000:], r.daemon.output()[-2000:])
+        assert rc == {"pendulumd": 0, "pendulum-sim": 0}, (rc, r.daemon.output()[-2000:])
+        return f, r.rec.arrays()
+
+
+def assert_balanced(f, rms_angle=0.02, rms_cart=0.05, swingup=8.0):
+    assert f["swingup_time"] is not None and f["swingup_time"] < swingup, f
+    assert f["upright_at_end"], f
+    assert f["rms_angle_last"] < rms_angle, f
+    assert f["rms_cart_last"] < rms_cart, f
+    assert f["mode"] == "STOPPED" and f["msgs_malformed"] == 0, f
+    assert f["loop_allocations"] == 0, f
+
+
+SCENARIOS = {
+    "nominal": ([], []),
+    "rod_mass_plus_20_percent": (["plant.m1=0.432"], []),
+    "cart_coulomb_2N": (["plant.fc=2", "plant.fc_vel=0.001"], []),
+    "encoder_noise": (["noise.pend_std=0.003", "noise.cart_std=3e-5"], []),
+    "case4_integrator": ([], ["mpc.case=4"]),
+    "prediction_step_50ms": ([], ["mpc.T=0.05"]),
+}
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_swings_up_and_balances(tmp_path, name):
+    sim_sets, ctl_sets = SCENARIOS[name]
+    f, _ = run(tmp_path, sim_sets, ctl_sets)
+    assert_balanced(f)
+    assert f["endstop_hits"] == 0 and f["max_abs_cart"] < 0.47, f
+    assert f["swingups"] == 1 and f["faults"] == 0, f
+
+
+def test_push_knocks_it_over_and_it_swings_up_again(tmp_path):
+    # 120 N on the cart for 50 ms at t = 8 s, while balancing: more than the 40 N the
+    # controller has, so the rod falls (and the cart may reach an end stop).
+    f, a = run(tmp_path, ["push.time=8", "push.force=120", "push.duration=0.05"], duration=25.0)
+    after = (a["t"] > 8.0) & (a["t"] < 12.0)
+    assert np.max(np.abs(hil.wrap(a["q2"][after]))) > 1.0, "the push did not knock it over"
+    assert f["swingups"] >= 2, f
+    assert_balanced(f)
+
+
+def test_lockstep_is_deterministic(tmp_path):
+    _, a1 = run(tmp_path / "1", duration=8.0)
+    _, a2 = run(tmp_path / "2", duration=8.0)
+    assert len(a1["t"]) == len(a2["t"]) > 1000
+    for k in ("q1", "q2", "q1dot", "q2dot", "force"):
+        assert np.array_equal(a1[k], a2[k]), k

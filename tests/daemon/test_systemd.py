@@ -1,0 +1,53 @@
+"""The systemd units: `systemd-analyze verify` passes, and the hardening is what the unit
+promises (the exposure score of `systemd-analyze security --offline=true` is reported)."""
+import os
+import re
+import shutil
+import subprocess
+
+import pytest
+import pendulum_testlib as tl
+
+UNITS = os.path.join(tl.source_dir(), "daemon", "systemd")
+
+
+@pytest.fixture
+def unit_dir(tmp_path):
+    # verify wants the ExecStart binary to exist: point the unit at the one just built.
+    text = open(os.path.join(UNITS, "pendulumd.service")).read()
+    text = text.replace("/usr/local/bin/pendulumd", tl.binary("pendulumd"))
+    (tmp_path / "pendulumd.service").write_text(text)
+    return tmp_path
+
+
+@pytest.mark.skipif(not shutil.which("systemd-analyze"), reason="systemd-analyze not installed")
+def test_verify(unit_dir):
+    r = subprocess.run(["systemd-analyze", "verify", str(unit_dir / "pendulumd.service")],
+                       capture_output=True, text=True, timeout=60)
+    complaints = [l for l in (r.stdout + r.stderr).splitlines() if "pendulumd.service" in l]
+    assert r.returncode == 0 and not complaints, r.stdout + r.stderr
+
+
+def test_unit_promises():
+    text = open(os.path.join(UNITS, "pendulumd.service")).read()
+    for line in ("Type=notify", "WatchdogSec=", "Restart=on-failure",
+                 "CapabilityBoundingSet=CAP_SYS_NICE CAP_IPC_LOCK", "LimitRTPRIO=",
+                 "LimitMEMLOCK=", "ProtectSystem=strict", "NoNewPrivileges=yes",
+                 "RestrictAddressFamilies=AF_INET AF_UNIX AF_CAN", "RestartPreventExitStatus=78"):
+        assert line in text, line
+    netdev = open(os.path.join(UNITS, "pendulum-vcan.netdev")).read()
+    assert "Kind=vcan" in netdev
+
+
+@pytest.mark.skipif(not shutil.which("systemd-analyze"), reason="systemd-analyze not installed")
+def test_security_exposure(unit_dir):
+    r = subprocess.run(["systemd-analyze", "security", "--offline=true",
+                        str(unit_dir / "pendulumd.service")],
+                       capture_output=True, text=True, timeout=60)
+    out = r.stdout + r.stderr
+    m = re.search(r"Overall exposure level for pendulumd.service:\s*([0-9.]+)\s*(\w+)", out)
+    assert m, out
+    print("systemd-analyze security: exposure %s %s" % (m.group(1), m.group(2)))
+    # A real-time service needs SCHED_FIFO and mlock; everything else is closed: keep it "OK"
+    # or better (below 5.0 on systemd's 0-10 scale).
+    assert float(m.group(1)) < 5.0, out
