@@ -46,9 +46,15 @@ void plant_init(struct plant *pl, const struct sim_config *cfg)
     }
     memcpy(pl->x, cfg->x0, sizeof pl->x);
     pl->stop = cfg->track_half + cfg->track_margin;
-    /* The card counts from where the cart stands and the rod hangs when it is powered on. */
+    /* The card counts from where the cart stands and the rod hangs when it is powered on. A
+     * start away from hanging is then a rod moved there after power-on: its zero is the hanging
+     * position nearest the start, so the controller's q2 = pi + counts 2 pi / cpr holds. */
     pl->zero[0] = cfg->x0[0];
-    pl->zero[1] = cfg->x0[1];
+    if (cfg->pend_zero == SIM_PEND_ZERO_HANGING) {
+        pl->zero[1] = M_PI * (2.0 * nearbyint((cfg->x0[1] - M_PI) / (2.0 * M_PI)) + 1.0);
+    } else {
+        pl->zero[1] = cfg->x0[1];
+    }
     rng_seed(&pl->rng_noise, (uint64_t)cfg->seed, 1);
     rng_seed(&pl->rng_loss, (uint64_t)cfg->seed, 2);
     rng_seed(&pl->rng_delay, (uint64_t)cfg->seed, 3);

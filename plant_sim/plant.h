@@ -27,6 +27,7 @@ enum sim_drive { SIM_DRIVE_LCM = 0, SIM_DRIVE_CAN = 1 };
 enum sim_glitch { SIM_GLITCH_NONE = 0, SIM_GLITCH_STUCK = 1, SIM_GLITCH_JUMP = 2 };
 enum sim_channel { SIM_CH_CART = 0, SIM_CH_PEND = 1, SIM_CH_BOTH = 2 };
 enum sim_coulomb { SIM_COULOMB_STICK = 0, SIM_COULOMB_SMOOTH = 1 };
+enum sim_pend_zero { SIM_PEND_ZERO_HANGING = 0, SIM_PEND_ZERO_START = 1 };
 
 /* Truth flags, as in plant_truth_t.FLAG_*. */
 #define PLANT_FLAG_ENDSTOP_LEFT 1
@@ -58,6 +59,8 @@ struct sim_config {
 
     struct q8_config q8;
     double enc_phase;         /* where the power-on position sits inside its count, counts */
+    int pend_zero;            /* enum sim_pend_zero: card powered on with the rod hanging, or
+                               * where the rod starts */
 
     int drive;                /* enum sim_drive */
     double force_timeout;     /* hold the last command at most this long, s */

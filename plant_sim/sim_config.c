@@ -11,6 +11,7 @@ static const char *const drive_names[] = {"lcm", "can", NULL};
 static const char *const glitch_names[] = {"none", "stuck", "jump", NULL};
 static const char *const channel_names[] = {"cart", "pend", "both", NULL};
 static const char *const coulomb_names[] = {"stick", "smooth", NULL};
+static const char *const pend_zero_names[] = {"hanging", "start", NULL};
 
 /* One row per key: the file, --set, --help and --check-config all read this table. */
 static const struct cfg_key keys[] = {
@@ -67,6 +68,9 @@ static const struct cfg_key keys[] = {
           "pendulum encoder counts per revolution"),
     CFG_D(S, enc_phase, "q8", "enc_phase", "0.5", 0, 0.999999, "counts",
           "fraction of a count at which the power-on position sits (floor quantisation)"),
+    CFG_E(S, pend_zero, "q8", "pend_zero", "hanging", pend_zero_names,
+          "pendulum counter zero: hanging (powered on hanging, then moved to sim.x0_q2) or "
+          "start (powered on at sim.x0_q2, wherever that is)"),
     CFG_I(S, q8.dac_bits, "q8", "dac_bits", "16", 2, 24, "bits", "analog output resolution"),
     CFG_D(S, q8.dac_volts_max, "q8", "dac_volts_max", "10", 0.1, 100, "V",
           "analog output range, +-"),

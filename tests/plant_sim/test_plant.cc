@@ -212,6 +212,27 @@ TEST_F(Plant, EncoderZerosAreWhereThePlantStartsAndCountersWrap)
     }
 }
 
+TEST_F(Plant, APendulumStartedAwayFromHangingCountsFromHanging)
+{
+    s.x0[1] = 0.1;  // near upright, as a balance test starts
+    start();
+    plant_reading r;
+    plant_read(&pl, &r);
+    q8_unwrap u;
+    q8_unwrap_reset(&u);
+    const double q2 = q8_pend_angle(&s.q8, q8_unwrap_step(&u, 24, r.enc[1]));
+    EXPECT_NEAR(model_wrap_angle(q2 - 0.1), 0.0, 2.0 * M_PI / 4096);
+    s.x0[1] = -7.0;
+    start();
+    EXPECT_NEAR(pl.zero[1], -3.0 * M_PI, 1e-12);
+    // Powered on where it starts: counts 0 there, and the controller's pi + counts is off.
+    s.x0[1] = 0.1;
+    s.pend_zero = SIM_PEND_ZERO_START;
+    start();
+    plant_read(&pl, &r);
+    EXPECT_EQ(r.enc[1], 0);
+}
+
 TEST_F(Plant, TheCardQuantisesAndClipsTheForce)
 {
     start();

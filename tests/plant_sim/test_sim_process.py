@@ -149,7 +149,10 @@ def test_realtime_answers_force_commands_and_times_out():
 def test_stop_signals_end_it_cleanly():
     for sig in (signal.SIGINT, signal.SIGTERM):
         with tl.Proc([sl.sim_binary()]) as p:
-            time.sleep(0.3)
+            time.sleep(0.2)
+            p.signal(signal.SIGUSR1)  # counters on demand, and it carries on
+            time.sleep(0.2)
+            assert p.alive() and "counters:" in p.output()
             p.signal(sig)
             assert p.wait(3) == 0
             assert "counters:" in p.output()
