@@ -47,6 +47,17 @@ struct counters {
     int64_t queue_overflow; /* delayed samples dropped because the queue was full */
 };
 
+/* Wake-up lateness of the real-time loop against its step deadlines: the simulator's own
+ * measure of its jitter, beside what a subscriber sees. 10 us bins up to 20 ms. */
+#define LATE_BIN_US 10
+#define LATE_BINS 2000
+struct lateness {
+    int64_t n;
+    int64_t sum_us;
+    int64_t max_us;
+    int64_t bins[LATE_BINS];
+};
+
 struct queued {
     int64_t due_ns;
     pendulum_q8_sample_t msg;
@@ -75,6 +86,7 @@ struct sim {
     struct plant_reading hist[HIST_LEN];
 
     struct counters n;
+    struct lateness late;
 };
 
 static struct sim sim; /* large (queues): static, allocated once before the loop */
@@ -87,6 +99,35 @@ static void on_usr1(int sig)
     dump_flag = 1;
 }
 
+static void late_add(struct lateness *l, int64_t late_ns)
+{
+    const int64_t us = late_ns > 0 ? late_ns / 1000 : 0;
+    int64_t b = us / LATE_BIN_US;
+    if (b >= LATE_BINS) {
+        b = LATE_BINS - 1;
+    }
+    l->bins[b]++;
+    l->n++;
+    l->sum_us += us;
+    if (us > l->max_us) {
+        l->max_us = us;
+    }
+}
+
+/* The upper edge of the bin holding the 99th percentile, us. */
+static int64_t late_p99(const struct lateness *l)
+{
+    int64_t want = l->n - l->n / 100;
+    int64_t seen = 0;
+    for (int64_t b = 0; b < LATE_BINS; b++) {
+        seen += l->bins[b];
+        if (seen >= want && l->n > 0) {
+            return (b + 1) * LATE_BIN_US;
+        }
+    }
+    return l->max_us;
+}
+
 static void print_counters(FILE *f, const struct sim *s)
 {
     fprintf(f,
@@ -95,11 +136,13 @@ static void print_counters(FILE *f, const struct sim *s)
                  " overruns=%" PRId64 " slips=%" PRId64 " samples=%" PRId64
                  " samples_lost=%" PRId64 " republished=%" PRId64 " force_timeouts=%" PRId64
                  " queue_overflow=%" PRId64 " endstop_hits=%" PRId64 " dac_saturated=%" PRId64
-                 " amp_saturated=%" PRId64 "\n",
+                 " amp_saturated=%" PRId64 " late_mean_us=%" PRId64 " late_p99_us=%" PRId64
+                 " late_max_us=%" PRId64 "\n",
             s->pl.t, s->n.commands, s->n.malformed, s->n.foreign, s->n.non_finite, s->n.clamped,
             s->n.stale, s->n.overruns, s->n.slips, s->n.samples, s->n.samples_lost,
             s->n.republished, s->n.force_timeouts, s->n.queue_overflow, s->pl.count.endstop_hits,
-            s->pl.count.dac_saturated, s->pl.count.amp_saturated);
+            s->pl.count.dac_saturated, s->pl.count.amp_saturated,
+            s->late.n ? s->late.sum_us / s->late.n : 0, late_p99(&s->late), s->late.max_us);
     fflush(f);
 }
 
@@ -320,6 +363,7 @@ static int run_realtime(struct sim *s)
             os_sleep_until(next);
             flush_queue(s, os_mono_ns());
         }
+        late_add(&s->late, os_mono_ns() - deadline);
     }
     return 0;
 }

@@ -110,7 +110,10 @@ def test_realtime_sample_rate_and_jitter():
           f"p99 {np.percentile(d, 99):.4f} ms max {d.max():.4f} ms")
     print(f"Q8 publish times (utime): mean {u.mean():.4f} ms std {u.std():.4f} ms "
           f"p99 {np.percentile(u, 99):.4f} ms max {u.max():.4f} ms")
-    print(sl.counters(out))
+    c = sl.counters(out)
+    print(f"simulator's wake-up lateness: mean {c['late_mean_us']} us, p99 <= {c['late_p99_us']} us, "
+          f"max {c['late_max_us']} us; overruns {c['overruns']} slips {c['slips']} of "
+          f"{c['samples']} steps")
     assert np.allclose(tc, 1.0)
     assert abs(rate - 1000.0) < 10.0
     assert abs(d.mean() - 1.0) < 0.01
