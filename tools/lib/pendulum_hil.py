@@ -252,11 +252,12 @@ class HilRun:
             if progress and time.monotonic() - last_report > 1.0:
                 last_report = time.monotonic()
                 progress(self)
-            if self.sim_time() >= t_sim - 1e-9:
+            # The last truth of a run may stop a sample short of the duration.
+            if self.sim_time() >= t_sim - 0.0105:
                 return True
             if self.sim and not self.sim.alive():
                 self.rec.pump(0.2)
-                return self.sim_time() >= t_sim - 1e-9
+                return self.sim_time() >= t_sim - 0.0105
         return False
 
     def run(self, progress=None, wall_timeout=None):

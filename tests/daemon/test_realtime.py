@@ -1,0 +1,108 @@
+"""Real time, as deployed: the daemon (SCHED_FIFO 50) and the simulator as processes in a private
+network namespace, 20 s from hanging at rest, with cyclictest beside it at the same priority and
+period on the same machine at the same time, so the loop's timing is judged against what this
+machine can do at all (it is not a real-time kernel). Also: SIGTERM mid-run."""
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+import pendulum_testlib as tl
+import pendulum_hil as hil
+
+DURATION = 20.0
+PRIORITY = 50
+PERIOD_US = 5000
+
+
+@pytest.fixture(scope="module", autouse=True)
+def netns():
+    tl.enter_private_netns()
+
+
+def cyclictest_figures(text):
+    """min, mean, p99 and max latency (us) from cyclictest's histogram output."""
+    hist = [(int(a), int(b)) for a, b in re.findall(r"^(\d+)\s+(\d+)\s*$", text, re.M)]
+    n = sum(c for _, c in hist)
+    assert n > 0, text[-2000:]
+    acc, p99 = 0, None
+    for us, c in hist:
+        acc += c
+        if p99 is None and acc >= 0.99 * n:
+            p99 = us + 1
+    mx = int(re.search(r"# Max Latencies: (\d+)", text).group(1))
+    mn = int(re.search(r"# Min Latencies: (\d+)", text).group(1))
+    avg = int(re.search(r"# Avg Latencies: (\d+)", text).group(1))
+    return {"min_us": mn, "mean_us": avg, "p99_us": p99, "max_us": mx, "cycles": n}
+
+
+def daemon_summary(text):
+    m = re.search(r"wake-up latency us: min (\S+) mean (\S+) p99 (\S+) max (\S+)", text)
+    c = re.search(r"compute us: min (\S+) mean (\S+) p99 (\S+) max (\S+)", text)
+    keys = ("min_us", "mean_us", "p99_us", "max_us")
+    return ({k: float(v) for k, v in zip(keys, m.groups())},
+            {k: float(v) for k, v in zip(keys, c.groups())})
+
+
+@pytest.mark.skipif(not shutil.which("cyclictest"), reason="cyclictest (rt-tests) not installed")
+def test_realtime_run_beside_cyclictest(tmp_path):
+    cyc = subprocess.Popen(["cyclictest", "-p", str(PRIORITY), "-i", str(PERIOD_US), "-m", "-q",
+                            "--default-system", "-D", "%ds" % int(DURATION + 2), "-h", "20000"],
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=DURATION,
+                        ctl_sets=["loop.priority=%d" % PRIORITY]) as r:
+            ok = r.run(wall_timeout=DURATION + 30)
+            rc = r.stop()
+            f = r.figures()
+            out = r.daemon.output()
+    finally:
+        cyc_out, _ = cyc.communicate(timeout=60)
+    assert ok and rc["pendulumd"] == 0, out[-3000:]
+    lat, comp = daemon_summary(out)
+    cy = cyclictest_figures(cyc_out)
+    report = {"daemon_latency_us": lat, "daemon_compute_us": comp, "cyclictest_latency_us": cy,
+              "latency_p99_ratio_daemon_to_cyclictest": lat["p99_us"] / max(cy["p99_us"], 1),
+              "figures": f}
+    print(json.dumps(report, indent=1))
+    with open(os.path.join(tl.build_dir(), "realtime-figures.json"), "w") as fh:
+        json.dump(report, fh, indent=1)
+
+    assert "SCHED_FIFO" not in out or "refused" not in out, out[-2000:]
+    assert f["swingup_time"] is not None and f["swingup_time"] < 8.0, f
+    assert f["upright_at_end"] and f["rms_angle_last"] < 0.02 and f["rms_cart_last"] < 0.05, f
+    # Measured, not assumed: the loop thread neither allocates nor faults after start.
+    assert f["loop_allocations"] == 0, f
+    assert f["loop_page_faults"] == 0, f
+    assert f["overruns"] <= 0.01 * f["periods"], f
+    # The loop sleeps to absolute deadlines like cyclictest does; beside it, on the same cores
+    # at the same priority, it must not be much later than cyclictest is.
+    assert lat["p99_us"] <= max(4 * cy["p99_us"], cy["p99_us"] + 500), report
+    assert comp["p99_us"] < 0.5 * PERIOD_US, report
+
+
+def test_sigterm_mid_run_sends_zero_last(tmp_path):
+    with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
+        r.start_daemon()
+        time.sleep(0.3)
+        r.start_sim()
+        assert r.wait_sim_time(7.0, 30), r.daemon.output()[-2000:]
+        nonzero_before = sum(1 for _, m in r.rec.force if m.force != 0.0)
+        assert nonzero_before > 100, "the daemon was not controlling before SIGTERM"
+        r.daemon.signal(signal.SIGTERM)
+        rc = r.daemon.p.wait(timeout=5)
+        r.rec.pump(0.3)
+        out = r.daemon.output()
+        assert rc == 0, out[-2000:]
+        assert "SIGTERM: sending zero force" in out
+        last = r.rec.force[-1][1]
+        assert last.force == 0.0 and last.enable == 0, last
+        assert last.mode == 5  # STOPPED
+        # The simulator applies it: the truth shows zero force after the daemon's exit.
+        assert r.rec.truth[-1].force == 0.0
+        r.sim.stop()
