@@ -28,6 +28,26 @@ template <int NX> using Mat = Eigen::Matrix<double, NX, NX>;
 template <int NX> using Vec = Eigen::Matrix<double, NX, 1>;
 template <int NX> using RowV = Eigen::Matrix<double, 1, NX>;
 
+/* Doubles of one stage in the cache: A (column-major) then B, padded to 16 bytes. */
+constexpr size_t stage_stride(int nx)
+{
+    return (static_cast<size_t>(nx) * nx + nx + 1) & ~static_cast<size_t>(1);
+}
+
+/*
+ * The stages as the backward pass built them (augmented for case 4, column-major), kept for
+ * the forward and adjoint passes, which would otherwise rebuild them twice more.
+ */
+template <int NX> struct stage_cache {
+    double *base;
+    explicit stage_cache(const mpc *m) : base(m->work + mpc_round8(2 * NX * static_cast<size_t>(m->N))) {}
+    Eigen::Map<Mat<NX>> A(int k) const { return Eigen::Map<Mat<NX>>(base + stage_stride(NX) * k); }
+    Eigen::Map<Vec<NX>> B(int k) const
+    {
+        return Eigen::Map<Vec<NX>>(base + stage_stride(NX) * k + NX * NX);
+    }
+};
+
 /* The model of stage k, augmented for case 4 (eq. 29). */
 template <int NX> inline void stage(const mpc_problem *p, int k, Mat<NX> &A, Vec<NX> &B);
 
@@ -116,10 +136,13 @@ mpc_status backward(mpc *m, const mpc_problem *p, Mat<NX> &F, Mat<NX> &G)
         S.template bottomRows<R - NX>().setIdentity();
         G.setZero();
     }
+    const stage_cache<NX> cache(m);
     Mat<NX> A;
     Vec<NX> B;
     for (int k = m->N - 1; k >= 0; k--) {
         stage<NX>(p, k, A, B);
+        cache.A(k) = A;
+        cache.B(k) = B;
         const Eigen::Matrix<double, R, 1> SB = S * B;
         const Vec<NX> PB = SB.template head<NX>();
         const double r = p->lambda + B.dot(PB);
@@ -156,20 +179,17 @@ mpc_status backward(mpc *m, const mpc_problem *p, Mat<NX> &F, Mat<NX> &G)
 
 /* The closed loop u_k = -k_k x_k - h_k^T mu from dx0: fills dU, returns x_N. */
 template <int NX>
-Vec<NX> forward(const mpc_problem *p, const double *gains, int N, bool constrained,
+Vec<NX> forward(const stage_cache<NX> &cache, const double *gains, int N, bool constrained,
                 const Vec<NX> &x0, const Vec<NX> &mu, double *dU)
 {
-    Mat<NX> A;
-    Vec<NX> B;
     Vec<NX> x = x0;
     for (int k = 0; k < N; k++) {
-        stage<NX>(p, k, A, B);
         double u = -Eigen::Map<const RowV<NX>>(gains + 2 * NX * k).dot(x);
         if (constrained) {
             u -= Eigen::Map<const Vec<NX>>(gains + 2 * NX * k + NX).dot(mu);
         }
         dU[k] = u;
-        const Vec<NX> xn = A * x + B * u;
+        const Vec<NX> xn = cache.A(k) * x + cache.B(k) * u;
         x = xn;
     }
     return x;
@@ -181,25 +201,21 @@ Vec<NX> forward(const mpc_problem *p, const double *gains, int N, bool constrain
  * depend on each other, so interleaving them hides the latency of each.
  */
 template <int NX>
-RowV<NX> refine(const mpc_problem *p, const double *gains, int N, const Vec<NX> &x0,
+RowV<NX> refine(const stage_cache<NX> &cache, const double *gains, int N, const Vec<NX> &x0,
                 const Vec<NX> &mu, const Vec<NX> &z, const Mat<NX> &M, Vec<NX> &xN)
 {
-    Mat<NX> A, Ab;
-    Vec<NX> B, Bb;
     Vec<NX> x = x0;
     Vec<NX> l = z;
     RowV<NX> acc = RowV<NX>::Zero();
     for (int j = 0; j < N; j++) {
         const int k = N - 1 - j;
-        stage<NX>(p, j, A, B);
-        stage<NX>(p, k, Ab, Bb);
         const double u = -Eigen::Map<const RowV<NX>>(gains + 2 * NX * j).dot(x) -
                          Eigen::Map<const Vec<NX>>(gains + 2 * NX * j + NX).dot(mu);
-        const double bl = Bb.dot(l);
+        const double bl = cache.B(k).dot(l);
         acc += bl * Eigen::Map<const Vec<NX>>(gains + 2 * NX * k + NX).transpose();
-        const Vec<NX> xn = A * x + B * u;
-        const Vec<NX> ln =
-            Ab.transpose() * l - bl * Eigen::Map<const RowV<NX>>(gains + 2 * NX * k).transpose();
+        const Vec<NX> xn = cache.A(j) * x + cache.B(j) * u;
+        const Vec<NX> ln = cache.A(k).transpose() * l -
+                           bl * Eigen::Map<const RowV<NX>>(gains + 2 * NX * k).transpose();
         x = xn;
         l = ln;
     }
@@ -215,6 +231,7 @@ mpc_status solve(mpc *m, const mpc_problem *p, double *khat, double *dU, double 
     /* Per stage: the feedback row k_k, then h_k (the response to mu). */
     const double *gains = m->work;
     const Eigen::Map<const Vec<NX>> x0(p->dx0);
+    const stage_cache<NX> cache(m);
     Mat<NX> F, G;
     const mpc_status st = constrained ? backward<NX, true>(m, p, F, G) : backward<NX, false>(m, p, F, G);
     if (st != MPC_OK) {
@@ -243,14 +260,14 @@ mpc_status solve(mpc *m, const mpc_problem *p, double *khat, double *dU, double 
         kh.noalias() += Eigen::Map<const Vec<NX>>(gains + NX).transpose() * M;
         mu.noalias() = M * x0;
         Vec<NX> r;
-        kh += refine<NX>(p, gains, N, x0, mu, z, M, r);
+        kh += refine<NX>(cache, gains, N, x0, mu, z, M, r);
         cholesky_solve<NX>(G, r);
         mu += r;
     }
     Eigen::Map<RowV<NX>> khat_out(khat);
     khat_out = kh;
 
-    const Vec<NX> x = forward<NX>(p, gains, N, constrained, x0, mu, dU);
+    const Vec<NX> x = forward<NX>(cache, gains, N, constrained, x0, mu, dU);
     Eigen::Map<Vec<NX>> xN_out(dx_N);
     xN_out = x;
     return MPC_OK;
@@ -260,7 +277,8 @@ mpc_status solve(mpc *m, const mpc_problem *p, double *khat, double *dU, double 
 
 size_t mpc_structured_work(int N, int nx)
 {
-    return 2 * static_cast<size_t>(nx) * static_cast<size_t>(N);
+    return mpc_round8(2 * static_cast<size_t>(nx) * static_cast<size_t>(N)) +
+           stage_stride(nx) * static_cast<size_t>(N);
 }
 
 enum mpc_status mpc_structured_solve(struct mpc *m, const struct mpc_problem *p, double *khat,
