@@ -386,3 +386,11 @@ def test_coulomb_friction_holds_the_cart():
     assert {m.enc_cart for m in held.q8} == {0}
     slides, _ = lockstep_const(6.0, 1.0, "--set", "plant.fc=3")
     assert slides.truth[-1].x[0] > 0.05
+
+
+def test_truth_every_step_in_lockstep():
+    bus, _ = lockstep_const(3.0, 0.1, "--set", "sim.truth=step")
+    t = [m.t for m in bus.truth]
+    assert len(t) == 101 and np.allclose(np.diff(t), 0.001)
+    assert [m.seq for m in bus.truth] == list(range(101))
+    assert len(bus.q8) == 20
