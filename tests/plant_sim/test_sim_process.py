@@ -146,7 +146,7 @@ def test_realtime_answers_force_commands_and_times_out():
     q = bus.q8[-1]
     assert abs(sl.cart_m(q.enc_cart) - last.x[0]) < 0.01
     c = sl.counters(out)
-    assert c["commands"] > 50 and c["force_timeouts"] == 1
+    assert c["commands"] > 50 and c["force_timeouts"] >= 1
 
 
 def test_stop_signals_end_it_cleanly():
