@@ -88,6 +88,7 @@ class Recorder:
         self.ctrl = []
         self.force = []       # (arrival, msg)
         self.q8 = []          # (arrival, seq, t_card)
+        self.bad = 0          # messages that did not decode
         self.subs = [
             lc.subscribe("PENDULUM_TRUTH", self._on_truth),
             lc.subscribe("PENDULUM_CTRL", self._on_ctrl),
@@ -102,27 +103,27 @@ class Recorder:
     def _on_truth(self, ch, data):
         try:
             self.truth.append(plant_truth_t.decode(data))
-        except ValueError:
-            pass
+        except Exception:  # truncated or foreign: struct.error or ValueError
+            self.bad += 1
 
     def _on_ctrl(self, ch, data):
         try:
             self.ctrl.append(ctrl_status_t.decode(data))
-        except ValueError:
-            pass
+        except Exception:  # truncated or foreign: struct.error or ValueError
+            self.bad += 1
 
     def _on_force(self, ch, data):
         try:
             self.force.append((time.monotonic(), force_cmd_t.decode(data)))
-        except ValueError:
-            pass
+        except Exception:  # truncated or foreign: struct.error or ValueError
+            self.bad += 1
 
     def _on_q8(self, ch, data):
         try:
             m = q8_sample_t.decode(data)
             self.q8.append((time.monotonic(), m.seq, m.t_card))
-        except ValueError:
-            pass
+        except Exception:  # truncated or foreign: struct.error or ValueError
+            self.bad += 1
 
     def pump(self, seconds):
         """Handles messages for `seconds` of wall time."""

@@ -1,0 +1,168 @@
+"""Faults, with the real processes in a private network namespace: the simulator killed
+mid-balance and restarted, garbage on every channel, a drive fault, insane encoder counts.
+Each time the force goes to zero at once with a reason, and control comes back by itself."""
+import random
+import signal
+import time
+
+import lcm
+import numpy as np
+import pytest
+import pendulum_testlib as tl
+import pendulum_hil as hil
+from pendulum import (ctrl_status_t, drive_status_t, force_cmd_t, plant_truth_t,
+                      q8_sample_t)
+
+MODE = {n: i for i, n in enumerate(hil.MODE_NAMES)}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def netns():
+    tl.enter_private_netns()
+
+
+def balanced_since(rec, seconds):
+    """True when the truth has been upright for the last `seconds` of simulated time."""
+    if not rec.truth:
+        return False
+    t_last = rec.truth[-1].t
+    recent = [m for m in rec.truth[-3000:] if m.t >= t_last - seconds]
+    return (len(recent) > 10 and recent[0].t <= t_last - seconds + 0.01 and
+            all(abs(hil.wrap(m.x[1])) < 0.1 for m in recent))
+
+
+def wait_until(r, cond, timeout):
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        r.rec.pump(0.05)
+        if cond():
+            return True
+    return False
+
+
+def test_simulator_killed_mid_balance_then_restarted(tmp_path):
+    with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
+        r.start_daemon()
+        time.sleep(0.3)
+        r.start_sim()
+        assert wait_until(r, lambda: balanced_since(r.rec, 2.0), 30), r.daemon.output()[-2000:]
+
+        r.sim.kill()  # SIGKILL: no goodbye from the plant
+        t_kill = time.monotonic()
+        r.rec.pump(0.5)
+        t_last_sample = max(t for t, _, _ in r.rec.q8)
+        after = [m for t, m in r.rec.force if t > t_last_sample]
+        assert after, "no force command after the simulator died"
+        live = [m for m in after if m.enable and m.force != 0.0]
+        # Zero force within two periods of the last sample.
+        assert len(live) <= 2, [(m.force, m.mode) for m in after[:5]]
+        assert after[-1].force == 0.0 and after[-1].mode == MODE["WAITING"]
+        assert wait_until(r, lambda: r.rec.ctrl and r.rec.ctrl[-1].mode == MODE["WAITING"], 2)
+        assert "no Q8 sample" in r.rec.ctrl[-1].reason, r.rec.ctrl[-1].reason
+
+        # A new simulator: power-on again, hanging at rest. The daemon zeroes again, swings up
+        # and balances without a restart of its own.
+        n_truth = len(r.rec.truth)
+        r.start_sim()
+        assert wait_until(r, lambda: len(r.rec.truth) > n_truth + 100 and
+                          r.rec.truth[-1].t > 8.0 and balanced_since(r.rec, 2.0), 40), \
+            r.daemon.output()[-2000:]
+        assert wait_until(r, lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"], 2)
+        c = r.rec.ctrl[-1]
+        assert c.swingups == 2 and c.loop_allocations == 0, c.swingups
+        assert r.daemon.alive()
+        r.stop()
+
+
+def garbage(rng, valid):
+    """Random bytes, truncations and corruptions of a valid message."""
+    kind = rng.randrange(3)
+    if kind == 0:
+        return bytes(rng.randrange(256) for _ in range(rng.randrange(1, 200)))
+    if kind == 1:
+        return valid[:rng.randrange(1, len(valid))]
+    b = bytearray(valid)
+    for _ in range(3):
+        b[rng.randrange(len(b))] ^= 0xFF
+    b[0] ^= 0x01  # always break the fingerprint: a corrupted body may still decode
+    return bytes(b)
+
+
+def test_garbage_on_every_channel_is_counted_and_survived(tmp_path):
+    rng = random.Random(7)
+    valid = {"PENDULUM_Q8": q8_sample_t().encode(), "PENDULUM_FORCE": force_cmd_t().encode(),
+             "PENDULUM_TRUTH": plant_truth_t().encode(), "PENDULUM_CTRL": ctrl_status_t().encode(),
+             "PENDULUM_DRIVE": drive_status_t().encode()}
+    # Foreign: a well-formed message of another type on each channel.
+    foreign = {"PENDULUM_Q8": force_cmd_t().encode(), "PENDULUM_FORCE": q8_sample_t().encode(),
+               "PENDULUM_DRIVE": q8_sample_t().encode(), "PENDULUM_TRUTH": q8_sample_t().encode(),
+               "PENDULUM_CTRL": q8_sample_t().encode()}
+    with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
+        r.start_daemon()
+        time.sleep(0.3)
+        r.start_sim()
+        assert wait_until(r, lambda: balanced_since(r.rec, 1.0), 30)
+        before = r.rec.ctrl[-1].msgs_malformed
+        pub = lcm.LCM(hil.LCM_URL)
+        sent_to_daemon = 0
+        for i in range(300):
+            ch = rng.choice(list(valid))
+            data = foreign[ch] if i % 5 == 0 else garbage(rng, valid[ch])
+            pub.publish(ch, data)
+            if ch in ("PENDULUM_Q8", "PENDULUM_FORCE", "PENDULUM_DRIVE"):
+                sent_to_daemon += 1
+            r.rec.pump(0.003)
+        assert wait_until(r, lambda: balanced_since(r.rec, 2.0), 10)
+        r.rec.pump(0.5)
+        c = r.rec.ctrl[-1]
+        assert r.daemon.alive() and r.sim.alive()
+        assert c.mode == MODE["BALANCE"], c.reason
+        assert c.msgs_malformed - before == sent_to_daemon, (c.msgs_malformed, before, sent_to_daemon)
+        r.stop()
+        assert r.daemon.returncode == 0
+
+
+def test_drive_fault_cuts_the_force_and_recovers(tmp_path):
+    with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
+        r.start_daemon()
+        time.sleep(0.3)
+        r.start_sim()
+        assert wait_until(r, lambda: balanced_since(r.rec, 1.0), 30)
+        pub = lcm.LCM(hil.LCM_URL)
+        m = drive_status_t()
+        m.state = drive_status_t.STATE_FAULT
+        m.state_name = "FAULT"
+        m.error_code = 0x2310  # CiA 402: continuous over-current
+        pub.publish("PENDULUM_DRIVE", m.encode())
+        t_fault = time.monotonic()
+        r.rec.pump(0.1)
+        after = [f for t, f in r.rec.force if t > t_fault + 0.002]
+        assert after and all(f.force == 0.0 for f in after[1:]), [f.force for f in after[:4]]
+        assert after[1].mode == MODE["SAFE"]
+        assert wait_until(r, lambda: r.rec.ctrl[-1].mode == MODE["SAFE"], 1)
+        assert "drive reports a fault (error code 0x2310)" in r.rec.ctrl[-1].reason
+        r.rec.pump(1.0)
+        m.state = drive_status_t.STATE_OPERATION_ENABLED
+        m.state_name = "OPERATION_ENABLED"
+        m.error_code = 0
+        pub.publish("PENDULUM_DRIVE", m.encode())
+        # The rod fell while the force was off; it is swung up again from where it is.
+        assert wait_until(r, lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"] and
+                          balanced_since(r.rec, 1.0), 30), r.rec.ctrl[-1].reason
+        c = r.rec.ctrl[-1]
+        assert c.swingups >= 2 and c.faults >= 1 and c.retries_left == 4
+        r.stop()
+
+
+def test_insane_encoder_counts_make_safe_then_recover(tmp_path):
+    # A counter jumping by half a revolution for 50 ms while balancing (a broken encoder
+    # line): the estimate becomes impossible, the force is cut, then control recovers.
+    with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=True, duration=25.0,
+                    sim_sets=["glitch.mode=jump", "glitch.channel=pend", "glitch.start=9",
+                              "glitch.duration=0.05", "glitch.jump_counts=2048"]) as r:
+        assert r.run(wall_timeout=120)
+        r.stop()
+        modes = [m.mode for _, m in r.rec.force]
+        assert MODE["SAFE"] in modes or max(m.swingups for m in r.rec.ctrl) >= 2
+        f = r.figures()
+        assert f["upright_at_end"] and r.daemon.returncode == 0, f
