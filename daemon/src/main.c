@@ -181,9 +181,21 @@ int main(int argc, char **argv)
     int64_t next = os_mono_ns() + status_ns;
     uint_fast64_t last_beat = 0;
     int told_ready = 0;
+    /* In lockstep the status follows simulated time: one per status period of loop periods. */
+    const int64_t lockstep_every = (int64_t)(1.0 / (settings.status_rate * settings.period) + 0.5);
+    int64_t last_published = -1;
     while (!stop_signal && !atomic_load(&shared.exited)) {
-        os_sleep_until(next);
-        next += status_ns;
+        if (settings.lockstep) {
+            os_sleep_until(os_mono_ns() + 1000000);
+            const int64_t periods = status_periods(&status);
+            if (periods >= 0 && periods - last_published < lockstep_every && last_published >= 0) {
+                continue;
+            }
+            last_published = periods;
+        } else {
+            os_sleep_until(next);
+            next += status_ns;
+        }
         status_publish(&status);
         if (!told_ready && atomic_load(&shared.ready)) {
             os_notify("READY=1\nSTATUS=controlling");

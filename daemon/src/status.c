@@ -150,6 +150,12 @@ void status_publish(struct status *st)
     pendulum_ctrl_status_t_publish(st->lcm, "PENDULUM_CTRL", &m);
 }
 
+int64_t status_periods(struct status *st)
+{
+    struct loop_snapshot snap;
+    return snapshot_read(&st->sh->snap, &snap) ? snap.n.periods : -1;
+}
+
 void status_print_summary(struct status *st, FILE *f)
 {
     struct loop_snapshot snap;

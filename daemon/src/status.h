@@ -34,6 +34,9 @@ int status_init(struct status *st, const struct daemon_settings *s, struct loop_
 /** Drains the timing ring and publishes one PENDULUM_CTRL. */
 void status_publish(struct status *st);
 
+/** Periods the loop has run so far (from its snapshot), or -1 while it is being written. */
+int64_t status_periods(struct status *st);
+
 /** Whole-run figures: latency and compute min / mean / p99 / max, overruns. */
 void status_print_summary(struct status *st, FILE *f);
 
