@@ -4,6 +4,7 @@
  */
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 
 #include "mpc_internal.hpp"
 
@@ -27,15 +28,29 @@ int mpc_nx(enum mpc_case c)
     return c == MPC_CASE_INTEGRATOR ? MPC_NX_MAX : MPC_NX;
 }
 
+/*
+ * The integer a C caller stored in an enum field. C++ may assume an enum holds only values in
+ * the range of its enumerators, so an out-of-range value from C is read as the int it is.
+ */
+template <typename E> static int enum_value(const E *e)
+{
+    static_assert(sizeof(E) == sizeof(int), "C enums are ints here");
+    int v;
+    std::memcpy(&v, e, sizeof v);
+    return v;
+}
+
 static bool dims_valid(const struct mpc_dims *d)
 {
     if (!d || d->horizon < 1 || d->horizon > MPC_HORIZON_MAX) {
         return false;
     }
-    if (d->mpc_case < MPC_CASE_FREE_END || d->mpc_case > MPC_CASE_INTEGRATOR) {
+    const int c = enum_value(&d->mpc_case);
+    const int kind = enum_value(&d->solver);
+    if (c < MPC_CASE_FREE_END || c > MPC_CASE_INTEGRATOR) {
         return false;
     }
-    return d->solver == MPC_SOLVER_DENSE || d->solver == MPC_SOLVER_STRUCTURED;
+    return kind == MPC_SOLVER_DENSE || kind == MPC_SOLVER_STRUCTURED;
 }
 
 static size_t header_bytes()
