@@ -394,3 +394,15 @@ def test_truth_every_step_in_lockstep():
     assert len(t) == 101 and np.allclose(np.diff(t), 0.001)
     assert [m.seq for m in bus.truth] == list(range(101))
     assert len(bus.q8) == 20
+
+
+def test_lockstep_gives_up_when_told_to():
+    bus = sl.Bus()
+    with tl.Proc([sl.sim_binary(), "--lockstep", "--set", "lockstep.give_up=0.35"]) as p:
+        bus.spin(5, until=lambda: not p.alive())
+        assert p.wait(5) == 1
+        out = p.output()
+    assert "no force command for sample 0" in out
+    n = sl.counters(out)["republished"]
+    assert 2 <= n <= 4  # every 0.1 s: 3, give or take a late wake-up
+    assert [m.seq for m in bus.q8] == [0] * (n + 1)
