@@ -311,6 +311,7 @@ static double period(struct loop *l, int *enable)
     est_update(&l->est, q1, q2, l->u_prev, x);
     l->fresh = 0;
     memcpy(l->snap.x_est, x, sizeof x);
+    l->snap.t_sample = l->sample.t_card;
 
     const int valid = state_valid(l, x);
     const int at_rest = valid && fabs(x[2]) < s->rest_rate && fabs(x[3]) < s->rest_rate;

@@ -180,6 +180,7 @@ int main(int argc, char **argv)
     const int64_t watchdog_ns = os_watchdog_ns();
     int64_t next = os_mono_ns() + status_ns;
     uint_fast64_t last_beat = 0;
+    int64_t last_watchdog = 0;
     int told_ready = 0;
     /* In lockstep the status follows simulated time: one per status period of loop periods. */
     const int64_t lockstep_every = (int64_t)(1.0 / (settings.status_rate * settings.period) + 0.5);
@@ -201,12 +202,13 @@ int main(int argc, char **argv)
             os_notify("READY=1\nSTATUS=controlling");
             told_ready = 1;
         }
-        /* The watchdog is fed only while the loop keeps waking up. */
+        /* The watchdog is fed, at half its interval, only while the loop keeps waking up. */
         uint_fast64_t beat = atomic_load(&shared.heartbeat);
-        if (watchdog_ns > 0 && beat != last_beat) {
+        if (watchdog_ns > 0 && beat != last_beat && os_mono_ns() - last_watchdog >= watchdog_ns / 2) {
             os_notify("WATCHDOG=1");
+            last_watchdog = os_mono_ns();
+            last_beat = beat;
         }
-        last_beat = beat;
     }
 
     if (stop_signal) {

@@ -31,6 +31,7 @@ struct loop_snapshot {
     char reason[128];
     double t;                   /* loop time, s */
     double x_est[4];
+    double t_sample;            /* card time of the sample behind x_est, s */
     struct ctl_output out;
     int have_output;
     struct loop_counters n;

@@ -117,6 +117,7 @@ void status_publish(struct status *st)
     m.u_ref = snap.out.u_ff;
     memcpy(m.x_est, snap.x_est, sizeof m.x_est);
     m.x_est[1] = model_wrap_angle(snap.x_est[1]);
+    m.t_sample = snap.t_sample;
     memcpy(m.dx, snap.out.dx, sizeof m.dx);
     m.n_gain = (int8_t)snap.out.n_gain;
     memcpy(m.khat, snap.out.khat, sizeof m.khat);

@@ -74,3 +74,26 @@ def test_lockstep_is_deterministic(tmp_path):
     assert len(a1["t"]) == len(a2["t"]) > 1000
     for k in ("q1", "q2", "q1dot", "q2dot", "force"):
         assert np.array_equal(a1[k], a2[k]), k
+
+
+def test_estimate_follows_the_true_state(tmp_path):
+    """The daemon's state estimate (PENDULUM_CTRL, from encoder counts only) against the
+    simulator's true state at the same sample, while it swings up and balances."""
+    with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=True, duration=12.0) as r:
+        assert r.run(wall_timeout=120)
+        r.stop()
+        truth = {round(m.t, 6): m.x for m in r.rec.truth}
+        err = []
+        for c in r.rec.ctrl:
+            x = truth.get(round(c.t_sample, 6))
+            if c.mode in (1, 2) and x is not None:
+                err.append([c.x_est[0] - x[0], float(hil.wrap(c.x_est[1] - x[1])),
+                            c.x_est[2] - x[2], c.x_est[3] - x[3]])
+        err = np.array(err)
+        assert len(err) > 80, len(err)
+        rms = np.sqrt(np.mean(err ** 2, axis=0))
+        print("estimate rms error: q1 %.2g m, q2 %.2g rad, q1dot %.2g m/s, q2dot %.2g rad/s" % tuple(rms))
+        # One count of the rod encoder over one period is 0.31 rad/s: the estimate must do far
+        # better than differencing, and stay within a few counts in position.
+        assert rms[0] < 1e-4 and rms[1] < 3e-3, rms
+        assert rms[2] < 0.02 and rms[3] < 0.1, rms

@@ -57,10 +57,12 @@ def test_c_publisher_python_subscriber_over_udpm():
                 "PENDULUM_CTRL": (ctrl_status_t, got[ctrl_status_t]),
                 "PENDULUM_DRIVE": (drive_status_t, got[drive_status_t])}
     count = 50
+    col = tl.Collector(lc, handlers)  # subscribed before the publisher starts
     with tl.Proc([tl.binary("pendulum-lcm-test-pub"), count, 2]) as pub:
-        tl.collect(lc, handlers, 10.0,
-                   until=lambda: not pub.alive() and all(len(v) >= count for v in got.values()))
+        col.run(10.0, until=lambda: not pub.alive() and all(len(v) >= count for v in got.values()))
         assert pub.wait(5) == 0, pub.output()
+    col.close()
+    assert all(n == 0 for n in col.bad.values()), col.bad
     for t, msgs in got.items():
         # Loopback multicast with a 2 MB buffer loses nothing at this rate.
         assert [m.seq for m in msgs] == list(range(count)), t.__name__

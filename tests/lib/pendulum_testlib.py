@@ -123,20 +123,45 @@ class Proc:
         self.log.close()
 
 
-def collect(lc, handlers, seconds, until=None):
-    """Handle LCM messages for up to `seconds` (or until `until()` is true).
+class Collector:
+    """Subscribes at once (so nothing published after this is missed) and decodes into lists.
 
-    `handlers` maps channel -> (type, list): each decoded message is appended to its list.
+    `handlers` maps channel -> (type, list): each decoded message is appended to its list;
+    `bad[channel]` counts those that did not decode.
     """
-    subs = []
-    for ch, (typ, out) in handlers.items():
-        subs.append(lc.subscribe(ch, lambda c, data, typ=typ, out=out: out.append(typ.decode(data))))
-    t_end = time.monotonic() + seconds
-    try:
+
+    def __init__(self, lc, handlers):
+        self.lc = lc
+        self.bad = {ch: 0 for ch in handlers}
+        self.subs = []
+        for ch, (typ, out) in handlers.items():
+            s = lc.subscribe(ch, lambda c, data, typ=typ, out=out: self._on(c, data, typ, out))
+            s.set_queue_capacity(100000)  # liblcm's default of 30 would drop a burst
+            self.subs.append(s)
+
+    def _on(self, ch, data, typ, out):
+        try:
+            out.append(typ.decode(data))
+        except Exception:
+            self.bad[ch] += 1
+
+    def run(self, seconds, until=None):
+        """Handles messages for up to `seconds` (or until `until()` is true)."""
+        t_end = time.monotonic() + seconds
         while time.monotonic() < t_end:
-            lc.handle_timeout(20)
+            self.lc.handle_timeout(20)
             if until is not None and until():
                 break
+
+    def close(self):
+        for s in self.subs:
+            self.lc.unsubscribe(s)
+
+
+def collect(lc, handlers, seconds, until=None):
+    """Collector(lc, handlers).run(seconds, until) for a publisher that is already waiting."""
+    c = Collector(lc, handlers)
+    try:
+        c.run(seconds, until)
     finally:
-        for s in subs:
-            lc.unsubscribe(s)
+        c.close()

@@ -233,8 +233,11 @@ class HilRun:
             args += ["--set", s]
         return args
 
-    def start_daemon(self, extra=()):
-        self.daemon = Process("pendulumd", self.daemon_args(extra), self.log_dir, self.env)
+    def start_daemon(self, extra=(), env=None):
+        """`env`: variables for the daemon alone (e.g. NOTIFY_SOCKET)."""
+        e = dict(self.env)
+        e.update(env or {})
+        self.daemon = Process("pendulumd", self.daemon_args(extra), self.log_dir, e)
         return self.daemon
 
     def start_sim(self, extra=()):
