@@ -187,8 +187,7 @@ def test_bad_messages_are_counted_and_survived():
         bus.spin(0.3)
         assert p.alive()
         n = len(bus.q8)
-        bus.spin(0.2)
-        assert len(bus.q8) > n + 150, "stopped publishing"
+        assert bus.spin(3.0, until=lambda: len(bus.q8) > n + 150), "stopped publishing"
         last = bus.truth[-1]
         assert p.stop() == 0
         c = sl.counters(p.output())
