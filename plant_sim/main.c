@@ -4,14 +4,12 @@
  * takes PENDULUM_FORCE as the card's analog output to the amplifier. Real time against the
  * wall clock, or lockstep: one control period per force command, deterministic.
  */
-#include <errno.h>
 #include <inttypes.h>
 #include <lcm/lcm.h>
 #include <math.h>
 #include <poll.h>
 #include <signal.h>
 #include <stdio.h>
-#include <stdlib.h>
 #include <string.h>
 
 #include "pendulum/os.h"
