@@ -295,7 +295,11 @@ static void format_value(const struct cfg *c, const struct cfg_key *k, char *out
     switch (k->type) {
     case CFG_DOUBLE:
         memcpy(&dv, slot, sizeof dv);
+        /* The shortest form that reads back exactly: 22.75e-6 stays readable, pi stays pi. */
         snprintf(out, n, "%.15g", dv);
+        if (strtod(out, NULL) != dv) {
+            snprintf(out, n, "%.17g", dv);
+        }
         break;
     case CFG_INT:
         memcpy(&iv, slot, sizeof iv);

@@ -126,6 +126,7 @@ TEST_F(Config, MissingFile)
 TEST_F(Config, WriteReadsBack)
 {
     ASSERT_EQ(cfg_set(&c, "mpc.horizon=17", &e), 0);
+    ASSERT_EQ(cfg_set(&c, "loop.period=0.0031415926535897931", &e), 0);
     ASSERT_EQ(cfg_set(&c, "lcm.url=udpm://239.1.2.3:7000", &e), 0);
     char path[] = "/tmp/pendulum-test-config-XXXXXX";
     int fd = mkstemp(path);
@@ -138,7 +139,7 @@ TEST_F(Config, WriteReadsBack)
     ASSERT_EQ(cfg_load_file(&c2, path, &e), 0) << e.where << ": " << e.msg;
     EXPECT_EQ(w.horizon, 17);
     EXPECT_STREQ(w.url, "udpm://239.1.2.3:7000");
-    EXPECT_EQ(w.period, 0.005);
+    EXPECT_EQ(w.period, 0.0031415926535897931) << "written values must read back exactly";
     std::remove(path);
 }
 
