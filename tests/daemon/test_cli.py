@@ -24,10 +24,13 @@ def test_example_config_is_valid_and_complete():
     path = os.path.join(tl.source_dir(), "daemon", "pendulumd.ini")
     r = run("--config", path, "--check-config")
     assert r.returncode == 0, r.stderr
-    # The example names every key the daemon has, with the defaults.
-    keys_in_example = {l.split("=")[0].strip() for l in open(path) if "=" in l and not l.startswith(";")}
-    keys_effective = {l.split("=")[0].strip() for l in r.stdout.splitlines() if "=" in l}
-    assert keys_effective == keys_in_example
+    # The example names every key the daemon has, with the daemon's defaults.
+    def values(text):
+        return [l.split(";")[0].strip() for l in text.splitlines()
+                if "=" in l and not l.startswith(";")]
+    defaults = run("--check-config")
+    assert values(open(path).read()) == values(defaults.stdout)
+    assert values(r.stdout) == values(defaults.stdout)
 
 
 @pytest.mark.parametrize("text,line,reason", [
