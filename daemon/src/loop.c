@@ -8,7 +8,7 @@
 #include <string.h>
 #include <sys/resource.h>
 
-#include "alloc_count.h"
+#include "pendulum/alloc_count.h"
 #include "pendulum/estimator.h"
 #include "pendulum/os.h"
 #include "pendulum/q8.h"
@@ -432,7 +432,7 @@ static void start_counting(struct loop *l)
 {
     getrusage(RUSAGE_THREAD, &l->ru0);
     l->alloc0 = alloc_count_get();
-    alloc_count_watch_this_thread();
+    alloc_count_watch(1);
 }
 
 static void run_realtime(struct loop *l)

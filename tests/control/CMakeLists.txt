@@ -3,7 +3,8 @@
 file(GLOB _gtests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cc)
 foreach(_src ${_gtests})
   get_filename_component(_name ${_src} NAME_WE)
-  pendulum_add_gtest(control_${_name} SOURCES ${_src} LIBS pendulum_control LABELS unit TIMEOUT 300)
+  pendulum_add_gtest(control_${_name} SOURCES ${_src} LIBS pendulum_control pendulum_alloc_count
+    LABELS unit TIMEOUT 300)
 endforeach()
 file(GLOB _pytests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.py)
 foreach(_src ${_pytests})

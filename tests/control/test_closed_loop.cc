@@ -12,41 +12,7 @@
 #include "pendulum/controller.h"
 #include "pendulum/estimator.h"
 
-/*
- * Counting heap hook (as in test_mpc.cc): ctl_step, est_update and ctl_start_swingup run in
- * the 200 Hz loop and must not allocate.
- */
-extern "C" void *__libc_malloc(size_t);
-extern "C" void *__libc_calloc(size_t, size_t);
-extern "C" void *__libc_realloc(void *, size_t);
-
-static std::atomic<long> g_allocs{0};
-static std::atomic<bool> g_counting{false};
-
-static void count_one()
-{
-    if (g_counting.load(std::memory_order_relaxed)) {
-        g_allocs.fetch_add(1, std::memory_order_relaxed);
-    }
-}
-
-extern "C" void *malloc(size_t n)
-{
-    count_one();
-    return __libc_malloc(n);
-}
-
-extern "C" void *calloc(size_t n, size_t s)
-{
-    count_one();
-    return __libc_calloc(n, s);
-}
-
-extern "C" void *realloc(void *p, size_t n)
-{
-    count_one();
-    return __libc_realloc(p, n);
-}
+#include "pendulum/alloc_count.h"
 
 namespace {
 
@@ -104,12 +70,12 @@ Result run(const ctl_config &cc, const model_params &plant, double seconds, cons
     const int sub = (int)std::lround(cc.Tc / 0.001);
     double u = 0.0, sa = 0.0, sc = 0.0;
     int n = 0, out_prev_swingup = 1;
-    g_allocs = 0;
+    const int64_t alloc_base = alloc_count_get();
     for (int j = 0; j < periods; j++) {
         const double t = j * cc.Tc;
         double xh[4];
         ctl_output out;
-        g_counting = true;
+        alloc_count_watch(1);
         est_update(&e, quantise(x[0], kCart), quantise(x[1], kRod), u, xh);
         // The daemon's supervisor in its simplest form: a fall from balance restarts the
         // swing-up from the estimated state.
@@ -120,7 +86,7 @@ Result run(const ctl_config &cc, const model_params &plant, double seconds, cons
         if (ctl_step(k, t, xh, &out) != MPC_OK) {
             res.solve_failures++;
         }
-        g_counting = false;
+        alloc_count_watch(0);
         out_prev_swingup = out.on_swingup;
         if (res.restarts == 0) {
             if (out.on_swingup != (t < res.t_ref_end)) {
@@ -148,7 +114,7 @@ Result run(const ctl_config &cc, const model_params &plant, double seconds, cons
             n++;
         }
     }
-    res.allocs = g_allocs.load();
+    res.allocs = alloc_count_get() - alloc_base;
     res.rms_angle = std::sqrt(sa / n);
     res.rms_cart = std::sqrt(sc / n);
     std::printf("%-28s ref end %.3f s, last 5 s: rms angle %.5f rad (max %.5f), rms cart %.5f m "
@@ -293,10 +259,13 @@ TEST(ClosedLoop, BalanceReferenceAndOutputs)
 TEST(ClosedLoop, HeapHookIsLive)
 {
     // Otherwise the zero counts of the loop above would prove nothing.
-    g_allocs = 0;
-    g_counting = true;
+    if (alloc_count_get() < 0) {
+        GTEST_SKIP() << "sanitizer build: no allocation counter";
+    }
+    const int64_t base = alloc_count_get();
+    alloc_count_watch(1);
     void *volatile probe = std::malloc(32);
-    g_counting = false;
+    alloc_count_watch(0);
     std::free(probe);
-    EXPECT_EQ(g_allocs.load(), 1);
+    EXPECT_EQ(alloc_count_get() - base, 1);
 }

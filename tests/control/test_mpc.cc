@@ -21,65 +21,7 @@
 #include "pendulum/model.h"
 #include "pendulum/mpc.h"
 
-/*
- * A counting hook on the heap: malloc and friends go to glibc's own entry points and are
- * counted while g_counting is set, so a solve that allocates (Eigen temporaries, GEMM packing
- * buffers, operator new) shows up as a non-zero count.
- */
-#if defined(__SANITIZE_ADDRESS__)
-/* AddressSanitizer owns malloc: no hook, and the allocation test is skipped (asan preset). */
-#define MPC_TEST_COUNT_ALLOCS 0
-#else
-#define MPC_TEST_COUNT_ALLOCS 1
-#endif
-
-static std::atomic<long> g_allocs{0};
-static std::atomic<bool> g_counting{false};
-
-#if MPC_TEST_COUNT_ALLOCS
-extern "C" void *__libc_malloc(size_t);
-extern "C" void *__libc_calloc(size_t, size_t);
-extern "C" void *__libc_realloc(void *, size_t);
-extern "C" void *__libc_memalign(size_t, size_t);
-
-static void count_one()
-{
-    if (g_counting.load(std::memory_order_relaxed)) {
-        g_allocs.fetch_add(1, std::memory_order_relaxed);
-    }
-}
-
-extern "C" void *malloc(size_t n)
-{
-    count_one();
-    return __libc_malloc(n);
-}
-
-extern "C" void *calloc(size_t n, size_t s)
-{
-    count_one();
-    return __libc_calloc(n, s);
-}
-
-extern "C" void *realloc(void *p, size_t n)
-{
-    count_one();
-    return __libc_realloc(p, n);
-}
-
-extern "C" int posix_memalign(void **out, size_t align, size_t n)
-{
-    count_one();
-    *out = __libc_memalign(align, n);
-    return *out ? 0 : 12; /* ENOMEM */
-}
-
-extern "C" void *aligned_alloc(size_t align, size_t n)
-{
-    count_one();
-    return __libc_memalign(align, n);
-}
-#endif
+#include "pendulum/alloc_count.h"
 
 namespace {
 
@@ -557,18 +499,18 @@ TEST(Mpc, CaseFourIsCaseThreeOnTheHandBuiltAugmentedSystem)
 
 TEST(Mpc, NoHeapAllocationInsideSolve)
 {
-    if (!MPC_TEST_COUNT_ALLOCS) {
-        GTEST_SKIP() << "AddressSanitizer build: no allocation hook";
+    if (alloc_count_get() < 0) {
+        GTEST_SKIP() << "sanitizer build: no allocation counter";
     }
-    /* The hook itself must be live, or a zero below proves nothing. */
-    g_allocs = 0;
-    g_counting = true;
+    /* The counter itself must be live, or a zero below proves nothing. */
+    int64_t base = alloc_count_get();
+    alloc_count_watch(1);
     void *volatile probe = std::malloc(32);
     double *volatile probe2 = new double[4];
-    g_counting = false;
+    alloc_count_watch(0);
     std::free(probe);
     delete[] probe2;
-    ASSERT_EQ(g_allocs.load(), 2);
+    ASSERT_EQ(alloc_count_get() - base, 2);
 
     std::mt19937 rng(5);
     for (int N : {5, 30, MPC_HORIZON_MAX}) {
@@ -581,16 +523,16 @@ TEST(Mpc, NoHeapAllocationInsideSolve)
                 const std::vector<double> w(nx, 2.0);
                 std::vector<double> khat(nx), dU(N), dxN(nx);
                 const struct mpc_settings set = {0.1, 0.04, w.data()};
-                g_allocs = 0;
-                g_counting = true;
+                base = alloc_count_get();
+                alloc_count_watch(1);
                 const enum mpc_status st = mpc_solve(s.m, &set, l.A.data(), l.B.data(), dx0.data(),
                                                      khat.data(), dU.data(), dxN.data());
                 const enum mpc_status st2 = mpc_solve(s.m, &set, l.A.data(), l.B.data(),
                                                       dx0.data(), khat.data(), nullptr, nullptr);
-                g_counting = false;
+                alloc_count_watch(0);
                 EXPECT_EQ(st, MPC_OK) << "N " << N << " case " << c << " solver " << sk;
                 EXPECT_EQ(st2, MPC_OK);
-                EXPECT_EQ(g_allocs.load(), 0) << "N " << N << " case " << c << " solver " << sk;
+                EXPECT_EQ(alloc_count_get() - base, 0) << "N " << N << " case " << c << " solver " << sk;
             }
         }
     }

@@ -69,7 +69,8 @@ def test_simulator_killed_mid_balance_then_restarted(tmp_path):
             r.daemon.output()[-2000:]
         assert wait_until(r, lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"], 2)
         c = r.rec.ctrl[-1]
-        assert c.swingups == 2 and c.loop_allocations == 0, c.swingups
+        assert c.swingups == 2, c.swingups
+        assert hil.allocations_ok({"loop_allocations": c.loop_allocations})
         assert r.daemon.alive()
         r.stop()
 

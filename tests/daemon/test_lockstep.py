@@ -36,7 +36,7 @@ def assert_balanced(f, rms_angle=0.02, rms_cart=0.05, swingup=8.0):
     assert f["rms_angle_last"] < rms_angle, f
     assert f["rms_cart_last"] < rms_cart, f
     assert f["mode"] == "STOPPED" and f["msgs_malformed"] == 0, f
-    assert f["loop_allocations"] == 0, f
+    assert hil.allocations_ok(f), f
 
 
 SCENARIOS = {

@@ -77,7 +77,7 @@ def test_realtime_run_beside_cyclictest(tmp_path):
     assert f["swingup_time"] is not None and f["swingup_time"] < 8.0, f
     assert f["upright_at_end"] and f["rms_angle_last"] < 0.02 and f["rms_cart_last"] < 0.05, f
     # Measured, not assumed: the loop thread neither allocates nor faults after start.
-    assert f["loop_allocations"] == 0, f
+    assert hil.allocations_ok(f), f
     assert f["loop_page_faults"] == 0, f
     assert f["overruns"] <= 0.01 * f["periods"], f
     # The loop sleeps to absolute deadlines like cyclictest does; beside it, on the same cores

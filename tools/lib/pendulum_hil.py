@@ -153,6 +153,12 @@ class Recorder:
                 "flags": np.array([m.flags for m in self.truth])[order]}
 
 
+def allocations_ok(f):
+    """The loop made no heap allocation; -1 (not counted) passes only in a sanitizer build."""
+    n = f.get("loop_allocations")
+    return n == 0 or (n == -1 and os.environ.get("PENDULUM_SANITIZE") == "ON")
+
+
 def figures(rec, last=5.0, upright=0.1):
     """Swing-up time, balance errors over the last `last` seconds, limits, counters, timing."""
     a = rec.arrays()

@@ -1,4 +1,4 @@
-#include "alloc_count.h"
+#include "pendulum/alloc_count.h"
 
 #include <stdatomic.h>
 #include <stddef.h>
@@ -67,9 +67,9 @@ void free(void *p)
     __libc_free(p);
 }
 
-void alloc_count_watch_this_thread(void)
+void alloc_count_watch(int on)
 {
-    watched = 1;
+    watched = on;
 }
 
 int64_t alloc_count_get(void)
@@ -79,8 +79,9 @@ int64_t alloc_count_get(void)
 
 #else
 
-void alloc_count_watch_this_thread(void)
+void alloc_count_watch(int on)
 {
+    (void)on;
 }
 
 int64_t alloc_count_get(void)
