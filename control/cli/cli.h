@@ -10,6 +10,11 @@
 #define CLI_EXIT_FAILED 1
 #define CLI_EXIT_INPUT 2
 
+#include <stdio.h>
+
+/** Reads all of @p f into a NUL-terminated heap string; NULL if out of memory (cli_util.c). */
+char *cli_read_all(FILE *f);
+
 int cli_model(int argc, char **argv);      /* cli_model.c */
 int cli_reference(int argc, char **argv);  /* cli_reference.c */
 int cli_gain(int argc, char **argv);       /* cli_gain.c */

@@ -26,34 +26,6 @@ static void gain_usage(FILE *f)
             MPC_HORIZON_MAX);
 }
 
-/* Reads all of @p f into a NUL-terminated heap string (NULL if out of memory). */
-static char *gain_slurp(FILE *f)
-{
-    size_t cap = 1 << 16, len = 0;
-    char *buf = malloc(cap);
-    if (!buf) {
-        return NULL;
-    }
-    for (;;) {
-        const size_t got = fread(buf + len, 1, cap - len - 1, f);
-        len += got;
-        if (got == 0) {
-            break;
-        }
-        if (len + 1 == cap) {
-            char *nb = realloc(buf, cap * 2);
-            if (!nb) {
-                free(buf);
-                return NULL;
-            }
-            buf = nb;
-            cap *= 2;
-        }
-    }
-    buf[len] = '\0';
-    return buf;
-}
-
 /*
  * Copies the JSON array @p a of exactly @p n finite numbers into @p out.
  * @return NULL when fine, else a static string saying what is wrong with it
@@ -291,7 +263,7 @@ int cli_gain(int argc, char **argv)
         return CLI_EXIT_INPUT;
     }
 
-    char *text = gain_slurp(stdin);
+    char *text = cli_read_all(stdin);
     if (!text) {
         fprintf(stderr, "pendulum-mpc gain: out of memory reading stdin\n");
         return CLI_EXIT_FAILED;

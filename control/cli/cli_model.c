@@ -23,30 +23,6 @@ static void model_usage(FILE *f)
             "exit: 0 done, 2 invalid input (the message names what is wrong)\n");
 }
 
-static char *model_read_stdin(void)
-{
-    size_t cap = 4096, len = 0;
-    char *buf = malloc(cap);
-    if (!buf) {
-        return NULL;
-    }
-    size_t got;
-    while ((got = fread(buf + len, 1, cap - len - 1, stdin)) > 0) {
-        len += got;
-        if (len + 1 == cap) {
-            char *nb = realloc(buf, cap * 2);
-            if (!nb) {
-                free(buf);
-                return NULL;
-            }
-            buf = nb;
-            cap *= 2;
-        }
-    }
-    buf[len] = '\0';
-    return buf;
-}
-
 static int model_number(const cJSON *v, double *out)
 {
     if (!cJSON_IsNumber(v) || !isfinite(v->valuedouble)) {
@@ -145,7 +121,7 @@ int cli_model(int argc, char **argv)
         model_usage(stderr);
         return CLI_EXIT_INPUT;
     }
-    char *text = model_read_stdin();
+    char *text = cli_read_all(stdin);
     if (!text) {
         fprintf(stderr, "pendulum-mpc model: out of memory reading stdin\n");
         return CLI_EXIT_FAILED;

@@ -63,30 +63,6 @@ static int ref_parse_x0(const char *s, double x0[MODEL_NX])
     return n == MODEL_NX;
 }
 
-static char *ref_read_all(FILE *f)
-{
-    size_t cap = 4096, len = 0;
-    char *buf = malloc(cap);
-    if (!buf) {
-        return NULL;
-    }
-    size_t got;
-    while ((got = fread(buf + len, 1, cap - len - 1, f)) > 0) {
-        len += got;
-        if (cap - len - 1 == 0) {
-            char *nb = realloc(buf, cap * 2);
-            if (!nb) {
-                free(buf);
-                return NULL;
-            }
-            buf = nb;
-            cap *= 2;
-        }
-    }
-    buf[len] = '\0';
-    return buf;
-}
-
 /* Applies the numeric members of @p obj to the keys; @return NULL or the offending key. */
 static const char *ref_apply_object(const cJSON *obj, const struct ref_cli_key *keys, int nkeys)
 {
@@ -119,7 +95,7 @@ static int ref_read_input(const char *path, double x0[MODEL_NX], const struct re
                 strerror(errno));
         return 0;
     }
-    char *text = ref_read_all(f);
+    char *text = cli_read_all(f);
     if (f != stdin) {
         fclose(f);
     }

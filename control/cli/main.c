@@ -3,12 +3,6 @@
 
 #include "cli.h"
 
-/* Weak while the subcommands are being written in parallel; a missing one says so. */
-#pragma weak cli_model
-#pragma weak cli_reference
-#pragma weak cli_gain
-#pragma weak cli_bench
-
 static const struct {
     const char *name;
     int (*run)(int, char **);
@@ -37,10 +31,6 @@ int main(int argc, char **argv)
     }
     for (size_t i = 0; i < sizeof commands / sizeof commands[0]; i++) {
         if (!strcmp(argv[1], commands[i].name)) {
-            if (!commands[i].run) {
-                fprintf(stderr, "pendulum-mpc: '%s' is not in this build\n", argv[1]);
-                return CLI_EXIT_FAILED;
-            }
             return commands[i].run(argc - 1, argv + 1);
         }
     }
