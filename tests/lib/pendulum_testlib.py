@@ -8,10 +8,10 @@ loopback.
 import ctypes
 import os
 import shutil
-import signal
 import subprocess
-import sys
 import time
+
+from pendulum_hil import Process  # tools/lib: the one process wrapper of tests and demo
 
 LCM_URL = "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=2097152"
 
@@ -71,56 +71,16 @@ def lcm_instance():
     return lcm.LCM(LCM_URL)
 
 
-class Proc:
-    """A process the test started: stopped by its own PID when the test ends, output kept."""
+class Proc(Process):
+    """A process the test started, with the test's LCM URL, its output in the build folder."""
 
     def __init__(self, args, name=None, env=None, log_dir=None):
-        self.args = [str(a) for a in args]
-        self.name = name or os.path.basename(self.args[0])
+        name = name or os.path.basename(str(args[0]))
         e = dict(os.environ)
         e.setdefault("LCM_DEFAULT_URL", LCM_URL)
         if env:
             e.update(env)
-        self.log_path = os.path.join(log_dir or build_dir(), f"{self.name}-{os.getpid()}-{id(self)}.log")
-        self.log = open(self.log_path, "w+b")
-        self.p = subprocess.Popen(self.args, stdout=self.log, stderr=subprocess.STDOUT, env=e)
-
-    @property
-    def pid(self):
-        return self.p.pid
-
-    def alive(self):
-        return self.p.poll() is None
-
-    def output(self):
-        self.log.flush()
-        with open(self.log_path, "rb") as f:
-            return f.read().decode(errors="replace")
-
-    def signal(self, sig):
-        if self.alive():
-            self.p.send_signal(sig)
-
-    def wait(self, timeout):
-        return self.p.wait(timeout=timeout)
-
-    def stop(self, timeout=5.0):
-        """SIGTERM, then SIGKILL after `timeout`; returns the exit status."""
-        if self.alive():
-            self.p.send_signal(signal.SIGTERM)
-            try:
-                self.p.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait()
-        return self.p.returncode
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.stop()
-        self.log.close()
+        super().__init__(f"{name}-{os.getpid()}-{id(self)}", args, log_dir or build_dir(), e)
 
 
 class Collector:

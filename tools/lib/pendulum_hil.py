@@ -35,7 +35,8 @@ def setup_loopback_multicast():
 
 
 class Process:
-    """A child process started by the run and stopped by its own PID."""
+    """A child process started by a run or a test, stopped by its own PID, its output kept in
+    `log_dir`/`name`.log."""
 
     def __init__(self, name, args, log_dir, env):
         self.name = name
@@ -47,6 +48,10 @@ class Process:
         self.p = subprocess.Popen(self.args, stdout=self.log, stderr=subprocess.STDOUT, env=env)
         self.returncode = None
 
+    @property
+    def pid(self):
+        return self.p.pid
+
     def alive(self):
         return self.p.poll() is None
 
@@ -54,7 +59,12 @@ class Process:
         if self.alive():
             self.p.send_signal(sig)
 
+    def wait(self, timeout):
+        self.returncode = self.p.wait(timeout=timeout)
+        return self.returncode
+
     def stop(self, timeout=5.0):
+        """SIGTERM, then SIGKILL after `timeout`; returns the exit status."""
         if self.alive():
             self.p.send_signal(signal.SIGTERM)
             try:
@@ -63,7 +73,8 @@ class Process:
                 self.p.kill()
                 self.p.wait()
         self.returncode = self.p.returncode
-        self.log.close()
+        if not self.log.closed:
+            self.log.close()
         return self.returncode
 
     def kill(self):
@@ -77,6 +88,12 @@ class Process:
             self.log.flush()
         with open(self.log_path, "rb") as f:
             return f.read().decode(errors="replace")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
 
 
 class Recorder:
