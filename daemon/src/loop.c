@@ -13,7 +13,6 @@
 #include "pendulum/os.h"
 #include "pendulum/q8.h"
 #include "pendulum_ctrl_status_t.h"
-#include "pendulum_drive_status_t.h"
 #include "pendulum_force_cmd_t.h"
 #include "pendulum_q8_sample_t.h"
 
@@ -35,8 +34,6 @@ struct loop {
     int64_t last_sample_ns;      /* CLOCK_MONOTONIC of the newest sample's arrival */
     int plant_restarted;         /* the sample sequence went backwards */
     int have_plant;
-    int drive_fault;
-    int drive_code;
 
     /* Encoder zeroing and unwrapping. */
     struct q8_unwrap uw_cart, uw_pend;
@@ -102,21 +99,6 @@ static void on_q8(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
     l->have_plant = 1;
     l->last_sample_ns = os_mono_ns();
     l->snap.n.samples_received++;
-}
-
-static void on_drive(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
-{
-    struct loop *l = user;
-    pendulum_drive_status_t m;
-    (void)channel;
-    if (pendulum_drive_status_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) < 0) {
-        l->snap.n.msgs_malformed++;
-        return;
-    }
-    l->drive_fault = m.state == PENDULUM_DRIVE_STATUS_T_STATE_FAULT ||
-                     m.state == PENDULUM_DRIVE_STATUS_T_STATE_FAULT_REACTION;
-    l->drive_code = (uint16_t)m.error_code;
-    pendulum_drive_status_t_decode_cleanup(&m);
 }
 
 /* Messages on the channels we publish ourselves, or that others send us by mistake, are
@@ -313,6 +295,7 @@ static double period(struct loop *l, int *enable)
     memcpy(l->snap.x_est, x, sizeof x);
     l->snap.t_sample = l->sample.t_card;
 
+    const int drive_fault = atomic_load_explicit(&l->sh->drive_fault, memory_order_relaxed);
     const int valid = state_valid(l, x);
     const int at_rest = valid && fabs(x[2]) < s->rest_rate && fabs(x[3]) < s->rest_rate;
     l->rest_time = at_rest ? l->rest_time + Tc : 0.0;
@@ -327,7 +310,7 @@ static double period(struct loop *l, int *enable)
         /* Recover once the cause has been gone for settle_time: a new swing-up from wherever the
          * rod is (a lightly damped rod would take minutes to come to rest). The track limit
          * clears with 5 cm of hysteresis so that the cart is not caught at the edge again. */
-        l->clear_time = (valid && !l->drive_fault && fabs(x[0]) < s->track_limit - 0.05)
+        l->clear_time = (valid && !drive_fault && fabs(x[0]) < s->track_limit - 0.05)
                             ? l->clear_time + Tc
                             : 0.0;
         if (l->clear_time >= s->settle_time) {
@@ -364,8 +347,9 @@ static double period(struct loop *l, int *enable)
         set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_SAFE, PENDULUM_CTRL_STATUS_T_FAULT_TRACK_LIMIT, why);
         return 0.0;
     }
-    if (l->drive_fault) {
-        snprintf(why, sizeof why, "the drive reports a fault (error code 0x%04x)", l->drive_code);
+    if (drive_fault) {
+        snprintf(why, sizeof why, "the drive reports a fault (error code 0x%04x)",
+                 atomic_load_explicit(&l->sh->drive_code, memory_order_relaxed) & 0xffff);
         set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_SAFE, PENDULUM_CTRL_STATUS_T_FAULT_DRIVE, why);
         return 0.0;
     }
@@ -497,7 +481,6 @@ int loop_run(struct loop *l)
         return -1;
     }
     lcm_subscribe(l->lcm, "PENDULUM_Q8", on_q8, l);
-    lcm_subscribe(l->lcm, "PENDULUM_DRIVE", on_drive, l);
     lcm_subscribe(l->lcm, "PENDULUM_FORCE", on_force_echo, l);
 
     if (l->s->lockstep) {

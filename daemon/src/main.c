@@ -187,14 +187,14 @@ int main(int argc, char **argv)
     int64_t last_published = -1;
     while (!stop_signal && !atomic_load(&shared.exited)) {
         if (settings.lockstep) {
-            os_sleep_until(os_mono_ns() + 1000000);
+            status_wait_until(&status, os_mono_ns() + 1000000);
             const int64_t periods = status_periods(&status);
             if (periods >= 0 && periods - last_published < lockstep_every && last_published >= 0) {
                 continue;
             }
             last_published = periods;
         } else {
-            os_sleep_until(next);
+            status_wait_until(&status, next);
             next += status_ns;
         }
         status_publish(&status);

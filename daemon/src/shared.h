@@ -107,6 +107,11 @@ struct loop_shared {
     atomic_int ready;           /* the first good period is done */
     atomic_int exited;          /* the loop has sent its last zero and left */
     atomic_uint_fast64_t heartbeat;  /* +1 at every wake-up of the loop */
+    /* The drive's state, decoded by the status thread (its messages carry strings, whose
+     * decoding allocates), read by the loop every period. */
+    atomic_int drive_fault;     /* the drive reports FAULT or FAULT_REACTION */
+    atomic_int drive_code;      /* its CiA 402 error code */
+    atomic_long drive_malformed;/* PENDULUM_DRIVE messages that did not decode */
     struct snapshot_lock snap;
     struct timing_ring timing;
 };

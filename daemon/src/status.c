@@ -1,14 +1,48 @@
 #include "status.h"
 
 #include <math.h>
+#include <poll.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include "pendulum/msg_guard.h"
 #include "pendulum/os.h"
 #include "pendulum_ctrl_status_t.h"
+#include "pendulum_drive_status_t.h"
+
+/* Where drive_status_t's one string (state_name) starts in the encoded message: fingerprint 8,
+ * utime 8, seq 8, statusword 2, controlword 2, state 1; and the fixed fields after it: op_mode 1,
+ * torque_target 2, torque_actual 2, force_actual 8, error_code 2, four int64 counters 32.
+ * tests/lcm/test_codec.cc checks both against the generated encoder. */
+#define DRIVE_STRING_OFFSET 29
+#define DRIVE_STRING_TAIL 47
 
 static const char *const mode_names[] = {"WAITING", "SWINGUP", "BALANCE", "SAFE", "FAULT",
                                          "STOPPED"};
+
+static void on_drive(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
+{
+    struct status *st = user;
+    pendulum_drive_status_t m;
+    (void)channel;
+    memset(&m, 0, sizeof m);
+    if (!msg_strings_fit(rbuf->data, (int)rbuf->data_size, DRIVE_STRING_OFFSET, 1,
+                         DRIVE_STRING_TAIL)) {
+        atomic_fetch_add(&st->sh->drive_malformed, 1);
+        return;
+    }
+    if (pendulum_drive_status_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) < 0) {
+        /* The generated decoder leaves a string it has read behind when a later field fails. */
+        pendulum_drive_status_t_decode_cleanup(&m);
+        atomic_fetch_add(&st->sh->drive_malformed, 1);
+        return;
+    }
+    const int fault = m.state == PENDULUM_DRIVE_STATUS_T_STATE_FAULT ||
+                      m.state == PENDULUM_DRIVE_STATUS_T_STATE_FAULT_REACTION;
+    atomic_store(&st->sh->drive_code, (uint16_t)m.error_code);
+    atomic_store(&st->sh->drive_fault, fault);
+    pendulum_drive_status_t_decode_cleanup(&m);
+}
 
 int status_init(struct status *st, const struct daemon_settings *s, struct loop_shared *sh)
 {
@@ -17,7 +51,26 @@ int status_init(struct status *st, const struct daemon_settings *s, struct loop_
     st->sh = sh;
     st->lat_run.min_us = st->comp_run.min_us = INFINITY;
     st->lcm = lcm_create(s->lcm_url[0] ? s->lcm_url : NULL);
-    return st->lcm ? 0 : -1;
+    if (!st->lcm) {
+        return -1;
+    }
+    lcm_subscribe(st->lcm, "PENDULUM_DRIVE", on_drive, st);
+    return 0;
+}
+
+void status_wait_until(struct status *st, int64_t deadline_ns)
+{
+    const int fd = lcm_get_fileno(st->lcm);
+    for (;;) {
+        const int64_t left = deadline_ns - os_mono_ns();
+        if (left <= 0) {
+            return;
+        }
+        struct pollfd p = {.fd = fd, .events = POLLIN};
+        if (poll(&p, 1, (int)((left + 999999) / 1000000)) > 0 && (p.revents & POLLIN)) {
+            lcm_handle(st->lcm);
+        }
+    }
 }
 
 void status_finalise(struct status *st)
@@ -142,7 +195,7 @@ void status_publish(struct status *st)
     m.samples_received = snap.n.samples_received;
     m.samples_stale = snap.n.samples_stale;
     m.samples_lost = snap.n.samples_lost;
-    m.msgs_malformed = snap.n.msgs_malformed;
+    m.msgs_malformed = snap.n.msgs_malformed + atomic_load(&st->sh->drive_malformed);
     m.swingups = snap.n.swingups;
     m.faults = snap.n.faults;
     m.retries_left = snap.n.retries_left;
@@ -167,7 +220,8 @@ void status_print_summary(struct status *st, FILE *f)
                "periods), %lld malformed messages, %lld swing-ups, %lld faults\n",
             (long long)snap.n.periods, (long long)snap.n.overruns,
             (long long)snap.n.samples_received, (long long)snap.n.samples_lost,
-            (long long)snap.n.samples_stale, (long long)snap.n.msgs_malformed,
+            (long long)snap.n.samples_stale,
+            (long long)(snap.n.msgs_malformed + atomic_load(&st->sh->drive_malformed)),
             (long long)snap.n.swingups, (long long)snap.n.faults);
     if (l->n) {
         fprintf(f, "pendulumd: wake-up latency us: min %.0f mean %.1f p99 %.0f max %.0f\n",

@@ -31,6 +31,12 @@ struct status {
 
 int status_init(struct status *st, const struct daemon_settings *s, struct loop_shared *sh);
 
+/**
+ * Handles PENDULUM_DRIVE messages as they come until CLOCK_MONOTONIC reaches @p deadline_ns
+ * (the status thread's sleep): a drive fault reaches the loop within a period.
+ */
+void status_wait_until(struct status *st, int64_t deadline_ns);
+
 /** Drains the timing ring and publishes one PENDULUM_CTRL. */
 void status_publish(struct status *st);
 

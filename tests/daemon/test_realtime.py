@@ -78,7 +78,9 @@ def test_realtime_run_beside_cyclictest(tmp_path):
     assert f["upright_at_end"] and f["rms_angle_last"] < 0.02 and f["rms_cart_last"] < 0.05, f
     # Measured, not assumed: the loop thread neither allocates nor faults after start.
     assert hil.allocations_ok(f), f
-    assert f["loop_page_faults"] == 0, f
+    if os.environ.get("PENDULUM_SANITIZE") != "ON":
+        # (ASan's shadow memory is paged in as the loop first touches it: not the loop's doing.)
+        assert f["loop_page_faults"] == 0, f
     assert f["overruns"] <= 0.01 * f["periods"], f
     # The loop sleeps to absolute deadlines like cyclictest does; beside it, on the same cores
     # at the same priority, it must not be much later than cyclictest is.

@@ -1,4 +1,4 @@
-pendulum_add_gtest(test_lcm_codec SOURCES test_codec.cc LIBS pendulum_lcmtypes)
+pendulum_add_gtest(test_lcm_codec SOURCES test_codec.cc LIBS pendulum_lcmtypes pendulum_common)
 
 add_executable(pendulum-lcm-test-pub lcm_test_pub.c)
 target_link_libraries(pendulum-lcm-test-pub PRIVATE pendulum_lcmtypes)

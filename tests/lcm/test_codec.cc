@@ -7,6 +7,7 @@
 #include <vector>
 
 extern "C" {
+#include "pendulum/msg_guard.h"
 #include "pendulum_ctrl_status_t.h"
 #include "pendulum_drive_status_t.h"
 #include "pendulum_force_cmd_t.h"
@@ -41,10 +42,17 @@ std::vector<uint8_t> encode(const T &m)
     return buf;
 }
 
+// Where the strings of a type start (offset from the fingerprint), how many there are, and
+// how many fixed bytes follow them: what msg_strings_fit() needs. {0, 0, 0}: no strings.
+struct StringLayout {
+    int offset, n, tail;
+};
+
 // Every proper prefix must be rejected; every single-byte change of the fingerprint too;
-// random bytes must not crash the decoder.
+// random bytes must not crash the decoder. A type with strings goes through msg_strings_fit()
+// first, as the daemon does: LCM 1.5.3's decoder would malloc an untrusted string length.
 template <typename T>
-void expect_robust(const std::vector<uint8_t> &good)
+void expect_robust(const std::vector<uint8_t> &good, StringLayout sl = {0, 0, 0})
 {
     for (size_t n = 0; n < good.size(); n++) {
         T out;
@@ -66,8 +74,12 @@ void expect_robust(const std::vector<uint8_t> &good)
             }
         }
         junk.resize(8 + rng() % (junk.size() - 7));
+        if (sl.n && !msg_strings_fit(junk.data(), (int)junk.size(), sl.offset, sl.n, sl.tail)) {
+            continue;
+        }
         T out;
-        if (Codec<T>::decode(junk.data(), (int)junk.size(), &out) >= 0) {
+        std::memset(&out, 0, sizeof out);
+        if (Codec<T>::decode(junk.data(), (int)junk.size(), &out) >= 0 || sl.n) {
             Codec<T>::cleanup(&out);
         }
     }
@@ -147,7 +159,11 @@ TEST(Codec, CtrlStatusRoundTrip)
     EXPECT_EQ(d.overruns, 3);
     EXPECT_EQ(d.retries_left, 2);
     Codec<pendulum_ctrl_status_t>::cleanup(&d);
-    expect_robust<pendulum_ctrl_status_t>(buf);
+    // mode_name and reason follow utime 8, seq 8, mode 1 after the fingerprint.
+    const int strings = 4 + (int)std::strlen(mode_name) + 1 + 4 + (int)std::strlen(reason) + 1;
+    const StringLayout sl = {25, 2, (int)buf.size() - 25 - strings};
+    EXPECT_TRUE(msg_strings_fit(buf.data(), (int)buf.size(), sl.offset, sl.n, sl.tail));
+    expect_robust<pendulum_ctrl_status_t>(buf, sl);
 }
 
 TEST(Codec, DriveStatusRoundTrip)
@@ -168,7 +184,21 @@ TEST(Codec, DriveStatusRoundTrip)
     EXPECT_EQ(d.torque_actual, -1000);
     EXPECT_EQ(d.error_code, (int16_t)0x2310);
     Codec<pendulum_drive_status_t>::cleanup(&d);
-    expect_robust<pendulum_drive_status_t>(buf);
+    // The daemon's layout of drive_status_t (daemon/src/status.c): the string at 29, 47 bytes
+    // after it. The encoded size proves both.
+    const StringLayout sl = {29, 1, 47};
+    EXPECT_EQ((int)buf.size(), 29 + 4 + (int)std::strlen(name) + 1 + 47);
+    EXPECT_TRUE(msg_strings_fit(buf.data(), (int)buf.size(), sl.offset, sl.n, sl.tail));
+    for (int32_t bad : {0, -1, 0x7fffffff, (int32_t)0x90000000, 7}) {
+        std::vector<uint8_t> b = buf;
+        b[29] = (uint8_t)(bad >> 24);
+        b[30] = (uint8_t)(bad >> 16);
+        b[31] = (uint8_t)(bad >> 8);
+        b[32] = (uint8_t)bad;
+        EXPECT_FALSE(msg_strings_fit(b.data(), (int)b.size(), sl.offset, sl.n, sl.tail)) << bad;
+    }
+    EXPECT_FALSE(msg_strings_fit(buf.data(), (int)buf.size() - 1, sl.offset, sl.n, sl.tail));
+    expect_robust<pendulum_drive_status_t>(buf, sl);
 }
 
 // A message of one type on another type's channel is foreign: its fingerprint differs.
