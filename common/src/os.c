@@ -72,14 +72,19 @@ int os_lock_memory(size_t stack_bytes, char *msg, size_t msglen)
         snprintf(msg, msglen, "mlockall refused: %s", strerror(errno));
         return -1;
     }
-    /* Touch the stack the loop will use, so that its pages exist before the loop starts. */
+    os_prefault_stack(stack_bytes);
+    return 0;
+}
+
+void os_prefault_stack(size_t stack_bytes)
+{
+    /* Touch the calling thread's stack, so that its pages exist before a loop needs them. */
     if (stack_bytes > 0) {
         volatile unsigned char *stack = alloca(stack_bytes);
         for (size_t i = 0; i < stack_bytes; i += 4096) {
             stack[i] = 0;
         }
     }
-    return 0;
 }
 
 int os_set_affinity(int cpu, char *msg, size_t msglen)

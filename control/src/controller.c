@@ -97,6 +97,9 @@ const char *ctl_config_check(const struct ctl_config *c)
     if (!(c->ref.force_max <= c->force_max)) {
         return "ref.force_max must not exceed force_max";
     }
+    if (!(c->ref.force_ref_max > 0.0) || !(c->ref.force_ref_max <= c->ref.force_max)) {
+        return "the reference's force limit must be positive and within the force limit";
+    }
     return NULL;
 }
 
@@ -235,15 +238,18 @@ enum mpc_status ctl_step(struct ctl *k, double t_now, const double xhat[MODEL_NX
     }
     out->u_fb = fb;
     double u = u0 + fb;
+    if (!isfinite(u)) {
+        /* Checked before the limit, which would turn an infinity into a full-scale force. */
+        out->u = 0.0;
+        out->status = MPC_ERR_NONFINITE;
+        return out->status;
+    }
     int saturated = 0;
     if (u > c->force_max) {
         u = c->force_max;
         saturated = 1;
     } else if (u < -c->force_max) {
         u = -c->force_max;
-        saturated = 1;
-    } else if (!isfinite(u)) {
-        u = 0.0;
         saturated = 1;
     }
     out->u = u;

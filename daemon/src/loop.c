@@ -18,6 +18,10 @@
 
 /* At most this many queued LCM messages are handled in one period: bounded work. */
 #define DRAIN_MAX 64
+/* A sequence number that goes back is a card powered up again only if it starts near zero;
+ * otherwise it is a datagram overtaken on the way. */
+#define RESTART_SEQ_MAX 1000
+#define RESTART_CARD_TIME 1.0
 
 struct loop {
     const struct daemon_settings *s;
@@ -84,11 +88,19 @@ static void on_q8(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
     }
     if (l->sample_seq_seen >= 0 && m.seq <= l->sample_seq_seen) {
         if (m.seq == l->sample_seq_seen) {
-            /* Lockstep re-sends a sample it is still waiting on: answer it again. */
-            l->fresh = l->s->lockstep ? 2 : l->fresh;
+            /* Lockstep re-sends a sample it is still waiting on: answer it again, unless the
+             * first copy is still to be handled in this same drain. */
+            if (l->s->lockstep && !l->fresh) {
+                l->fresh = 2;
+            }
             return;
         }
-        /* The sequence went backwards: the card was powered up again. */
+        if (m.seq > RESTART_SEQ_MAX && m.t_card > RESTART_CARD_TIME) {
+            /* Overtaken on the way (a late datagram): older than what we have, dropped. */
+            l->snap.n.samples_reordered++;
+            return;
+        }
+        /* The sequence started again near zero: the card was powered up again. */
         l->plant_restarted = 1;
     } else if (l->sample_seq_seen >= 0 && m.seq > l->sample_seq_seen + 1) {
         l->snap.n.samples_lost += m.seq - l->sample_seq_seen - 1;
@@ -234,7 +246,7 @@ static double period(struct loop *l, int *enable)
     *enable = 0;
     l->snap.have_output = 0;
 
-    if (!l->fresh) {
+    if (!l->fresh && l->have_plant) {
         l->snap.n.samples_stale++;
     }
     const double age = l->have_plant ? (os_mono_ns() - l->last_sample_ns) * 1e-9 : INFINITY;
@@ -242,8 +254,45 @@ static double period(struct loop *l, int *enable)
         l->plant_restarted = 0;
         l->zeroed = 0;
         l->resume_mode = 0;
-        set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_WAITING, 0, "the plant restarted: zeroing again");
+        /* A FAULT stays a FAULT: only a restart of the daemon clears it. */
+        if (l->mode != PENDULUM_CTRL_STATUS_T_MODE_FAULT) {
+            set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_WAITING, 0,
+                     "the plant restarted: zeroing again");
+        }
     }
+    if (!l->have_plant) {
+        return 0.0;
+    }
+
+    /* Counts to SI. The zero is the card's power-on: cart centred, rod hanging (q2 = pi).
+     * Without a fresh sample the estimator only predicts, with the force it was given: a gap
+     * in the samples does not freeze the estimate. */
+    const int fresh = l->fresh != 0;
+    l->fresh = 0;
+    if (!l->zeroed) {
+        q8_unwrap_reset(&l->uw_cart);
+        q8_unwrap_reset(&l->uw_pend);
+        const double q1 = q8_cart_position(&s->q8, q8_unwrap_step(&l->uw_cart, s->q8.counter_bits,
+                                                                  l->sample.enc_cart));
+        const double q2 = q8_pend_angle(&s->q8, q8_unwrap_step(&l->uw_pend, s->q8.counter_bits,
+                                                               l->sample.enc_pend));
+        const double x0[4] = {q1, q2, 0.0, 0.0};
+        est_reset(&l->est, x0);
+        memcpy(x, x0, sizeof x);
+        l->zeroed = 1;
+        l->rest_time = 0.0;
+    } else if (fresh) {
+        const double q1 = q8_cart_position(&s->q8, q8_unwrap_step(&l->uw_cart, s->q8.counter_bits,
+                                                                  l->sample.enc_cart));
+        const double q2 = q8_pend_angle(&s->q8, q8_unwrap_step(&l->uw_pend, s->q8.counter_bits,
+                                                               l->sample.enc_pend));
+        est_update(&l->est, q1, q2, l->u_prev, x);
+    } else {
+        est_update(&l->est, NAN, NAN, l->u_prev, x);
+    }
+    memcpy(l->snap.x_est, x, sizeof x);
+    l->snap.t_sample = l->sample.t_card;
+
     if (age > s->stale_timeout && !s->lockstep) {
         if (l->mode != PENDULUM_CTRL_STATUS_T_MODE_FAULT &&
             l->mode != PENDULUM_CTRL_STATUS_T_MODE_WAITING) {
@@ -258,10 +307,6 @@ static double period(struct loop *l, int *enable)
                 l->outage_start = l->t;
             }
         }
-        l->fresh = 0;
-        return 0.0;
-    }
-    if (!l->have_plant) {
         return 0.0;
     }
     /* Samples are back after a short gap on the same plant: carry on along the same reference
@@ -272,28 +317,6 @@ static double period(struct loop *l, int *enable)
         }
         l->resume_mode = 0;
     }
-
-    /* Counts to SI. The zero is where the plant is at the first sample: cart centred,
-     * rod hanging (q2 = pi), as the card counts from power-on. */
-    const int bits = s->q8.counter_bits;
-    if (!l->zeroed) {
-        q8_unwrap_reset(&l->uw_cart);
-        q8_unwrap_reset(&l->uw_pend);
-    }
-    const int64_t cc = q8_unwrap_step(&l->uw_cart, bits, l->sample.enc_cart);
-    const int64_t pc = q8_unwrap_step(&l->uw_pend, bits, l->sample.enc_pend);
-    const double q1 = q8_cart_position(&s->q8, cc);
-    const double q2 = q8_pend_angle(&s->q8, pc);
-    if (!l->zeroed) {
-        const double x0[4] = {q1, q2, 0.0, 0.0};
-        est_reset(&l->est, x0);
-        l->zeroed = 1;
-        l->rest_time = 0.0;
-    }
-    est_update(&l->est, q1, q2, l->u_prev, x);
-    l->fresh = 0;
-    memcpy(l->snap.x_est, x, sizeof x);
-    l->snap.t_sample = l->sample.t_card;
 
     const int drive_fault = atomic_load_explicit(&l->sh->drive_fault, memory_order_relaxed);
     const int valid = state_valid(l, x);
@@ -394,7 +417,7 @@ static void finish_period(struct loop *l)
         getrusage(RUSAGE_THREAD, &ru);
         l->snap.n.loop_page_faults =
             (ru.ru_minflt - l->ru0.ru_minflt) + (ru.ru_majflt - l->ru0.ru_majflt);
-        l->snap.n.loop_allocations = alloc_count_get() - l->alloc0;
+        l->snap.n.loop_allocations = l->alloc0 < 0 ? -1 : alloc_count_get() - l->alloc0;
     }
     snapshot_write(&l->sh->snap, &l->snap);
     l->t += l->s->period;
@@ -405,18 +428,22 @@ static void run_period(struct loop *l)
     int enable;
     double u = period(l, &enable);
     publish_force(l, u, enable);
-    if (l->mode == PENDULUM_CTRL_STATUS_T_MODE_SWINGUP ||
-        l->mode == PENDULUM_CTRL_STATUS_T_MODE_BALANCE) {
-        atomic_store(&l->sh->ready, 1);
-    }
     finish_period(l);
 }
 
+/* The loop is about to run its periods: the daemon may tell systemd it is ready. */
 static void start_counting(struct loop *l)
 {
+    atomic_store(&l->sh->ready, 1);
     getrusage(RUSAGE_THREAD, &l->ru0);
     l->alloc0 = alloc_count_get();
     alloc_count_watch(1);
+}
+
+/* A stall of seconds must not wrap the 32-bit figures into small or negative ones. */
+static int32_t clamp_ns(int64_t ns)
+{
+    return ns > INT32_MAX ? INT32_MAX : ns < INT32_MIN ? INT32_MIN : (int32_t)ns;
 }
 
 static void run_realtime(struct loop *l)
@@ -431,7 +458,7 @@ static void run_realtime(struct loop *l)
         drain(l);
         run_period(l);
         const int64_t end = os_mono_ns();
-        struct timing tm = {.latency_ns = (int32_t)(wake - next), .compute_ns = (int32_t)(end - wake)};
+        struct timing tm = {.latency_ns = clamp_ns(wake - next), .compute_ns = clamp_ns(end - wake)};
         timing_push(&l->sh->timing, tm);
         next += Tc_ns;
         if (end > next) {
@@ -467,8 +494,10 @@ static void run_lockstep(struct loop *l)
         if (!l->fresh) {
             continue;
         }
+        /* The card's clock is the time: a sample lost on the way does not slow it down. */
+        l->t = l->sample.t_card;
         run_period(l);
-        struct timing tm = {.latency_ns = 0, .compute_ns = (int32_t)(os_mono_ns() - wake)};
+        struct timing tm = {.latency_ns = 0, .compute_ns = clamp_ns(os_mono_ns() - wake)};
         timing_push(&l->sh->timing, tm);
     }
 }

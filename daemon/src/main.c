@@ -74,6 +74,10 @@ static void *rt_thread(void *p)
             fprintf(stderr, "pendulumd: warning: %s\n", msg);
         }
     }
+    /* This thread's own stack: mlockall(MCL_FUTURE) locks it, touching it makes it present. */
+    if (s->lock_memory && s->realtime != RT_OFF) {
+        os_prefault_stack(STACK_PREFAULT);
+    }
     a->rc = loop_run(a->loop);
     return NULL;
 }
@@ -181,7 +185,7 @@ int main(int argc, char **argv)
     int64_t next = os_mono_ns() + status_ns;
     uint_fast64_t last_beat = 0;
     int64_t last_watchdog = 0;
-    int told_ready = 0;
+    int told_ready = 0, told_mode = -1;
     /* In lockstep the status follows simulated time: one per status period of loop periods. */
     const int64_t lockstep_every = (int64_t)(1.0 / (settings.status_rate * settings.period) + 0.5);
     int64_t last_published = -1;
@@ -198,9 +202,18 @@ int main(int argc, char **argv)
             next += status_ns;
         }
         status_publish(&status);
+        /* Ready once the loop runs its periods (with or without a plant: a service must not
+         * fail to start because the rig is off); STATUS= says what it is doing. */
+        const int mode = status_mode(&status);
         if (!told_ready && atomic_load(&shared.ready)) {
-            os_notify("READY=1\nSTATUS=controlling");
+            os_notify("READY=1");
             told_ready = 1;
+        }
+        if (told_ready && mode >= 0 && mode != told_mode) {
+            char line[160];
+            snprintf(line, sizeof line, "STATUS=%s", status_mode_text(&status));
+            os_notify(line);
+            told_mode = mode;
         }
         /* The watchdog is fed, at half its interval, only while the loop keeps waking up. */
         uint_fast64_t beat = atomic_load(&shared.heartbeat);

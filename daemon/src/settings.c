@@ -77,7 +77,9 @@ static const struct cfg_key keys[] = {
           "cart centring, position gain"),
     CFG_D(S, ref.k_center_d, "reference", "k_center_d", NULL, 0, 1e4, "1/s",
           "cart centring, velocity gain"),
-    CFG_D(S, ref.t_max, "reference", "t_max", NULL, 0.1, 120, "s",
+    /* A swing-up reference is made inside the loop (about 0.1 ms per simulated second, up to
+     * three attempts): 30 s keeps the worst case inside one period. */
+    CFG_D(S, ref.t_max, "reference", "t_max", NULL, 0.1, 30, "s",
           "longest swing-up reference"),
 
     CFG_E(S, est_kind, "estimator", "kind", "kalman", est_names,
@@ -130,6 +132,15 @@ int settings_load(struct daemon_settings *s, struct cfg *c, const char *config_p
     s->ref.Tc = s->period;
     s->ref.track_half = s->track_half;
     s->ref.force_max = s->force_max;
+    /* The reference keeps a quarter of the force for the feedback around it (30 of 40 N). */
+    s->ref.force_ref_max = 0.75 * s->force_max;
+    for (int i = 0; i < 5; i++) {
+        if (!(s->weights[i] > 0.0)) {
+            static const char *const names[] = {"weight_q1", "weight_q2", "weight_q1dot",
+                                                "weight_q2dot", "weight_integral"};
+            return cfg_fail(c, "mpc", names[i], e, "state weights must be positive");
+        }
+    }
     s->est.Tc = s->period;
     s->est.kind = (enum est_kind)s->est_kind;
     struct ctl_config cc;

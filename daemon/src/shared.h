@@ -17,6 +17,7 @@ struct loop_counters {
     int64_t samples_received;
     int64_t samples_stale;
     int64_t samples_lost;
+    int64_t samples_reordered;
     int64_t msgs_malformed;
     int64_t swingups;
     int64_t faults;
@@ -104,7 +105,7 @@ static inline int timing_pop(struct timing_ring *r, struct timing *t)
 
 struct loop_shared {
     atomic_int stop;            /* set by the main thread: send zero and leave */
-    atomic_int ready;           /* the first good period is done */
+    atomic_int ready;           /* the loop has started its periods (sd_notify READY=1) */
     atomic_int exited;          /* the loop has sent its last zero and left */
     atomic_uint_fast64_t heartbeat;  /* +1 at every wake-up of the loop */
     /* The drive's state, decoded by the status thread (its messages carry strings, whose

@@ -195,6 +195,7 @@ void status_publish(struct status *st)
     m.samples_received = snap.n.samples_received;
     m.samples_stale = snap.n.samples_stale;
     m.samples_lost = snap.n.samples_lost;
+    m.samples_reordered = snap.n.samples_reordered;
     m.msgs_malformed = snap.n.msgs_malformed + atomic_load(&st->sh->drive_malformed);
     m.swingups = snap.n.swingups;
     m.faults = snap.n.faults;
@@ -202,6 +203,24 @@ void status_publish(struct status *st)
     m.loop_allocations = snap.n.loop_allocations;
     m.loop_page_faults = snap.n.loop_page_faults;
     pendulum_ctrl_status_t_publish(st->lcm, "PENDULUM_CTRL", &m);
+}
+
+int status_mode(struct status *st)
+{
+    struct loop_snapshot snap;
+    return snapshot_read(&st->sh->snap, &snap) ? snap.mode : -1;
+}
+
+const char *status_mode_text(struct status *st)
+{
+    static char text[160];
+    struct loop_snapshot snap;
+    memset(&snap, 0, sizeof snap);
+    for (int i = 0; i < 1000 && !snapshot_read(&st->sh->snap, &snap); i++) {
+    }
+    const int m = snap.mode >= 0 && snap.mode <= 5 ? snap.mode : 0;
+    snprintf(text, sizeof text, "%s%s%s", mode_names[m], snap.reason[0] ? ": " : "", snap.reason);
+    return text;
 }
 
 int64_t status_periods(struct status *st)

@@ -43,6 +43,12 @@ void status_publish(struct status *st);
 /** Periods the loop has run so far (from its snapshot), or -1 while it is being written. */
 int64_t status_periods(struct status *st);
 
+/** The loop's mode (ctrl_status_t MODE_*), or -1 while its snapshot is being written. */
+int status_mode(struct status *st);
+
+/** "MODE: reason" of the loop's latest period, for sd_notify STATUS=. */
+const char *status_mode_text(struct status *st);
+
 /** Whole-run figures: latency and compute min / mean / p99 / max, overruns. */
 void status_print_summary(struct status *st, FILE *f);
 

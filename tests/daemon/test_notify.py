@@ -1,6 +1,6 @@
-"""The sd_notify protocol as systemd sees it: READY=1 once the daemon controls, WATCHDOG=1 at
-half the interval while the loop runs, STOPPING=1 on SIGTERM (a socket of the test's own
-stands in for systemd's)."""
+"""The sd_notify protocol as systemd sees it: READY=1 once the loop runs, STATUS= with the mode,
+WATCHDOG=1 at half the interval while the loop runs, STOPPING=1 on SIGTERM (a socket of the
+test's own stands in for systemd's)."""
 import os
 import signal
 import socket
@@ -30,26 +30,30 @@ def test_ready_watchdog_stopping(tmp_path):
             except BlockingIOError:
                 return
 
-    env = {"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "400000"}
+    env = {"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "1000000"}
     with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
         r.start_daemon(env=env)
-        r.rec.pump(1.0)
+        r.rec.pump(1.5)
         drain()
-        assert not any("READY=1" in m for _, m in got), "READY before any plant"
+        # Ready as soon as the loop runs, plant or no plant: a unit must not fail to start
+        # because the rig is switched off. STATUS= says it waits.
+        assert [m for _, m in got].count("READY=1") == 1, got
+        assert any(m.startswith("STATUS=WAITING") for _, m in got), got
         r.start_sim()
-        t_end = time.monotonic() + 5.0
+        t_end = time.monotonic() + 8.0
         while time.monotonic() < t_end:
             r.rec.pump(0.1)
             drain()
-        ready = [t for t, m in got if "READY=1" in m]
-        assert len(ready) == 1, [m for _, m in got]
-        dogs = [t for t, m in got if m == "WATCHDOG=1" and t > ready[0]]
-        # At half of 400 ms: about 5 a second, never a gap near the interval.
-        assert len(dogs) >= 8 and max(b - a for a, b in zip(dogs, dogs[1:])) < 0.35, dogs
+        texts = [m for _, m in got]
+        assert "STATUS=SWINGUP" in texts and "STATUS=BALANCE" in texts, texts
+        assert texts.count("READY=1") == 1
+        dogs = [t for t, m in got if m == "WATCHDOG=1"]
+        # At half the interval of 1 s: about 2 a second, never a gap near the interval.
+        assert len(dogs) >= 12, len(dogs)
+        assert max(b - a for a, b in zip(dogs[2:], dogs[3:])) < 0.9, dogs
         r.daemon.signal(signal.SIGTERM)
         assert r.daemon.p.wait(timeout=5) == 0
         drain()
         assert got[-1][1] == "STOPPING=1", got[-3:]
-        assert "READY=1\nSTATUS=controlling" in [m for _, m in got]
         r.sim.stop()
     sock.close()

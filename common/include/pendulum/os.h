@@ -32,10 +32,13 @@ int os_set_realtime(int priority, char *msg, size_t msglen);
 
 /**
  * Raises RLIMIT_MEMLOCK if it can, then mlockall(MCL_CURRENT | MCL_FUTURE), and prefaults
- * @p stack_bytes of stack so that the loop takes no page fault.
+ * @p stack_bytes of the calling thread's stack (os_prefault_stack).
  * @return 0, or -1 with the reason in @p msg.
  */
 int os_lock_memory(size_t stack_bytes, char *msg, size_t msglen);
+
+/** Touches @p stack_bytes of the calling thread's stack (call it in the thread that loops). */
+void os_prefault_stack(size_t stack_bytes);
 
 /** Pins the calling thread to @p cpu (>= 0). @return 0, or -1 with the reason in @p msg. */
 int os_set_affinity(int cpu, char *msg, size_t msglen);
