@@ -32,7 +32,11 @@ add_compile_definitions(_GNU_SOURCE)
 # here: no CMake package, lcm-gen rejects const-sized arrays, lcm-spy does not start).
 set(PENDULUM_VENV "${CMAKE_SOURCE_DIR}/.venv" CACHE PATH "Project virtual environment holding lcm==1.5.3")
 file(GLOB _pendulum_lcm_dirs "${PENDULUM_VENV}/lib/python3*/site-packages/lib/lcm/cmake")
-find_package(lcm 1.5 CONFIG REQUIRED HINTS ${_pendulum_lcm_dirs})
+find_package(lcm 1.5 CONFIG HINTS ${_pendulum_lcm_dirs})
+if(NOT lcm_FOUND)
+  message(FATAL_ERROR "LCM 1.5 not found in ${PENDULUM_VENV}: run tools/test (or tools/demo) once, "
+                      "it makes the project virtual environment with lcm==1.5.3 from PyPI")
+endif()
 include(${LCM_USE_FILE})
 
 # The static liblcm keeps the binaries free of a run-time path into the virtual environment,
@@ -51,7 +55,11 @@ enable_testing()
 include(${CMAKE_SOURCE_DIR}/cmake/PendulumTesting.cmake)
 
 add_subdirectory(lcmtypes)
-foreach(_dir common control plant_sim daemon tests)
+set(_pendulum_dirs common control plant_sim daemon)
+if(BUILD_TESTING)
+  list(APPEND _pendulum_dirs tests)
+endif()
+foreach(_dir ${_pendulum_dirs})
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${_dir}/CMakeLists.txt)
     add_subdirectory(${_dir})
   endif()

@@ -3,8 +3,9 @@
 #   pendulum_add_pytest(NAME FILE tests/x/test_y.py [LABELS sim] [TIMEOUT s] [SERIAL])
 # Python tests get PENDULUM_BUILD_DIR (binaries in $PENDULUM_BUILD_DIR/bin), the generated Python
 # types and tests/lib on PYTHONPATH, and run with the project's .venv interpreter.
-find_package(GTest REQUIRED)
-include(GoogleTest)
+if(BUILD_TESTING)
+  find_package(GTest REQUIRED)
+endif()
 
 function(pendulum_add_gtest name)
   cmake_parse_arguments(A "" "TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})

@@ -240,7 +240,9 @@ TEST(ClosedLoop, BalanceReferenceAndOutputs)
     ctl *k = nullptr;
     // Misaligned on purpose: ctl_create aligns inside the memory it was given.
     ASSERT_EQ(ctl_create(&c, &p, mem.data() + 1, &k), nullptr);
-    ASSERT_LE(mem.size() - 1, mem.size());
+    // The controller lies inside the memory it was given (it aligns within, never beyond).
+    ASSERT_GE((unsigned char *)k, mem.data() + 1);
+    ASSERT_LT((unsigned char *)k, mem.data() + mem.size());
     const double x[4] = {0.01, 2.0 * M_PI + 0.02, 0.0, 0.0};
     ctl_start_balance(k, x, 3.0);
     ctl_output out;

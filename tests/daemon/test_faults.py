@@ -163,7 +163,10 @@ def test_insane_encoder_counts_make_safe_then_recover(tmp_path):
                               "glitch.duration=0.05", "glitch.jump_counts=2048"]) as r:
         assert r.run(wall_timeout=120)
         r.stop()
-        modes = [m.mode for _, m in r.rec.force]
-        assert MODE["SAFE"] in modes or max(m.swingups for m in r.rec.ctrl) >= 2
+        safe = [m for _, m in r.rec.force if m.mode == MODE["SAFE"]]
+        assert safe, "the jump did not make the supervisor cut the force"
+        assert all(m.force == 0.0 and m.enable == 0 for m in safe)
+        assert any("impossible state estimate" in c.reason for c in r.rec.ctrl)
         f = r.figures()
-        assert f["upright_at_end"] and r.daemon.returncode == 0, f
+        assert f["upright_at_end"] and f["swingups"] >= 2 and r.daemon.returncode == 0, f
+        assert [m.mode for _, m in r.rec.force][-3] == MODE["BALANCE"]

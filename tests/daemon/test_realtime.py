@@ -85,7 +85,8 @@ def test_realtime_run_beside_cyclictest(tmp_path):
     # The loop sleeps to absolute deadlines like cyclictest does; beside it, on the same cores
     # at the same priority, it must not be much later than cyclictest is.
     assert lat["p99_us"] <= max(4 * cy["p99_us"], cy["p99_us"] + 500), report
-    assert comp["p99_us"] < 0.5 * PERIOD_US, report
+    if os.environ.get("PENDULUM_SANITIZE") != "ON":  # ASan makes the work several times slower
+        assert comp["p99_us"] < 0.5 * PERIOD_US, report
 
 
 def test_sigterm_mid_run_sends_zero_last(tmp_path):
