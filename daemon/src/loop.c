@@ -35,7 +35,7 @@ struct loop {
     pendulum_q8_sample_t sample;
     int64_t sample_seq_seen;     /* newest seq handled; -1 none */
     int fresh;                   /* a new sample arrived since the last period */
-    int64_t last_sample_ns;      /* CLOCK_MONOTONIC of the newest sample's arrival */
+    int64_t last_sample_us;      /* wall-clock arrival of the newest sample (liblcm's stamp) */
     int plant_restarted;         /* the sample sequence went backwards */
     int have_plant;
 
@@ -109,7 +109,10 @@ static void on_q8(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
     l->sample_seq_seen = m.seq;
     l->fresh = 1;
     l->have_plant = 1;
-    l->last_sample_ns = os_mono_ns();
+    /* Arrival as liblcm's receive thread stamped it, not when this period got to it: the age
+     * of the plant's silence must not be short by up to a period. (A wall-clock step can make a
+     * gap look longer; control then resumes along the same reference.) */
+    l->last_sample_us = rbuf->recv_utime;
     l->snap.n.samples_received++;
 }
 
@@ -222,6 +225,14 @@ static int state_valid(const struct loop *l, const double x[4])
     return fabs(x[3]) < l->s->max_rate && fabs(x[2]) < 50.0;
 }
 
+/* The newest sample's counters in SI, through the unwrapping of the 24-bit counters. */
+static void decode_sample(struct loop *l, double *q1, double *q2)
+{
+    const struct q8_config *q8 = &l->s->q8;
+    *q1 = q8_cart_position(q8, q8_unwrap_step(&l->uw_cart, q8->counter_bits, l->sample.enc_cart));
+    *q2 = q8_pend_angle(q8, q8_unwrap_step(&l->uw_pend, q8->counter_bits, l->sample.enc_pend));
+}
+
 /* Starts a swing-up from the estimated state; on an infeasible reference, SAFE. */
 static void begin_swingup(struct loop *l, const double x[4])
 {
@@ -249,7 +260,8 @@ static double period(struct loop *l, int *enable)
     if (!l->fresh && l->have_plant) {
         l->snap.n.samples_stale++;
     }
-    const double age = l->have_plant ? (os_mono_ns() - l->last_sample_ns) * 1e-9 : INFINITY;
+    const double age =
+        l->have_plant ? fmax(0.0, (double)(os_wall_us() - l->last_sample_us) * 1e-6) : INFINITY;
     if (l->plant_restarted) {
         l->plant_restarted = 0;
         l->zeroed = 0;
@@ -272,20 +284,14 @@ static double period(struct loop *l, int *enable)
     if (!l->zeroed) {
         q8_unwrap_reset(&l->uw_cart);
         q8_unwrap_reset(&l->uw_pend);
-        const double q1 = q8_cart_position(&s->q8, q8_unwrap_step(&l->uw_cart, s->q8.counter_bits,
-                                                                  l->sample.enc_cart));
-        const double q2 = q8_pend_angle(&s->q8, q8_unwrap_step(&l->uw_pend, s->q8.counter_bits,
-                                                               l->sample.enc_pend));
-        const double x0[4] = {q1, q2, 0.0, 0.0};
-        est_reset(&l->est, x0);
-        memcpy(x, x0, sizeof x);
+        x[2] = x[3] = 0.0;
+        decode_sample(l, &x[0], &x[1]);
+        est_reset(&l->est, x);
         l->zeroed = 1;
         l->rest_time = 0.0;
     } else if (fresh) {
-        const double q1 = q8_cart_position(&s->q8, q8_unwrap_step(&l->uw_cart, s->q8.counter_bits,
-                                                                  l->sample.enc_cart));
-        const double q2 = q8_pend_angle(&s->q8, q8_unwrap_step(&l->uw_pend, s->q8.counter_bits,
-                                                               l->sample.enc_pend));
+        double q1, q2;
+        decode_sample(l, &q1, &q2);
         est_update(&l->est, q1, q2, l->u_prev, x);
     } else {
         est_update(&l->est, NAN, NAN, l->u_prev, x);

@@ -37,6 +37,10 @@ def test_unit_promises():
         assert line in text, line
     netdev = open(os.path.join(UNITS, "pendulum-vcan.netdev")).read()
     assert "Kind=vcan" in netdev
+    lo = open(os.path.join(UNITS, "pendulum-lcm-lo.network")).read()
+    assert "Name=lo" in lo and "Destination=239.0.0.0/8" in lo and "Multicast=yes" in lo
+    # LCM's URL in the example configuration keeps its datagrams on the host.
+    assert "IPAddressAllow=localhost" in text and "IPAddressAllow=multicast" in text
 
 
 @pytest.mark.skipif(not shutil.which("systemd-analyze"), reason="systemd-analyze not installed")

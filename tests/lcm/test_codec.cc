@@ -54,15 +54,20 @@ struct StringLayout {
 template <typename T>
 void expect_robust(const std::vector<uint8_t> &good, StringLayout sl = {0, 0, 0})
 {
+    // A failed decode can leave strings behind (LCM 1.5.3): zeroed first, cleaned up after.
     for (size_t n = 0; n < good.size(); n++) {
         T out;
+        std::memset(&out, 0, sizeof out);
         EXPECT_LT(Codec<T>::decode(good.data(), (int)n, &out), 0) << "prefix of " << n << " bytes";
+        Codec<T>::cleanup(&out);
     }
     for (size_t i = 0; i < 8; i++) {
         std::vector<uint8_t> bad = good;
         bad[i] ^= 0x5a;
         T out;
+        std::memset(&out, 0, sizeof out);
         EXPECT_LT(Codec<T>::decode(bad.data(), (int)bad.size(), &out), 0) << "fingerprint byte " << i;
+        Codec<T>::cleanup(&out);
     }
     std::mt19937 rng(42);
     for (int trial = 0; trial < 2000; trial++) {

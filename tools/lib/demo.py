@@ -48,7 +48,9 @@ def main():
     try:
         with hil.HilRun(a.build, a.out, lockstep=a.lockstep, duration=a.duration,
                         sim_sets=sim_sets, ctl_sets=a.ctl_sets) as r:
+            t_wall = time.monotonic()
             ok = r.run(progress=hil.progress_line, wall_timeout=a.duration + 60)
+            t_wall = time.monotonic() - t_wall
             rc = r.stop()
             f = r.figures()
             daemon_out = r.daemon.output()
@@ -58,10 +60,12 @@ def main():
         logger.wait(timeout=5)
 
     f["exit_status"] = rc
+    f["wall_seconds"] = t_wall
     with open(os.path.join(a.out, "figures.json"), "w") as fh:
         json.dump(f, fh, indent=1)
     summary = [l for l in daemon_out.splitlines() if l.startswith("pendulumd: ") and
                ("latency" in l or "compute" in l or "periods" in l or "loop thread" in l)]
+    print(f"[demo] {r.sim_time():.1f} simulated seconds in {t_wall:.1f} s of wall time")
     print("[demo] figures (from the simulator's true state):")
     st = f.get("swingup_time")
     print(f"  swing-up time          {st:.2f} s" if st is not None else "  swing-up time          never")
