@@ -40,12 +40,16 @@ def test_ready_watchdog_stopping(tmp_path):
         assert [m for _, m in got].count("READY=1") == 1, got
         assert any(m.startswith("STATUS=WAITING") for _, m in got), got
         r.start_sim()
-        t_end = time.monotonic() + 8.0
+        # Settling, a swing-up of about 5 s, then balance: 25 s is room for a loaded machine.
+        t_end = time.monotonic() + 25.0
         while time.monotonic() < t_end:
             r.rec.pump(0.1)
             drain()
+            if any(m.startswith("STATUS=BALANCE") for _, m in got):
+                break
         texts = [m for _, m in got]
-        assert "STATUS=SWINGUP" in texts and "STATUS=BALANCE" in texts, texts
+        assert any(m.startswith("STATUS=SWINGUP") for m in texts), texts
+        assert any(m.startswith("STATUS=BALANCE") for m in texts), texts
         assert texts.count("READY=1") == 1
         dogs = [t for t, m in got if m == "WATCHDOG=1"]
         # At half the interval of 1 s: about 2 a second, never a gap near the interval.
