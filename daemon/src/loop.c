@@ -49,6 +49,7 @@ struct loop {
     char reason[128];
     double rest_time;            /* s the plant has been at rest */
     double clear_time;           /* s the cause of SAFE has been gone */
+    double safe_time;            /* s in SAFE */
     int resume_mode;             /* mode before a gap in the samples began, 0: none */
     double outage_start;         /* loop time the gap began, s */
     double t;                    /* loop time, s: periods x Tc */
@@ -74,6 +75,7 @@ static void set_mode(struct loop *l, int mode, int fault_code, const char *reaso
     snprintf(l->reason, sizeof l->reason, "%s", reason);
     l->rest_time = 0.0;
     l->clear_time = 0.0;
+    l->safe_time = 0.0;
     l->out_valid = 0;
 }
 
@@ -335,13 +337,22 @@ static double period(struct loop *l, int *enable)
             begin_swingup(l, x);
         }
         break;
-    case PENDULUM_CTRL_STATUS_T_MODE_SAFE:
+    case PENDULUM_CTRL_STATUS_T_MODE_SAFE: {
         /* Recover once the cause has been gone for settle_time: a new swing-up from wherever the
-         * rod is (a lightly damped rod would take minutes to come to rest). The track limit
-         * clears with 5 cm of hysteresis so that the cart is not caught at the edge again. */
-        l->clear_time = (valid && !drive_fault && fabs(x[0]) < s->track_limit - 0.05)
-                            ? l->clear_time + Tc
-                            : 0.0;
+         * rod is (a lightly damped rod would take minutes to come to rest). A cart left near an
+         * end of the track does not come back by itself: after settle_time of zero force it is
+         * homed, slowly and with a small force, and the track limit clears with 5 cm of
+         * hysteresis so that the cart is not caught at the edge again. */
+        const int cause_gone = valid && !drive_fault;
+        const int centred = fabs(x[0]) < s->track_limit - 0.05;
+        l->safe_time += Tc;
+        l->clear_time = cause_gone && centred ? l->clear_time + Tc : 0.0;
+        if (cause_gone && !centred && l->safe_time >= s->settle_time) {
+            snprintf(l->reason, sizeof l->reason, "homing the cart from %.3f m", x[0]);
+            *enable = s->homing_force > 0.0;
+            /* A slow PD towards the centre (about 1 s), at most homing_force. */
+            return fmax(-s->homing_force, fmin(s->homing_force, -30.0 * x[0] - 25.0 * x[2]));
+        }
         if (l->clear_time >= s->settle_time) {
             if (l->snap.n.retries_left <= 0) {
                 set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_FAULT, l->fault_code,
@@ -352,6 +363,7 @@ static double period(struct loop *l, int *enable)
             }
         }
         break;
+    }
     case PENDULUM_CTRL_STATUS_T_MODE_SWINGUP:
     case PENDULUM_CTRL_STATUS_T_MODE_BALANCE:
         break;

@@ -53,6 +53,8 @@ static const struct cfg_key keys[] = {
           "rod angle error beyond this during swing-up: new reference from where it is"),
     CFG_I(S, max_retries, "supervisor", "max_retries", "5", 0, 1000000, "",
           "automatic recoveries from SAFE before FAULT (restart needed)"),
+    CFG_D(S, homing_force, "supervisor", "homing_force", "6", 0, 40, "N",
+          "force limit of the slow move that brings a cart left near a track end back (0: none)"),
     CFG_D(S, max_rate, "supervisor", "max_rate", "60", 1, 1000, "rad/s",
           "a rod rate beyond this is impossible: bad state"),
 

@@ -45,7 +45,8 @@ struct daemon_settings {
     double rest_rate;          /* rad/s and m/s below which the plant counts as at rest */
     double fall_angle;         /* rad: |wrap(q2)| beyond this while balancing = fallen */
     double track_error_max;    /* rad: swing-up angle error beyond this = new reference */
-    int max_retries;           /* automatic recoveries from SAFE before FAULT */
+    int max_retries;
+    double homing_force;       /* N: the most a SAFE cart is pushed back to the centre with */           /* automatic recoveries from SAFE before FAULT */
     double max_rate;           /* rad/s: a rod rate beyond this is impossible = bad state */
     /* [status] */
     double status_rate;        /* Hz */

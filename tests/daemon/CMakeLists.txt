@@ -3,6 +3,6 @@
 pendulum_add_pytest(daemon_cli FILE tests/daemon/test_cli.py LABELS unit TIMEOUT 60)
 pendulum_add_pytest(daemon_systemd FILE tests/daemon/test_systemd.py LABELS unit TIMEOUT 120)
 pendulum_add_pytest(daemon_lockstep FILE tests/daemon/test_lockstep.py LABELS sim TIMEOUT 600)
-pendulum_add_pytest(daemon_realtime FILE tests/daemon/test_realtime.py LABELS system TIMEOUT 300 SERIAL)
+pendulum_add_pytest(daemon_realtime FILE tests/daemon/test_realtime.py LABELS system TIMEOUT 600 SERIAL)
 pendulum_add_pytest(daemon_faults FILE tests/daemon/test_faults.py LABELS system TIMEOUT 400 SERIAL)
 pendulum_add_pytest(daemon_notify FILE tests/daemon/test_notify.py LABELS system TIMEOUT 120 SERIAL)

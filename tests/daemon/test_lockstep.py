@@ -65,6 +65,9 @@ def test_push_knocks_it_over_and_it_swings_up_again(tmp_path):
     after = (a["t"] > 8.0) & (a["t"] < 12.0)
     assert np.max(np.abs(hil.wrap(a["q2"][after]))) > 1.0, "the push did not knock it over"
     assert f["swingups"] >= 2, f
+    if f["endstop_hits"]:
+        # Left at the end of the track with zero force, the cart was brought back to the centre.
+        assert any(r.startswith("homing the cart") for r in f["reasons"]), f["reasons"]
     assert_balanced(f)
 
 

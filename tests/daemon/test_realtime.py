@@ -109,3 +109,27 @@ def test_sigterm_mid_run_sends_zero_last(tmp_path):
         # The simulator applies it: the truth shows zero force after the daemon's exit.
         assert r.rec.truth[-1].force == 0.0
         r.sim.stop()
+
+
+@pytest.mark.parametrize("name,sim_sets,duration", [
+    ("rod_mass_plus_20_percent", ["plant.m1=0.432"], DURATION),
+    ("cart_coulomb_2N", ["plant.fc=2", "plant.fc_vel=0.001"], DURATION),
+    ("encoder_noise", ["noise.pend_std=0.003", "noise.cart_std=3e-5"], DURATION),
+    ("push_knocks_it_over", ["push.time=8", "push.force=120", "push.duration=0.05"], 25.0),
+])
+def test_realtime_scenarios(tmp_path, name, sim_sets, duration):
+    """The lockstep scenarios again on the wall clock, where timing is real."""
+    with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=duration,
+                    sim_sets=sim_sets) as r:
+        ok = r.run(wall_timeout=duration + 30)
+        rc = r.stop()
+        f = r.figures()
+        print(name, json.dumps(f))
+        assert ok and rc["pendulumd"] == 0, r.daemon.output()[-2000:]
+    assert f["swingup_time"] is not None and f["swingup_time"] < 8.0, f
+    assert f["upright_at_end"] and f["rms_angle_last"] < 0.02 and f["rms_cart_last"] < 0.05, f
+    assert hil.allocations_ok(f), f
+    if name.startswith("push"):
+        assert f["swingups"] >= 2, f
+    else:
+        assert f["swingups"] == 1 and f["endstop_hits"] == 0, f

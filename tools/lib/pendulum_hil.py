@@ -203,6 +203,7 @@ def figures(rec, last=5.0, upright=0.1):
                   "msgs_malformed", "swingups", "faults", "loop_allocations",
                   "loop_page_faults"):
             f[k] = int(getattr(c, k))
+        f["reasons"] = sorted({m.reason for m in rec.ctrl if m.reason})
         lat = [m.latency_p99_us for m in rec.ctrl if m.periods > 0]
         if lat:
             f["latency_p99_us_median_window"] = float(np.median(lat))
