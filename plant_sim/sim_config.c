@@ -2,6 +2,7 @@
 #include <stddef.h>
 
 #include "plant.h"
+#include "pendulum/model_config.h"
 
 #define S struct sim_config
 
@@ -39,21 +40,10 @@ static const struct cfg_key keys[] = {
     CFG_I(S, seed, "sim", "seed", "1", 0, 2147483647, "",
           "seed of every random scenario (noise, loss, jitter)"),
 
-    CFG_D(S, plant.m0, "plant", "m0", "4.0", 0.01, 1000, "kg", "cart mass"),
-    CFG_D(S, plant.m1, "plant", "m1", "0.36", 0.001, 100, "kg", "rod mass"),
-    CFG_D(S, plant.ls, "plant", "ls", "0.451", 0.001, 10, "m",
-          "pivot to the rod's centre of gravity"),
-    CFG_D(S, plant.theta, "plant", "theta", "0.0111", 0, 100, "kg m^2",
-          "rod inertia about its centre of gravity"),
-    CFG_D(S, plant.fr, "plant", "fr", "10.0", 0, 1000, "kg/s", "cart viscous friction"),
-    CFG_D(S, plant.c, "plant", "c", "0.00145", 0, 10, "kg m^2/s", "rod viscous friction"),
-    CFG_D(S, plant.fc, "plant", "fc", "0", 0, 100, "N", "cart Coulomb friction"),
-    CFG_D(S, plant.fc_vel, "plant", "fc_vel", "0.01", 1e-4, 1, "m/s",
-          "velocity over which the Coulomb force is smoothed (tanh; coulomb = smooth only)"),
+    MODEL_CFG_KEYS(S, plant, "plant"),
     CFG_E(S, coulomb, "plant", "coulomb", "stick", coulomb_names,
           "stick: true stick-slip (held at rest while |holding force| <= fc); smooth: the "
           "controller model's fc tanh(q1dot / fc_vel)"),
-    CFG_D(S, plant.g, "plant", "g", "9.81", 0.1, 100, "m/s^2", "gravity"),
 
     CFG_D(S, track_half, "track", "half_length", "0.5", 0.01, 10, "m",
           "half-length of the usable track"),
@@ -138,6 +128,8 @@ const struct cfg_key *sim_config_keys(size_t *n)
 int sim_config_init(struct cfg *c, struct sim_config *s, struct cfg_error *e)
 {
     size_t n;
+    /* The [plant] rows take the library's defaults (the paper's Table 2). */
+    model_params_default(&s->plant);
     const struct cfg_key *k = sim_config_keys(&n);
     return cfg_init(c, k, n, s, e);
 }

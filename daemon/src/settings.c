@@ -1,5 +1,7 @@
 #include "settings.h"
 
+#include "pendulum/model_config.h"
+
 #include <math.h>
 #include <string.h>
 
@@ -61,15 +63,7 @@ static const struct cfg_key keys[] = {
     CFG_D(S, status_rate, "status", "rate", "10", 0.1, 200, "Hz", "PENDULUM_CTRL publication rate"),
     CFG_S(S, lcm_url, "lcm", "url", "", "LCM URL (empty: $LCM_DEFAULT_URL or liblcm's default)"),
 
-    CFG_D(S, model.m0, "model", "m0", NULL, 0.01, 1000, "kg", "cart mass"),
-    CFG_D(S, model.m1, "model", "m1", NULL, 0.001, 100, "kg", "rod mass"),
-    CFG_D(S, model.ls, "model", "ls", NULL, 0.01, 10, "m", "pivot to the rod's centre of gravity"),
-    CFG_D(S, model.theta, "model", "theta", NULL, 0, 100, "kg m^2", "rod inertia about its centre"),
-    CFG_D(S, model.fr, "model", "fr", NULL, 0, 1000, "kg/s", "cart viscous friction"),
-    CFG_D(S, model.c, "model", "c", NULL, 0, 10, "kg m^2/s", "rod viscous friction"),
-    CFG_D(S, model.fc, "model", "fc", NULL, 0, 100, "N", "cart Coulomb friction"),
-    CFG_D(S, model.fc_vel, "model", "fc_vel", NULL, 1e-6, 10, "m/s", "Coulomb smoothing velocity"),
-    CFG_D(S, model.g, "model", "g", NULL, 0.1, 100, "m/s^2", "gravity"),
+    MODEL_CFG_KEYS(S, model, "model"),
 
     CFG_D(S, ref.n_accel, "reference", "n_accel", NULL, 0.05, 10, "g",
           "pivot acceleration limit of the energy control, multiples of g"),

@@ -16,9 +16,7 @@ from pendulum import (ctrl_status_t, drive_status_t, force_cmd_t, plant_truth_t,
 MODE = {n: i for i, n in enumerate(hil.MODE_NAMES)}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def netns():
-    tl.enter_private_netns()
+from pendulum_testlib import private_netns  # noqa: F401 (autouse: this module's namespace)
 
 
 def balanced_since(rec, seconds):

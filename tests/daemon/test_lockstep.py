@@ -12,9 +12,7 @@ import pendulum_hil as hil
 DURATION = 20.0
 
 
-@pytest.fixture(scope="module", autouse=True)
-def netns():
-    tl.enter_private_netns()
+from pendulum_testlib import private_netns  # noqa: F401 (autouse: this module's namespace)
 
 
 def run(tmp_path, sim_sets=(), ctl_sets=(), duration=DURATION):

@@ -11,9 +11,7 @@ import pendulum_testlib as tl
 import pendulum_hil as hil
 
 
-@pytest.fixture(scope="module", autouse=True)
-def netns():
-    tl.enter_private_netns()
+from pendulum_testlib import private_netns  # noqa: F401 (autouse: this module's namespace)
 
 
 def test_ready_watchdog_stopping(tmp_path):

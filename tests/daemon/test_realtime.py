@@ -20,9 +20,7 @@ PRIORITY = 50
 PERIOD_US = 5000
 
 
-@pytest.fixture(scope="module", autouse=True)
-def netns():
-    tl.enter_private_netns()
+from pendulum_testlib import private_netns  # noqa: F401 (autouse: this module's namespace)
 
 
 def cyclictest_figures(text):

@@ -11,6 +11,8 @@ import shutil
 import subprocess
 import time
 
+import pytest
+
 from pendulum_hil import Process  # tools/lib: the one process wrapper of tests and demo
 
 LCM_URL = "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=2097152"
@@ -64,6 +66,12 @@ def enter_private_netns():
                 ["ip", "route", "add", "239.0.0.0/8", "dev", "lo"]):
         subprocess.run(cmd, check=True)
     _in_private_netns = True
+
+
+@pytest.fixture(scope="module", autouse=True)
+def private_netns():
+    """Imported into a test module, puts the whole module in a namespace of its own."""
+    enter_private_netns()
 
 
 def lcm_instance():

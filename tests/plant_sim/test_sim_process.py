@@ -12,19 +12,17 @@ import pytest
 
 import pendulum_testlib as tl
 import simlib as sl
-from pendulum import force_cmd_t, q8_sample_t
+from pendulum import force_cmd_t, plant_truth_t, q8_sample_t
 
-FLAG_ENDSTOP_RIGHT = 2
-FLAG_FAULT = 4
-FLAG_FORCE_TIMEOUT = 8
-FLAG_PUSH = 16
-DAC_SATURATED = 4
+# The flags as the message types define them.
+FLAG_ENDSTOP_RIGHT = plant_truth_t.FLAG_ENDSTOP_RIGHT
+FLAG_FAULT = plant_truth_t.FLAG_FAULT
+FLAG_FORCE_TIMEOUT = plant_truth_t.FLAG_FORCE_TIMEOUT
+FLAG_PUSH = plant_truth_t.FLAG_PUSH
+DAC_SATURATED = q8_sample_t.FLAG_DAC_SATURATED
 
 
-@pytest.fixture(scope="module", autouse=True)
-def netns():
-    # conftest.py has already moved the run into a private namespace; this is a no-op there.
-    tl.enter_private_netns()
+from pendulum_testlib import private_netns  # noqa: F401 (autouse: this module's namespace)
 
 
 def run_cli(*args):
