@@ -22,6 +22,9 @@
  * otherwise it is a datagram overtaken on the way. */
 #define RESTART_SEQ_MAX 1000
 #define RESTART_CARD_TIME 1.0
+/* After a stall the estimate is carried across at most this many skipped periods (0.2 s at
+ * 200 Hz): bounded work in the period that follows. */
+#define SKIP_PREDICT_MAX 40
 
 struct loop {
     const struct daemon_settings *s;
@@ -52,7 +55,8 @@ struct loop {
     double safe_time;            /* s in SAFE */
     int resume_mode;             /* mode before a gap in the samples began, 0: none */
     double outage_start;         /* loop time the gap began, s */
-    double t;                    /* loop time, s: periods x Tc */
+    double t;                    /* loop time, s: grid slots x Tc, skipped ones included */
+    int64_t skipped;             /* grid slots skipped since the last period ran */
     double u_prev;               /* force sent last period */
     int64_t force_seq;
 
@@ -291,13 +295,22 @@ static double period(struct loop *l, int *enable)
         est_reset(&l->est, x);
         l->zeroed = 1;
         l->rest_time = 0.0;
-    } else if (fresh) {
-        double q1, q2;
-        decode_sample(l, &q1, &q2);
-        est_update(&l->est, q1, q2, l->u_prev, x);
     } else {
-        est_update(&l->est, NAN, NAN, l->u_prev, x);
+        /* Slots the loop slept through (a stalled machine) passed for the plant too, under the
+         * force it was last given: predict across them, or the estimate lags by the stall. */
+        const int64_t n = l->skipped < SKIP_PREDICT_MAX ? l->skipped : SKIP_PREDICT_MAX;
+        for (int64_t i = 0; i < n; i++) {
+            est_update(&l->est, NAN, NAN, l->u_prev, x);
+        }
+        if (fresh) {
+            double q1, q2;
+            decode_sample(l, &q1, &q2);
+            est_update(&l->est, q1, q2, l->u_prev, x);
+        } else {
+            est_update(&l->est, NAN, NAN, l->u_prev, x);
+        }
     }
+    l->skipped = 0;
     memcpy(l->snap.x_est, x, sizeof x);
     l->snap.t_sample = l->sample.t_card;
 
@@ -464,6 +477,15 @@ static int32_t clamp_ns(int64_t ns)
     return ns > INT32_MAX ? INT32_MAX : ns < INT32_MIN ? INT32_MIN : (int32_t)ns;
 }
 
+/* Moves the loop's grid past `n` slots it could not run: they are counted as overruns, and
+ * the loop's time keeps pace with the plant's, so that the reference is not followed late. */
+static void skip_slots(struct loop *l, int64_t n)
+{
+    l->snap.n.overruns += n;
+    l->skipped += n;
+    l->t += (double)n * l->s->period;
+}
+
 static void run_realtime(struct loop *l)
 {
     const int64_t Tc_ns = (int64_t)llround(l->s->period * 1e9);
@@ -472,17 +494,25 @@ static void run_realtime(struct loop *l)
     while (!atomic_load_explicit(&l->sh->stop, memory_order_relaxed)) {
         os_sleep_until(next);
         const int64_t wake = os_mono_ns();
+        const int64_t deadline = next;
+        if (wake - next >= Tc_ns) {
+            /* Woken a whole slot or more late (the machine stalled): run the slot we are in. */
+            const int64_t late = (wake - next) / Tc_ns;
+            skip_slots(l, late);
+            next += late * Tc_ns;
+        }
         atomic_fetch_add_explicit(&l->sh->heartbeat, 1, memory_order_relaxed);
         drain(l);
         run_period(l);
         const int64_t end = os_mono_ns();
-        struct timing tm = {.latency_ns = clamp_ns(wake - next), .compute_ns = clamp_ns(end - wake)};
+        struct timing tm = {.latency_ns = clamp_ns(wake - deadline),
+                            .compute_ns = clamp_ns(end - wake)};
         timing_push(&l->sh->timing, tm);
         next += Tc_ns;
         if (end > next) {
             /* Missed deadlines are counted, and the grid moves on rather than bursting. */
             const int64_t missed = (end - next) / Tc_ns + 1;
-            l->snap.n.overruns += missed;
+            skip_slots(l, missed);
             next += missed * Tc_ns;
         }
     }

@@ -3,6 +3,7 @@ mid-balance and restarted, garbage on every channel, a drive fault, insane encod
 Each time the force goes to zero at once with a reason, and control comes back by itself."""
 import random
 import signal
+import threading
 import time
 
 import lcm
@@ -29,6 +30,18 @@ def balanced_since(rec, seconds):
             all(abs(hil.wrap(m.x[1])) < 0.1 for m in recent))
 
 
+def mode_history(rec):
+    """The daemon's mode changes as its status messages saw them: what to read when a count is
+    not what a test expected."""
+    out, last = [], None
+    for c in rec.ctrl:
+        key = (c.mode, c.swingups)
+        if key != last:
+            out.append(f"{hil.MODE_NAMES[c.mode]} swingups={c.swingups} {c.reason!r}")
+            last = key
+    return "\n".join(out)
+
+
 def wait_until(r, cond, timeout):
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
@@ -44,6 +57,7 @@ def test_simulator_killed_mid_balance_then_restarted(tmp_path):
         time.sleep(0.3)
         r.start_sim()
         assert wait_until(r, lambda: balanced_since(r.rec, 2.0), 30), r.daemon.output()[-2000:]
+        swingups_before = r.rec.ctrl[-1].swingups
 
         r.sim.kill()  # SIGKILL: no goodbye from the plant
         t_kill = time.monotonic()
@@ -67,7 +81,10 @@ def test_simulator_killed_mid_balance_then_restarted(tmp_path):
             r.daemon.output()[-2000:]
         assert wait_until(r, lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"], 2)
         c = r.rec.ctrl[-1]
-        assert c.swingups == 2, c.swingups
+        # At least one new swing-up, from the new zero. (More is allowed: a machine that stalls
+        # for tens of ms mid swing-up may make the daemon plan again from where the rod is.)
+        assert c.swingups > swingups_before, mode_history(r.rec)
+        assert all(m.mode != MODE["FAULT"] for m in r.rec.ctrl), mode_history(r.rec)
         assert hil.allocations_ok({"loop_allocations": c.loop_allocations})
         assert r.daemon.alive()
         r.stop()
@@ -168,3 +185,38 @@ def test_insane_encoder_counts_make_safe_then_recover(tmp_path):
         f = r.figures()
         assert f["upright_at_end"] and f["swingups"] >= 2 and r.daemon.returncode == 0, f
         assert [m.mode for _, m in r.rec.force][-3] == MODE["BALANCE"]
+
+
+def test_stalled_daemon_keeps_to_its_reference(tmp_path):
+    # The whole daemon stopped for 80 ms, three times in the swing-up: what a host that is not
+    # real-time does now and then. The plant runs on meanwhile. The loop counts the skipped
+    # periods, keeps its clock on the grid and carries the estimate across the gap, so the rod
+    # stays on the reference; before it did, one such stall put the rod 0.6-0.7 rad off it and
+    # forced a new swing-up or drove the cart to the track limit.
+    stall = 0.08
+    with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
+        r.start_daemon()
+        time.sleep(0.3)
+        r.start_sim()
+        assert wait_until(r, lambda: r.rec.ctrl and r.rec.ctrl[-1].mode == MODE["SWINGUP"], 10)
+        t_swingup = time.monotonic()
+        for at in (1.0, 2.0, 3.0):
+            while time.monotonic() < t_swingup + at:
+                r.rec.pump(0.01)
+            r.daemon.signal(signal.SIGSTOP)
+            # Keep the recorder's queues drained while the daemon is stopped.
+            done = threading.Event()
+            timer = threading.Timer(stall, lambda: (r.daemon.signal(signal.SIGCONT), done.set()))
+            timer.start()
+            while not done.is_set():
+                r.rec.pump(0.005)
+        assert wait_until(r, lambda: balanced_since(r.rec, 2.0), 30), mode_history(r.rec)
+        r.rec.pump(0.3)
+        c = r.rec.ctrl[-1]
+        off = max(abs(m.dx[1]) for m in r.rec.ctrl if m.mode == MODE["SWINGUP"])
+        print(f"stalls 3 x {stall * 1e3:.0f} ms: {c.overruns} overruns, "
+              f"largest angle off the reference {off:.3f} rad, {c.swingups} swing-up(s)")
+        assert c.overruns >= 3 * (stall / 0.005 - 2), c.overruns
+        assert c.swingups == 1 and c.mode == MODE["BALANCE"], mode_history(r.rec)
+        assert off < 0.3, off
+        r.stop()
