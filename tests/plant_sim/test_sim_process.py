@@ -323,9 +323,12 @@ def delay_run(*args):
         bus.spin(8, until=lambda: not p.alive())
         assert p.wait(5) == 0
         c = sl.counters(p.output())
-    # The card's clock in wall time: the truth published least late after its step.
-    t0_us = min(m.utime - m.t * 1e6 for m in bus.truth)
-    lag = np.array([(m.utime - t0_us - m.t_card * 1e6) * 1e-3 for m in bus.q8])
+    # Latch to publish: from the truth of the step that latched the sample (published at once)
+    # to the sample itself. Not from one fixed card-to-wall clock offset: a simulator that
+    # falls more than 0.1 s behind (a stalled host) moves its clock on, and every later
+    # sample would look late by the stall.
+    truth_us = {round(m.t * 1e6): m.utime for m in bus.truth}
+    lag = np.array([(m.utime - truth_us[round(m.t_card * 1e6)]) * 1e-3 for m in bus.q8])
     p = np.percentile(lag, [5, 50, 95])
     print(f"\nlatch-to-publish delay {args}: mean {lag.mean():.3f} ms std {lag.std():.3f} ms "
           f"p5 {p[0]:.3f} median {p[1]:.3f} p95 {p[2]:.3f} min {lag.min():.3f} "
