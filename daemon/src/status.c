@@ -250,6 +250,12 @@ void status_print_summary(struct status *st, FILE *f)
         fprintf(f, "pendulumd: compute us: min %.0f mean %.1f p99 %.0f max %.0f\n", c->min_us,
                 c->sum_us / c->n, stats_quantile(c, 0.99), c->max_us);
     }
+    const long untimed = atomic_load(&st->sh->timing.dropped);
+    if (untimed > 0) {
+        /* The ring holds 20 s: only a status thread starved that long loses periods. */
+        fprintf(f, "pendulumd: %ld periods missing from these figures: the status thread fell "
+                   "behind\n", untimed);
+    }
     fprintf(f, "pendulumd: loop thread: %lld heap allocations, %lld page faults after start\n",
             (long long)snap.n.loop_allocations, (long long)snap.n.loop_page_faults);
 }
