@@ -43,6 +43,7 @@ struct counters {
     int64_t republished;    /* lockstep: awaited samples sent again */
     int64_t force_timeouts; /* times the held force ran out */
     int64_t queue_overflow; /* delayed samples dropped because the queue was full */
+    int64_t send_errors;    /* Q8 or truth messages the socket refused (counted, not retried) */
 };
 
 /* Wake-up lateness of the real-time loop against its step deadlines: the simulator's own
@@ -135,12 +136,13 @@ static void print_counters(FILE *f, const struct sim *s)
                  " samples_lost=%" PRId64 " republished=%" PRId64 " force_timeouts=%" PRId64
                  " queue_overflow=%" PRId64 " endstop_hits=%" PRId64 " dac_saturated=%" PRId64
                  " amp_saturated=%" PRId64 " late_mean_us=%" PRId64 " late_p99_us=%" PRId64
-                 " late_max_us=%" PRId64 "\n",
+                 " late_max_us=%" PRId64 " send_errors=%" PRId64 "\n",
             s->pl.t, s->n.commands, s->n.malformed, s->n.foreign, s->n.non_finite, s->n.clamped,
             s->n.stale, s->n.overruns, s->n.slips, s->n.samples, s->n.samples_lost,
             s->n.republished, s->n.force_timeouts, s->n.queue_overflow, s->pl.count.endstop_hits,
             s->pl.count.dac_saturated, s->pl.count.amp_saturated,
-            s->late.n ? s->late.sum_us / s->late.n : 0, late_p99(&s->late), s->late.max_us);
+            s->late.n ? s->late.sum_us / s->late.n : 0, late_p99(&s->late), s->late.max_us,
+            s->n.send_errors);
     fflush(f);
 }
 
@@ -243,7 +245,9 @@ static void publish_truth(struct sim *s)
     m.force_cmd = s->pl.force_cmd;
     m.energy = model_energy(&s->pl.p, s->pl.x);
     m.flags = plant_flags(&s->pl) | (s->timed_out ? PLANT_FLAG_FORCE_TIMEOUT : 0);
-    pendulum_plant_truth_t_publish(s->lcm, CH_TRUTH, &m);
+    if (pendulum_plant_truth_t_publish(s->lcm, CH_TRUTH, &m) != 0) {
+        s->n.send_errors++;
+    }
 }
 
 static void make_sample(struct sim *s, const struct plant_reading *r, int64_t seq,
@@ -261,7 +265,9 @@ static void make_sample(struct sim *s, const struct plant_reading *r, int64_t se
 static void publish_sample(struct sim *s, pendulum_q8_sample_t *m)
 {
     m->utime = os_wall_us();
-    pendulum_q8_sample_t_publish(s->lcm, CH_Q8, m);
+    if (pendulum_q8_sample_t_publish(s->lcm, CH_Q8, m) != 0) {
+        s->n.send_errors++;
+    }
 }
 
 static void flush_queue(struct sim *s, int64_t now_ns)

@@ -100,6 +100,14 @@ class Bus:
                 return True
         return False
 
+    def spin_until_exit(self, proc, seconds):
+        """Records until `proc` has exited, then what it sent last: datagrams still queued in
+        the socket when the process ended are part of its output."""
+        exited = self.spin(seconds, until=lambda: not proc.alive())
+        while self.lc.handle_timeout(50) > 0:
+            pass
+        return exited
+
 
 def run_lockstep(args, force_fn, duration, timeout=30.0, answer_after=0.0):
     """Runs pendulum-sim in lockstep, answering every new sample with force_fn(sample).
@@ -121,8 +129,7 @@ def run_lockstep(args, force_fn, duration, timeout=30.0, answer_after=0.0):
     bus.on_sample = on_sample
     with tl.Proc([sim_binary(), "--lockstep", "--duration", duration] + list(args)) as p:
         t_answer[0] = time.monotonic() + answer_after
-        bus.spin(timeout, until=lambda: not p.alive())
-        bus.spin(0.1)  # the last messages still in flight
+        bus.spin_until_exit(p, timeout)
         rc = p.wait(5)
         return bus, p.output(), rc
 

@@ -112,6 +112,7 @@ def test_realtime_sample_rate_and_jitter():
     print(f"simulator's wake-up lateness: mean {c['late_mean_us']} us, p99 <= {c['late_p99_us']} us, "
           f"max {c['late_max_us']} us; overruns {c['overruns']} slips {c['slips']} of "
           f"{c['samples']} steps")
+    assert c["send_errors"] == 0, c
     assert np.allclose(tc, 1.0)
     # The rate as published (wall-clock utime): the subscriber's own scheduling is not the
     # simulator's, and a descheduled test process would bias its arrival times.
@@ -245,7 +246,7 @@ def test_lockstep_stale_answers_are_ignored():
         bus.send(2.0, sample_seq=m.seq)
     bus.on_sample = on_sample
     with tl.Proc([sl.sim_binary(), "--lockstep", "--duration", "0.5"]) as p:
-        bus.spin(10, until=lambda: not p.alive())
+        bus.spin_until_exit(p, 10)
         assert p.wait(5) == 0
         c = sl.counters(p.output())
     assert c["stale"] >= 99
@@ -299,14 +300,15 @@ def test_loss_percent_and_burst_are_seq_gaps():
     bus = sl.Bus()
     with tl.Proc([sl.sim_binary(), "--set", "loss.percent=20", "--set", "loss.burst_start=1.0",
                   "--set", "loss.burst_duration=0.2", "--duration", "2"]) as p:
-        bus.spin(8, until=lambda: not p.alive())
+        bus.spin_until_exit(p, 8)
         assert p.wait(5) == 0
         c = sl.counters(p.output())
     seqs = [m.seq for m in bus.q8]
     assert seqs == sorted(seqs)
     got = set(seqs)
     total = 2000
-    assert c["samples"] == len(seqs) and c["samples_lost"] == total - len(seqs)
+    assert c["send_errors"] == 0, c
+    assert c["samples"] == len(seqs) and c["samples_lost"] == total - len(seqs), c
     in_burst = [s for s in range(1000, 1200) if s in got]
     assert in_burst == []
     outside = [s for s in range(total) if not 1000 <= s < 1200]
@@ -320,7 +322,7 @@ def delay_run(*args):
     bus = sl.Bus()
     with tl.Proc([sl.sim_binary(), "--set", "delay.mean=0.02", "--set", "delay.jitter=0.005",
                   "--duration", "1.5"] + list(args)) as p:
-        bus.spin(8, until=lambda: not p.alive())
+        bus.spin_until_exit(p, 8)
         assert p.wait(5) == 0
         c = sl.counters(p.output())
     # Latch to publish: from the truth of the step that latched the sample (published at once)
@@ -402,7 +404,7 @@ def test_truth_every_step_in_lockstep():
 def test_lockstep_gives_up_when_told_to():
     bus = sl.Bus()
     with tl.Proc([sl.sim_binary(), "--lockstep", "--set", "lockstep.give_up=0.35"]) as p:
-        bus.spin(5, until=lambda: not p.alive())
+        bus.spin_until_exit(p, 5)
         assert p.wait(5) == 1
         out = p.output()
     assert "no force command for sample 0" in out
