@@ -294,7 +294,8 @@ class HilRun:
         time.sleep(0.3)
         self.start_sim()
         if wall_timeout is None:
-            wall_timeout = self.duration * (1.0 if self.lockstep else 1.0) + 30.0
+            # Lockstep runs faster than real time; real time takes the duration itself.
+            wall_timeout = self.duration + 30.0
         ok = self.wait_sim_time(self.duration, wall_timeout, progress)
         self.rec.pump(0.3)
         return ok
