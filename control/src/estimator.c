@@ -70,6 +70,7 @@ void est_reset(struct est *e, const double x[MODEL_NX])
     e->P[3 * 5] = 1e-3;
     e->prev_q[0] = x[0];
     e->prev_q[1] = x[1];
+    e->missed = 0;
     e->initialised = 1;
 }
 
@@ -87,10 +88,13 @@ static void est_mul(const double *A, const double *B, double *C)
     }
 }
 
-static void est_kalman(struct est *e, double q1, double q2, double u_prev)
+/* Time update over one period: the state along the model with the force held, and the
+ * covariance grown by the linearised dynamics and the process noise, into e->x and e->P. */
+static void est_predict(struct est *e, double u_prev)
 {
     const double h = e->cfg.Tc;
-    double A[16], F[16], FP[16], Ft[16], Pn[16];
+    double A[16], F[16], FP[16], Ft[16];
+    double *P = e->P;
 
     /* Covariance with the discrete Jacobian at the start of the period, second order: the
      * rod's 4.4 rad/s pole over 5 ms makes the first-order term alone a few per cent off. */
@@ -107,16 +111,23 @@ static void est_kalman(struct est *e, double q1, double q2, double u_prev)
             Ft[i * 4 + j] = F[j * 4 + i];
         }
     }
-    est_mul(FP, Ft, Pn);
+    est_mul(FP, Ft, P);
     /* Piecewise-constant white acceleration on each axis: G = (h^2/2, h). */
     const double sa[2] = {e->cfg.accel_std_q1, e->cfg.accel_std_q2};
     for (int a = 0; a < 2; a++) {
         const double v = sa[a] * sa[a];
-        Pn[a * 4 + a] += 0.25 * h * h * h * h * v;
-        Pn[a * 4 + (a + 2)] += 0.5 * h * h * h * v;
-        Pn[(a + 2) * 4 + a] += 0.5 * h * h * h * v;
-        Pn[(a + 2) * 4 + (a + 2)] += h * h * v;
+        P[a * 4 + a] += 0.25 * h * h * h * h * v;
+        P[a * 4 + (a + 2)] += 0.5 * h * h * h * v;
+        P[(a + 2) * 4 + a] += 0.5 * h * h * h * v;
+        P[(a + 2) * 4 + (a + 2)] += h * h * v;
     }
+}
+
+static void est_kalman(struct est *e, double q1, double q2, double u_prev)
+{
+    est_predict(e, u_prev);
+    double Pn[16];
+    memcpy(Pn, e->P, sizeof Pn);
 
     /* Update with H = [I 0]: S = P[0:2,0:2] + R, K = P[:,0:2] S^-1. */
     const double r1 = e->cfg.meas_std_q1 * e->cfg.meas_std_q1;
@@ -168,7 +179,9 @@ static void est_kalman(struct est *e, double q1, double q2, double u_prev)
 
 static void est_differentiate(struct est *e, double q1, double q2)
 {
-    const double h = e->cfg.Tc;
+    /* The difference spans the periods without a measurement too. */
+    const double h = e->cfg.Tc * (double)(1 + e->missed);
+    e->missed = 0;
     /* Exact discretisation of a first-order low-pass at the cut-off. */
     const double alpha = 1.0 - exp(-2.0 * M_PI * e->cfg.diff_cutoff_hz * h);
     const double v1 = (q1 - e->prev_q[0]) / h;
@@ -185,10 +198,12 @@ void est_update(struct est *e, double q1_meas, double q2_meas, double u_prev,
                 double xhat[MODEL_NX])
 {
     if (!isfinite(q1_meas) || !isfinite(q2_meas)) {
-        /* A lost sample: carry the model forward (the differentiator holds) rather than
-         * correct with garbage. */
+        /* A lost sample: carry the model forward, its uncertainty growing (the differentiator
+         * holds, and remembers the gap), rather than correct with garbage. */
         if (e->initialised && e->cfg.kind == EST_KALMAN) {
-            model_rk4_step(&e->model, e->x, u_prev, e->cfg.Tc);
+            est_predict(e, u_prev);
+        } else if (e->initialised) {
+            e->missed++;
         }
         if (!(isfinite(e->x[0]) && isfinite(e->x[1]) && isfinite(e->x[2]) && isfinite(e->x[3]))) {
             memset(e->x, 0, sizeof e->x);

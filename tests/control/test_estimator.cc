@@ -143,3 +143,68 @@ TEST(Estimator, ResetAndNoNan)
         EXPECT_TRUE(std::isfinite(v));
     }
 }
+
+// A gap of 20 periods (a stalled loop, or lost samples) while the plant swings under a force
+// the filter does not see: the filter's uncertainty must grow across the gap, so that the
+// first samples after it pull the velocities back quickly.
+TEST(Estimator, KalmanRecoversAfterAGap)
+{
+    model_params p;
+    model_params_default(&p);
+    est_config c;
+    est_config_default(&c);
+    est e;
+    ASSERT_EQ(est_init(&e, &c, &p), nullptr);
+    double x[4] = {0.0, M_PI - 1.0, 0.0, 0.0};  // released 1 rad from hanging
+    est_reset(&e, x);
+    double xh[4];
+    double p_before = 0.0, err_after = 0.0;
+    for (int k = 0; k < 260; k++) {
+        const double t = k * c.Tc;
+        const double u_true = k >= 200 && k < 220 ? 8.0 * std::sin(2.0 * M_PI * 3.0 * t) : 0.0;
+        for (int i = 0; i < 5; i++) {
+            model_rk4_step(&p, x, u_true, c.Tc / 5);
+        }
+        if (k == 199) {
+            p_before = e.P[1 * 5];
+        }
+        if (k >= 200 && k < 220) {
+            est_update(&e, NAN, NAN, 0.0, xh);  // the filter believes the force stayed 0
+        } else {
+            est_update(&e, quantise(x[0], kCart), quantise(x[1], kRod), 0.0, xh);
+        }
+        if (k == 219) {
+            EXPECT_GT(e.P[1 * 5], 10.0 * p_before) << "the angle's variance did not grow in the gap";
+        }
+        if (k >= 230) {  // from 50 ms after the gap
+            err_after = std::fmax(err_after, std::fabs(xh[3] - x[3]) + std::fabs(xh[2] - x[2]));
+        }
+    }
+    std::printf("velocity error from 50 ms after a 100 ms gap: %.4f (q1dot + q2dot)\n", err_after);
+    EXPECT_LT(err_after, 0.025);  // 0.029 when the covariance stood still in the gap
+}
+
+// The filtered differentiator over a gap: the difference spans the whole gap, not one period.
+TEST(Estimator, DifferentiatorAcrossAGap)
+{
+    model_params p;
+    model_params_default(&p);
+    est_config c;
+    est_config_default(&c);
+    c.kind = EST_DIFFERENTIATOR;
+    est e;
+    ASSERT_EQ(est_init(&e, &c, &p), nullptr);
+    const double w = 2.0, v = 0.3;  // rod turning at 2 rad/s, cart moving at 0.3 m/s
+    double x0[4] = {0.0, 0.0, 0.0, 0.0};
+    est_reset(&e, x0);
+    double xh[4];
+    for (int k = 1; k <= 100; k++) {
+        est_update(&e, v * k * c.Tc, w * k * c.Tc, 0.0, xh);
+    }
+    for (int k = 101; k <= 105; k++) {
+        est_update(&e, NAN, NAN, 0.0, xh);
+    }
+    est_update(&e, v * 106 * c.Tc, w * 106 * c.Tc, 0.0, xh);
+    EXPECT_NEAR(xh[3], w, 0.02 * w);
+    EXPECT_NEAR(xh[2], v, 0.02 * v);
+}

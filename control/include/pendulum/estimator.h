@@ -47,6 +47,7 @@ struct est {
     double x[MODEL_NX];    /* estimate */
     double P[MODEL_NX * MODEL_NX];
     double prev_q[2];      /* differentiator memory */
+    int missed;            /* differentiator: periods since the last measurement */
     int initialised;
 };
 
