@@ -57,6 +57,8 @@ struct loop {
     double outage_start;         /* loop time the gap began, s */
     double t;                    /* loop time, s: grid slots x Tc, skipped ones included */
     int64_t skipped;             /* grid slots skipped since the last period ran */
+    double used_card;            /* card time of the sample the estimate last took, s */
+    double used_loop;            /* loop time when it took it, s */
     double u_prev;               /* force sent last period */
     int64_t force_seq;
 
@@ -295,24 +297,39 @@ static double period(struct loop *l, int *enable)
         est_reset(&l->est, x);
         l->zeroed = 1;
         l->rest_time = 0.0;
+        l->used_card = l->sample.t_card;
+        l->used_loop = l->t;
     } else {
         /* Slots the loop slept through (a stalled machine) passed for the plant too, under the
-         * force it was last given: predict across them, or the estimate lags by the stall. */
+         * force it was last given for as long as the drive holds a command, then none: predict
+         * across them, or the estimate lags by the stall. */
         const int64_t n = l->skipped < SKIP_PREDICT_MAX ? l->skipped : SKIP_PREDICT_MAX;
-        for (int64_t i = 0; i < n; i++) {
-            est_update(&l->est, NAN, NAN, l->u_prev, x);
+        int use = fresh;
+        if (use && n > 0 &&
+            l->sample.t_card - l->used_card < l->t - l->used_loop - s->stale_timeout) {
+            /* Right after a stall liblcm's receive thread may not have caught up, and the
+             * newest sample handed over is one from the start of the stall: taken as now, it
+             * would pull the estimate back by the stall. Predict; the next period has it. */
+            use = 0;
+            l->snap.n.samples_stale++;
         }
-        if (fresh) {
-            double q1, q2;
-            decode_sample(l, &q1, &q2);
-            est_update(&l->est, q1, q2, l->u_prev, x);
-        } else {
-            est_update(&l->est, NAN, NAN, l->u_prev, x);
+        for (int64_t i = 0; i <= n; i++) {
+            const double since_command = (double)(i + 1) * Tc;
+            const double u = since_command <= s->force_hold + 1e-9 ? l->u_prev : 0.0;
+            if (i < n || !use) {
+                est_update(&l->est, NAN, NAN, u, x);
+            } else {
+                double q1, q2;
+                decode_sample(l, &q1, &q2);
+                est_update(&l->est, q1, q2, u, x);
+                l->used_card = l->sample.t_card;
+                l->used_loop = l->t;
+            }
         }
     }
     l->skipped = 0;
     memcpy(l->snap.x_est, x, sizeof x);
-    l->snap.t_sample = l->sample.t_card;
+    l->snap.t_sample = l->used_card;
 
     if (age > s->stale_timeout && !s->lockstep) {
         if (l->mode != PENDULUM_CTRL_STATUS_T_MODE_FAULT &&

@@ -36,6 +36,9 @@ static const struct cfg_key keys[] = {
           "state weight of the cart-position integral (case 4)"),
 
     CFG_D(S, force_max, "limits", "force_max", "40", 0.1, 1000, "N", "force limit"),
+    CFG_D(S, force_hold, "limits", "force_hold", "0.05", 0, 10, "s",
+          "how long the drive holds a command when no new one comes (the simulator's "
+          "drive.force_timeout); across a stall the estimate assumes zero force after it"),
     CFG_D(S, track_half, "limits", "track_half", "0.5", 0.05, 10, "m",
           "half-length of the track the swing-up reference must stay inside"),
     CFG_D(S, track_limit, "limits", "track_limit", "0.47", 0.05, 10, "m",

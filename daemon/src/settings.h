@@ -36,6 +36,7 @@ struct daemon_settings {
     double weights[5];
     /* [limits] */
     double force_max;          /* N */
+    double force_hold;         /* s the drive holds a command without a new one */
     double track_half;         /* m: the reference's track */
     double track_limit;        /* m: beyond this |q1| the supervisor cuts the force */
     /* [supervisor] */

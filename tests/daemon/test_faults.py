@@ -81,9 +81,9 @@ def test_simulator_killed_mid_balance_then_restarted(tmp_path):
             r.daemon.output()[-2000:]
         assert wait_until(r, lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"], 2)
         c = r.rec.ctrl[-1]
-        # At least one new swing-up, from the new zero. (More is allowed: a machine that stalls
-        # for tens of ms mid swing-up may make the daemon plan again from where the rod is.)
-        assert c.swingups > swingups_before, mode_history(r.rec)
+        # One new swing-up from the new zero; a second is allowed, for a host stall longer than
+        # the daemon can carry its estimate across (test_stalled_daemon_keeps_to_its_reference).
+        assert swingups_before + 1 <= c.swingups <= swingups_before + 2, mode_history(r.rec)
         assert all(m.mode != MODE["FAULT"] for m in r.rec.ctrl), mode_history(r.rec)
         assert hil.allocations_ok({"loop_allocations": c.loop_allocations})
         assert r.daemon.alive()
@@ -190,9 +190,10 @@ def test_insane_encoder_counts_make_safe_then_recover(tmp_path):
 def test_stalled_daemon_keeps_to_its_reference(tmp_path):
     # The whole daemon stopped for 80 ms, three times in the swing-up: what a host that is not
     # real-time does now and then. The plant runs on meanwhile. The loop counts the skipped
-    # periods, keeps its clock on the grid and carries the estimate across the gap, so the rod
-    # stays on the reference; before it did, one such stall put the rod 0.6-0.7 rad off it and
-    # forced a new swing-up or drove the cart to the track limit.
+    # periods, keeps its clock on the grid, carries the estimate across the gap and does not
+    # take the backlog's first sample for the current one, so that it follows the reference at
+    # the plant's time; before it did, each stall left the reference 80 ms behind the plant,
+    # the rod 0.4-0.7 rad off it, and often a new swing-up or the cart at the track limit.
     stall = 0.08
     with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
         r.start_daemon()
@@ -200,9 +201,11 @@ def test_stalled_daemon_keeps_to_its_reference(tmp_path):
         r.start_sim()
         assert wait_until(r, lambda: r.rec.ctrl and r.rec.ctrl[-1].mode == MODE["SWINGUP"], 10)
         t_swingup = time.monotonic()
+        stopped_at = []  # wall clock, as the status messages' utime
         for at in (1.0, 2.0, 3.0):
             while time.monotonic() < t_swingup + at:
                 r.rec.pump(0.01)
+            stopped_at.append(time.time())
             r.daemon.signal(signal.SIGSTOP)
             # Keep the recorder's queues drained while the daemon is stopped.
             done = threading.Event()
@@ -210,13 +213,26 @@ def test_stalled_daemon_keeps_to_its_reference(tmp_path):
             timer.start()
             while not done.is_set():
                 r.rec.pump(0.005)
+            timer.join()
         assert wait_until(r, lambda: balanced_since(r.rec, 2.0), 30), mode_history(r.rec)
         r.rec.pump(0.3)
         c = r.rec.ctrl[-1]
-        off = max(abs(m.dx[1]) for m in r.rec.ctrl if m.mode == MODE["SWINGUP"])
-        print(f"stalls 3 x {stall * 1e3:.0f} ms: {c.overruns} overruns, "
-              f"largest angle off the reference {off:.3f} rad, {c.swingups} swing-up(s)")
+        swing = [m for m in r.rec.ctrl if m.mode == MODE["SWINGUP"] and m.t_ref > 0.0]
+        # The card's time of the sample in use, less the time along the reference: constant
+        # while the loop keeps pace with the plant, 80 ms more after each stall if it does not.
+        before = [m.t_sample - m.t_ref for m in swing if m.utime * 1e-6 < stopped_at[0]]
+        after = [m.t_sample - m.t_ref for m in swing
+                 if m.utime * 1e-6 > stopped_at[-1] + stall + 0.2]
+        assert len(before) > 3 and len(after) > 3, mode_history(r.rec)
+        shift = float(np.median(after) - np.median(before))
+        off = max(abs(m.dx[1]) for m in swing)
+        print(f"stalls 3 x {stall * 1e3:.0f} ms: {c.overruns} overruns, the reference "
+              f"{shift * 1e3:.1f} ms behind the plant after them, largest angle off the "
+              f"reference {off:.3f} rad, {c.swingups} swing-up(s)")
         assert c.overruns >= 3 * (stall / 0.005 - 2), c.overruns
+        assert abs(shift) < 0.015, shift
         assert c.swingups == 1 and c.mode == MODE["BALANCE"], mode_history(r.rec)
-        assert off < 0.3, off
+        # 0.04-0.05 rad here (0.6 before); loose, as where in the swing a stall falls decides
+        # how far 80 ms of a held force, then none, carries the rod.
+        assert off < 0.25, off
         r.stop()
