@@ -104,7 +104,8 @@ class Bus:
         """Records until `proc` has exited, then what it sent last: datagrams still queued in
         the socket when the process ended are part of its output."""
         exited = self.spin(seconds, until=lambda: not proc.alive())
-        while self.lc.handle_timeout(50) > 0:
+        t_end = time.monotonic() + 0.5
+        while exited and time.monotonic() < t_end and self.lc.handle_timeout(50) > 0:
             pass
         return exited
 

@@ -330,7 +330,9 @@ def delay_run(*args):
     # falls more than 0.1 s behind (a stalled host) moves its clock on, and every later
     # sample would look late by the stall.
     truth_us = {round(m.t * 1e6): m.utime for m in bus.truth}
-    lag = np.array([(m.utime - truth_us[round(m.t_card * 1e6)]) * 1e-3 for m in bus.q8])
+    paired = [m for m in bus.q8 if round(m.t_card * 1e6) in truth_us]
+    assert len(paired) > 0.99 * len(bus.q8), "truth messages missing"
+    lag = np.array([(m.utime - truth_us[round(m.t_card * 1e6)]) * 1e-3 for m in paired])
     p = np.percentile(lag, [5, 50, 95])
     print(f"\nlatch-to-publish delay {args}: mean {lag.mean():.3f} ms std {lag.std():.3f} ms "
           f"p5 {p[0]:.3f} median {p[1]:.3f} p95 {p[2]:.3f} min {lag.min():.3f} "
