@@ -124,14 +124,24 @@ TEST(Estimator, ConfigCheck)
     EXPECT_NE(est_init(&e, &bad, &p), nullptr);
 }
 
+// An estimator of the given kind with the default settings, on the default model.
+struct DefaultEst {
+    model_params p;
+    est_config c;
+    est e;
+    explicit DefaultEst(est_kind kind = EST_KALMAN)
+    {
+        model_params_default(&p);
+        est_config_default(&c);
+        c.kind = kind;
+        EXPECT_EQ(est_init(&e, &c, &p), nullptr);
+    }
+};
+
 TEST(Estimator, ResetAndNoNan)
 {
-    model_params p;
-    model_params_default(&p);
-    est_config c;
-    est_config_default(&c);
-    est e;
-    ASSERT_EQ(est_init(&e, &c, &p), nullptr);
+    DefaultEst d;
+    est &e = d.e;
     const double x0[4] = {0.1, 0.2, 0.0, 0.0};
     est_reset(&e, x0);
     double xh[4];
@@ -149,12 +159,10 @@ TEST(Estimator, ResetAndNoNan)
 // first samples after it pull the velocities back quickly.
 TEST(Estimator, KalmanRecoversAfterAGap)
 {
-    model_params p;
-    model_params_default(&p);
-    est_config c;
-    est_config_default(&c);
-    est e;
-    ASSERT_EQ(est_init(&e, &c, &p), nullptr);
+    DefaultEst d;
+    est &e = d.e;
+    const est_config &c = d.c;
+    const model_params &p = d.p;
     double x[4] = {0.0, M_PI - 1.0, 0.0, 0.0};  // released 1 rad from hanging
     est_reset(&e, x);
     double xh[4];
@@ -187,13 +195,9 @@ TEST(Estimator, KalmanRecoversAfterAGap)
 // The filtered differentiator over a gap: the difference spans the whole gap, not one period.
 TEST(Estimator, DifferentiatorAcrossAGap)
 {
-    model_params p;
-    model_params_default(&p);
-    est_config c;
-    est_config_default(&c);
-    c.kind = EST_DIFFERENTIATOR;
-    est e;
-    ASSERT_EQ(est_init(&e, &c, &p), nullptr);
+    DefaultEst d(EST_DIFFERENTIATOR);
+    est &e = d.e;
+    const est_config &c = d.c;
     const double w = 2.0, v = 0.3;  // rod turning at 2 rad/s, cart moving at 0.3 m/s
     double x0[4] = {0.0, 0.0, 0.0, 0.0};
     est_reset(&e, x0);
