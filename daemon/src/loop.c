@@ -22,9 +22,11 @@
  * otherwise it is a datagram overtaken on the way. */
 #define RESTART_SEQ_MAX 1000
 #define RESTART_CARD_TIME 1.0
-/* After a stall the estimate is carried across at most this many skipped periods (0.2 s at
- * 200 Hz): bounded work in the period that follows. */
-#define SKIP_PREDICT_MAX 40
+/* After a gap the estimate is carried across at most this many periods of the plant's time
+ * (0.2 s at 200 Hz): bounded work in the period that follows. */
+#define GAP_PREDICT_MAX 40
+/* How much of a small error against the card's clock the loop's time takes up per period. */
+#define CARD_DRIFT_GAIN 0.01
 
 struct loop {
     const struct daemon_settings *s;
@@ -56,9 +58,8 @@ struct loop {
     int resume_mode;             /* mode before a gap in the samples began, 0: none */
     double outage_start;         /* loop time the gap began, s */
     double t;                    /* loop time, s: grid slots x Tc, skipped ones included */
-    int64_t skipped;             /* grid slots skipped since the last period ran */
-    double used_card;            /* card time of the sample the estimate last took, s */
-    double used_loop;            /* loop time when it took it, s */
+    double est_card;             /* the card's time the estimate stands for, s */
+    double card_to_loop;         /* loop time minus card time at the zero, s */
     double u_prev;               /* force sent last period */
     int64_t force_seq;
 
@@ -297,39 +298,48 @@ static double period(struct loop *l, int *enable)
         est_reset(&l->est, x);
         l->zeroed = 1;
         l->rest_time = 0.0;
-        l->used_card = l->sample.t_card;
-        l->used_loop = l->t;
+        l->est_card = l->sample.t_card;
+        l->card_to_loop = l->t - l->sample.t_card;
+        l->snap.t_sample = l->sample.t_card;
     } else {
-        /* Slots the loop slept through (a stalled machine) passed for the plant too, under the
-         * force it was last given for as long as the drive holds a command, then none: predict
-         * across them, or the estimate lags by the stall. */
-        const int64_t n = l->skipped < SKIP_PREDICT_MAX ? l->skipped : SKIP_PREDICT_MAX;
-        int use = fresh;
-        if (use && n > 0 &&
-            l->sample.t_card - l->used_card < l->t - l->used_loop - s->stale_timeout) {
-            /* Right after a stall liblcm's receive thread may not have caught up, and the
-             * newest sample handed over is one from the start of the stall: taken as now, it
-             * would pull the estimate back by the stall. Predict; the next period has it. */
-            use = 0;
-            l->snap.n.samples_stale++;
+        /* The estimate lives on the card's clock, the plant's time: it is carried forward by
+         * as much as the card's time advanced since it (one period, normally; a whole stall
+         * of this process when the plant ran on; little when the plant stood still as well,
+         * as a simulator on a stalled host does), under the force last sent for as long as
+         * the drive holds a command, then none. Without a sample it predicts one period. */
+        int64_t steps = 1;
+        if (fresh) {
+            steps = llround((l->sample.t_card - l->est_card) / Tc);
+            steps = steps < 1 ? 1 : steps > GAP_PREDICT_MAX + 1 ? GAP_PREDICT_MAX + 1 : steps;
         }
-        for (int64_t i = 0; i <= n; i++) {
+        for (int64_t i = 0; i < steps; i++) {
             const double since_command = (double)(i + 1) * Tc;
             const double u = since_command <= s->force_hold + 1e-9 ? l->u_prev : 0.0;
-            if (i < n || !use) {
+            if (i < steps - 1 || !fresh) {
                 est_update(&l->est, NAN, NAN, u, x);
             } else {
                 double q1, q2;
                 decode_sample(l, &q1, &q2);
                 est_update(&l->est, q1, q2, u, x);
-                l->used_card = l->sample.t_card;
-                l->used_loop = l->t;
             }
         }
+        if (fresh) {
+            l->est_card = l->sample.t_card;
+            l->snap.t_sample = l->sample.t_card;
+            /* So does the reference's time: the loop's time is kept at the card's plus the
+             * offset of the two at the zero. A jump between them (a stall of either process;
+             * right after one, a sample from its start delivered first) is taken at once; a
+             * smaller error (the sampling phase, what is left of a stall, a drift of the
+             * card's clock) is pulled in slowly, so that the sampling phase adds no jitter. */
+            const double err = l->sample.t_card + l->card_to_loop - l->t;
+            if (!s->lockstep) {
+                l->t += fabs(err) > s->stale_timeout ? err : CARD_DRIFT_GAIN * err;
+            }
+        } else {
+            l->est_card += Tc;
+        }
     }
-    l->skipped = 0;
     memcpy(l->snap.x_est, x, sizeof x);
-    l->snap.t_sample = l->used_card;
 
     if (age > s->stale_timeout && !s->lockstep) {
         if (l->mode != PENDULUM_CTRL_STATUS_T_MODE_FAULT &&
@@ -499,7 +509,6 @@ static int32_t clamp_ns(int64_t ns)
 static void skip_slots(struct loop *l, int64_t n)
 {
     l->snap.n.overruns += n;
-    l->skipped += n;
     l->t += (double)n * l->s->period;
 }
 

@@ -187,14 +187,15 @@ def test_insane_encoder_counts_make_safe_then_recover(tmp_path):
         assert [m.mode for _, m in r.rec.force][-3] == MODE["BALANCE"]
 
 
-def test_stalled_daemon_keeps_to_its_reference(tmp_path):
-    # The whole daemon stopped for 80 ms, three times in the swing-up: what a host that is not
-    # real-time does now and then. The plant runs on meanwhile. The loop counts the skipped
-    # periods, keeps its clock on the grid, carries the estimate across the gap and does not
-    # take the backlog's first sample for the current one, so that it follows the reference at
-    # the plant's time; before it did, each stall left the reference 80 ms behind the plant,
-    # the rod 0.4-0.7 rad off it, and often a new swing-up or the cart at the track limit.
-    stall = 0.08
+@pytest.mark.parametrize("who,stall", [("daemon", 0.08), ("both", 0.13)])
+def test_stalled_daemon_keeps_to_its_reference(tmp_path, who, stall):
+    # Stalls of a host that is not real-time, three times in the swing-up. "daemon": the daemon
+    # alone stopped for 80 ms while the plant runs on; before the loop kept to the plant's
+    # clock, each such stall left the reference 80 ms behind the plant, the rod 0.4-0.7 rad off
+    # it, and often a new swing-up or the cart at the track limit. "both": the simulator
+    # stopped too, for longer than it catches up on (0.1 s), so its plant stands still; a loop
+    # that only counted its skipped periods ran 130 ms ahead of the plant and planned again.
+    procs = [r for r in ("daemon", "sim") if who in (r, "both")]
     with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
         r.start_daemon()
         time.sleep(0.3)
@@ -206,10 +207,16 @@ def test_stalled_daemon_keeps_to_its_reference(tmp_path):
             while time.monotonic() < t_swingup + at:
                 r.rec.pump(0.01)
             stopped_at.append(time.time())
-            r.daemon.signal(signal.SIGSTOP)
-            # Keep the recorder's queues drained while the daemon is stopped.
+            for p in procs:
+                getattr(r, p).signal(signal.SIGSTOP)
+
+            def resume():
+                for p in reversed(procs):
+                    getattr(r, p).signal(signal.SIGCONT)
+                done.set()
+            # Keep the recorder's queues drained while they are stopped.
             done = threading.Event()
-            timer = threading.Timer(stall, lambda: (r.daemon.signal(signal.SIGCONT), done.set()))
+            timer = threading.Timer(stall, resume)
             timer.start()
             while not done.is_set():
                 r.rec.pump(0.005)
@@ -226,13 +233,13 @@ def test_stalled_daemon_keeps_to_its_reference(tmp_path):
         assert len(before) > 3 and len(after) > 3, mode_history(r.rec)
         shift = float(np.median(after) - np.median(before))
         off = max(abs(m.dx[1]) for m in swing)
-        print(f"stalls 3 x {stall * 1e3:.0f} ms: {c.overruns} overruns, the reference "
+        print(f"{who} stalled 3 x {stall * 1e3:.0f} ms: {c.overruns} overruns, the reference "
               f"{shift * 1e3:.1f} ms behind the plant after them, largest angle off the "
               f"reference {off:.3f} rad, {c.swingups} swing-up(s)")
         assert c.overruns >= 3 * (stall / 0.005 - 2), c.overruns
         assert abs(shift) < 0.015, shift
         assert c.swingups == 1 and c.mode == MODE["BALANCE"], mode_history(r.rec)
-        # 0.04-0.05 rad here (0.6 before); loose, as where in the swing a stall falls decides
-        # how far 80 ms of a held force, then none, carries the rod.
+        # 0.01-0.05 rad here (0.6 and 0.9 before); loose, as where in the swing a stall falls
+        # decides how far 80 ms of a held force, then none, carries the rod.
         assert off < 0.25, off
         r.stop()
