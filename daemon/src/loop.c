@@ -57,7 +57,7 @@ struct loop {
     double safe_time;            /* s in SAFE */
     int resume_mode;             /* mode before a gap in the samples began, 0: none */
     double outage_start;         /* loop time the gap began, s */
-    double t;                    /* loop time, s: grid slots x Tc, skipped ones included */
+    double t;                    /* loop time, s: Tc a period, kept on the card's clock */
     double est_card;             /* the card's time the estimate stands for, s */
     double card_to_loop;         /* loop time minus card time at the zero, s */
     double u_prev;               /* force sent last period */
