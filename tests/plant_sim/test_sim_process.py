@@ -333,14 +333,20 @@ def delay_run(*args):
         bus.spin_until_exit(p, 8)
         assert p.wait(5) == 0
         c = sl.counters(p.output())
-    # Latch to publish: from the truth of the step that latched the sample (published at once)
-    # to the sample itself. Not from one fixed card-to-wall clock offset: a simulator that
-    # falls more than 0.1 s behind (a stalled host) moves its clock on, and every later
-    # sample would look late by the stall.
-    truth_us = {round(m.t * 1e6): m.utime for m in bus.truth}
-    paired = [m for m in bus.q8 if round(m.t_card * 1e6) in truth_us]
-    assert len(paired) > 0.99 * len(bus.q8), "truth messages missing"
-    lag = np.array([(m.utime - truth_us[round(m.t_card * 1e6)]) * 1e-3 for m in paired])
+    # Latch to publish: from the wall-clock time of the step that latched the sample to the
+    # sample's own publication. The step's time is the card's time on the wall clock as the
+    # least-late truth within 50 ms shows it: a truth is published at once, but while the
+    # simulator catches up after the host stalled it, a burst of steps is late, and after a
+    # slip (more than 0.1 s behind) the card's clock has moved on against the wall's.
+    t = np.array([m.t for m in bus.truth])
+    w = np.array([m.utime - m.t * 1e6 for m in bus.truth])
+    order = np.argsort(t)
+    t, w = t[order], w[order]
+    lo = np.searchsorted(t, [m.t_card - 0.05 for m in bus.q8])
+    hi = np.searchsorted(t, [m.t_card + 0.05 for m in bus.q8])
+    assert np.all(hi > lo), "no truth near a sample"
+    lag = np.array([(m.utime - w[a:b].min() - m.t_card * 1e6) * 1e-3
+                    for m, a, b in zip(bus.q8, lo, hi)])
     p = np.percentile(lag, [5, 50, 95])
     print(f"\nlatch-to-publish delay {args}: mean {lag.mean():.3f} ms std {lag.std():.3f} ms "
           f"p5 {p[0]:.3f} median {p[1]:.3f} p95 {p[2]:.3f} min {lag.min():.3f} "
