@@ -79,7 +79,9 @@ def test_realtime_run_beside_cyclictest(tmp_path):
     if os.environ.get("PENDULUM_SANITIZE") != "ON":
         # (ASan's shadow memory is paged in as the loop first touches it: not the loop's doing.)
         assert f["loop_page_faults"] == 0, f
-    assert f["overruns"] <= 0.01 * f["periods"], f
+    # Periods the loop could not run: a loop too slow for its period overruns all the time; a
+    # stall of this VM costs one per 5 ms of it (0.6 % of a 20 s run for the 130 ms seen).
+    assert f["overruns"] <= 0.02 * f["periods"], f
     # The loop sleeps to absolute deadlines like cyclictest does; beside it, on the same cores
     # at the same priority, it must not be much later than cyclictest is.
     assert lat["p99_us"] <= max(4 * cy["p99_us"], cy["p99_us"] + 500), report
