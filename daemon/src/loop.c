@@ -350,18 +350,28 @@ static double period(struct loop *l, int *enable)
             set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_WAITING,
                      PENDULUM_CTRL_STATUS_T_FAULT_STALE_SAMPLES, why);
             if (was == PENDULUM_CTRL_STATUS_T_MODE_SWINGUP ||
-                was == PENDULUM_CTRL_STATUS_T_MODE_BALANCE) {
+                was == PENDULUM_CTRL_STATUS_T_MODE_BALANCE ||
+                was == PENDULUM_CTRL_STATUS_T_MODE_SAFE) {
                 l->resume_mode = was;
                 l->outage_start = l->t;
             }
         }
         return 0.0;
     }
-    /* Samples are back after a short gap on the same plant: carry on along the same reference
-     * (a long gap or a restarted plant means a new start from rest). */
-    if (l->resume_mode && l->mode == PENDULUM_CTRL_STATUS_T_MODE_WAITING) {
-        if (l->zeroed && l->t - l->outage_start <= s->resume_window) {
+    /* Samples are back on the same plant (a restarted one is zeroed again and started from
+     * rest). After a short gap control carries on along the same reference. After a longer
+     * one, or a gap in SAFE, the rod may be anywhere and swinging (a lightly damped rod takes
+     * minutes to come to rest): SAFE's recovery, a new swing-up from where it is. */
+    if (l->resume_mode && l->mode == PENDULUM_CTRL_STATUS_T_MODE_WAITING && l->zeroed) {
+        const double gap = l->t - l->outage_start;
+        if (l->resume_mode != PENDULUM_CTRL_STATUS_T_MODE_SAFE && gap <= s->resume_window) {
             set_mode(l, l->resume_mode, 0, "samples back after a short gap");
+        } else {
+            char why[128];
+            snprintf(why, sizeof why, "samples back after %.0f ms: starting again from here",
+                     gap * 1e3);
+            set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_SAFE, PENDULUM_CTRL_STATUS_T_FAULT_STALE_SAMPLES,
+                     why);
         }
         l->resume_mode = 0;
     }

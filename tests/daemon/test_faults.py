@@ -170,6 +170,24 @@ def test_drive_fault_cuts_the_force_and_recovers(tmp_path):
         r.stop()
 
 
+def test_long_gap_in_the_samples_starts_again_from_where_the_rod_is(tmp_path):
+    # 0.3 s without samples while balancing (the plant runs on): longer than resume_window, so
+    # the daemon does not carry on along the old reference, nor wait for a rest that a lightly
+    # damped rod reaches only after minutes: SAFE, then a new swing-up from where the rod is.
+    with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0,
+                    sim_sets=["loss.burst_start=8", "loss.burst_duration=0.3"]) as r:
+        r.start_daemon()
+        time.sleep(0.3)
+        r.start_sim()
+        assert wait_until(r, lambda: r.rec.truth and r.rec.truth[-1].t > 11.0 and
+                          balanced_since(r.rec, 2.0), 40), mode_history(r.rec)
+        assert wait_until(r, lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"], 2), mode_history(r.rec)
+        back = [c for c in r.rec.ctrl if "samples back after" in c.reason]
+        assert back and back[0].mode == MODE["SAFE"], mode_history(r.rec)
+        assert r.rec.ctrl[-1].swingups >= 2, mode_history(r.rec)
+        r.stop()
+
+
 def test_insane_encoder_counts_make_safe_then_recover(tmp_path):
     # A counter jumping by half a revolution for 50 ms while balancing (a broken encoder
     # line): the estimate becomes impossible, the force is cut, then control recovers.
