@@ -182,7 +182,7 @@ def test_long_gap_in_the_samples_starts_again_from_where_the_rod_is(tmp_path):
         assert wait_until(r, lambda: r.rec.truth and r.rec.truth[-1].t > 11.0 and
                           balanced_since(r.rec, 2.0), 40), mode_history(r.rec)
         assert wait_until(r, lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"], 2), mode_history(r.rec)
-        back = [c for c in r.rec.ctrl if "samples back after" in c.reason]
+        back = [c for c in r.rec.ctrl if "starting again from here" in c.reason]
         assert back and back[0].mode == MODE["SAFE"], mode_history(r.rec)
         assert r.rec.ctrl[-1].swingups >= 2, mode_history(r.rec)
         r.stop()
