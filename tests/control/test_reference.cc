@@ -59,17 +59,30 @@ void expect_truncated_upright(const ref_config &c, const ref_trajectory &r)
     EXPECT_LT(std::fabs(r.x_end[1] - xl[1]), M_PI);
 }
 
+// The default reference from hanging at rest, on the default model.
+struct HangingRef {
+    model_params p;
+    ref_config c;
+    Ref R{4000};
+    ref_status status;
+    HangingRef()
+    {
+        model_params_default(&p);
+        ref_config_default(&c);
+        const double x0[4] = {0.0, M_PI, 0.0, 0.0};
+        status = ref_generate(&c, &p, x0, &R.r);
+    }
+};
+
 }  // namespace
 
 TEST(Reference, SwingsUpFromHangingAtRestWithinSixSeconds)
 {
-    model_params p;
-    model_params_default(&p);
-    ref_config c;
-    ref_config_default(&c);
-    Ref R(4000);
-    const double x0[4] = {0.0, M_PI, 0.0, 0.0};
-    ASSERT_EQ(ref_generate(&c, &p, x0, &R.r), REF_OK);
+    HangingRef h;
+    ASSERT_EQ(h.status, REF_OK);
+    const model_params &p = h.p;
+    const ref_config &c = h.c;
+    const Ref &R = h.R;
     EXPECT_EQ(R.r.status, REF_OK);
     EXPECT_LT(R.r.t_end, 6.0);
     EXPECT_LE(R.r.max_abs_force, 40.0);
@@ -140,13 +153,9 @@ TEST(Reference, ErrorStatuses)
 
 TEST(Reference, AtGridPointsBetweenAndAfterTheEnd)
 {
-    model_params p;
-    model_params_default(&p);
-    ref_config c;
-    ref_config_default(&c);
-    Ref R(4000);
-    const double x0[4] = {0.0, M_PI, 0.0, 0.0};
-    ASSERT_EQ(ref_generate(&c, &p, x0, &R.r), REF_OK);
+    HangingRef h;
+    ASSERT_EQ(h.status, REF_OK);
+    const Ref &R = h.R;
     const ref_trajectory &r = R.r;
     double x[4], u;
     for (int k = 0; k < r.len; k += 37) {
