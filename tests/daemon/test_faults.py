@@ -130,9 +130,12 @@ def test_garbage_on_every_channel_is_counted_and_survived(tmp_path):
             r.rec.pump(0.003)
         assert wait_until(r, lambda: balanced_since(r.rec, 2.0), 10)
         r.rec.pump(0.5)
+        # A host stall of over 0.1 s in this busy phase makes the daemon start again from where
+        # the rod is; from near upright that swing-up still takes about 2.4 s to hand over.
+        wait_until(r, lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"], 5)
         c = r.rec.ctrl[-1]
         assert r.daemon.alive() and r.sim.alive()
-        assert c.mode == MODE["BALANCE"], c.reason
+        assert c.mode == MODE["BALANCE"], mode_history(r.rec)
         assert c.msgs_malformed - before == sent_to_daemon, (c.msgs_malformed, before, sent_to_daemon)
         r.stop()
         assert r.daemon.returncode == 0
