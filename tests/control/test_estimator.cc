@@ -2,6 +2,7 @@
 // much better than one-period differences of the counts, also on a mismatched plant.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 
@@ -211,4 +212,125 @@ TEST(Estimator, DifferentiatorAcrossAGap)
     est_update(&e, v * 106 * c.Tc, w * 106 * c.Tc, 0.0, xh);
     EXPECT_NEAR(xh[3], w, 0.02 * w);
     EXPECT_NEAR(xh[2], v, 0.02 * v);
+}
+
+namespace {
+
+// exp(M h) by scaling and squaring of a 30-term Taylor series: a reference propagation that
+// shares nothing with the estimator's own second-order transition.
+void expm4(const double M[16], double h, double E[16])
+{
+    const int squarings = 6;
+    const double s = h / (1 << squarings);
+    double term[16], next[16];
+    for (int i = 0; i < 16; i++) {
+        E[i] = (i % 5 == 0) ? 1.0 : 0.0;
+        term[i] = E[i];
+    }
+    for (int k = 1; k <= 30; k++) {
+        for (int i = 0; i < 4; i++) {
+            for (int j = 0; j < 4; j++) {
+                double v = 0.0;
+                for (int l = 0; l < 4; l++) {
+                    v += term[i * 4 + l] * M[l * 4 + j];
+                }
+                next[i * 4 + j] = v * s / k;
+            }
+        }
+        for (int i = 0; i < 16; i++) {
+            term[i] = next[i];
+            E[i] += term[i];
+        }
+    }
+    for (int q = 0; q < squarings; q++) {
+        double sq[16];
+        for (int i = 0; i < 4; i++) {
+            for (int j = 0; j < 4; j++) {
+                double v = 0.0;
+                for (int l = 0; l < 4; l++) {
+                    v += E[i * 4 + l] * E[l * 4 + j];
+                }
+                sq[i * 4 + j] = v;
+            }
+        }
+        for (int i = 0; i < 16; i++) {
+            E[i] = sq[i];
+        }
+    }
+}
+
+}  // namespace
+
+// The time update of the covariance, P+ = F P F' + Q, against F = exp(A Tc) with A the model's
+// Jacobian at the start of the period, to 0.1 % of P+ (the estimator's own comment: a first-order
+// F alone is a few per cent off, because of the rod's 4.4 rad/s pole over 5 ms). Q is the
+// piecewise-constant acceleration noise, the same in both; a fully correlated P makes F's error
+// show in every entry.
+TEST(Estimator, CovariancePredictionMatchesMatrixExponential)
+{
+    model_params p;
+    model_params_default(&p);
+    est_config c;
+    est_config_default(&c);
+    const double h = c.Tc;
+    const double states[][4] = {{0.0, 0.02, 0.1, -0.3}, {0.1, M_PI - 0.4, -0.5, 3.0},
+                                {-0.2, 1.2, 0.8, -6.0}};
+    const double u = 4.0;
+    double worst = 0.0;
+    // Two shapes of P: dense with strong correlations, and diagonal with a well-known cart and
+    // an uncertain rod, where the cart's row of F gets its coupling to the rod angle only from
+    // the second-order term (A(0,1) = 0, A^2(0,1) = A(2,1)).
+    struct Shape {
+        double sd[4], corr;
+    };
+    const Shape shapes[] = {{{1e-3, 3e-3, 2e-2, 6e-2}, 0.6}, {{1e-6, 1e-2, 1e-4, 1e-2}, 0.0}};
+    for (const auto &x0 : states) {
+        for (const Shape &sh : shapes) {
+            est e;
+            ASSERT_EQ(est_init(&e, &c, &p), nullptr);
+            est_reset(&e, x0);
+            for (int i = 0; i < 4; i++) {
+                for (int j = 0; j < 4; j++) {
+                    e.P[i * 4 + j] = sh.sd[i] * sh.sd[j] * (i == j ? 1.0 : sh.corr);
+                }
+            }
+            double P0[16], A[16], F[16];
+            std::copy(e.P, e.P + 16, P0);
+            model_jacobians(&p, x0, u, A, nullptr, nullptr);
+            expm4(A, h, F);
+            double xh[4];
+            est_update(&e, NAN, NAN, u, xh);  // no measurement: the time update alone
+            double ref[16];
+            for (int i = 0; i < 4; i++) {
+                for (int j = 0; j < 4; j++) {
+                    double v = 0.0;
+                    for (int k = 0; k < 4; k++) {
+                        for (int l = 0; l < 4; l++) {
+                            v += F[i * 4 + k] * P0[k * 4 + l] * F[j * 4 + l];
+                        }
+                    }
+                    ref[i * 4 + j] = v;
+                }
+            }
+            const double sa[2] = {c.accel_std_q1, c.accel_std_q2};
+            for (int a = 0; a < 2; a++) {
+                const double v = sa[a] * sa[a];
+                ref[a * 4 + a] += 0.25 * h * h * h * h * v;
+                ref[a * 4 + a + 2] += 0.5 * h * h * h * v;
+                ref[(a + 2) * 4 + a] += 0.5 * h * h * h * v;
+                ref[(a + 2) * 4 + a + 2] += h * h * v;
+            }
+            for (int i = 0; i < 4; i++) {
+                for (int j = 0; j < 4; j++) {
+                    // Relative to the entry's own scale sqrt(P_ii P_jj).
+                    const double scale = std::sqrt(ref[i * 5] * ref[j * 5]);
+                    const double rel = std::fabs(e.P[i * 4 + j] - ref[i * 4 + j]) / scale;
+                    worst = std::fmax(worst, rel);
+                    EXPECT_LT(rel, 1e-3) << "P(" << i << "," << j << ") from x = (" << x0[0] << ", "
+                                         << x0[1] << ", " << x0[2] << ", " << x0[3] << ")";
+                }
+            }
+        }
+    }
+    std::printf("covariance time update: worst relative error %.2e against exp(A Tc)\n", worst);
 }

@@ -174,3 +174,41 @@ TEST(Model, ParamsCheck)
     p.m1 = -1.0;
     EXPECT_NE(model_params_check(&p), nullptr);
 }
+
+// Values worked out from Table 2 and eq. 30 outside the library (the mass matrix
+// H = [m0 + m1, m1 ls cos q2; m1 ls cos q2, theta + m1 ls^2] solved against the right-hand side
+// [F + m1 ls sin q2 q2d^2 - fr q1d; m1 ls g sin q2 - c q2d]): the energy and Jacobian checks above
+// agree with whatever the model computes, these only with the paper.
+TEST(Model, PivotInertiaIsTable2)
+{
+    model_params p;
+    model_params_default(&p);
+    // 0.0111 + 0.36 * 0.451^2 = 0.0111 + 0.07322436; Table 2 prints 0.08433 (four digits,
+    // rounded up). Without the m1 ls^2 term it would be 0.0111, with m1 ls instead 0.1735.
+    EXPECT_NEAR(model_pivot_inertia(&p), 0.08432436, 1e-15);
+    EXPECT_NEAR(model_pivot_inertia(&p), 0.08433, 1e-5);
+}
+
+TEST(Model, AccelerationsAreTable2ByHand)
+{
+    model_params p;
+    model_params_default(&p);
+    struct Case {
+        double x[4], u, q1dd, q2dd;
+    };
+    const Case cases[] = {
+        // Upright at rest, 1 N: q1dd = J / det, q2dd = -m1 ls / det, det = M J - (m1 ls)^2.
+        {{0.0, 0.0, 0.0, 0.0}, 1.0, 0.247072900082697, -0.475719662235524},
+        {{0.1, 0.3, -0.2, 1.5}, -5.0, -0.921258608094437, 7.25069553454257},
+        {{0.0, M_PI / 2.0, 0.5, -3.0}, 10.0, 1.48193577981651, 18.9399789100089},
+        {{0.0, 2.5, 1.0, 4.0}, 20.0, 3.12935837433072, 16.0625543649771},
+    };
+    for (const Case &c : cases) {
+        double f[4];
+        model_f(&p, c.x, c.u, f);
+        EXPECT_DOUBLE_EQ(f[0], c.x[2]);
+        EXPECT_DOUBLE_EQ(f[1], c.x[3]);
+        EXPECT_NEAR(f[2], c.q1dd, 1e-12 * (1.0 + std::fabs(c.q1dd)));
+        EXPECT_NEAR(f[3], c.q2dd, 1e-12 * (1.0 + std::fabs(c.q2dd)));
+    }
+}
