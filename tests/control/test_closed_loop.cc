@@ -262,7 +262,7 @@ TEST(ClosedLoop, HeapHookIsLive)
 {
     // Otherwise the zero counts of the loop above would prove nothing.
     if (alloc_count_get() < 0) {
-        GTEST_SKIP() << "sanitizer build: no allocation counter";
+        GTEST_SKIP() << "missing: allocation-counter (sanitizer build: malloc is the sanitizer's)";
     }
     const int64_t base = alloc_count_get();
     alloc_count_watch(1);

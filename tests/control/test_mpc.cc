@@ -500,7 +500,7 @@ TEST(Mpc, CaseFourIsCaseThreeOnTheHandBuiltAugmentedSystem)
 TEST(Mpc, NoHeapAllocationInsideSolve)
 {
     if (alloc_count_get() < 0) {
-        GTEST_SKIP() << "sanitizer build: no allocation counter";
+        GTEST_SKIP() << "missing: allocation-counter (sanitizer build: malloc is the sanitizer's)";
     }
     /* The counter itself must be live, or a zero below proves nothing. */
     int64_t base = alloc_count_get();

@@ -47,7 +47,7 @@ def daemon_summary(text):
             {k: float(v) for k, v in zip(keys, c.groups())})
 
 
-@pytest.mark.skipif(not shutil.which("cyclictest"), reason="cyclictest (rt-tests) not installed")
+@pytest.mark.skipif(not shutil.which("cyclictest"), reason="missing: cyclictest (package rt-tests)")
 def test_realtime_run_beside_cyclictest(tmp_path):
     cyc = subprocess.Popen(["cyclictest", "-p", str(PRIORITY), "-i", str(PERIOD_US), "-m", "-q",
                             "--default-system", "-D", "%ds" % int(DURATION + 2), "-h", "20000"],

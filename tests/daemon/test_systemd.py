@@ -20,7 +20,7 @@ def unit_dir(tmp_path):
     return tmp_path
 
 
-@pytest.mark.skipif(not shutil.which("systemd-analyze"), reason="systemd-analyze not installed")
+@pytest.mark.skipif(not shutil.which("systemd-analyze"), reason="missing: systemd-analyze (package systemd)")
 def test_verify(unit_dir):
     r = subprocess.run(["systemd-analyze", "verify", str(unit_dir / "pendulumd.service")],
                        capture_output=True, text=True, timeout=60)
@@ -43,7 +43,7 @@ def test_unit_promises():
     assert "IPAddressAllow=localhost" in text and "IPAddressAllow=multicast" in text
 
 
-@pytest.mark.skipif(not shutil.which("systemd-analyze"), reason="systemd-analyze not installed")
+@pytest.mark.skipif(not shutil.which("systemd-analyze"), reason="missing: systemd-analyze (package systemd)")
 def test_security_exposure(unit_dir):
     r = subprocess.run(["systemd-analyze", "security", "--offline=true",
                         str(unit_dir / "pendulumd.service")],
