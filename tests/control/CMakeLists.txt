@@ -1,10 +1,15 @@
 # Every test_*.cc here is a GoogleTest executable against the control library; every test_*.py
 # a pytest (e.g. of the pendulum-mpc CLI).
+# tests/claims.json holds the claimed figures and the limits (tests/lib/claims.hpp reads it).
+pkg_check_modules(CJSON_TESTS REQUIRED IMPORTED_TARGET libcjson)
 file(GLOB _gtests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cc)
 foreach(_src ${_gtests})
   get_filename_component(_name ${_src} NAME_WE)
   pendulum_add_gtest(control_${_name} SOURCES ${_src} LIBS pendulum_control pendulum_alloc_count
-    LABELS unit TIMEOUT 300)
+    PkgConfig::CJSON_TESTS LABELS unit TIMEOUT 300)
+  target_include_directories(control_${_name} PRIVATE ${CMAKE_SOURCE_DIR}/tests/lib)
+  target_compile_definitions(control_${_name} PRIVATE
+    PENDULUM_CLAIMS_FILE="${CMAKE_SOURCE_DIR}/tests/claims.json")
 endforeach()
 file(GLOB _pytests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.py)
 foreach(_src ${_pytests})

@@ -13,6 +13,7 @@
 #include "pendulum/estimator.h"
 
 #include "pendulum/alloc_count.h"
+#include "claims.hpp"
 
 namespace {
 
@@ -124,13 +125,17 @@ Result run(const ctl_config &cc, const model_params &plant, double seconds, cons
     return res;
 }
 
-void expect_balanced(const Result &r)
+// Balanced, with the figures of tests/claims.json under "closed_loop/NAME/...".
+void expect_balanced(const Result &r, const std::string &name)
 {
     EXPECT_EQ(r.solve_failures, 0);
     EXPECT_TRUE(r.swingup_flag_ok);
-    EXPECT_LT(r.max_angle, 0.05);
-    EXPECT_LT(r.max_cart, 0.1);
-    EXPECT_LE(r.max_force, 40.0);
+    const std::string k = "closed_loop/" + name + "/";
+    claims::check(k + "rms_angle", r.rms_angle);
+    claims::check(k + "max_angle", r.max_angle);
+    claims::check(k + "rms_cart", r.rms_cart);
+    claims::check(k + "max_cart", r.max_cart);
+    claims::check("closed_loop/any/max_force", r.max_force);
     EXPECT_EQ(r.allocs, 0);
 }
 
@@ -147,7 +152,7 @@ TEST(ClosedLoop, Case3Nominal)
 {
     model_params p;
     model_params_default(&p);
-    expect_balanced(run(nominal_config(), p, 20.0, "case 3 nominal"));
+    expect_balanced(run(nominal_config(), p, 20.0, "case 3 nominal"), "case 3 nominal");
 }
 
 TEST(ClosedLoop, Case3HeavierRod)
@@ -155,7 +160,7 @@ TEST(ClosedLoop, Case3HeavierRod)
     model_params p;
     model_params_default(&p);
     p.m1 *= 1.2;
-    expect_balanced(run(nominal_config(), p, 20.0, "case 3 M1 +20 %"));
+    expect_balanced(run(nominal_config(), p, 20.0, "case 3 M1 +20 %"), "case 3 M1 +20 %");
 }
 
 TEST(ClosedLoop, Case3CoulombFriction)
@@ -164,7 +169,7 @@ TEST(ClosedLoop, Case3CoulombFriction)
     model_params_default(&p);
     p.fc = 2.0;
     p.fc_vel = 0.005;
-    expect_balanced(run(nominal_config(), p, 20.0, "case 3 Coulomb 2 N"));
+    expect_balanced(run(nominal_config(), p, 20.0, "case 3 Coulomb 2 N"), "case 3 Coulomb 2 N");
 }
 
 TEST(ClosedLoop, Case4Nominal)
@@ -173,7 +178,7 @@ TEST(ClosedLoop, Case4Nominal)
     model_params_default(&p);
     ctl_config c = nominal_config();
     c.mpc_case = MPC_CASE_INTEGRATOR;
-    expect_balanced(run(c, p, 20.0, "case 4 nominal"));
+    expect_balanced(run(c, p, 20.0, "case 4 nominal"), "case 4 nominal");
 }
 
 TEST(ClosedLoop, Case3T50ms)
@@ -182,7 +187,7 @@ TEST(ClosedLoop, Case3T50ms)
     model_params_default(&p);
     ctl_config c = nominal_config();
     c.T = 0.05;
-    expect_balanced(run(c, p, 20.0, "case 3 T = 50 ms"));
+    expect_balanced(run(c, p, 20.0, "case 3 T = 50 ms"), "case 3 T = 50 ms");
 }
 
 TEST(ClosedLoop, Case3NominalTracksTheSwingUp)
@@ -191,7 +196,7 @@ TEST(ClosedLoop, Case3NominalTracksTheSwingUp)
     model_params_default(&p);
     const Result r = run(nominal_config(), p, 20.0, "case 3 nominal (tracking)");
     EXPECT_EQ(r.restarts, 0);
-    EXPECT_LT(r.max_track_err, 0.1);
+    claims::check("closed_loop/case 3 nominal/swingup_tracking", r.max_track_err);
 }
 
 TEST(ClosedLoop, FallAndSwingUpAgain)
@@ -208,7 +213,7 @@ TEST(ClosedLoop, FallAndSwingUpAgain)
         std::snprintf(name, sizeof name, "case 3 kick %+.0f rad/s at 10 s", rate);
         const Result r = run(nominal_config(), p, 30.0, name, d);
         EXPECT_GE(r.restarts, 1);
-        expect_balanced(r);
+        expect_balanced(r, "kick");
     }
 }
 
