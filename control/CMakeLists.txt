@@ -4,7 +4,9 @@
 file(GLOB PENDULUM_CONTROL_SOURCES CONFIGURE_DEPENDS src/*.c src/*.cpp)
 add_library(pendulum_control STATIC ${PENDULUM_CONTROL_SOURCES})
 target_include_directories(pendulum_control PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(pendulum_control PUBLIC m PRIVATE Eigen3::Eigen)
+# Above common: the Q8 conventions (the estimator's measurement noise) and the configuration
+# rows of the model's parameters (model_config.h).
+target_link_libraries(pendulum_control PUBLIC pendulum_common m PRIVATE Eigen3::Eigen)
 set_target_properties(pendulum_control PROPERTIES POSITION_INDEPENDENT_CODE ON)
 # The shim stays free of exceptions and RTTI so that it behaves like the C around it.
 target_compile_options(pendulum_control PRIVATE $<$<COMPILE_LANGUAGE:CXX>:-fno-exceptions -fno-rtti>)

@@ -142,13 +142,14 @@ static int multiple_of(double a, double step)
 
 int sim_config_check(const struct cfg *c, const struct sim_config *s, struct cfg_error *e)
 {
-    const char *why = model_params_check(&s->plant);
+    const char *key = NULL;
+    const char *why = model_params_check_key(&s->plant, &key);
     if (why) {
-        return cfg_fail(c, "plant", "m0", e, "%s", why);
+        return cfg_fail(c, "plant", key, e, "%s", why);
     }
-    why = q8_config_check(&s->q8);
+    why = q8_config_check_key(&s->q8, &key);
     if (why) {
-        return cfg_fail(c, "q8", "counter_bits", e, "%s", why);
+        return cfg_fail(c, "q8", key, e, "%s", why);
     }
     if (!multiple_of(s->sample_period, s->step)) {
         return cfg_fail(c, "sim", "sample_period", e, "%g s is not a multiple of the step %g s",

@@ -15,30 +15,34 @@ void q8_config_default(struct q8_config *c)
     c->amp_force_max = 45.0;
 }
 
+/* The first setting that is wrong: its key in @p key, the reason returned. */
+const char *q8_config_check_key(const struct q8_config *c, const char **key)
+{
+    const char *bad = NULL, *why = NULL;
+    if (c->counter_bits < 8 || c->counter_bits > 31) {
+        bad = "counter_bits", why = "counter_bits must be in [8, 31]";
+    } else if (!(c->cart_m_per_count > 0.0) || !isfinite(c->cart_m_per_count)) {
+        bad = "cart_m_per_count", why = "cart_m_per_count must be positive";
+    } else if (c->pend_counts_per_rev < 4) {
+        bad = "pend_counts_per_rev", why = "pend_counts_per_rev must be at least 4";
+    } else if (c->dac_bits < 2 || c->dac_bits > 24) {
+        bad = "dac_bits", why = "dac_bits must be in [2, 24]";
+    } else if (!(c->dac_volts_max > 0.0) || !isfinite(c->dac_volts_max)) {
+        bad = "dac_volts_max", why = "dac_volts_max must be positive";
+    } else if (!(c->amp_newton_per_volt > 0.0) || !isfinite(c->amp_newton_per_volt)) {
+        bad = "amp_newton_per_volt", why = "amp_newton_per_volt must be positive";
+    } else if (!(c->amp_force_max > 0.0) || !isfinite(c->amp_force_max)) {
+        bad = "amp_force_max", why = "amp_force_max must be positive";
+    }
+    if (key && bad) {
+        *key = bad;
+    }
+    return why;
+}
+
 const char *q8_config_check(const struct q8_config *c)
 {
-    if (c->counter_bits < 8 || c->counter_bits > 31) {
-        return "counter_bits must be in [8, 31]";
-    }
-    if (!(c->cart_m_per_count > 0.0) || !isfinite(c->cart_m_per_count)) {
-        return "cart_m_per_count must be positive";
-    }
-    if (c->pend_counts_per_rev < 4) {
-        return "pend_counts_per_rev must be at least 4";
-    }
-    if (c->dac_bits < 2 || c->dac_bits > 24) {
-        return "dac_bits must be in [2, 24]";
-    }
-    if (!(c->dac_volts_max > 0.0) || !isfinite(c->dac_volts_max)) {
-        return "dac_volts_max must be positive";
-    }
-    if (!(c->amp_newton_per_volt > 0.0) || !isfinite(c->amp_newton_per_volt)) {
-        return "amp_newton_per_volt must be positive";
-    }
-    if (!(c->amp_force_max > 0.0) || !isfinite(c->amp_force_max)) {
-        return "amp_force_max must be positive";
-    }
-    return NULL;
+    return q8_config_check_key(c, NULL);
 }
 
 int32_t q8_wrap_counts(int bits, int64_t counts)

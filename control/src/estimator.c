@@ -9,17 +9,18 @@
 #include <stddef.h>
 #include <string.h>
 
-/* Q8 encoder resolutions of the PS600 (cart 22.75 um per count, rod 4096 counts per turn). */
-#define EST_CART_COUNT 22.75e-6
-#define EST_ROD_COUNT (2.0 * M_PI / 4096.0)
+void est_config_quantisation(struct est_config *c, const struct q8_config *q8)
+{
+    /* Quantisation error is uniform over one count: std = count / sqrt(12). */
+    c->meas_std_q1 = q8_cart_resolution(q8) / sqrt(12.0);
+    c->meas_std_q2 = q8_pend_resolution(q8) / sqrt(12.0);
+}
 
-void est_config_default(struct est_config *c)
+void est_config_default(struct est_config *c, const struct q8_config *q8)
 {
     c->kind = EST_KALMAN;
     c->Tc = 0.005;
-    /* Quantisation error is uniform over one count: std = count / sqrt(12). */
-    c->meas_std_q1 = EST_CART_COUNT / sqrt(12.0);
-    c->meas_std_q2 = EST_ROD_COUNT / sqrt(12.0);
+    est_config_quantisation(c, q8);
     /* Unmodelled accelerations: about a 2 N force error on the cart (Coulomb friction, mass
      * error) and the rod's answer to it; larger makes the filter noisier, smaller makes it lag
      * on a mismatched plant. */

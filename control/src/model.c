@@ -16,31 +16,45 @@ void model_params_default(struct model_params *p)
     p->g = 9.81;
 }
 
-const char *model_params_check(const struct model_params *p)
+/* The first parameter that is wrong: its name in @p key, the reason returned. */
+const char *model_params_check_key(const struct model_params *p, const char **key)
 {
-    if (!(p->m0 > 0.0) || !isfinite(p->m0)) {
-        return "cart mass m0 must be positive";
-    }
-    if (!(p->m1 > 0.0) || !isfinite(p->m1)) {
-        return "rod mass m1 must be positive";
-    }
-    if (!(p->ls > 0.0) || !isfinite(p->ls)) {
-        return "rod centre-of-gravity distance ls must be positive";
-    }
-    if (!(p->theta >= 0.0) || !isfinite(p->theta)) {
-        return "rod inertia theta must not be negative";
-    }
-    if (!(p->fr >= 0.0) || !(p->c >= 0.0) || !(p->fc >= 0.0) || !isfinite(p->fr) ||
-        !isfinite(p->c) || !isfinite(p->fc)) {
-        return "friction coefficients must be finite and not negative";
-    }
-    if (!(p->fc_vel > 0.0) || !isfinite(p->fc_vel)) {
-        return "Coulomb smoothing velocity fc_vel must be positive";
-    }
-    if (!(p->g > 0.0) || !isfinite(p->g)) {
-        return "gravity g must be positive";
+    static const struct {
+        const char *key;
+        size_t off;
+        int zero_ok;
+        const char *why;
+    } rule[] = {
+        {"m0", offsetof(struct model_params, m0), 0, "cart mass m0 must be positive"},
+        {"m1", offsetof(struct model_params, m1), 0, "rod mass m1 must be positive"},
+        {"ls", offsetof(struct model_params, ls), 0,
+         "rod centre-of-gravity distance ls must be positive"},
+        {"theta", offsetof(struct model_params, theta), 1, "rod inertia theta must not be negative"},
+        {"fr", offsetof(struct model_params, fr), 1,
+         "cart viscous friction fr must be finite and not negative"},
+        {"c", offsetof(struct model_params, c), 1,
+         "rod viscous friction c must be finite and not negative"},
+        {"fc", offsetof(struct model_params, fc), 1,
+         "Coulomb friction fc must be finite and not negative"},
+        {"fc_vel", offsetof(struct model_params, fc_vel), 0,
+         "Coulomb smoothing velocity fc_vel must be positive"},
+        {"g", offsetof(struct model_params, g), 0, "gravity g must be positive"},
+    };
+    for (size_t i = 0; i < sizeof rule / sizeof rule[0]; i++) {
+        const double v = *(const double *)((const char *)p + rule[i].off);
+        if (!isfinite(v) || !(rule[i].zero_ok ? v >= 0.0 : v > 0.0)) {
+            if (key) {
+                *key = rule[i].key;
+            }
+            return rule[i].why;
+        }
     }
     return NULL;
+}
+
+const char *model_params_check(const struct model_params *p)
+{
+    return model_params_check_key(p, NULL);
 }
 
 double model_pivot_inertia(const struct model_params *p)

@@ -93,6 +93,32 @@ static const struct cfg_key keys[] = {
 
 static const size_t n_keys = sizeof keys / sizeof keys[0];
 
+/* The setting behind a reason of ctl_config_check, which names its own fields first: a
+ * configuration error names the key a user would change. */
+static void ctl_reason_key(const char *why, const char **section, const char **key)
+{
+    static const struct {
+        const char *field, *section, *key;
+    } map[] = {
+        {"mpc_case", "mpc", "case"},           {"solver", "mpc", "solver"},
+        {"lambda", "mpc", "lambda"},           {"Tc", "loop", "period"},
+        {"T ", "mpc", "T"},                    {"N ", "mpc", "horizon"},
+        {"state weights", "mpc", "weight_q1"}, {"force_max", "limits", "force_max"},
+        {"ref_seconds_max", "reference", "t_max"}, {"ref.Tc", "loop", "period"},
+        {"ref.t_max", "reference", "t_max"},   {"ref.force_max", "limits", "force_max"},
+        {"the reference's force limit", "limits", "force_max"},
+    };
+    *section = "mpc";
+    *key = "case";
+    for (size_t i = 0; i < sizeof map / sizeof map[0]; i++) {
+        if (strncmp(why, map[i].field, strlen(map[i].field)) == 0) {
+            *section = map[i].section;
+            *key = map[i].key;
+            return;
+        }
+    }
+}
+
 int settings_load(struct daemon_settings *s, struct cfg *c, const char *config_path,
                   char *const *sets, int nsets, struct cfg_error *e)
 {
@@ -100,8 +126,8 @@ int settings_load(struct daemon_settings *s, struct cfg *c, const char *config_p
     /* The library defaults first, for every field the table does not name. */
     model_params_default(&s->model);
     ref_config_default(&s->ref);
-    est_config_default(&s->est);
     q8_config_default(&s->q8);
+    est_config_default(&s->est, &s->q8);
     if (cfg_init(c, keys, n_keys, s, e) != 0) {
         return -1;
     }
@@ -124,9 +150,14 @@ int settings_load(struct daemon_settings *s, struct cfg *c, const char *config_p
         return cfg_fail(c, "limits", "track_limit", e, "%g m is far outside the track (%g m)",
                         s->track_limit, s->track_half);
     }
-    const char *why = model_params_check(&s->model);
+    const char *key = NULL;
+    const char *why = model_params_check_key(&s->model, &key);
     if (why) {
-        return cfg_fail(c, "model", "m0", e, "%s", why);
+        return cfg_fail(c, "model", key, e, "%s", why);
+    }
+    why = q8_config_check_key(&s->q8, &key);
+    if (why) {
+        return cfg_fail(c, "q8", key, e, "%s", why);
     }
     s->ref.Tc = s->period;
     s->ref.track_half = s->track_half;
@@ -142,11 +173,15 @@ int settings_load(struct daemon_settings *s, struct cfg *c, const char *config_p
     }
     s->est.Tc = s->period;
     s->est.kind = (enum est_kind)s->est_kind;
+    /* The filter's measurement noise is one count of the encoders as configured. */
+    est_config_quantisation(&s->est, &s->q8);
     struct ctl_config cc;
     settings_ctl_config(s, &cc);
     why = ctl_config_check(&cc);
     if (why) {
-        return cfg_fail(c, "mpc", "case", e, "%s", why);
+        const char *section;
+        ctl_reason_key(why, &section, &key);
+        return cfg_fail(c, section, key, e, "%s", why);
     }
     return 0;
 }
@@ -178,8 +213,8 @@ void settings_print_help(FILE *f)
     memset(&s, 0, sizeof s);
     model_params_default(&s.model);
     ref_config_default(&s.ref);
-    est_config_default(&s.est);
     q8_config_default(&s.q8);
+    est_config_default(&s.est, &s.q8);
     if (cfg_init(&c, keys, n_keys, &s, &e) == 0) {
         cfg_print_help(f, &c);
     }

@@ -55,7 +55,9 @@ Result run(const ctl_config &cc, const model_params &plant, double seconds, cons
         return res;
     }
     est_config ec;
-    est_config_default(&ec);
+    q8_config q8;
+    q8_config_default(&q8);
+    est_config_default(&ec, &q8);
     ec.Tc = cc.Tc;
     est e;
     EXPECT_EQ(est_init(&e, &ec, &nominal), nullptr);

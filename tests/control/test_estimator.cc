@@ -12,6 +12,14 @@ namespace {
 const double kCart = 22.75e-6;
 const double kRod = 2.0 * M_PI / 4096.0;
 
+// The PS600's Q8 card, whose encoders the test plant quantises with kCart and kRod.
+const q8_config *default_q8()
+{
+    static q8_config q8;
+    q8_config_default(&q8);
+    return &q8;
+}
+
 double quantise(double v, double count) { return std::floor(v / count) * count; }
 
 struct Errors {
@@ -65,7 +73,7 @@ TEST(Estimator, KalmanBeatsDifferencesOnNominalPlant)
     model_params p;
     model_params_default(&p);
     est_config c;
-    est_config_default(&c);
+    est_config_default(&c, default_q8());
     const Errors er = run(p, c, 10.0);
     std::printf("EKF nominal: rms q1dot %.4f m/s q2dot %.4f rad/s (differences %.4f, %.4f)\n",
                 er.rms_v1, er.rms_v2, er.rms_diff_v1, er.rms_diff_v2);
@@ -84,7 +92,7 @@ TEST(Estimator, KalmanOnMismatchedPlant)
     p.fc = 2.0;
     p.fc_vel = 0.01;
     est_config c;
-    est_config_default(&c);
+    est_config_default(&c, default_q8());
     const Errors er = run(p, c, 10.0);
     std::printf("EKF mismatched: rms q1dot %.4f m/s q2dot %.4f rad/s (differences %.4f, %.4f)\n",
                 er.rms_v1, er.rms_v2, er.rms_diff_v1, er.rms_diff_v2);
@@ -97,7 +105,7 @@ TEST(Estimator, DifferentiatorBeatsRawDifferences)
     model_params p;
     model_params_default(&p);
     est_config c;
-    est_config_default(&c);
+    est_config_default(&c, default_q8());
     c.kind = EST_DIFFERENTIATOR;
     const Errors er = run(p, c, 10.0);
     std::printf("differentiator: rms q1dot %.4f m/s q2dot %.4f rad/s (differences %.4f, %.4f)\n",
@@ -110,7 +118,7 @@ TEST(Estimator, ConfigCheck)
     model_params p;
     model_params_default(&p);
     est_config c;
-    est_config_default(&c);
+    est_config_default(&c, default_q8());
     est e;
     EXPECT_EQ(est_init(&e, &c, &p), nullptr);
     est_config bad = c;
@@ -132,7 +140,7 @@ struct DefaultEst {
     explicit DefaultEst(est_kind kind = EST_KALMAN)
     {
         model_params_default(&p);
-        est_config_default(&c);
+        est_config_default(&c, default_q8());
         c.kind = kind;
         EXPECT_EQ(est_init(&e, &c, &p), nullptr);
     }
@@ -211,4 +219,19 @@ TEST(Estimator, DifferentiatorAcrossAGap)
     est_update(&e, v * 106 * c.Tc, w * 106 * c.Tc, 0.0, xh);
     EXPECT_NEAR(xh[3], w, 0.02 * w);
     EXPECT_NEAR(xh[2], v, 0.02 * v);
+}
+
+TEST(Estimator, MeasurementNoiseIsOneCountOfTheConfiguredEncoders)
+{
+    // q^2 / 12 of one count, from the card's configuration: a finer cart encoder retunes it.
+    q8_config q8 = *default_q8();
+    est_config c;
+    est_config_default(&c, &q8);
+    EXPECT_DOUBLE_EQ(c.meas_std_q1, kCart / std::sqrt(12.0));
+    EXPECT_DOUBLE_EQ(c.meas_std_q2, kRod / std::sqrt(12.0));
+    q8.cart_m_per_count = 1e-6;
+    q8.pend_counts_per_rev = 8192;
+    est_config_quantisation(&c, &q8);
+    EXPECT_DOUBLE_EQ(c.meas_std_q1 * c.meas_std_q1, 1e-12 / 12.0);
+    EXPECT_DOUBLE_EQ(c.meas_std_q2, 2.0 * M_PI / 8192.0 / std::sqrt(12.0));
 }

@@ -40,6 +40,9 @@ void q8_config_default(struct q8_config *c);
 /** @return NULL when @p c is usable, else a static string naming what is wrong. */
 const char *q8_config_check(const struct q8_config *c);
 
+/** q8_config_check, naming the key of [q8] that is wrong in @p key. */
+const char *q8_config_check_key(const struct q8_config *c, const char **key);
+
 /* ---- plant side: what the card measures and what the amplifier does ---- */
 
 /** @p counts reduced into the counter range [0, 2^bits), as the card's counter wraps. */

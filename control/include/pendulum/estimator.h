@@ -11,14 +11,16 @@
  * lag on a plant that follows the model (tests/control/test_estimator.cc). The differentiator
  * trades that noise for the lag of its low-pass (20 Hz by default).
  *
- * The defaults (est_config_default) take the PS600 Q8 quantisation: cart 22.75 um per count,
- * rod 2 pi / 4096 rad per count, each with the std of a uniform error, count / sqrt(12).
+ * The measurement noise is the quantisation of the Q8 card's encoders as configured
+ * (q8_config: cart_m_per_count, pend_counts_per_rev): a uniform error over one count, variance
+ * count^2 / 12 (est_config_quantisation). A changed encoder retunes the filter with it.
  * The measured angle is expected unwrapped (continuous over turns), as the counter gives it.
  */
 #ifndef PENDULUM_ESTIMATOR_H
 #define PENDULUM_ESTIMATOR_H
 
 #include "pendulum/model.h"
+#include "pendulum/q8.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -32,14 +34,18 @@ enum est_kind {
 struct est_config {
     enum est_kind kind;
     double Tc;             /* update period, s */
-    double meas_std_q1;    /* cart position noise, m (about one count / sqrt(12)) */
+    double meas_std_q1;    /* cart position noise, m (one count / sqrt(12)) */
     double meas_std_q2;    /* rod angle noise, rad */
     double accel_std_q1;   /* process noise: unmodelled cart acceleration, m/s^2 */
     double accel_std_q2;   /* process noise: unmodelled rod acceleration, rad/s^2 */
     double diff_cutoff_hz; /* differentiator: first-order low-pass cut-off, Hz */
 };
 
-void est_config_default(struct est_config *c);
+/** The defaults, with the measurement noise of the encoders of @p q8. */
+void est_config_default(struct est_config *c, const struct q8_config *q8);
+
+/** The measurement noise of one count of each encoder of @p q8: std = count / sqrt(12). */
+void est_config_quantisation(struct est_config *c, const struct q8_config *q8);
 
 struct est {
     struct est_config cfg;

@@ -36,6 +36,9 @@ void model_params_default(struct model_params *p);
  */
 const char *model_params_check(const struct model_params *p);
 
+/** model_params_check, naming the parameter that is wrong in @p key (its config key). */
+const char *model_params_check_key(const struct model_params *p, const char **key);
+
 /** Rod inertia about the pivot, theta + m1 ls^2 (the paper's J), kg m^2. */
 double model_pivot_inertia(const struct model_params *p);
 
