@@ -4,6 +4,7 @@
  * takes PENDULUM_FORCE as the card's analog output to the amplifier. Real time against the
  * wall clock, or lockstep: one control period per force command, deterministic.
  */
+#include <errno.h>
 #include <inttypes.h>
 #include <lcm/lcm.h>
 #include <math.h>
@@ -12,7 +13,11 @@
 #include <stdio.h>
 #include <string.h>
 
+#include "pendulum/bus.h"
+#include "pendulum/opts.h"
 #include "pendulum/os.h"
+#include "pendulum/quantile.h"
+#include "pendulum/summary.h"
 #include "pendulum_ctrl_status_t.h"
 #include "pendulum_drive_status_t.h"
 #include "pendulum_force_cmd_t.h"
@@ -21,7 +26,6 @@
 #include "plant.h"
 
 #define PROG "pendulum-sim"
-#define EXIT_USAGE 64 /* sysexits.h EX_USAGE */
 #define CH_Q8 "PENDULUM_Q8"
 #define CH_FORCE "PENDULUM_FORCE"
 #define CH_TRUTH "PENDULUM_TRUTH"
@@ -50,12 +54,6 @@ struct counters {
  * measure of its jitter, beside what a subscriber sees. 10 us bins up to 20 ms. */
 #define LATE_BIN_US 10
 #define LATE_BINS 2000
-struct lateness {
-    int64_t n;
-    int64_t sum_us;
-    int64_t max_us;
-    int64_t bins[LATE_BINS];
-};
 
 struct queued {
     int64_t due_ns;
@@ -85,7 +83,10 @@ struct sim {
     struct plant_reading hist[HIST_LEN];
 
     struct counters n;
-    struct lateness late;
+    int64_t truth_sent;  /* truth messages the socket took: what a recorder should have */
+    struct qnt_hist late; /* us */
+    int64_t late_bins[LATE_BINS];
+    const char *summary_path;
 };
 
 static struct sim sim; /* large (queues): static, allocated once before the loop */
@@ -98,33 +99,9 @@ static void on_usr1(int sig)
     dump_flag = 1;
 }
 
-static void late_add(struct lateness *l, int64_t late_ns)
+static void late_add(struct qnt_hist *l, int64_t late_ns)
 {
-    const int64_t us = late_ns > 0 ? late_ns / 1000 : 0;
-    int64_t b = us / LATE_BIN_US;
-    if (b >= LATE_BINS) {
-        b = LATE_BINS - 1;
-    }
-    l->bins[b]++;
-    l->n++;
-    l->sum_us += us;
-    if (us > l->max_us) {
-        l->max_us = us;
-    }
-}
-
-/* The upper edge of the bin holding the 99th percentile, us. */
-static int64_t late_p99(const struct lateness *l)
-{
-    int64_t want = l->n - l->n / 100;
-    int64_t seen = 0;
-    for (int64_t b = 0; b < LATE_BINS; b++) {
-        seen += l->bins[b];
-        if (seen >= want && l->n > 0) {
-            return (b + 1) * LATE_BIN_US;
-        }
-    }
-    return l->max_us;
+    qnt_hist_add(l, late_ns > 0 ? (double)late_ns * 1e-3 : 0.0);
 }
 
 static void print_counters(FILE *f, const struct sim *s)
@@ -135,14 +112,14 @@ static void print_counters(FILE *f, const struct sim *s)
                  " overruns=%" PRId64 " slips=%" PRId64 " samples=%" PRId64
                  " samples_lost=%" PRId64 " republished=%" PRId64 " force_timeouts=%" PRId64
                  " queue_overflow=%" PRId64 " endstop_hits=%" PRId64 " dac_saturated=%" PRId64
-                 " amp_saturated=%" PRId64 " late_mean_us=%" PRId64 " late_p99_us=%" PRId64
-                 " late_max_us=%" PRId64 " send_errors=%" PRId64 "\n",
+                 " amp_saturated=%" PRId64 " late_mean_us=%.0f late_p99_us=%.0f"
+                 " late_max_us=%.0f send_errors=%" PRId64 "\n",
             s->pl.t, s->n.commands, s->n.malformed, s->n.foreign, s->n.non_finite, s->n.clamped,
             s->n.stale, s->n.overruns, s->n.slips, s->n.samples, s->n.samples_lost,
             s->n.republished, s->n.force_timeouts, s->n.queue_overflow, s->pl.count.endstop_hits,
             s->pl.count.dac_saturated, s->pl.count.amp_saturated,
-            s->late.n ? s->late.sum_us / s->late.n : 0, late_p99(&s->late), s->late.max_us,
-            s->n.send_errors);
+            qnt_hist_mean(&s->late), qnt_hist_quantile(&s->late, 0.99),
+            s->late.n ? s->late.max : 0.0, s->n.send_errors);
     fflush(f);
 }
 
@@ -201,13 +178,7 @@ static void on_force(const lcm_recv_buf_t *rbuf, const char *channel, void *user
 /* Handles what is waiting on the LCM socket now, without blocking. */
 static void drain_lcm(struct sim *s)
 {
-    struct pollfd pfd = {.fd = lcm_get_fileno(s->lcm), .events = POLLIN};
-    for (int i = 0; i < DRAIN_MAX; i++) {
-        if (poll(&pfd, 1, 0) <= 0 || !(pfd.revents & POLLIN)) {
-            return;
-        }
-        lcm_handle(s->lcm);
-    }
+    bus_drain(s->lcm, DRAIN_MAX);
 }
 
 /* The fresh command through the card, or zero once the held one is too old (real time). */
@@ -247,6 +218,8 @@ static void publish_truth(struct sim *s)
     m.flags = plant_flags(&s->pl) | (s->timed_out ? PLANT_FLAG_FORCE_TIMEOUT : 0);
     if (pendulum_plant_truth_t_publish(s->lcm, CH_TRUTH, &m) != 0) {
         s->n.send_errors++;
+    } else {
+        s->truth_sent++;
     }
 }
 
@@ -497,6 +470,8 @@ static void usage(FILE *f)
             "  --realtime            = --set sim.mode=realtime\n"
             "  --duration S          = --set sim.duration=S (simulated seconds, then exit 0)\n"
             "  --seed N              = --set sim.seed=N\n"
+            "  --summary FILE        write the run's counters and timing as JSON at exit\n"
+            "                        (schema in README.md, \"Results as data\")\n"
             "  --check-config        validate, print the effective configuration, exit 0 or 78\n"
             "  --help                this text and every configuration key\n\n"
             "exit status: 0 done or stopped by SIGTERM/SIGINT, 1 run-time failure,\n"
@@ -504,98 +479,36 @@ static void usage(FILE *f)
             "configuration keys (section, key: help (default; range unit)):\n");
 }
 
-/* The option's value: "--opt=V" or "--opt V". NULL when missing. */
-static const char *opt_value(int argc, char **argv, int *i, const char *name)
-{
-    const size_t n = strlen(name);
-    if (strncmp(argv[*i], name, n) != 0) {
-        return NULL;
-    }
-    if (argv[*i][n] == '=') {
-        return argv[*i] + n + 1;
-    }
-    if (argv[*i][n] == '\0' && *i + 1 < argc) {
-        return argv[++*i];
-    }
-    return NULL;
-}
-
-static int is_opt(const char *arg, const char *name)
-{
-    const size_t n = strlen(name);
-    return !strncmp(arg, name, n) && (arg[n] == '\0' || arg[n] == '=');
-}
+static const struct opts_alias aliases[] = {
+    {"drive", "drive.source=%s"},   {"lockstep", "sim.mode=lockstep"},
+    {"realtime", "sim.mode=realtime"}, {"duration", "sim.duration=%s"},
+    {"seed", "sim.seed=%s"},
+};
 
 /* @return -1 to go on, else the exit status. */
 static int configure(struct sim *s, int argc, char **argv, int *check_only)
 {
+    static struct opts o;
     struct cfg_error e;
+    int rc = opts_parse(&o, PROG, argc, argv, aliases, sizeof aliases / sizeof aliases[0]);
+    if (rc) {
+        return rc;
+    }
     if (sim_config_init(&s->cfgt, &s->cfg, &e) != 0) {
         cfg_error_print(stderr, PROG, &e);
         return CFG_EXIT_CONFIG;
     }
-    /* Files first, so that every --set wins wherever it stands on the line. */
-    for (int i = 1; i < argc; i++) {
-        if (is_opt(argv[i], "--config")) {
-            const char *v = opt_value(argc, argv, &i, "--config");
-            if (!v) {
-                fprintf(stderr, PROG ": --config needs a FILE\n");
-                return EXIT_USAGE;
-            }
-            if (cfg_load_file(&s->cfgt, v, &e) != 0) {
-                cfg_error_print(stderr, PROG, &e);
-                return CFG_EXIT_CONFIG;
-            }
-        }
+    if (o.help) {
+        usage(stdout);
+        cfg_print_help(stdout, &s->cfgt);
+        return 0;
     }
-    for (int i = 1; i < argc; i++) {
-        char buf[600];
-        const char *a = argv[i];
-        const char *v;
-        buf[0] = '\0';
-        if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
-            usage(stdout);
-            cfg_print_help(stdout, &s->cfgt);
-            return 0;
-        } else if (is_opt(a, "--config")) {
-            opt_value(argc, argv, &i, "--config");
-            continue;
-        } else if (!strcmp(a, "--check-config")) {
-            *check_only = 1;
-            continue;
-        } else if (!strcmp(a, "--lockstep")) {
-            snprintf(buf, sizeof buf, "sim.mode=lockstep");
-        } else if (!strcmp(a, "--realtime")) {
-            snprintf(buf, sizeof buf, "sim.mode=realtime");
-        } else if (is_opt(a, "--set")) {
-            if (!(v = opt_value(argc, argv, &i, "--set"))) {
-                fprintf(stderr, PROG ": --set needs SECTION.KEY=VALUE\n");
-                return EXIT_USAGE;
-            }
-            snprintf(buf, sizeof buf, "%s", v);
-        } else if (is_opt(a, "--drive")) {
-            if (!(v = opt_value(argc, argv, &i, "--drive"))) {
-                fprintf(stderr, PROG ": --drive needs lcm or can\n");
-                return EXIT_USAGE;
-            }
-            snprintf(buf, sizeof buf, "drive.source=%s", v);
-        } else if (is_opt(a, "--duration")) {
-            if (!(v = opt_value(argc, argv, &i, "--duration"))) {
-                fprintf(stderr, PROG ": --duration needs seconds\n");
-                return EXIT_USAGE;
-            }
-            snprintf(buf, sizeof buf, "sim.duration=%s", v);
-        } else if (is_opt(a, "--seed")) {
-            if (!(v = opt_value(argc, argv, &i, "--seed"))) {
-                fprintf(stderr, PROG ": --seed needs a number\n");
-                return EXIT_USAGE;
-            }
-            snprintf(buf, sizeof buf, "sim.seed=%s", v);
-        } else {
-            fprintf(stderr, PROG ": unknown option '%s' (see --help)\n", a);
-            return EXIT_USAGE;
-        }
-        if (cfg_set(&s->cfgt, buf, &e) != 0) {
+    if (o.config && cfg_load_file(&s->cfgt, o.config, &e) != 0) {
+        cfg_error_print(stderr, PROG, &e);
+        return CFG_EXIT_CONFIG;
+    }
+    for (int i = 0; i < o.nsets; i++) {
+        if (cfg_set(&s->cfgt, o.sets[i], &e) != 0) {
             cfg_error_print(stderr, PROG, &e);
             return CFG_EXIT_CONFIG;
         }
@@ -610,7 +523,55 @@ static int configure(struct sim *s, int argc, char **argv, int *check_only)
         cfg_error_print(stderr, PROG, &e);
         return CFG_EXIT_CONFIG;
     }
+    *check_only = o.check_only;
+    s->summary_path = o.summary;
     return -1;
+}
+
+/* The whole run as data (--summary): the schema of README.md, "Results as data". */
+static int write_summary(const struct sim *s, int status)
+{
+    struct summary j;
+    if (summary_open(&j, s->summary_path, PROG) != 0) {
+        return -1;
+    }
+    summary_object(&j, PROG);
+    summary_str(&j, "mode", s->cfg.mode == SIM_LOCKSTEP ? "lockstep" : "realtime");
+    summary_int(&j, "exit_status", status);
+    summary_num(&j, "t", s->pl.t);
+    summary_int(&j, "steps", s->pl.steps);
+    const struct counters *n = &s->n;
+    const struct {
+        const char *key;
+        int64_t v;
+    } c[] = {
+        {"commands", n->commands},         {"malformed", n->malformed},
+        {"foreign", n->foreign},           {"non_finite", n->non_finite},
+        {"clamped", n->clamped},           {"stale", n->stale},
+        {"overruns", n->overruns},         {"slips", n->slips},
+        {"samples", n->samples},           {"samples_lost", n->samples_lost},
+        {"republished", n->republished},   {"force_timeouts", n->force_timeouts},
+        {"queue_overflow", n->queue_overflow}, {"send_errors", n->send_errors},
+        {"truth_sent", s->truth_sent},     {"endstop_hits", s->pl.count.endstop_hits},
+        {"dac_saturated", s->pl.count.dac_saturated},
+        {"amp_saturated", s->pl.count.amp_saturated},
+    };
+    for (size_t i = 0; i < sizeof c / sizeof c[0]; i++) {
+        summary_int(&j, c[i].key, c[i].v);
+    }
+    /* Real time only: lockstep has no deadlines to be late for. */
+    const struct qnt_hist *l = &s->late;
+    summary_object(&j, "lateness_us");
+    summary_int(&j, "n", l->n);
+    summary_num(&j, "min", l->n ? l->min : NAN);
+    summary_num(&j, "mean", l->n ? qnt_hist_mean(l) : NAN);
+    summary_num(&j, "p50", l->n ? qnt_hist_quantile(l, 0.5) : NAN);
+    summary_num(&j, "p99", l->n ? qnt_hist_quantile(l, 0.99) : NAN);
+    summary_num(&j, "max", l->n ? l->max : NAN);
+    summary_num(&j, "bin", LATE_BIN_US);
+    summary_end(&j);
+    summary_end(&j);
+    return summary_close(&j);
 }
 
 int main(int argc, char **argv)
@@ -625,7 +586,7 @@ int main(int argc, char **argv)
         cfg_write(stdout, &s->cfgt);
         return 0;
     }
-
+    qnt_hist_init(&s->late, s->late_bins, LATE_BINS, LATE_BIN_US);
     s->lcm = lcm_create(s->cfg.lcm_url[0] ? s->cfg.lcm_url : NULL);
     if (!s->lcm) {
         fprintf(stderr, PROG ": lcm_create(%s) failed\n",
@@ -669,5 +630,10 @@ int main(int argc, char **argv)
     print_counters(stderr, s);
     lcm_unsubscribe(s->lcm, fsub);
     lcm_destroy(s->lcm);
+    if (s->summary_path && write_summary(s, status) != 0) {
+        fprintf(stderr, PROG ": cannot write the summary %s: %s\n", s->summary_path,
+                strerror(errno));
+        return status ? status : 1;
+    }
     return status;
 }

@@ -5,7 +5,7 @@
  * Start-up and shutdown read as two lists: settings, loop, status, real-time thread; then
  * stop flag, zero force from the loop, thread joined, summary, STOPPING=1.
  */
-#include <getopt.h>
+#include <errno.h>
 #include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -13,11 +13,11 @@
 #include <unistd.h>
 
 #include "loop.h"
+#include "pendulum/opts.h"
 #include "pendulum/os.h"
 #include "status.h"
 
 #define STACK_PREFAULT (256 * 1024)
-#define MAX_SETS 128
 
 static volatile sig_atomic_t stop_signal;
 
@@ -25,7 +25,7 @@ static void usage(FILE *f)
 {
     fprintf(f,
             "usage: pendulumd [--config FILE] [--set section.key=value]... [--lockstep]\n"
-            "                 [--check-config] [--help]\n"
+            "                 [--summary FILE] [--check-config] [--help]\n"
             "\n"
             "Swings the pendulum up and balances it; talks to the plant over LCM\n"
             "(PENDULUM_Q8 in, PENDULUM_FORCE out, PENDULUM_CTRL status at about 10 Hz).\n"
@@ -33,11 +33,13 @@ static void usage(FILE *f)
             "  -c, --config FILE     read settings from an INI file (see daemon/pendulumd.ini)\n"
             "  -s, --set S.K=V       override one setting (repeatable; applied after the file)\n"
             "      --lockstep        tick on each Q8 sample (same as --set loop.lockstep=true)\n"
+            "      --summary FILE    write the run's counters and timing as JSON at exit\n"
+            "                        (schema in README.md, \"Results as data\")\n"
             "      --check-config    validate, print the effective settings, exit 0 or 78\n"
             "  -h, --help            this text and every setting\n"
             "\n"
             "Exit status: 0 stopped by SIGTERM/SIGINT (zero force sent), 1 start-up failure,\n"
-            "78 invalid configuration (file:line and reason on stderr).\n"
+            "64 bad command line, 78 invalid configuration (file:line and reason on stderr).\n"
             "\nSettings ([section] key: meaning, default, range):\n");
     settings_print_help(f);
 }
@@ -84,56 +86,25 @@ static void *rt_thread(void *p)
 
 int main(int argc, char **argv)
 {
-    static const struct option opts[] = {
-        {"config", required_argument, NULL, 'c'},
-        {"set", required_argument, NULL, 's'},
-        {"lockstep", no_argument, NULL, 'L'},
-        {"check-config", no_argument, NULL, 'C'},
-        {"help", no_argument, NULL, 'h'},
-        {NULL, 0, NULL, 0},
-    };
-    const char *config_path = NULL;
-    char *sets[MAX_SETS + 1];
-    int nsets = 0, check_only = 0, opt;
-    static char lockstep_set[] = "loop.lockstep=true";
-
-    while ((opt = getopt_long(argc, argv, "c:s:h", opts, NULL)) != -1) {
-        switch (opt) {
-        case 'c':
-            config_path = optarg;
-            break;
-        case 's':
-        case 'L':
-            if (nsets >= MAX_SETS) {
-                fprintf(stderr, "pendulumd: more than %d --set options\n", MAX_SETS);
-                return CFG_EXIT_CONFIG;
-            }
-            sets[nsets++] = opt == 'L' ? lockstep_set : optarg;
-            break;
-        case 'C':
-            check_only = 1;
-            break;
-        case 'h':
-            usage(stdout);
-            return 0;
-        default:
-            usage(stderr);
-            return CFG_EXIT_CONFIG;
-        }
+    static const struct opts_alias aliases[] = {{"lockstep", "loop.lockstep=true"}};
+    static struct opts o;
+    const int usage_rc = opts_parse(&o, "pendulumd", argc, argv, aliases, 1);
+    if (usage_rc) {
+        return usage_rc;
     }
-    if (optind < argc) {
-        fprintf(stderr, "pendulumd: unexpected argument '%s'\n", argv[optind]);
-        return CFG_EXIT_CONFIG;
+    if (o.help) {
+        usage(stdout);
+        return 0;
     }
 
     static struct daemon_settings settings;
     static struct cfg cfg;
     struct cfg_error err;
-    if (settings_load(&settings, &cfg, config_path, sets, nsets, &err) != 0) {
+    if (settings_load(&settings, &cfg, o.config, o.sets, o.nsets, &err) != 0) {
         cfg_error_print(stderr, "pendulumd", &err);
         return CFG_EXIT_CONFIG;
     }
-    if (check_only) {
+    if (o.check_only) {
         cfg_write(stdout, &cfg);
         fprintf(stderr, "pendulumd: configuration is valid\n");
         return 0;
@@ -231,8 +202,12 @@ int main(int argc, char **argv)
     os_notify("STOPPING=1");
     atomic_store(&shared.stop, 1);
     pthread_join(th, NULL);
-    status_publish(&status);
+    status_publish_final(&status);
     status_print_summary(&status, stderr);
+    const int rc = arg.rc == 0 ? 0 : 1;
+    if (o.summary && status_write_summary(&status, o.summary, rc) != 0) {
+        fprintf(stderr, "pendulumd: cannot write the summary %s: %s\n", o.summary, strerror(errno));
+    }
     status_finalise(&status);
     loop_finalise(loop);
     if (arg.rc == -2) {

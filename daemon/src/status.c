@@ -7,6 +7,7 @@
 
 #include "pendulum/msg_guard.h"
 #include "pendulum/os.h"
+#include "pendulum/summary.h"
 #include "pendulum_ctrl_status_t.h"
 #include "pendulum_drive_status_t.h"
 
@@ -49,7 +50,8 @@ int status_init(struct status *st, const struct daemon_settings *s, struct loop_
     memset(st, 0, sizeof *st);
     st->s = s;
     st->sh = sh;
-    st->lat_run.min_us = st->comp_run.min_us = INFINITY;
+    qnt_hist_init(&st->lat_run, st->lat_bins, STATUS_HIST_BINS, 1.0);
+    qnt_hist_init(&st->comp_run, st->comp_bins, STATUS_HIST_BINS, 1.0);
     st->lcm = lcm_create(s->lcm_url[0] ? s->lcm_url : NULL);
     if (!st->lcm) {
         return -1;
@@ -81,31 +83,6 @@ void status_finalise(struct status *st)
     }
 }
 
-static void stats_add(struct timing_stats *t, double us)
-{
-    t->min_us = fmin(t->min_us, us);
-    t->max_us = fmax(t->max_us, us);
-    t->sum_us += us;
-    t->n++;
-    long bin = us < 0 ? 0 : (long)us;
-    t->hist[bin < STATUS_HIST_BINS ? bin : STATUS_HIST_BINS - 1]++;
-}
-
-static double stats_quantile(const struct timing_stats *t, double q)
-{
-    if (t->n == 0) {
-        return 0.0;
-    }
-    long want = (long)ceil(q * t->n), seen = 0;
-    for (long i = 0; i < STATUS_HIST_BINS; i++) {
-        seen += t->hist[i];
-        if (seen >= want) {
-            return (double)i + 1.0;  /* upper edge of the bin: never flatters */
-        }
-    }
-    return t->max_us;
-}
-
 static int cmp_double(const void *a, const void *b)
 {
     double x = *(const double *)a, y = *(const double *)b;
@@ -124,14 +101,22 @@ static void window_stats(double *v, int n, double out[4])
         sum += v[i];
     }
     qsort(v, (size_t)n, sizeof *v, cmp_double);
-    int k = (int)ceil(0.99 * n) - 1;
     out[0] = v[0];
     out[1] = sum / n;
-    out[2] = v[k < 0 ? 0 : k];
+    out[2] = qnt_sorted(v, n, 0.99);
     out[3] = v[n - 1];
 }
 
-void status_publish(struct status *st)
+/* min / mean / p99 / max of a whole run. */
+static void run_stats(const struct qnt_hist *h, double out[4])
+{
+    out[0] = h->n ? h->min : 0.0;
+    out[1] = qnt_hist_mean(h);
+    out[2] = qnt_hist_quantile(h, 0.99);
+    out[3] = h->n ? h->max : 0.0;
+}
+
+static void publish(struct status *st, int whole_run)
 {
     static double lat[TIMING_RING], comp[TIMING_RING];
     int n = 0;
@@ -140,14 +125,19 @@ void status_publish(struct status *st)
         lat[n] = tm.latency_ns * 1e-3;
         comp[n] = tm.compute_ns * 1e-3;
         if (!st->s->lockstep) {
-            stats_add(&st->lat_run, lat[n]);
+            qnt_hist_add(&st->lat_run, lat[n]);
         }
-        stats_add(&st->comp_run, comp[n]);
+        qnt_hist_add(&st->comp_run, comp[n]);
         n++;
     }
     double ls[4], cs[4];
-    window_stats(lat, n, ls);
-    window_stats(comp, n, cs);
+    if (whole_run) {
+        run_stats(&st->lat_run, ls);
+        run_stats(&st->comp_run, cs);
+    } else {
+        window_stats(lat, n, ls);
+        window_stats(comp, n, cs);
+    }
 
     struct loop_snapshot snap;
     int tries = 0;
@@ -205,6 +195,16 @@ void status_publish(struct status *st)
     pendulum_ctrl_status_t_publish(st->lcm, "PENDULUM_CTRL", &m);
 }
 
+void status_publish(struct status *st)
+{
+    publish(st, 0);
+}
+
+void status_publish_final(struct status *st)
+{
+    publish(st, 1);
+}
+
 int status_mode(struct status *st)
 {
     struct loop_snapshot snap;
@@ -234,7 +234,7 @@ void status_print_summary(struct status *st, FILE *f)
     struct loop_snapshot snap;
     for (int i = 0; i < 1000 && !snapshot_read(&st->sh->snap, &snap); i++) {
     }
-    const struct timing_stats *l = &st->lat_run, *c = &st->comp_run;
+    const struct qnt_hist *l = &st->lat_run, *c = &st->comp_run;
     fprintf(f, "pendulumd: %lld periods, %lld overruns, %lld samples (%lld lost, %lld stale "
                "periods), %lld malformed messages, %lld swing-ups, %lld faults\n",
             (long long)snap.n.periods, (long long)snap.n.overruns,
@@ -244,11 +244,11 @@ void status_print_summary(struct status *st, FILE *f)
             (long long)snap.n.swingups, (long long)snap.n.faults);
     if (l->n) {
         fprintf(f, "pendulumd: wake-up latency us: min %.0f mean %.1f p99 %.0f max %.0f\n",
-                l->min_us, l->sum_us / l->n, stats_quantile(l, 0.99), l->max_us);
+                l->min, qnt_hist_mean(l), qnt_hist_quantile(l, 0.99), l->max);
     }
     if (c->n) {
-        fprintf(f, "pendulumd: compute us: min %.0f mean %.1f p99 %.0f max %.0f\n", c->min_us,
-                c->sum_us / c->n, stats_quantile(c, 0.99), c->max_us);
+        fprintf(f, "pendulumd: compute us: min %.0f mean %.1f p99 %.0f max %.0f\n", c->min,
+                qnt_hist_mean(c), qnt_hist_quantile(c, 0.99), c->max);
     }
     const long untimed = atomic_load(&st->sh->timing.dropped);
     if (untimed > 0) {
@@ -258,4 +258,57 @@ void status_print_summary(struct status *st, FILE *f)
     }
     fprintf(f, "pendulumd: loop thread: %lld heap allocations, %lld page faults after start\n",
             (long long)snap.n.loop_allocations, (long long)snap.n.loop_page_faults);
+}
+
+static void summary_timing(struct summary *j, const char *key, const struct qnt_hist *h)
+{
+    summary_object(j, key);
+    summary_int(j, "n", h->n);
+    summary_num(j, "min", h->n ? h->min : NAN);
+    summary_num(j, "mean", h->n ? qnt_hist_mean(h) : NAN);
+    summary_num(j, "p50", h->n ? qnt_hist_quantile(h, 0.5) : NAN);
+    summary_num(j, "p99", h->n ? qnt_hist_quantile(h, 0.99) : NAN);
+    summary_num(j, "max", h->n ? h->max : NAN);
+    summary_num(j, "bin", h->width);
+    summary_end(j);
+}
+
+int status_write_summary(struct status *st, const char *path, int exit_status)
+{
+    struct loop_snapshot snap;
+    memset(&snap, 0, sizeof snap);
+    for (int i = 0; i < 1000 && !snapshot_read(&st->sh->snap, &snap); i++) {
+    }
+    struct summary j;
+    if (summary_open(&j, path, "pendulumd") != 0) {
+        return -1;
+    }
+    const int m = snap.mode >= 0 && snap.mode <= 5 ? snap.mode : 0;
+    summary_object(&j, "pendulumd");
+    summary_str(&j, "timing", st->s->lockstep ? "lockstep" : "realtime");
+    summary_int(&j, "exit_status", exit_status);
+    summary_int(&j, "mode", snap.mode);
+    summary_str(&j, "mode_name", mode_names[m]);
+    summary_str(&j, "reason", snap.reason);
+    summary_int(&j, "fault_code", snap.fault_code);
+    /* The counters under the names PENDULUM_CTRL gives them. */
+    const struct loop_counters *n = &snap.n;
+    summary_int(&j, "periods", n->periods);
+    summary_int(&j, "overruns", n->overruns);
+    summary_int(&j, "samples_received", n->samples_received);
+    summary_int(&j, "samples_stale", n->samples_stale);
+    summary_int(&j, "samples_lost", n->samples_lost);
+    summary_int(&j, "samples_reordered", n->samples_reordered);
+    summary_int(&j, "msgs_malformed", n->msgs_malformed + atomic_load(&st->sh->drive_malformed));
+    summary_int(&j, "swingups", n->swingups);
+    summary_int(&j, "faults", n->faults);
+    summary_int(&j, "retries_left", n->retries_left);
+    summary_int(&j, "loop_allocations", n->loop_allocations);
+    summary_int(&j, "loop_page_faults", n->loop_page_faults);
+    /* Periods missing from the timing figures (the status thread fell 20 s behind). */
+    summary_int(&j, "untimed_periods", atomic_load(&st->sh->timing.dropped));
+    summary_timing(&j, "latency_us", &st->lat_run);
+    summary_timing(&j, "compute_us", &st->comp_run);
+    summary_end(&j);
+    return summary_close(&j);
 }

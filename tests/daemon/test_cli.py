@@ -58,5 +58,13 @@ def test_bad_set_and_missing_file():
     assert r.returncode == 78 and "--set mpc.horizon=0" in r.stderr and "outside" in r.stderr
     r = run("--config", "/nonexistent/pendulumd.ini")
     assert r.returncode == 78 and "cannot open" in r.stderr
-    r = run("stray-argument")
-    assert r.returncode == 78 and "unexpected argument" in r.stderr
+
+
+
+@pytest.mark.parametrize("args", [["stray-argument"], ["--frobnicate"], ["--config"],
+                                  ["--summary"], ["--config", "a.ini", "--config", "b.ini"]])
+def test_bad_command_line_exits_64(args):
+    # EX_USAGE, as pendulum-sim: a command line is not a configuration (78).
+    r = run(*args)
+    assert r.returncode == 64, (args, r.returncode, r.stderr)
+    assert r.stderr.startswith("pendulumd: "), r.stderr
