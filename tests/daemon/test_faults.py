@@ -14,7 +14,7 @@ import pendulum_hil as hil
 from pendulum import (ctrl_status_t, drive_status_t, force_cmd_t, plant_truth_t,
                       q8_sample_t)
 
-MODE = {n: i for i, n in enumerate(hil.MODE_NAMES)}
+MODE = hil.MODES  # from the generated ctrl_status_t.MODE_*
 
 
 from pendulum_testlib import private_netns  # noqa: F401 (autouse: this module's namespace)
@@ -30,33 +30,10 @@ def balanced_since(rec, seconds):
             all(abs(hil.wrap(m.x[1])) < 0.1 for m in recent))
 
 
-def mode_history(rec):
-    """The daemon's mode changes as its status messages saw them: what to read when a count is
-    not what a test expected."""
-    out, last = [], None
-    for c in rec.ctrl:
-        key = (c.mode, c.swingups)
-        if key != last:
-            out.append(f"{hil.MODE_NAMES[c.mode]} swingups={c.swingups} {c.reason!r}")
-            last = key
-    return "\n".join(out)
-
-
-def wait_until(r, cond, timeout):
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        r.rec.pump(0.05)
-        if cond():
-            return True
-    return False
-
-
 def test_simulator_killed_mid_balance_then_restarted(tmp_path):
     with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
-        r.start_daemon()
-        time.sleep(0.3)
-        r.start_sim()
-        assert wait_until(r, lambda: balanced_since(r.rec, 2.0), 30), r.daemon.output()[-2000:]
+        r.start()
+        assert r.wait_until(lambda: balanced_since(r.rec, 2.0), 30), r.daemon.output()[-2000:]
         swingups_before = r.rec.ctrl[-1].swingups
 
         r.sim.kill()  # SIGKILL: no goodbye from the plant
@@ -69,22 +46,22 @@ def test_simulator_killed_mid_balance_then_restarted(tmp_path):
         # Zero force within two periods of the last sample.
         assert len(live) <= 2, [(m.force, m.mode) for m in after[:5]]
         assert after[-1].force == 0.0 and after[-1].mode == MODE["WAITING"]
-        assert wait_until(r, lambda: r.rec.ctrl and r.rec.ctrl[-1].mode == MODE["WAITING"], 2)
+        assert r.wait_until(lambda: r.rec.ctrl and r.rec.ctrl[-1].mode == MODE["WAITING"], 2)
         assert "no Q8 sample" in r.rec.ctrl[-1].reason, r.rec.ctrl[-1].reason
 
         # A new simulator: power-on again, hanging at rest. The daemon zeroes again, swings up
         # and balances without a restart of its own.
         n_truth = len(r.rec.truth)
         r.start_sim()
-        assert wait_until(r, lambda: len(r.rec.truth) > n_truth + 100 and
+        assert r.wait_until(lambda: len(r.rec.truth) > n_truth + 100 and
                           r.rec.truth[-1].t > 8.0 and balanced_since(r.rec, 2.0), 40), \
             r.daemon.output()[-2000:]
-        assert wait_until(r, lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"], 2)
+        assert r.wait_until(lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"], 2)
         c = r.rec.ctrl[-1]
         # One new swing-up from the new zero; a second is allowed, for a host stall longer than
         # the daemon can carry its estimate across (test_stalled_daemon_keeps_to_its_reference).
-        assert swingups_before + 1 <= c.swingups <= swingups_before + 2, mode_history(r.rec)
-        assert all(m.mode != MODE["FAULT"] for m in r.rec.ctrl), mode_history(r.rec)
+        assert swingups_before + 1 <= c.swingups <= swingups_before + 2, r.rec.mode_history()
+        assert all(m.mode != MODE["FAULT"] for m in r.rec.ctrl), r.rec.mode_history()
         assert hil.allocations_ok({"loop_allocations": c.loop_allocations})
         assert r.daemon.alive()
         r.stop()
@@ -114,10 +91,8 @@ def test_garbage_on_every_channel_is_counted_and_survived(tmp_path):
                "PENDULUM_DRIVE": q8_sample_t().encode(), "PENDULUM_TRUTH": q8_sample_t().encode(),
                "PENDULUM_CTRL": q8_sample_t().encode()}
     with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
-        r.start_daemon()
-        time.sleep(0.3)
-        r.start_sim()
-        assert wait_until(r, lambda: balanced_since(r.rec, 1.0), 30)
+        r.start()
+        assert r.wait_until(lambda: balanced_since(r.rec, 1.0), 30)
         before = r.rec.ctrl[-1].msgs_malformed
         pub = lcm.LCM(hil.LCM_URL)
         sent_to_daemon = 0
@@ -128,14 +103,14 @@ def test_garbage_on_every_channel_is_counted_and_survived(tmp_path):
             if ch in ("PENDULUM_Q8", "PENDULUM_FORCE", "PENDULUM_DRIVE"):
                 sent_to_daemon += 1
             r.rec.pump(0.003)
-        assert wait_until(r, lambda: balanced_since(r.rec, 2.0), 10)
+        assert r.wait_until(lambda: balanced_since(r.rec, 2.0), 10)
         r.rec.pump(0.5)
         # A host stall of over 0.1 s in this busy phase makes the daemon start again from where
         # the rod is; from near upright that swing-up still takes about 2.4 s to hand over.
-        wait_until(r, lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"], 5)
+        r.wait_until(lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"], 5)
         c = r.rec.ctrl[-1]
         assert r.daemon.alive() and r.sim.alive()
-        assert c.mode == MODE["BALANCE"], mode_history(r.rec)
+        assert c.mode == MODE["BALANCE"], r.rec.mode_history()
         assert c.msgs_malformed - before == sent_to_daemon, (c.msgs_malformed, before, sent_to_daemon)
         r.stop()
         assert r.daemon.returncode == 0
@@ -143,10 +118,8 @@ def test_garbage_on_every_channel_is_counted_and_survived(tmp_path):
 
 def test_drive_fault_cuts_the_force_and_recovers(tmp_path):
     with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
-        r.start_daemon()
-        time.sleep(0.3)
-        r.start_sim()
-        assert wait_until(r, lambda: balanced_since(r.rec, 1.0), 30)
+        r.start()
+        assert r.wait_until(lambda: balanced_since(r.rec, 1.0), 30)
         pub = lcm.LCM(hil.LCM_URL)
         m = drive_status_t()
         m.state = drive_status_t.STATE_FAULT
@@ -158,7 +131,7 @@ def test_drive_fault_cuts_the_force_and_recovers(tmp_path):
         after = [f for t, f in r.rec.force if t > t_fault + 0.002]
         assert after and all(f.force == 0.0 for f in after[1:]), [f.force for f in after[:4]]
         assert after[1].mode == MODE["SAFE"]
-        assert wait_until(r, lambda: r.rec.ctrl[-1].mode == MODE["SAFE"], 1)
+        assert r.wait_until(lambda: r.rec.ctrl[-1].mode == MODE["SAFE"], 1)
         assert "drive reports a fault (error code 0x2310)" in r.rec.ctrl[-1].reason
         r.rec.pump(1.0)
         m.state = drive_status_t.STATE_OPERATION_ENABLED
@@ -166,7 +139,7 @@ def test_drive_fault_cuts_the_force_and_recovers(tmp_path):
         m.error_code = 0
         pub.publish("PENDULUM_DRIVE", m.encode())
         # The rod fell while the force was off; it is swung up again from where it is.
-        assert wait_until(r, lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"] and
+        assert r.wait_until(lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"] and
                           balanced_since(r.rec, 1.0), 30), r.rec.ctrl[-1].reason
         c = r.rec.ctrl[-1]
         assert c.swingups >= 2 and c.faults >= 1 and c.retries_left == 4
@@ -179,15 +152,13 @@ def test_long_gap_in_the_samples_starts_again_from_where_the_rod_is(tmp_path):
     # damped rod reaches only after minutes: SAFE, then a new swing-up from where the rod is.
     with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0,
                     sim_sets=["loss.burst_start=8", "loss.burst_duration=0.3"]) as r:
-        r.start_daemon()
-        time.sleep(0.3)
-        r.start_sim()
-        assert wait_until(r, lambda: r.rec.truth and r.rec.truth[-1].t > 11.0 and
-                          balanced_since(r.rec, 2.0), 40), mode_history(r.rec)
-        assert wait_until(r, lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"], 2), mode_history(r.rec)
+        r.start()
+        assert r.wait_until(lambda: r.rec.truth and r.rec.truth[-1].t > 11.0 and
+                          balanced_since(r.rec, 2.0), 40), r.rec.mode_history()
+        assert r.wait_until(lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"], 2), r.rec.mode_history()
         back = [c for c in r.rec.ctrl if "starting again from here" in c.reason]
-        assert back and back[0].mode == MODE["SAFE"], mode_history(r.rec)
-        assert r.rec.ctrl[-1].swingups >= 2, mode_history(r.rec)
+        assert back and back[0].mode == MODE["SAFE"], r.rec.mode_history()
+        assert r.rec.ctrl[-1].swingups >= 2, r.rec.mode_history()
         r.stop()
 
 
@@ -218,10 +189,8 @@ def test_stalled_daemon_keeps_to_its_reference(tmp_path, who, stall):
     # that only counted its skipped periods ran 130 ms ahead of the plant and planned again.
     procs = [r for r in ("daemon", "sim") if who in (r, "both")]
     with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
-        r.start_daemon()
-        time.sleep(0.3)
-        r.start_sim()
-        assert wait_until(r, lambda: r.rec.ctrl and r.rec.ctrl[-1].mode == MODE["SWINGUP"], 10)
+        r.start()
+        assert r.wait_until(lambda: r.rec.ctrl and r.rec.ctrl[-1].mode == MODE["SWINGUP"], 10)
         t_swingup = time.monotonic()
         stopped_at = []  # wall clock, as the status messages' utime
         for at in (1.0, 2.0, 3.0):
@@ -242,7 +211,7 @@ def test_stalled_daemon_keeps_to_its_reference(tmp_path, who, stall):
             while not done.is_set():
                 r.rec.pump(0.005)
             timer.join()
-        assert wait_until(r, lambda: balanced_since(r.rec, 2.0), 30), mode_history(r.rec)
+        assert r.wait_until(lambda: balanced_since(r.rec, 2.0), 30), r.rec.mode_history()
         r.rec.pump(0.3)
         c = r.rec.ctrl[-1]
         swing = [m for m in r.rec.ctrl if m.mode == MODE["SWINGUP"] and m.t_ref > 0.0]
@@ -251,7 +220,7 @@ def test_stalled_daemon_keeps_to_its_reference(tmp_path, who, stall):
         before = [m.t_sample - m.t_ref for m in swing if m.utime * 1e-6 < stopped_at[0]]
         after = [m.t_sample - m.t_ref for m in swing
                  if m.utime * 1e-6 > stopped_at[-1] + stall + 0.2]
-        assert len(before) > 3 and len(after) > 3, mode_history(r.rec)
+        assert len(before) > 3 and len(after) > 3, r.rec.mode_history()
         shift = float(np.median(after) - np.median(before))
         off = max(abs(m.dx[1]) for m in swing)
         print(f"{who} stalled 3 x {stall * 1e3:.0f} ms: {c.overruns} overruns, the reference "
@@ -259,7 +228,7 @@ def test_stalled_daemon_keeps_to_its_reference(tmp_path, who, stall):
               f"reference {off:.3f} rad, {c.swingups} swing-up(s)")
         assert c.overruns >= 3 * (stall / 0.005 - 2), c.overruns
         assert abs(shift) < 0.015, shift
-        assert c.swingups == 1 and c.mode == MODE["BALANCE"], mode_history(r.rec)
+        assert c.swingups == 1 and c.mode == MODE["BALANCE"], r.rec.mode_history()
         # 0.01-0.05 rad here (0.6 and 0.9 before); loose, as where in the swing a stall falls
         # decides how far 80 ms of a held force, then none, carries the rod.
         assert off < 0.25, off

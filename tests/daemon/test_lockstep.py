@@ -8,23 +8,25 @@ import numpy as np
 import pytest
 import pendulum_testlib as tl
 import pendulum_hil as hil
-
-DURATION = 20.0
-
+from scenarios import SCENARIOS
 
 from pendulum_testlib import private_netns  # noqa: F401 (autouse: this module's namespace)
 
 
-def run(tmp_path, sim_sets=(), ctl_sets=(), duration=DURATION):
-    with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=True, duration=duration,
-                    sim_sets=sim_sets, ctl_sets=ctl_sets) as r:
+def run(tmp_path, name="nominal", duration=None):
+    with hil.HilRun.scenario(tl.build_dir(), str(tmp_path), SCENARIOS[name], lockstep=True,
+                             duration=duration) as r:
         ok = r.run(wall_timeout=120)
         rc = r.stop()
         f = r.figures()
         print(json.dumps({k: v for k, v in f.items()}, indent=1))
         assert ok, "the simulation did not reach %g s:\n%s\n%s" % (
-            duration, r.sim.output()[-2000:], r.daemon.output()[-2000:])
+            r.duration, r.sim.output()[-2000:], r.daemon.output()[-2000:])
         assert rc == {"pendulumd": 0, "pendulum-sim": 0}, (rc, r.daemon.output()[-2000:])
+        # The record is whole: every truth the simulator sent (its summary) arrived.
+        sent = r.summaries()["pendulum-sim"]["truth_sent"]
+        assert r.rec.counts.get("PENDULUM_TRUTH") == sent == f["samples_truth"], (
+            r.rec.counts, sent)
         return f, r.rec.arrays()
 
 
@@ -37,20 +39,9 @@ def assert_balanced(f, rms_angle=0.02, rms_cart=0.05, swingup=8.0):
     assert hil.allocations_ok(f), f
 
 
-SCENARIOS = {
-    "nominal": ([], []),
-    "rod_mass_plus_20_percent": (["plant.m1=0.432"], []),
-    "cart_coulomb_2N": (["plant.fc=2", "plant.fc_vel=0.001"], []),
-    "encoder_noise": (["noise.pend_std=0.003", "noise.cart_std=3e-5"], []),
-    "case4_integrator": ([], ["mpc.case=4"]),
-    "prediction_step_50ms": ([], ["mpc.T=0.05"]),
-}
-
-
-@pytest.mark.parametrize("name", list(SCENARIOS))
+@pytest.mark.parametrize("name", [n for n in SCENARIOS if n != "push"])
 def test_swings_up_and_balances(tmp_path, name):
-    sim_sets, ctl_sets = SCENARIOS[name]
-    f, _ = run(tmp_path, sim_sets, ctl_sets)
+    f, _ = run(tmp_path, name)
     assert_balanced(f)
     assert f["endstop_hits"] == 0 and f["max_abs_cart"] < 0.47, f
     assert f["swingups"] == 1 and f["faults"] == 0, f
@@ -59,7 +50,7 @@ def test_swings_up_and_balances(tmp_path, name):
 def test_push_knocks_it_over_and_it_swings_up_again(tmp_path):
     # 120 N on the cart for 50 ms at t = 8 s, while balancing: more than the 40 N the
     # controller has, so the rod falls (and the cart may reach an end stop).
-    f, a = run(tmp_path, ["push.time=8", "push.force=120", "push.duration=0.05"], duration=25.0)
+    f, a = run(tmp_path, "push")
     after = (a["t"] > 8.0) & (a["t"] < 12.0)
     assert np.max(np.abs(hil.wrap(a["q2"][after]))) > 1.0, "the push did not knock it over"
     assert f["swingups"] >= 2, f
@@ -80,14 +71,15 @@ def test_lockstep_is_deterministic(tmp_path):
 def test_estimate_follows_the_true_state(tmp_path):
     """The daemon's state estimate (PENDULUM_CTRL, from encoder counts only) against the
     simulator's true state at the same sample, while it swings up and balances."""
-    with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=True, duration=12.0) as r:
+    with hil.HilRun.scenario(tl.build_dir(), str(tmp_path), SCENARIOS["nominal"], lockstep=True,
+                             duration=12.0) as r:
         assert r.run(wall_timeout=120)
         r.stop()
         truth = {round(m.t, 6): m.x for m in r.rec.truth}
         err = []
         for c in r.rec.ctrl:
             x = truth.get(round(c.t_sample, 6))
-            if c.mode in (1, 2) and x is not None:
+            if c.mode in (hil.MODES["SWINGUP"], hil.MODES["BALANCE"]) and x is not None:
                 err.append([c.x_est[0] - x[0], float(hil.wrap(c.x_est[1] - x[1])),
                             c.x_est[2] - x[2], c.x_est[3] - x[3]])
         err = np.array(err)

@@ -14,8 +14,7 @@ import numpy as np
 import pytest
 import pendulum_testlib as tl
 import pendulum_hil as hil
-
-DURATION = 20.0
+from scenarios import DURATION, SCENARIOS
 PRIORITY = 50
 PERIOD_US = 5000
 
@@ -39,12 +38,9 @@ def cyclictest_figures(text):
     return {"min_us": mn, "mean_us": avg, "p99_us": p99, "max_us": mx, "cycles": n}
 
 
-def daemon_summary(text):
-    m = re.search(r"wake-up latency us: min (\S+) mean (\S+) p99 (\S+) max (\S+)", text)
-    c = re.search(r"compute us: min (\S+) mean (\S+) p99 (\S+) max (\S+)", text)
-    keys = ("min_us", "mean_us", "p99_us", "max_us")
-    return ({k: float(v) for k, v in zip(keys, m.groups())},
-            {k: float(v) for k, v in zip(keys, c.groups())})
+def timing(figure):
+    """A timing of the daemon's summary under the names cyclictest's figures have."""
+    return {k + "_us": figure[k] for k in ("min", "mean", "p50", "p99", "max")}
 
 
 @pytest.mark.skipif(not shutil.which("cyclictest"), reason="cyclictest (rt-tests) not installed")
@@ -62,7 +58,7 @@ def test_realtime_run_beside_cyclictest(tmp_path):
     finally:
         cyc_out, _ = cyc.communicate(timeout=60)
     assert ok and rc["pendulumd"] == 0, out[-3000:]
-    lat, comp = daemon_summary(out)
+    lat, comp = timing(f["latency_us"]), timing(f["compute_us"])
     cy = cyclictest_figures(cyc_out)
     report = {"daemon_latency_us": lat, "daemon_compute_us": comp, "cyclictest_latency_us": cy,
               "latency_p99_ratio_daemon_to_cyclictest": lat["p99_us"] / max(cy["p99_us"], 1),
@@ -91,37 +87,32 @@ def test_realtime_run_beside_cyclictest(tmp_path):
 
 def test_sigterm_mid_run_sends_zero_last(tmp_path):
     with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
-        r.start_daemon()
-        time.sleep(0.3)
-        r.start_sim()
+        r.start()
         assert r.wait_sim_time(7.0, 30), r.daemon.output()[-2000:]
         nonzero_before = sum(1 for _, m in r.rec.force if m.force != 0.0)
         assert nonzero_before > 100, "the daemon was not controlling before SIGTERM"
         r.daemon.signal(signal.SIGTERM)
         rc = r.daemon.p.wait(timeout=5)
         r.rec.pump(0.3)
-        out = r.daemon.output()
-        assert rc == 0, out[-2000:]
-        assert "SIGTERM: sending zero force" in out
+        assert rc == 0, r.daemon.output()[-2000:]
+        d = r.summaries()["pendulumd"]
+        assert d["exit_status"] == 0 and d["mode_name"] == "STOPPED", d
         last = r.rec.force[-1][1]
         assert last.force == 0.0 and last.enable == 0, last
-        assert last.mode == 5  # STOPPED
+        assert last.mode == hil.MODES["STOPPED"]
+        # The last status says so too, with the whole run's timing.
+        assert r.rec.ctrl[-1].mode == hil.MODES["STOPPED"]
+        assert r.rec.ctrl[-1].latency_max_us == pytest.approx(d["latency_us"]["max"], rel=1e-9)
         # The simulator applies it: the truth shows zero force after the daemon's exit.
         assert r.rec.truth[-1].force == 0.0
         r.sim.stop()
 
 
-@pytest.mark.parametrize("name,sim_sets,duration", [
-    ("rod_mass_plus_20_percent", ["plant.m1=0.432"], DURATION),
-    ("cart_coulomb_2N", ["plant.fc=2", "plant.fc_vel=0.001"], DURATION),
-    ("encoder_noise", ["noise.pend_std=0.003", "noise.cart_std=3e-5"], DURATION),
-    ("push_knocks_it_over", ["push.time=8", "push.force=120", "push.duration=0.05"], 25.0),
-])
-def test_realtime_scenarios(tmp_path, name, sim_sets, duration):
+@pytest.mark.parametrize("name", ["heavy-rod", "friction", "noise", "push"])
+def test_realtime_scenarios(tmp_path, name):
     """The lockstep scenarios again on the wall clock, where timing is real."""
-    with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=duration,
-                    sim_sets=sim_sets) as r:
-        ok = r.run(wall_timeout=duration + 30)
+    with hil.HilRun.scenario(tl.build_dir(), str(tmp_path), SCENARIOS[name]) as r:
+        ok = r.run(wall_timeout=r.duration + 30)
         rc = r.stop()
         f = r.figures()
         print(name, json.dumps(f))

@@ -3,19 +3,18 @@
 Every test that sends LCM traffic calls `enter_private_netns()` first (pytest: in a module-level
 fixture). It moves the test process into a network namespace of its own, which disappears with
 it, then brings up `lo` with multicast and routes 239.0.0.0/8 there. No traffic ever leaves
-loopback.
+loopback. The bus itself (URL, namespace, recorder, mode names) is tools/lib/pendulum_bus.py,
+shared with the demo.
 """
-import ctypes
 import os
 import shutil
-import subprocess
 import time
 
 import pytest
 
+import pendulum_bus as bus
+from pendulum_bus import LCM_URL  # noqa: F401 (the one URL of tests and tools)
 from pendulum_hil import Process  # tools/lib: the one process wrapper of tests and demo
-
-LCM_URL = "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=2097152"
 
 
 def build_dir():
@@ -40,32 +39,12 @@ def can_make_netns():
     return os.geteuid() == 0 and shutil.which("ip")
 
 
-_in_private_netns = False
-_CLONE_NEWNET = 0x40000000
-
-
 def enter_private_netns():
-    """Moves this process into a network namespace of its own with LCM-ready loopback.
-
-    unshare(2) in place rather than a re-exec under `unshare --net`: pytest has redirected the
-    output descriptors by the time a test runs, and a re-executed pytest would report into them
-    unseen. The namespace goes away with the process (ctest runs one test file per process), and
-    every process the test starts inherits it.
-    """
-    global _in_private_netns
-    if _in_private_netns:
-        return
+    """A network namespace of this test process's own, with LCM-ready loopback (ctest runs
+    one test file per process, and every process the test starts inherits it)."""
     if not can_make_netns():
         raise RuntimeError("private network namespaces need root and ip (iproute2)")
-    libc = ctypes.CDLL(None, use_errno=True)
-    if libc.unshare(_CLONE_NEWNET) != 0:
-        err = ctypes.get_errno()
-        raise RuntimeError("unshare(CLONE_NEWNET) failed: " + os.strerror(err))
-    for cmd in (["ip", "link", "set", "lo", "up"],
-                ["ip", "link", "set", "lo", "multicast", "on"],
-                ["ip", "route", "add", "239.0.0.0/8", "dev", "lo"]):
-        subprocess.run(cmd, check=True)
-    _in_private_netns = True
+    bus.enter_private_netns()
 
 
 @pytest.fixture(scope="module", autouse=True)

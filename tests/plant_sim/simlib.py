@@ -1,7 +1,9 @@
 """Helpers of the pendulum-sim process tests: run the simulator in real time or lockstep, play
-the controller's side of the bus, read the counters it prints."""
+the controller's side of the bus, read the counters of its --summary."""
+import itertools
+import json
 import math
-import re
+import os
 import time
 
 import pendulum_testlib as tl
@@ -38,15 +40,30 @@ def force_path(force, gain=5.0, vmax=10.0, bits=16, fmax=45.0):
     return max(-fmax, min(fmax, code * lsb * gain))
 
 
-def counters(output):
-    """The last counters line the simulator printed, as a dict of ints (t as float)."""
-    lines = re.findall(r"counters: (.*)", output)
-    assert lines, output
-    out = {}
-    for kv in lines[-1].split():
-        k, v = kv.split("=")
-        out[k] = float(v) if k == "t" else int(v)
-    return out
+_summaries = itertools.count()
+
+
+def summary_args():
+    """`--summary PATH` for a new simulator process, a fresh path in the build folder."""
+    path = os.path.join(tl.build_dir(), "pendulum-sim-%d-%d.summary.json"
+                        % (os.getpid(), next(_summaries)))
+    if os.path.exists(path):
+        os.unlink(path)
+    return ["--summary", path]
+
+
+def counters(args):
+    """The simulator's counters from the --summary it wrote at exit (`args` holds the
+    --summary PATH it was started with)."""
+    path = args[list(args).index("--summary") + 1]
+    with open(path) as fh:
+        s = json.load(fh)
+    assert s["schema"] == 1 and s["program"] == "pendulum-sim", s
+    c = dict(s["pendulum-sim"])
+    late = c.pop("lateness_us")
+    c.update({"late_mean_us": late["mean"], "late_p99_us": late["p99"],
+              "late_max_us": late["max"]})
+    return c
 
 
 def make_cmd(seq, sample_seq, force, enable=1):
@@ -113,7 +130,8 @@ class Bus:
 def run_lockstep(args, force_fn, duration, timeout=30.0, answer_after=0.0):
     """Runs pendulum-sim in lockstep, answering every new sample with force_fn(sample).
 
-    Returns (bus, proc output, exit status). Waits answer_after seconds before answering.
+    Returns (bus, proc output, exit status, counters of its summary). Waits answer_after seconds
+    before answering.
     """
     bus = Bus()
     answered = set()
@@ -128,11 +146,12 @@ def run_lockstep(args, force_fn, duration, timeout=30.0, answer_after=0.0):
         bus.send(force_fn(m), sample_seq=m.seq)
 
     bus.on_sample = on_sample
-    with tl.Proc([sim_binary(), "--lockstep", "--duration", duration] + list(args)) as p:
+    cmd = [sim_binary(), "--lockstep", "--duration", duration] + summary_args() + list(args)
+    with tl.Proc(cmd) as p:
         t_answer[0] = time.monotonic() + answer_after
         bus.spin_until_exit(p, timeout)
         rc = p.wait(5)
-        return bus, p.output(), rc
+        return bus, p.output(), rc, counters(cmd)
 
 
 def truth_key(m):

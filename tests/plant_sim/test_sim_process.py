@@ -88,7 +88,8 @@ def test_bad_set_can_drive_and_bad_options():
 
 def test_realtime_sample_rate_and_jitter():
     bus = sl.Bus()
-    with tl.Proc([sl.sim_binary()]) as p:
+    cmd = [sl.sim_binary()] + sl.summary_args()
+    with tl.Proc(cmd) as p:
         bus.spin(0.5)  # start-up transients are not the steady rate
         n0 = len(bus.q8)
         bus.spin(3.0)
@@ -96,7 +97,6 @@ def test_realtime_sample_rate_and_jitter():
         msgs = bus.q8[n0:]
         assert p.alive()
         assert p.stop() == 0
-        out = p.output()
     seqs = [m.seq for m in msgs]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), "samples lost on loopback"
     d = np.diff(arrivals) * 1e3
@@ -113,7 +113,7 @@ def test_realtime_sample_rate_and_jitter():
     print(f"Q8 publish times (utime): mean {u.mean():.4f} ms std {u.std():.4f} ms "
           f"p99 {np.percentile(u, 99):.4f} ms max {u.max():.4f} ms; "
           f"{np.count_nonzero(stalled)} gap(s) over 20 ms, left out of the rate")
-    c = sl.counters(out)
+    c = sl.counters(cmd)
     print(f"simulator's wake-up lateness: mean {c['late_mean_us']} us, p99 <= {c['late_p99_us']} us, "
           f"max {c['late_max_us']} us; overruns {c['overruns']} slips {c['slips']} of "
           f"{c['samples']} steps")
@@ -133,7 +133,8 @@ def test_realtime_sample_rate_and_jitter():
 
 def test_realtime_answers_force_commands_and_times_out():
     bus = sl.Bus()
-    with tl.Proc([sl.sim_binary(), "--set", "drive.force_timeout=0.05"]) as p:
+    cmd = [sl.sim_binary(), "--set", "drive.force_timeout=0.05"] + sl.summary_args()
+    with tl.Proc(cmd) as p:
         bus.spin(0.3)
         assert all(m.flags & FLAG_FORCE_TIMEOUT for m in bus.truth[-10:])
         t_end = time.monotonic() + 0.6
@@ -144,7 +145,6 @@ def test_realtime_answers_force_commands_and_times_out():
         bus.spin(0.3)  # no more commands: held 50 ms, then zero
         last = bus.truth[-1]
         assert p.stop() == 0
-        out = p.output()
     assert pushed, "the commanded force never reached the plant"
     assert pushed[-1].force == sl.force_path(7.3)
     assert pushed[-1].force_cmd == 7.3
@@ -154,27 +154,31 @@ def test_realtime_answers_force_commands_and_times_out():
     assert last.x[0] > 0.05
     q = bus.q8[-1]
     assert abs(sl.cart_m(q.enc_cart) - last.x[0]) < 0.01
-    c = sl.counters(out)
+    c = sl.counters(cmd)
     assert c["commands"] > 50 and c["force_timeouts"] >= 1
 
 
 def test_stop_signals_end_it_cleanly():
     for sig in (signal.SIGINT, signal.SIGTERM):
-        with tl.Proc([sl.sim_binary()]) as p:
+        cmd = [sl.sim_binary()] + sl.summary_args()
+        with tl.Proc(cmd) as p:
             time.sleep(0.2)
-            p.signal(signal.SIGUSR1)  # counters on demand, and it carries on
+            p.signal(signal.SIGUSR1)  # counters on demand for a person, and it carries on
             time.sleep(0.2)
             assert p.alive() and "counters:" in p.output()
             p.signal(sig)
             assert p.wait(3) == 0
-            assert "counters:" in p.output()
+        # The summary is written on the way out, as after a run to its duration.
+        c = sl.counters(cmd)
+        assert c["exit_status"] == 0 and c["samples"] > 100, c
 
 
 def test_bad_messages_are_counted_and_survived():
     bus = sl.Bus()
     good = sl.make_cmd(1, -1, 5.0).encode()
     q8 = q8_sample_t()
-    with tl.Proc([sl.sim_binary(), "--set", "drive.force_timeout=1"]) as p:
+    cmd = [sl.sim_binary(), "--set", "drive.force_timeout=1"] + sl.summary_args()
+    with tl.Proc(cmd) as p:
         bus.spin(0.2)
         bus.raw("PENDULUM_FORCE", b"")                         # malformed
         bus.raw("PENDULUM_FORCE", os.urandom(37))             # malformed
@@ -199,7 +203,7 @@ def test_bad_messages_are_counted_and_survived():
         assert bus.spin(3.0, until=lambda: len(bus.q8) > n + 150), "stopped publishing"
         last = bus.truth[-1]
         assert p.stop() == 0
-        c = sl.counters(p.output())
+        c = sl.counters(cmd)
     assert clipped.force == 45.0 and clipped.force_cmd == 1e9
     assert q8_clipped.flags & DAC_SATURATED
     assert last.force == sl.force_path(3.0)
@@ -222,10 +226,10 @@ def test_lockstep_is_deterministic_and_republishes():
     runs = []
     for answer_after in (0.0, 0.35):
         t0 = time.monotonic()
-        bus, out, rc = sl.run_lockstep(args, scripted, 2.0, answer_after=answer_after)
+        bus, out, rc, c = sl.run_lockstep(args, scripted, 2.0, answer_after=answer_after)
         elapsed = time.monotonic() - t0
         assert rc == 0, out
-        runs.append((bus, sl.counters(out), elapsed))
+        runs.append((bus, c, elapsed))
     (a, ca, ea), (b, cb, eb) = runs
     assert len(a.truth) == 401
     assert [sl.truth_key(m) for m in a.truth] == [sl.truth_key(m) for m in b.truth]
@@ -253,18 +257,19 @@ def test_lockstep_stale_answers_are_ignored():
         bus.send(99.0, sample_seq=m.seq - 1)   # an answer to the previous sample: stale
         bus.send(2.0, sample_seq=m.seq)
     bus.on_sample = on_sample
-    with tl.Proc([sl.sim_binary(), "--lockstep", "--duration", "0.5"]) as p:
+    cmd = [sl.sim_binary(), "--lockstep", "--duration", "0.5"] + sl.summary_args()
+    with tl.Proc(cmd) as p:
         bus.spin_until_exit(p, 10)
         assert p.wait(5) == 0
-        c = sl.counters(p.output())
+        c = sl.counters(cmd)
     assert c["stale"] >= 99
     assert all(m.force in (0.0, sl.force_path(2.0)) for m in bus.truth)
 
 
 def lockstep_const(force, duration, *args):
-    bus, out, rc = sl.run_lockstep(list(args), lambda m: force, duration)
+    bus, out, rc, c = sl.run_lockstep(list(args), lambda m: force, duration)
     assert rc == 0, out
-    return bus, sl.counters(out)
+    return bus, c
 
 
 def test_end_stops_hold_in_the_process():
@@ -306,11 +311,12 @@ def test_stuck_and_jumping_counts():
 
 def test_loss_percent_and_burst_are_seq_gaps():
     bus = sl.Bus()
-    with tl.Proc([sl.sim_binary(), "--set", "loss.percent=20", "--set", "loss.burst_start=1.0",
-                  "--set", "loss.burst_duration=0.2", "--duration", "2"]) as p:
+    cmd = [sl.sim_binary(), "--set", "loss.percent=20", "--set", "loss.burst_start=1.0",
+           "--set", "loss.burst_duration=0.2", "--duration", "2"] + sl.summary_args()
+    with tl.Proc(cmd) as p:
         bus.spin_until_exit(p, 8)
         assert p.wait(5) == 0
-        c = sl.counters(p.output())
+        c = sl.counters(cmd)
     seqs = [m.seq for m in bus.q8]
     assert seqs == sorted(seqs)
     got = set(seqs)
@@ -328,11 +334,12 @@ def test_loss_percent_and_burst_are_seq_gaps():
 
 def delay_run(*args):
     bus = sl.Bus()
-    with tl.Proc([sl.sim_binary(), "--set", "delay.mean=0.02", "--set", "delay.jitter=0.005",
-                  "--duration", "1.5"] + list(args)) as p:
+    cmd = [sl.sim_binary(), "--set", "delay.mean=0.02", "--set", "delay.jitter=0.005",
+           "--duration", "1.5"] + sl.summary_args() + list(args)
+    with tl.Proc(cmd) as p:
         bus.spin_until_exit(p, 8)
         assert p.wait(5) == 0
-        c = sl.counters(p.output())
+        c = sl.counters(cmd)
     # Latch to publish: from the wall-clock time of the step that latched the sample to the
     # sample's own publication. The step's time is the card's time on the wall clock as the
     # least-late truth within 50 ms shows it: a truth is published at once, but while the
@@ -419,11 +426,13 @@ def test_truth_every_step_in_lockstep():
 
 def test_lockstep_gives_up_when_told_to():
     bus = sl.Bus()
-    with tl.Proc([sl.sim_binary(), "--lockstep", "--set", "lockstep.give_up=0.35"]) as p:
+    cmd = [sl.sim_binary(), "--lockstep", "--set", "lockstep.give_up=0.35"] + sl.summary_args()
+    with tl.Proc(cmd) as p:
         bus.spin_until_exit(p, 5)
         assert p.wait(5) == 1
-        out = p.output()
-    assert "no force command for sample 0" in out
-    n = sl.counters(out)["republished"]
+    c = sl.counters(cmd)
+    # Given up on sample 0: no command ever came, and the summary says it failed.
+    assert c["exit_status"] == 1 and c["commands"] == 0 and c["samples"] == 1, c
+    n = c["republished"]
     assert 2 <= n <= 4  # every 0.1 s: 3, give or take a late wake-up
     assert [m.seq for m in bus.q8] == [0] * (n + 1)

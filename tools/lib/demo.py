@@ -1,27 +1,69 @@
 """The main job: the full hardware-in-the-loop run on the simulated plant, watched as it goes,
-recorded to an LCM log, plotted and summed up. Run through tools/demo, which sets everything up
-and gives this process a network namespace of its own."""
+recorded to an LCM log, plotted and summed up in one summary.json. Run through tools/demo,
+which sets everything up and gives this process a network namespace of its own."""
 import argparse
 import json
 import os
-import subprocess
+import signal
 import sys
 import time
 
+import pendulum_bus as bus
 import pendulum_hil as hil
+from scenarios import SCENARIOS
 
-SCENARIOS = {
-    "nominal": [],
-    "heavy-rod": ["plant.m1=0.432"],
-    "friction": ["plant.fc=2", "plant.fc_vel=0.001"],
-    "noise": ["noise.pend_std=0.003", "noise.cart_std=3e-5"],
-    "push": ["push.time=10", "push.force=120", "push.duration=0.05"],
-}
+
+def stop_on_sigterm():
+    """SIGTERM as Ctrl-C: the run's processes are stopped on the way out, not orphaned."""
+    def handler(sig, frame):
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, handler)
+
+
+def run_summary(r, rc, t_wall, ok, log_counts):
+    """One object of the schema (README.md, "Results as data"): each program's own summary
+    under its name, and the run's figures from the recorded truth under "run"."""
+    s = {"schema": 1, "program": "tools/demo"}
+    s.update(r.summaries())
+    f = r.figures()
+    run = {k: v for k, v in f.items()
+           if k not in hil.DAEMON_COUNTERS + ("mode", "reason", "latency_us", "compute_us")}
+    run.update({"ok": ok, "exit_status": rc, "wall_seconds": t_wall, "sim_seconds": r.sim_time(),
+                "recorded": log_counts})
+    sent = s.get("pendulum-sim", {}).get("truth_sent")
+    # The log is whole when it holds every truth message the simulator sent.
+    run["log_complete"] = sent is not None and log_counts.get("PENDULUM_TRUTH") == sent
+    s["run"] = run
+    return s
+
+
+def print_figures(s):
+    f, d = s["run"], s.get("pendulumd", {})
+    print("[demo] figures (from the simulator's true state):")
+    st = f.get("swingup_time")
+    print(f"  swing-up time          {st:.2f} s" if st is not None else "  swing-up time          never")
+    print(f"  rms angle, last 5 s    {f.get('rms_angle_last', float('nan')):.4f} rad")
+    print(f"  rms cart, last 5 s     {f.get('rms_cart_last', float('nan')) * 1000:.1f} mm")
+    print(f"  max |cart|, max |F|    {f.get('max_abs_cart', float('nan')):.3f} m, "
+          f"{f.get('max_abs_force', float('nan')):.1f} N")
+    if d:
+        print(f"  swing-ups, faults      {d['swingups']}, {d['faults']}")
+        for name, key in (("wake-up latency", "latency_us"), ("compute", "compute_us")):
+            t = d[key]
+            if t["n"]:
+                print(f"  pendulumd {name + ' us:':21s} min {t['min']:.0f} mean {t['mean']:.1f} "
+                      f"p99 {t['p99']:.0f} max {t['max']:.0f}")
+        print(f"  pendulumd loop thread  {d['loop_allocations']} heap allocations, "
+              f"{d['loop_page_faults']} page faults after start")
+    sent = s.get("pendulum-sim", {}).get("truth_sent")
+    print(f"  log                    {f['recorded'].get('PENDULUM_TRUTH', 0)} of {sent} truth "
+          f"messages recorded")
 
 
 def main():
     p = argparse.ArgumentParser(prog="tools/demo", description=__doc__)
-    p.add_argument("--duration", type=float, default=20.0, help="simulated seconds (default 20)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="simulated seconds (default: the scenario's, 20 for most)")
     p.add_argument("--lockstep", action="store_true",
                    help="deterministic, faster than real time (default: real time, SCHED_FIFO)")
     p.add_argument("--scenario", choices=sorted(SCENARIOS), default="nominal",
@@ -31,64 +73,57 @@ def main():
     p.add_argument("--sim-set", dest="sim_sets", action="append", default=[],
                    metavar="S.K=V", help="a pendulum-sim setting (repeatable)")
     p.add_argument("--build", required=True)
-    p.add_argument("--out", required=True, help="run folder")
+    p.add_argument("--out", help="run folder (default: RUNS/<date-time>)")
+    p.add_argument("--runs", help="where the default run folder goes")
     a = p.parse_args()
+    if not a.out and not a.runs:
+        p.error("--out or --runs is needed")
+    out = a.out or os.path.join(a.runs, time.strftime("%Y%m%d-%H%M%S"))
+    stop_on_sigterm()
 
-    hil.setup_loopback_multicast()
-    os.makedirs(a.out, exist_ok=True)
-    log = os.path.join(a.out, "run.lcmlog")
-    venv_bin = os.path.join(os.path.dirname(sys.executable))
-    logger = subprocess.Popen([os.path.join(venv_bin, "lcm-logger"), "--lcm-url=" + hil.LCM_URL,
-                               "--quiet", "--force", log],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    sim_sets = SCENARIOS[a.scenario] + a.sim_sets
+    bus.setup_loopback_multicast()
+    os.makedirs(out, exist_ok=True)
+    log = os.path.join(out, "run.lcmlog")
+    sc = SCENARIOS[a.scenario]
     mode = "lockstep" if a.lockstep else "real time"
-    print(f"[demo] {a.duration:g} s, {mode}, scenario {a.scenario}: pendulum-sim and pendulumd "
-          f"on LCM (private network namespace), recording {os.path.relpath(log)}", flush=True)
-    try:
-        with hil.HilRun(a.build, a.out, lockstep=a.lockstep, duration=a.duration,
-                        sim_sets=sim_sets, ctl_sets=a.ctl_sets) as r:
-            t_wall = time.monotonic()
-            ok = r.run(progress=hil.progress_line, wall_timeout=a.duration + 60)
-            t_wall = time.monotonic() - t_wall
-            rc = r.stop()
-            f = r.figures()
-            daemon_out = r.daemon.output()
-    finally:
-        time.sleep(0.3)
-        logger.terminate()
-        logger.wait(timeout=5)
+    with hil.HilRun.scenario(a.build, out, sc, lockstep=a.lockstep, duration=a.duration,
+                             sim_sets=a.sim_sets, ctl_sets=a.ctl_sets, log_path=log) as r:
+        print(f"[demo] {r.duration:g} s, {mode}, scenario {a.scenario}: pendulum-sim and "
+              f"pendulumd on LCM (private network namespace), recording {os.path.relpath(log)}",
+              flush=True)
+        t_wall = time.monotonic()
+        ok = r.run(progress=hil.progress_line, wall_timeout=r.duration + 60)
+        t_wall = time.monotonic() - t_wall
+        rc = r.stop()
+        counts = dict(r.rec.counts)
+        r.rec.close()
+        s = run_summary(r, rc, t_wall, ok, counts)
+    path = os.path.join(out, "summary.json")
+    with open(path + ".tmp", "w") as fh:
+        json.dump(s, fh, indent=1)
+    os.replace(path + ".tmp", path)
 
-    f["exit_status"] = rc
-    f["wall_seconds"] = t_wall
-    with open(os.path.join(a.out, "figures.json"), "w") as fh:
-        json.dump(f, fh, indent=1)
-    summary = [l for l in daemon_out.splitlines() if l.startswith("pendulumd: ") and
-               ("latency" in l or "compute" in l or "periods" in l or "loop thread" in l)]
-    print(f"[demo] {r.sim_time():.1f} simulated seconds in {t_wall:.1f} s of wall time")
-    print("[demo] figures (from the simulator's true state):")
-    st = f.get("swingup_time")
-    print(f"  swing-up time          {st:.2f} s" if st is not None else "  swing-up time          never")
-    print(f"  rms angle, last 5 s    {f.get('rms_angle_last', float('nan')):.4f} rad")
-    print(f"  rms cart, last 5 s     {f.get('rms_cart_last', float('nan')) * 1000:.1f} mm")
-    print(f"  max |cart|, max |F|    {f.get('max_abs_cart', float('nan')):.3f} m, "
-          f"{f.get('max_abs_force', float('nan')):.1f} N")
-    print(f"  swing-ups, faults      {f.get('swingups')}, {f.get('faults')}")
-    for l in summary[-4:]:
-        print("  " + l)
+    print(f"[demo] {s['run']['sim_seconds']:.1f} simulated seconds in {t_wall:.1f} s of wall time")
+    print_figures(s)
     png = None
     try:
         import plot_run
-        png = plot_run.plot(log, os.path.join(a.out, "run.png"),
-                            f"pendulumd, {mode}, {a.scenario}")
+        png = plot_run.plot(log, os.path.join(out, "run.png"), f"pendulumd, {mode}, {a.scenario}")
     except SystemExit as e:
         print(f"[demo] no plot: {e}")
     print(f"[demo] log {os.path.relpath(log)}  plot {os.path.relpath(png) if png else '-'}  "
-          f"figures {os.path.relpath(os.path.join(a.out, 'figures.json'))}")
-    good = ok and rc.get("pendulumd") == 0 and f.get("upright_at_end")
+          f"summary {os.path.relpath(path)}")
+    good = ok and rc.get("pendulumd") == 0 and s["run"].get("upright_at_end")
     print("[demo] " + ("balanced at the end: OK" if good else "NOT balanced at the end"))
+    if not s["run"]["log_complete"]:
+        print("[demo] the log is missing messages the simulator sent")
+        good = False
     return 0 if good else 1
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:
+        print("[demo] interrupted: the run's processes are stopped", file=sys.stderr)
+        sys.exit(130)

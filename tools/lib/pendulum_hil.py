@@ -5,9 +5,9 @@ The processes run inside the caller's network namespace (tools/demo and the test
 their own first), with LCM on loopback. The run records every PENDULUM_* message it sees and
 computes the figures a user asks for: swing-up time, balance errors, timing, counters.
 """
-import math
+import ctypes
+import json
 import os
-import select
 import signal
 import subprocess
 import sys
@@ -15,23 +15,21 @@ import time
 
 import lcm
 import numpy as np
-from pendulum import ctrl_status_t, force_cmd_t, plant_truth_t, q8_sample_t
 
-LCM_URL = "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=8388608"
+import pendulum_bus as bus
+from pendulum_bus import LCM_URL, MODES, MODE_NAMES, Recorder, mode_name, wrap  # noqa: F401
 
-MODE_NAMES = ["WAITING", "SWINGUP", "BALANCE", "SAFE", "FAULT", "STOPPED"]
+_PR_SET_PDEATHSIG = 1
 
 
-def wrap(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+def _die_with_parent():
+    """In the child before exec: SIGTERM when the process that started it goes, however it
+    goes (SIGKILL included), so that no tool leaves a process behind."""
+    ctypes.CDLL(None).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def setup_loopback_multicast():
-    """lo up with multicast and 239.0.0.0/8 routed to it (in a namespace of the caller's own)."""
-    for cmd in (["ip", "link", "set", "lo", "up"],
-                ["ip", "link", "set", "lo", "multicast", "on"]):
-        subprocess.run(cmd, check=True)
-    subprocess.run(["ip", "route", "replace", "239.0.0.0/8", "dev", "lo"], check=True)
+    bus.setup_loopback_multicast()
 
 
 class Process:
@@ -45,7 +43,8 @@ class Process:
         self.log = open(self.log_path, "ab")
         self.log.write(("$ " + " ".join(self.args) + "\n").encode())
         self.log.flush()
-        self.p = subprocess.Popen(self.args, stdout=self.log, stderr=subprocess.STDOUT, env=env)
+        self.p = subprocess.Popen(self.args, stdout=self.log, stderr=subprocess.STDOUT, env=env,
+                                  preexec_fn=_die_with_parent)
         self.returncode = None
 
     @property
@@ -96,129 +95,74 @@ class Process:
         self.stop()
 
 
-class Recorder:
-    """Every message of the run, decoded, with its arrival time (CLOCK_MONOTONIC)."""
-
-    def __init__(self, lc):
-        self.lc = lc
-        self.truth = []
-        self.ctrl = []
-        self.force = []       # (arrival, msg)
-        self.q8 = []          # (arrival, seq, t_card)
-        self.bad = 0          # messages that did not decode
-        self.subs = [
-            lc.subscribe("PENDULUM_TRUTH", self._on_truth),
-            lc.subscribe("PENDULUM_CTRL", self._on_ctrl),
-            lc.subscribe("PENDULUM_FORCE", self._on_force),
-            lc.subscribe("PENDULUM_Q8", self._on_q8),
-        ]
-        # liblcm keeps 30 messages per subscription by default and drops the rest: a lockstep
-        # run outpaces Python for moments, and a figure must not be made of a thinned record.
-        for s in self.subs:
-            s.set_queue_capacity(200000)
-
-    def _on_truth(self, ch, data):
-        try:
-            self.truth.append(plant_truth_t.decode(data))
-        except Exception:  # truncated or foreign: struct.error or ValueError
-            self.bad += 1
-
-    def _on_ctrl(self, ch, data):
-        try:
-            self.ctrl.append(ctrl_status_t.decode(data))
-        except Exception:  # truncated or foreign: struct.error or ValueError
-            self.bad += 1
-
-    def _on_force(self, ch, data):
-        try:
-            self.force.append((time.monotonic(), force_cmd_t.decode(data)))
-        except Exception:  # truncated or foreign: struct.error or ValueError
-            self.bad += 1
-
-    def _on_q8(self, ch, data):
-        try:
-            m = q8_sample_t.decode(data)
-            self.q8.append((time.monotonic(), m.seq, m.t_card))
-        except Exception:  # truncated or foreign: struct.error or ValueError
-            self.bad += 1
-
-    def pump(self, seconds):
-        """Handles messages for `seconds` of wall time."""
-        fd = self.lc.fileno()
-        t_end = time.monotonic() + seconds
-        while True:
-            left = t_end - time.monotonic()
-            if left <= 0:
-                return
-            r, _, _ = select.select([fd], [], [], min(left, 0.05))
-            if r:
-                self.lc.handle()
-
-    def close(self):
-        for s in self.subs:
-            self.lc.unsubscribe(s)
-
-    # Arrays of the truth, for figures and plots.
-    def arrays(self):
-        if not self.truth:
-            return {k: np.zeros(0) for k in ("t", "q1", "q2", "q1dot", "q2dot", "force", "flags")}
-        t = np.array([m.t for m in self.truth])
-        x = np.array([m.x for m in self.truth])
-        order = np.argsort(t, kind="stable")
-        return {"t": t[order], "q1": x[order, 0], "q2": x[order, 1], "q1dot": x[order, 2],
-                "q2dot": x[order, 3], "force": np.array([m.force for m in self.truth])[order],
-                "flags": np.array([m.flags for m in self.truth])[order]}
-
-
 def allocations_ok(f):
     """The loop made no heap allocation; -1 (not counted) passes only in a sanitizer build."""
     n = f.get("loop_allocations")
     return n == 0 or (n == -1 and os.environ.get("PENDULUM_SANITIZE") == "ON")
 
 
-def figures(rec, last=5.0, upright=0.1):
-    """Swing-up time, balance errors over the last `last` seconds, limits, counters, timing."""
+# The daemon's counters, as its summary and PENDULUM_CTRL name them.
+DAEMON_COUNTERS = ("periods", "overruns", "samples_received", "samples_stale", "samples_lost",
+                   "msgs_malformed", "swingups", "faults", "loop_allocations", "loop_page_faults")
+
+
+def figures(rec, summaries=None, last=5.0, upright=0.1):
+    """Swing-up time and balance errors over the last `last` seconds from the simulator's true
+    state; the daemon's counters, mode and timing from its summary (`summaries["pendulumd"]`)
+    once it has exited, else from its latest status."""
     a = rec.arrays()
     f = {"samples_truth": int(len(a["t"]))}
-    if len(a["t"]) == 0:
-        return f
-    ang = np.abs(wrap(a["q2"]))
-    t = a["t"]
-    up = np.nonzero(ang < upright)[0]
-    f["t_end"] = float(t[-1])
-    f["swingup_time"] = float(t[up[0]] - t[0]) if len(up) else None
-    tail = t >= t[-1] - last
-    f["rms_angle_last"] = float(np.sqrt(np.mean(wrap(a["q2"][tail]) ** 2)))
-    f["max_angle_last"] = float(np.max(ang[tail]))
-    f["rms_cart_last"] = float(np.sqrt(np.mean(a["q1"][tail] ** 2)))
-    f["max_abs_cart"] = float(np.max(np.abs(a["q1"])))
-    f["max_abs_force"] = float(np.max(np.abs(a["force"])))
-    f["endstop_hits"] = int(np.count_nonzero(a["flags"] & 3))
-    f["upright_at_end"] = bool(f["max_angle_last"] < 0.2)
-    if rec.ctrl:
+    if len(a["t"]):
+        ang = np.abs(wrap(a["q2"]))
+        t = a["t"]
+        up = np.nonzero(ang < upright)[0]
+        f["t_end"] = float(t[-1])
+        f["swingup_time"] = float(t[up[0]] - t[0]) if len(up) else None
+        tail = t >= t[-1] - last
+        f["rms_angle_last"] = float(np.sqrt(np.mean(wrap(a["q2"][tail]) ** 2)))
+        f["max_angle_last"] = float(np.max(ang[tail]))
+        f["rms_cart_last"] = float(np.sqrt(np.mean(a["q1"][tail] ** 2)))
+        f["max_abs_cart"] = float(np.max(np.abs(a["q1"])))
+        f["max_abs_force"] = float(np.max(np.abs(a["force"])))
+        f["endstop_hits"] = int(np.count_nonzero(a["flags"] & 3))
+        f["upright_at_end"] = bool(f["max_angle_last"] < 0.2)
+    f["reasons"] = sorted({m.reason for m in rec.ctrl if m.reason})
+    d = (summaries or {}).get("pendulumd")
+    if d:
+        f["mode"] = d["mode_name"]
+        f["reason"] = d["reason"]
+        for k in DAEMON_COUNTERS:
+            f[k] = d[k]
+        f["latency_us"] = d["latency_us"]
+        f["compute_us"] = d["compute_us"]
+    elif rec.ctrl:
         c = rec.ctrl[-1]
         f["mode"] = c.mode_name
         f["reason"] = c.reason
-        for k in ("periods", "overruns", "samples_received", "samples_stale", "samples_lost",
-                  "msgs_malformed", "swingups", "faults", "loop_allocations",
-                  "loop_page_faults"):
+        for k in DAEMON_COUNTERS:
             f[k] = int(getattr(c, k))
-        f["reasons"] = sorted({m.reason for m in rec.ctrl if m.reason})
-        lat = [m.latency_p99_us for m in rec.ctrl if m.periods > 0]
-        if lat:
-            f["latency_p99_us_median_window"] = float(np.median(lat))
-            f["latency_max_us"] = float(max(m.latency_max_us for m in rec.ctrl))
-            f["compute_p99_us_median_window"] = float(
-                np.median([m.compute_p99_us for m in rec.ctrl if m.periods > 0]))
-            f["compute_max_us"] = float(max(m.compute_max_us for m in rec.ctrl))
     return f
 
 
+def read_summary(path):
+    """A program's --summary file, or None when it wrote none (it died before its exit)."""
+    try:
+        with open(path) as fh:
+            return json.load(fh)
+    except FileNotFoundError:
+        return None
+
+
 class HilRun:
-    """One run of the simulator and the daemon. Use as a context manager."""
+    """One run of the simulator and the daemon on the bus. Use as a context manager: on the way
+    out every process it started is stopped (killed, if it must be), the recorder closed.
+
+    Each program writes its --summary into `log_dir`; `summaries()` reads them once the
+    programs have exited, `figures()` combines them with the recorded truth.
+    """
 
     def __init__(self, build_dir, log_dir, lockstep=False, duration=20.0, sim_sets=(),
-                 ctl_sets=(), realtime=True, env=None):
+                 ctl_sets=(), realtime=True, env=None, log_path=None):
         self.build_dir = build_dir
         self.log_dir = log_dir
         os.makedirs(log_dir, exist_ok=True)
@@ -232,23 +176,36 @@ class HilRun:
         if env:
             self.env.update(env)
         self.lc = lcm.LCM(LCM_URL)
-        self.rec = Recorder(self.lc)
+        self.rec = Recorder(self.lc, log_path)
         self.sim = None
         self.daemon = None
+        self.n_sim = 0
+
+    @classmethod
+    def scenario(cls, build_dir, log_dir, scenario, lockstep=False, duration=None, **kw):
+        """A run of one entry of the scenario table (tools/lib/scenarios.py)."""
+        return cls(build_dir, log_dir, lockstep=lockstep,
+                   duration=scenario.duration if duration is None else duration,
+                   sim_sets=scenario.sim_sets + list(kw.pop("sim_sets", ())),
+                   ctl_sets=scenario.ctl_sets + list(kw.pop("ctl_sets", ())), **kw)
 
     def bin(self, name):
         return os.path.join(self.build_dir, "bin", name)
 
+    def summary_path(self, program):
+        return os.path.join(self.log_dir, program + ".summary.json")
+
     def sim_args(self, extra=()):
         args = [self.bin("pendulum-sim"),
                 "--set", "sim.mode=" + ("lockstep" if self.lockstep else "realtime"),
-                "--set", "sim.duration=%g" % self.duration]
+                "--set", "sim.duration=%g" % self.duration,
+                "--summary", self.summary_path("pendulum-sim")]
         for s in self.sim_sets + list(extra):
             args += ["--set", s]
         return args
 
     def daemon_args(self, extra=()):
-        args = [self.bin("pendulumd")]
+        args = [self.bin("pendulumd"), "--summary", self.summary_path("pendulumd")]
         if self.lockstep:
             args.append("--lockstep")
         if not self.realtime:
@@ -257,16 +214,32 @@ class HilRun:
             args += ["--set", s]
         return args
 
-    def start_daemon(self, extra=(), env=None):
-        """`env`: variables for the daemon alone (e.g. NOTIFY_SOCKET)."""
+    def start_daemon(self, extra=(), env=None, wait=True):
+        """Starts pendulumd and waits for its first status (it runs its periods), unless
+        `wait` is false. `env`: variables for the daemon alone (e.g. NOTIFY_SOCKET)."""
         e = dict(self.env)
         e.update(env or {})
+        n = len(self.rec.ctrl)
         self.daemon = Process("pendulumd", self.daemon_args(extra), self.log_dir, e)
+        if wait and not self.rec.wait_until(
+                lambda: len(self.rec.ctrl) > n or not self.daemon.alive(), 10.0):
+            raise RuntimeError("pendulumd sent no status within 10 s:\n" +
+                               self.daemon.output()[-2000:])
         return self.daemon
 
     def start_sim(self, extra=()):
-        self.sim = Process("pendulum-sim", self.sim_args(extra), self.log_dir, self.env)
+        """Starts pendulum-sim (again, after a kill: a new plant, powered on at rest)."""
+        self.n_sim += 1
+        name = "pendulum-sim" if self.n_sim == 1 else "pendulum-sim-%d" % self.n_sim
+        self.sim = Process(name, self.sim_args(extra), self.log_dir, self.env)
         return self.sim
+
+    def start(self):
+        """The run as a user starts it: the daemon first, waiting for the plant, then the
+        simulator."""
+        self.start_daemon()
+        self.start_sim()
+        return self
 
     def sim_time(self):
         return self.rec.truth[-1].t if self.rec.truth else 0.0
@@ -284,15 +257,16 @@ class HilRun:
             if self.sim_time() >= t_sim - 0.0105:
                 return True
             if self.sim and not self.sim.alive():
-                self.rec.pump(0.2)
+                self.rec.drain()
                 return self.sim_time() >= t_sim - 0.0105
         return False
 
+    def wait_until(self, cond, timeout):
+        return self.rec.wait_until(cond, timeout)
+
     def run(self, progress=None, wall_timeout=None):
-        """Starts the daemon, then the simulator, and waits for the simulated duration."""
-        self.start_daemon()
-        time.sleep(0.3)
-        self.start_sim()
+        """Starts the run and waits for the simulated duration."""
+        self.start()
         if wall_timeout is None:
             # Lockstep runs faster than real time; real time takes the duration itself.
             wall_timeout = self.duration + 30.0
@@ -301,16 +275,27 @@ class HilRun:
         return ok
 
     def stop(self):
+        """Stops the daemon, then the simulator (SIGTERM), and records what they sent last.
+        @return their exit statuses by name."""
         rc = {}
         if self.daemon:
             rc["pendulumd"] = self.daemon.stop()
         if self.sim:
             rc["pendulum-sim"] = self.sim.stop()
-        self.rec.pump(0.2)
+        self.rec.drain()
         return rc
 
+    def summaries(self):
+        """The programs' --summary objects by program name (those that wrote one)."""
+        out = {}
+        for prog in ("pendulumd", "pendulum-sim"):
+            s = read_summary(self.summary_path(prog))
+            if s:
+                out[prog] = s[prog]
+        return out
+
     def figures(self, last=5.0):
-        return figures(self.rec, last=last)
+        return figures(self.rec, self.summaries(), last=last)
 
     def __enter__(self):
         return self

@@ -11,9 +11,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from pendulum import ctrl_status_t, force_cmd_t, plant_truth_t  # noqa: E402
+from pendulum_bus import MODES  # noqa: E402  (ctrl_status_t.MODE_*)
 
-MODE_NAMES = ["WAITING", "SWINGUP", "BALANCE", "SAFE", "FAULT", "STOPPED"]
-MODE_COLOURS = ["#bbbbbb", "#f0a030", "#40a040", "#d04040", "#800000", "#404040"]
+MODE_COLOURS = {"WAITING": "#bbbbbb", "SWINGUP": "#f0a030", "BALANCE": "#40a040",
+                "SAFE": "#d04040", "FAULT": "#800000", "STOPPED": "#404040"}
 
 
 def wrap(a):
@@ -54,7 +55,8 @@ def plot(path, out, title=None):
     tc = sim_time([ts for ts, _ in ctrl]) if ctrl else np.zeros(0)
     xr = np.array([m.x_ref for _, m in ctrl]) if ctrl else np.zeros((0, 4))
     uff = np.array([m.u_ff for _, m in ctrl]) if ctrl else np.zeros(0)
-    active = np.array([m.mode in (1, 2) for _, m in ctrl]) if ctrl else np.zeros(0, bool)
+    active = (np.array([m.mode in (MODES["SWINGUP"], MODES["BALANCE"]) for _, m in ctrl])
+              if ctrl else np.zeros(0, bool))
     tf = sim_time([ts for ts, _ in force]) if force else np.zeros(0)
     modes = np.array([m.mode for _, m in force])
 
@@ -73,13 +75,14 @@ def plot(path, out, title=None):
     if ctrl:
         ax[2].plot(tc[active], uff[active], "--", lw=1, label="feedforward u0")
     ax[2].set_ylabel("F [N]")
-    for m in range(len(MODE_NAMES)):
-        sel = modes == m
+    by_value = sorted((v, n) for n, v in MODES.items())
+    for v, n in by_value:
+        sel = modes == v
         if np.any(sel):
-            ax[3].scatter(tf[sel], np.full(np.count_nonzero(sel), m), s=4, c=MODE_COLOURS[m],
-                          label=MODE_NAMES[m])
-    ax[3].set_yticks(range(len(MODE_NAMES)))
-    ax[3].set_yticklabels(MODE_NAMES, fontsize=7)
+            ax[3].scatter(tf[sel], np.full(np.count_nonzero(sel), v), s=4,
+                          c=MODE_COLOURS.get(n, "#000000"), label=n)
+    ax[3].set_yticks([v for v, _ in by_value])
+    ax[3].set_yticklabels([n for _, n in by_value], fontsize=7)
     ax[3].set_xlabel("simulation time [s]")
     for a in ax[:3]:
         a.grid(alpha=0.3)
