@@ -13,6 +13,14 @@ namespace {
 const double kCart = 22.75e-6;
 const double kRod = 2.0 * M_PI / 4096.0;
 
+// The PS600's Q8 card, whose encoders the test plant quantises with kCart and kRod.
+const q8_config *default_q8()
+{
+    static q8_config q8;
+    q8_config_default(&q8);
+    return &q8;
+}
+
 double quantise(double v, double count) { return std::floor(v / count) * count; }
 
 struct Errors {
@@ -66,7 +74,7 @@ TEST(Estimator, KalmanBeatsDifferencesOnNominalPlant)
     model_params p;
     model_params_default(&p);
     est_config c;
-    est_config_default(&c);
+    est_config_default(&c, default_q8());
     const Errors er = run(p, c, 10.0);
     std::printf("EKF nominal: rms q1dot %.4f m/s q2dot %.4f rad/s (differences %.4f, %.4f)\n",
                 er.rms_v1, er.rms_v2, er.rms_diff_v1, er.rms_diff_v2);
@@ -85,7 +93,7 @@ TEST(Estimator, KalmanOnMismatchedPlant)
     p.fc = 2.0;
     p.fc_vel = 0.01;
     est_config c;
-    est_config_default(&c);
+    est_config_default(&c, default_q8());
     const Errors er = run(p, c, 10.0);
     std::printf("EKF mismatched: rms q1dot %.4f m/s q2dot %.4f rad/s (differences %.4f, %.4f)\n",
                 er.rms_v1, er.rms_v2, er.rms_diff_v1, er.rms_diff_v2);
@@ -98,7 +106,7 @@ TEST(Estimator, DifferentiatorBeatsRawDifferences)
     model_params p;
     model_params_default(&p);
     est_config c;
-    est_config_default(&c);
+    est_config_default(&c, default_q8());
     c.kind = EST_DIFFERENTIATOR;
     const Errors er = run(p, c, 10.0);
     std::printf("differentiator: rms q1dot %.4f m/s q2dot %.4f rad/s (differences %.4f, %.4f)\n",
@@ -111,7 +119,7 @@ TEST(Estimator, ConfigCheck)
     model_params p;
     model_params_default(&p);
     est_config c;
-    est_config_default(&c);
+    est_config_default(&c, default_q8());
     est e;
     EXPECT_EQ(est_init(&e, &c, &p), nullptr);
     est_config bad = c;
@@ -133,7 +141,7 @@ struct DefaultEst {
     explicit DefaultEst(est_kind kind = EST_KALMAN)
     {
         model_params_default(&p);
-        est_config_default(&c);
+        est_config_default(&c, default_q8());
         c.kind = kind;
         EXPECT_EQ(est_init(&e, &c, &p), nullptr);
     }
@@ -271,7 +279,7 @@ TEST(Estimator, CovariancePredictionMatchesMatrixExponential)
     model_params p;
     model_params_default(&p);
     est_config c;
-    est_config_default(&c);
+    est_config_default(&c, default_q8());
     const double h = c.Tc;
     const double states[][4] = {{0.0, 0.02, 0.1, -0.3}, {0.1, M_PI - 0.4, -0.5, 3.0},
                                 {-0.2, 1.2, 0.8, -6.0}};
@@ -333,4 +341,19 @@ TEST(Estimator, CovariancePredictionMatchesMatrixExponential)
         }
     }
     std::printf("covariance time update: worst relative error %.2e against exp(A Tc)\n", worst);
+}
+
+TEST(Estimator, MeasurementNoiseIsOneCountOfTheConfiguredEncoders)
+{
+    // q^2 / 12 of one count, from the card's configuration: a finer cart encoder retunes it.
+    q8_config q8 = *default_q8();
+    est_config c;
+    est_config_default(&c, &q8);
+    EXPECT_DOUBLE_EQ(c.meas_std_q1, kCart / std::sqrt(12.0));
+    EXPECT_DOUBLE_EQ(c.meas_std_q2, kRod / std::sqrt(12.0));
+    q8.cart_m_per_count = 1e-6;
+    q8.pend_counts_per_rev = 8192;
+    est_config_quantisation(&c, &q8);
+    EXPECT_DOUBLE_EQ(c.meas_std_q1 * c.meas_std_q1, 1e-12 / 12.0);
+    EXPECT_DOUBLE_EQ(c.meas_std_q2, 2.0 * M_PI / 8192.0 / std::sqrt(12.0));
 }

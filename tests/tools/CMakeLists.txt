@@ -1,3 +1,5 @@
 # The tools' own logic: the skip accounting of tools/test, the mutation check's bug list.
 pendulum_add_pytest(tools_skips FILE tests/tools/test_skips.py LABELS unit TIMEOUT 60)
 pendulum_add_pytest(tools_claims FILE tests/tools/test_claims.py LABELS unit TIMEOUT 60)
+# tools/demo's run (lockstep, so sim) and its clean exits.
+pendulum_add_pytest(tools_demo FILE tests/tools/test_demo.py LABELS sim TIMEOUT 300)
