@@ -194,6 +194,48 @@ void ctl_start_balance(struct ctl *k, const double x[MODEL_NX], double t_now)
     k->x_int = 0.0;
 }
 
+size_t ctl_plan_memsize(const struct ctl_config *c)
+{
+    if (ctl_config_check(c)) {
+        return 0;
+    }
+    return CTL_ALIGN + ref_memsize(ctl_capacity(c));
+}
+
+const char *ctl_plan_init(const struct ctl_config *c, struct ctl_plan *p, void *mem)
+{
+    const char *bad = ctl_config_check(c);
+    if (bad) {
+        return bad;
+    }
+    if (!p || !mem) {
+        return "plan and memory must not be NULL";
+    }
+    void *at = (void *)(((uintptr_t)mem + CTL_ALIGN - 1) & ~(uintptr_t)(CTL_ALIGN - 1));
+    ref_init(&p->ref, ctl_capacity(c), at);
+    p->ref.Tc = c->Tc;
+    p->status = REF_ERR_ARGUMENT;
+    return NULL;
+}
+
+enum ref_status ctl_plan_swingup(const struct ctl *k, const double x[MODEL_NX],
+                                 struct ctl_plan *p)
+{
+    p->status = ref_generate(&k->cfg.ref, &k->model, x, &p->ref);
+    return p->status;
+}
+
+void ctl_plan_adopt(struct ctl *k, struct ctl_plan *p, double t_start)
+{
+    /* Both buffers have the capacity of this configuration: exchanging them is safe. */
+    const struct ref_trajectory spare = k->ref;
+    k->ref = p->ref;
+    p->ref = spare;
+    p->status = REF_ERR_ARGUMENT;
+    k->t_start = t_start;
+    k->x_int = 0.0;
+}
+
 const struct ref_trajectory *ctl_reference(const struct ctl *k)
 {
     return &k->ref;

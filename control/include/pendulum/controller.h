@@ -84,6 +84,40 @@ void ctl_start_balance(struct ctl *k, const double x[MODEL_NX], double t_now);
 /** The current reference (read-only), e.g. for figures. */
 const struct ref_trajectory *ctl_reference(const struct ctl *k);
 
+/*
+ * Planning a swing-up off the loop. A plan is a second reference buffer that another thread
+ * fills (ctl_plan_swingup, a few ms of CPU at most) while the loop goes on controlling along the
+ * active one; the loop then makes it the active reference with ctl_plan_adopt, which exchanges
+ * the two buffers (no copy, no allocation). Handing the plan between the threads (one atomic
+ * flag, release/acquire) is the caller's. ctl_start_swingup is the same two steps in one call.
+ */
+struct ctl_plan {
+    struct ref_trajectory ref;     /* the planned reference, in the plan's own memory */
+    enum ref_status status;        /* of the last ctl_plan_swingup */
+};
+
+/** Bytes for ctl_plan_init() with this configuration; 0 if @p c is invalid. */
+size_t ctl_plan_memsize(const struct ctl_config *c);
+
+/** Points @p p into @p mem (ctl_plan_memsize bytes, any alignment). @return NULL or why not. */
+const char *ctl_plan_init(const struct ctl_config *c, struct ctl_plan *p, void *mem);
+
+/**
+ * Plans a swing-up reference from @p x into @p p. Reads only @p k's configuration and model,
+ * which never change after ctl_create: safe on another thread while ctl_step runs on @p k.
+ * Does not allocate. @return REF_OK, or why no swing-up fits the limits from @p x (then @p p
+ * must not be adopted).
+ */
+enum ref_status ctl_plan_swingup(const struct ctl *k, const double x[MODEL_NX],
+                                 struct ctl_plan *p);
+
+/**
+ * Makes the reference planned in @p p the active one, starting at time @p t_start (the clock
+ * of ctl_step), and gives @p p the buffer of the reference it replaces, for the next plan.
+ * Resets the case-4 integrator. The loop's side only: not while ctl_step runs.
+ */
+void ctl_plan_adopt(struct ctl *k, struct ctl_plan *p, double t_start);
+
 /**
  * One period at time @p t_now with the estimated state @p xhat. Does not allocate.
  * Fills @p out completely. on_swingup is 1 while t_ref < the reference's t_end; after it the
