@@ -7,11 +7,14 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/resource.h>
+#include <unistd.h>
 
 #include "pendulum/alloc_count.h"
 #include "pendulum/estimator.h"
 #include "pendulum/os.h"
 #include "pendulum/q8.h"
+#include "planner.h"
+#include "supervisor.h"
 #include "pendulum_ctrl_status_t.h"
 #include "pendulum_force_cmd_t.h"
 #include "pendulum_q8_sample_t.h"
@@ -35,6 +38,7 @@ struct loop {
     struct ctl *ctl;
     void *ctl_mem;
     struct est est;
+    struct planner *planner;
 
     /* The newest sample, filled by the LCM handler. */
     pendulum_q8_sample_t sample;
@@ -48,43 +52,24 @@ struct loop {
     struct q8_unwrap uw_cart, uw_pend;
     int zeroed;
 
-    /* Supervisor. */
-    int mode;
-    int fault_code;
-    char reason[128];
-    double rest_time;            /* s the plant has been at rest */
-    double clear_time;           /* s the cause of SAFE has been gone */
-    double safe_time;            /* s in SAFE */
-    int resume_mode;             /* mode before a gap in the samples began, 0: none */
-    double outage_start;         /* loop time the gap began, s */
+    /* The supervisor: its configuration and state (modes, reasons, timers, retries). */
+    struct sup_config supc;
+    struct sup_state sup;
+
     double t;                    /* loop time, s: Tc a period, kept on the card's clock */
     double est_card;             /* the card's time the estimate stands for, s */
     double card_to_loop;         /* loop time minus card time at the zero, s */
     double u_prev;               /* force sent last period */
     int64_t force_seq;
+    int64_t plan_wait_ns;        /* lockstep: this period's wait for the planner */
 
     struct loop_snapshot snap;
-    struct ctl_output out;
-    int out_valid;               /* `out` is from the last period's solve on this reference */
+    struct ctl_output out;       /* the last solve */
+    int last_control;            /* the last period solved on the active reference */
+    enum mpc_status last_status; /* ... with this status */
     struct rusage ru0;
     int64_t alloc0;
 };
-
-static void set_mode(struct loop *l, int mode, int fault_code, const char *reason)
-{
-    if (mode == PENDULUM_CTRL_STATUS_T_MODE_SAFE || mode == PENDULUM_CTRL_STATUS_T_MODE_FAULT) {
-        if (l->mode != mode) {
-            l->snap.n.faults++;
-        }
-    }
-    l->mode = mode;
-    l->fault_code = fault_code;
-    snprintf(l->reason, sizeof l->reason, "%s", reason);
-    l->rest_time = 0.0;
-    l->clear_time = 0.0;
-    l->safe_time = 0.0;
-    l->out_valid = 0;
-}
 
 static void on_q8(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
 {
@@ -149,35 +134,39 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
     l->sh = sh;
     l->sample_seq_seen = -1;
     l->force_seq = 0;
-    l->mode = PENDULUM_CTRL_STATUS_T_MODE_WAITING;
-    snprintf(l->reason, sizeof l->reason, "waiting for the first Q8 sample");
+    settings_sup_config(s, &l->supc);
+    sup_init(&l->supc, &l->sup);
 
     struct ctl_config cc;
     settings_ctl_config(s, &cc);
     size_t n = ctl_memsize(&cc);
     /* 64-byte alignment: the solver's fixed-size Eigen blocks like it. */
     if (posix_memalign(&l->ctl_mem, 64, n) != 0) {
+        l->ctl_mem = NULL;
         snprintf(msg, msglen, "cannot allocate %zu bytes for the controller", n);
-        free(l);
-        return NULL;
+        goto fail;
     }
     memset(l->ctl_mem, 0, n);
     const char *why = ctl_create(&cc, &s->model, l->ctl_mem, &l->ctl);
     if (why) {
         snprintf(msg, msglen, "controller: %s", why);
-        free(l->ctl_mem);
-        free(l);
-        return NULL;
+        goto fail;
     }
     why = est_init(&l->est, &s->est, &s->model);
     if (why) {
         snprintf(msg, msglen, "estimator: %s", why);
-        free(l->ctl_mem);
-        free(l);
-        return NULL;
+        goto fail;
     }
-    l->snap.n.retries_left = s->max_retries;
+    l->planner = planner_init(&cc, l->ctl, s->period, s->lockstep, msg, msglen);
+    if (!l->planner) {
+        goto fail;
+    }
+    l->snap.n.retries_left = l->sup.retries_left;
     return l;
+
+fail:
+    loop_finalise(l);
+    return NULL;
 }
 
 void loop_finalise(struct loop *l)
@@ -185,6 +174,7 @@ void loop_finalise(struct loop *l)
     if (!l) {
         return;
     }
+    planner_finalise(l->planner);
     if (l->lcm) {
         lcm_destroy(l->lcm);
     }
@@ -199,7 +189,7 @@ static void publish_force(struct loop *l, double force, int enable)
         .seq = l->force_seq++,
         .sample_seq = l->sample_seq_seen,
         .force = enable ? force : 0.0,
-        .mode = (int8_t)l->mode,
+        .mode = (int8_t)l->sup.mode,
         .enable = (int8_t)enable,
     };
     /* Encoded on the stack: the generated _publish() would malloc a buffer. */
@@ -224,16 +214,6 @@ static void drain(struct loop *l)
     }
 }
 
-static int state_valid(const struct loop *l, const double x[4])
-{
-    for (int i = 0; i < 4; i++) {
-        if (!isfinite(x[i])) {
-            return 0;
-        }
-    }
-    return fabs(x[3]) < l->s->max_rate && fabs(x[2]) < 50.0;
-}
-
 /* The newest sample's counters in SI, through the unwrapping of the 24-bit counters. */
 static void decode_sample(struct loop *l, double *q1, double *q2)
 {
@@ -242,62 +222,53 @@ static void decode_sample(struct loop *l, double *q1, double *q2)
     *q2 = q8_pend_angle(q8, q8_unwrap_step(&l->uw_pend, q8->counter_bits, l->sample.enc_pend));
 }
 
-/* Starts a swing-up from the estimated state; on an infeasible reference, SAFE. */
-static void begin_swingup(struct loop *l, const double x[4])
+/* Sense: what came in since the last period (samples, drive, operator), as supervisor input. */
+static void sense(struct loop *l, struct sup_input *in)
 {
-    enum ref_status rs = ctl_start_swingup(l->ctl, x, l->t);
-    l->snap.n.swingups++;
-    l->out_valid = 0;
-    if (rs != REF_OK) {
-        char why[128];
-        snprintf(why, sizeof why, "no feasible swing-up reference: %s", ref_status_name(rs));
-        set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_SAFE, PENDULUM_CTRL_STATUS_T_FAULT_REFERENCE, why);
-        return;
-    }
-    set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_SWINGUP, 0, "");
-}
-
-/* One control period. Returns the force to send and whether the drive may apply it. */
-static double period(struct loop *l, int *enable)
-{
-    const struct daemon_settings *s = l->s;
-    const double Tc = s->period;
-    double x[4];
-    *enable = 0;
-    l->snap.have_output = 0;
-
+    memset(in, 0, sizeof *in);
     if (!l->fresh && l->have_plant) {
         l->snap.n.samples_stale++;
     }
-    const double age =
-        l->have_plant ? fmax(0.0, (double)(os_wall_us() - l->last_sample_us) * 1e-6) : INFINITY;
+    in->have_plant = l->have_plant;
+    /* In lockstep the samples are the clock: a sample is never late. */
+    in->sample_age = l->have_plant && !l->s->lockstep
+                         ? fmax(0.0, (double)(os_wall_us() - l->last_sample_us) * 1e-6)
+                         : 0.0;
     if (l->plant_restarted) {
         l->plant_restarted = 0;
         l->zeroed = 0;
-        l->resume_mode = 0;
-        /* A FAULT stays a FAULT: only a restart of the daemon clears it. */
-        if (l->mode != PENDULUM_CTRL_STATUS_T_MODE_FAULT) {
-            set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_WAITING, 0,
-                     "the plant restarted: zeroing again");
-        }
+        in->plant_restarted = 1;
     }
-    if (!l->have_plant) {
-        return 0.0;
-    }
+    struct loop_shared *sh = l->sh;
+    in->drive_fault = atomic_load_explicit(&sh->drive_fault, memory_order_relaxed);
+    in->drive_code = atomic_load_explicit(&sh->drive_code, memory_order_relaxed);
+    const long long seen = atomic_load_explicit(&sh->drive_seen_ns, memory_order_relaxed);
+    in->drive_age = seen ? (double)(os_mono_ns() - seen) * 1e-9 : INFINITY;
+    in->second_commander = atomic_load_explicit(&sh->second_commander, memory_order_relaxed);
+    in->command = (enum sup_command)command_pop(&sh->commands);
+}
 
-    /* Counts to SI. The zero is the card's power-on: cart centred, rod hanging (q2 = pi).
-     * Without a fresh sample the estimator only predicts, with the force it was given: a gap
-     * in the samples does not freeze the estimate. */
+/* Counts to SI and the state estimate; the loop's time kept on the card's clock. */
+static void estimate(struct loop *l, struct sup_input *in)
+{
+    const struct daemon_settings *s = l->s;
+    const double Tc = s->period;
+    double x[4] = {0.0, 0.0, 0.0, 0.0};
+    if (!l->have_plant) {
+        in->t = l->t;
+        return;
+    }
+    /* The zero is the card's power-on: cart centred, rod hanging (q2 = pi). Without a fresh
+     * sample the estimator only predicts, with the force it was given: a gap in the samples
+     * does not freeze the estimate. */
     const int fresh = l->fresh != 0;
     l->fresh = 0;
     if (!l->zeroed) {
         q8_unwrap_reset(&l->uw_cart);
         q8_unwrap_reset(&l->uw_pend);
-        x[2] = x[3] = 0.0;
         decode_sample(l, &x[0], &x[1]);
         est_reset(&l->est, x);
         l->zeroed = 1;
-        l->rest_time = 0.0;
         l->est_card = l->sample.t_card;
         l->card_to_loop = l->t - l->sample.t_card;
         l->snap.t_sample = l->sample.t_card;
@@ -340,144 +311,105 @@ static double period(struct loop *l, int *enable)
         }
     }
     memcpy(l->snap.x_est, x, sizeof x);
+    memcpy(in->x, x, sizeof x);
+    in->t = l->t;
+}
 
-    if (age > s->stale_timeout && !s->lockstep) {
-        if (l->mode != PENDULUM_CTRL_STATUS_T_MODE_FAULT &&
-            l->mode != PENDULUM_CTRL_STATUS_T_MODE_WAITING) {
-            char why[128];
-            snprintf(why, sizeof why, "no Q8 sample for %.0f ms", age * 1e3);
-            const int was = l->mode;
-            set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_WAITING,
-                     PENDULUM_CTRL_STATUS_T_FAULT_STALE_SAMPLES, why);
-            if (was == PENDULUM_CTRL_STATUS_T_MODE_SWINGUP ||
-                was == PENDULUM_CTRL_STATUS_T_MODE_BALANCE ||
-                was == PENDULUM_CTRL_STATUS_T_MODE_SAFE) {
-                l->resume_mode = was;
-                l->outage_start = l->t;
-            }
-        }
-        return 0.0;
+static void push_event(struct loop *l, int from_mode, int command)
+{
+    struct loop_event e = {
+        .t = l->t,
+        .period = l->snap.n.periods,
+        .from_mode = from_mode,
+        .to_mode = l->sup.mode,
+        .fault_code = l->sup.fault_code,
+        .command = command,
+    };
+    memcpy(e.reason, l->sup.reason, sizeof e.reason);
+    if (event_push(&l->sh->events, &e) == 0 && l->sh->event_fd >= 0) {
+        /* An eventfd write never blocks (EFD_NONBLOCK; its counter cannot fill at this rate). */
+        const uint64_t one = 1;
+        ssize_t w = write(l->sh->event_fd, &one, sizeof one);
+        (void)w;
     }
-    /* Samples are back on the same plant (a restarted one is zeroed again and started from
-     * rest). After a short gap control carries on along the same reference. After a longer
-     * one, or a gap in SAFE, the rod may be anywhere and swinging (a lightly damped rod takes
-     * minutes to come to rest): SAFE's recovery, a new swing-up from where it is. */
-    if (l->resume_mode && l->mode == PENDULUM_CTRL_STATUS_T_MODE_WAITING && l->zeroed) {
-        const double gap = l->t - l->outage_start;
-        if (l->resume_mode != PENDULUM_CTRL_STATUS_T_MODE_SAFE && gap <= s->resume_window) {
-            set_mode(l, l->resume_mode, 0, "samples back after a short gap");
-        } else {
-            char why[128];
-            snprintf(why, sizeof why, "samples back after %.0f ms: starting again from here",
-                     gap * 1e3);
-            set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_SAFE, PENDULUM_CTRL_STATUS_T_FAULT_STALE_SAMPLES,
-                     why);
-        }
-        l->resume_mode = 0;
-    }
+}
 
-    const int drive_fault = atomic_load_explicit(&l->sh->drive_fault, memory_order_relaxed);
-    const int valid = state_valid(l, x);
-    const int at_rest = valid && fabs(x[2]) < s->rest_rate && fabs(x[3]) < s->rest_rate;
-    l->rest_time = at_rest ? l->rest_time + Tc : 0.0;
-
-    switch (l->mode) {
-    case PENDULUM_CTRL_STATUS_T_MODE_WAITING:
-        if (l->rest_time >= s->settle_time) {
-            begin_swingup(l, x);
-        }
-        break;
-    case PENDULUM_CTRL_STATUS_T_MODE_SAFE: {
-        /* Recover once the cause has been gone for settle_time: a new swing-up from wherever the
-         * rod is (a lightly damped rod would take minutes to come to rest). A cart left near an
-         * end of the track does not come back by itself: after settle_time of zero force it is
-         * homed, slowly and with a small force, and the track limit clears with 5 cm of
-         * hysteresis so that the cart is not caught at the edge again. */
-        const int cause_gone = valid && !drive_fault;
-        const int centred = fabs(x[0]) < s->track_limit - 0.05;
-        l->safe_time += Tc;
-        l->clear_time = cause_gone && centred ? l->clear_time + Tc : 0.0;
-        if (cause_gone && !centred && l->safe_time >= s->settle_time) {
-            snprintf(l->reason, sizeof l->reason, "homing the cart from %.3f m", x[0]);
-            *enable = s->homing_force > 0.0;
-            /* A slow PD towards the centre (about 1 s), at most homing_force. */
-            return fmax(-s->homing_force, fmin(s->homing_force, -30.0 * x[0] - 25.0 * x[2]));
-        }
-        if (l->clear_time >= s->settle_time) {
-            if (l->snap.n.retries_left <= 0) {
-                set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_FAULT, l->fault_code,
-                         "automatic retries used up: restart the daemon");
-            } else {
-                l->snap.n.retries_left--;
-                begin_swingup(l, x);
-            }
-        }
-        break;
+/* Supervise: the plan's progress and the last solve join the inputs; the supervisor decides. */
+static void supervise(struct loop *l, struct sup_input *in, struct sup_output *out)
+{
+    in->plan = planner_poll(l->planner, l->t, &in->plan_status, &l->plan_wait_ns);
+    in->last_control = l->last_control;
+    in->solve_status = l->last_status;
+    in->on_swingup = l->out.on_swingup;
+    in->track_error = l->out.dx[1];
+    sup_step(&l->supc, &l->sup, in, out);
+    l->snap.n.swingups += out->swingup_started;
+    l->snap.n.faults += out->fault_entered;
+    l->snap.n.retries_left = l->sup.retries_left;
+    if (out->event) {
+        push_event(l, out->from_mode, in->command);
     }
-    case PENDULUM_CTRL_STATUS_T_MODE_SWINGUP:
-    case PENDULUM_CTRL_STATUS_T_MODE_BALANCE:
-        break;
-    default:
+}
+
+/* The state a plan is made for: the estimate predicted over the lead under the zero force the
+ * loop sends while it plans, in 1 ms RK4 steps (a few us). */
+static void predict_for_plan(const struct loop *l, const double x[4], double xp[4])
+{
+    memcpy(xp, x, 4 * sizeof *xp);
+    const int steps = (int)lround(l->s->plan_lead / 0.001);
+    const double h = l->s->plan_lead / steps;
+    for (int i = 0; i < steps; i++) {
+        model_rk4_step(&l->s->model, xp, 0.0, h);
+    }
+}
+
+/* Act: take over or drop the plan, post a new one, and send the force the supervisor chose. */
+static void act(struct loop *l, const struct sup_input *in, const struct sup_output *out)
+{
+    if (in->plan == SUP_PLAN_READY && out->adopt_plan) {
+        planner_adopt(l->planner, l->ctl);
+    } else if (in->plan == SUP_PLAN_READY || in->plan == SUP_PLAN_FAILED) {
+        planner_discard(l->planner);
+    }
+    if (out->plan_request) {
+        double xp[4];
+        predict_for_plan(l, out->plan_x, xp);
+        /* The supervisor asks only after an IDLE poll: the worker is free. */
+        planner_post(l->planner, xp, l->t + l->s->plan_lead);
+    }
+    l->last_control = 0;
+    l->snap.have_output = 0;
+    switch (out->action) {
+    case SUP_ACT_ZERO:
+        publish_force(l, 0.0, 0);
+        return;
+    case SUP_ACT_HOME:
+        publish_force(l, out->force, 1);
+        return;
+    case SUP_ACT_CONTROL:
         break;
     }
-    if (l->mode != PENDULUM_CTRL_STATUS_T_MODE_SWINGUP &&
-        l->mode != PENDULUM_CTRL_STATUS_T_MODE_BALANCE) {
-        return 0.0;
+    enum mpc_status st = ctl_step(l->ctl, l->t, in->x, &l->out);
+    if (st == MPC_OK && !isfinite(l->out.u)) {
+        st = MPC_ERR_NONFINITE;
     }
-
-    /* Conditions that cut the force at once. */
-    char why[128];
-    if (!valid) {
-        set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_SAFE, PENDULUM_CTRL_STATUS_T_FAULT_BAD_STATE,
-                 "impossible state estimate (NaN, infinite or too fast)");
-        return 0.0;
-    }
-    if (fabs(x[0]) > s->track_limit) {
-        snprintf(why, sizeof why, "cart at %.3f m, beyond the track limit %.3f m", x[0],
-                 s->track_limit);
-        set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_SAFE, PENDULUM_CTRL_STATUS_T_FAULT_TRACK_LIMIT, why);
-        return 0.0;
-    }
-    if (drive_fault) {
-        snprintf(why, sizeof why, "the drive reports a fault (error code 0x%04x)",
-                 atomic_load_explicit(&l->sh->drive_code, memory_order_relaxed) & 0xffff);
-        set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_SAFE, PENDULUM_CTRL_STATUS_T_FAULT_DRIVE, why);
-        return 0.0;
-    }
-    /* Fallen while balancing, or far off the swing-up reference: a new reference from here. */
-    if (l->mode == PENDULUM_CTRL_STATUS_T_MODE_BALANCE &&
-        fabs(model_wrap_angle(x[1])) > s->fall_angle) {
-        begin_swingup(l, x);
-    } else if (l->mode == PENDULUM_CTRL_STATUS_T_MODE_SWINGUP && l->out_valid &&
-               fabs(l->out.dx[1]) > s->track_error_max) {
-        begin_swingup(l, x);
-    }
-    if (l->mode != PENDULUM_CTRL_STATUS_T_MODE_SWINGUP &&
-        l->mode != PENDULUM_CTRL_STATUS_T_MODE_BALANCE) {
-        return 0.0;
-    }
-
-    enum mpc_status st = ctl_step(l->ctl, l->t, x, &l->out);
-    if (st != MPC_OK || !isfinite(l->out.u)) {
-        snprintf(why, sizeof why, "predictive control solve failed: %s", mpc_status_name(st));
-        set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_SAFE, PENDULUM_CTRL_STATUS_T_FAULT_SOLVER, why);
-        return 0.0;
+    l->last_control = 1;
+    l->last_status = st;
+    if (st != MPC_OK) {
+        /* No force from a failed solve; the supervisor goes to SAFE next period. */
+        publish_force(l, 0.0, 0);
+        return;
     }
     l->snap.out = l->out;
     l->snap.have_output = 1;
-    l->out_valid = 1;
-    if (l->mode == PENDULUM_CTRL_STATUS_T_MODE_SWINGUP && !l->out.on_swingup) {
-        set_mode(l, PENDULUM_CTRL_STATUS_T_MODE_BALANCE, 0, "");
-    }
-    *enable = 1;
-    return l->out.u;
+    publish_force(l, l->out.u, 1);
 }
 
 static void finish_period(struct loop *l)
 {
-    l->snap.mode = l->mode;
-    l->snap.fault_code = l->fault_code;
-    memcpy(l->snap.reason, l->reason, sizeof l->reason);
+    l->snap.mode = l->sup.mode;
+    l->snap.fault_code = l->sup.fault_code;
+    memcpy(l->snap.reason, l->sup.reason, sizeof l->snap.reason);
     l->snap.t = l->t;
     l->snap.n.periods++;
     if ((l->snap.n.periods & 15) == 0) {
@@ -491,11 +423,15 @@ static void finish_period(struct loop *l)
     l->t += l->s->period;
 }
 
-static void run_period(struct loop *l)
+/* One control period: the README's "Each period" list. */
+static void period(struct loop *l)
 {
-    int enable;
-    double u = period(l, &enable);
-    publish_force(l, u, enable);
+    struct sup_input in;
+    struct sup_output out;
+    sense(l, &in);
+    estimate(l, &in);
+    supervise(l, &in, &out);
+    act(l, &in, &out);
     finish_period(l);
 }
 
@@ -539,7 +475,7 @@ static void run_realtime(struct loop *l)
         }
         atomic_fetch_add_explicit(&l->sh->heartbeat, 1, memory_order_relaxed);
         drain(l);
-        run_period(l);
+        period(l);
         const int64_t end = os_mono_ns();
         struct timing tm = {.latency_ns = clamp_ns(wake - deadline),
                             .compute_ns = clamp_ns(end - wake)};
@@ -580,8 +516,11 @@ static void run_lockstep(struct loop *l)
         }
         /* The card's clock is the time: a sample lost on the way does not slow it down. */
         l->t = l->sample.t_card;
-        run_period(l);
-        struct timing tm = {.latency_ns = 0, .compute_ns = clamp_ns(os_mono_ns() - wake)};
+        period(l);
+        /* The wait for a plan due in this period is lockstep's pacing, not the loop's work. */
+        struct timing tm = {.latency_ns = 0,
+                            .compute_ns = clamp_ns(os_mono_ns() - wake - l->plan_wait_ns)};
+        l->plan_wait_ns = 0;
         timing_push(&l->sh->timing, tm);
     }
 }
@@ -603,8 +542,10 @@ int loop_run(struct loop *l)
     }
 
     /* The last command on the bus is zero, twice in case one datagram is lost. */
-    l->mode = PENDULUM_CTRL_STATUS_T_MODE_STOPPED;
-    snprintf(l->reason, sizeof l->reason, "stopped by signal");
+    struct sup_output out;
+    const int from = l->sup.mode;
+    sup_stop(&l->sup, "stopped by signal", &out);
+    push_event(l, from, 0);
     publish_force(l, 0.0, 0);
     publish_force(l, 0.0, 0);
     finish_period(l);

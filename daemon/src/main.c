@@ -42,8 +42,40 @@ static void usage(FILE *f)
     settings_print_help(f);
 }
 
+/*
+ * The real-time policy, decided once from loop.realtime and loop.lock_memory: whether the loop
+ * thread asks for SCHED_FIFO, whether memory is locked, and whether a refusal stops the start.
+ */
+struct rt_policy_plan {
+    int fifo;                    /* the loop thread asks for SCHED_FIFO (and its CPU) */
+    int lock;                    /* mlockall and the stacks prefaulted */
+    int required;                /* a refusal of either stops the daemon */
+};
+
+static struct rt_policy_plan rt_policy_of(const struct daemon_settings *s)
+{
+    struct rt_policy_plan p = {
+        .fifo = s->realtime != RT_OFF,
+        .lock = s->realtime != RT_OFF && s->lock_memory,
+        .required = s->realtime == RT_REQUIRED,
+    };
+    return p;
+}
+
+/* A refusal: an error when required, else a warning and run on. @return -1 to stop. */
+static int rt_refused(const struct rt_policy_plan *p, const char *what, const char *fallback)
+{
+    if (p->required) {
+        fprintf(stderr, "pendulumd: %s (loop.realtime = required)\n", what);
+        return -1;
+    }
+    fprintf(stderr, "pendulumd: warning: %s; %s\n", what, fallback);
+    return 0;
+}
+
 struct rt_arg {
     const struct daemon_settings *s;
+    struct rt_policy_plan rt;
     struct loop *loop;
     struct loop_shared *sh;
     int rc;                      /* 0 ran, -1 LCM failed, -2 real time required but refused */
@@ -58,15 +90,13 @@ static void *rt_thread(void *p)
     struct rt_arg *a = p;
     const struct daemon_settings *s = a->s;
     char msg[256] = "";
-    if (s->realtime != RT_OFF) {
+    if (a->rt.fifo) {
         if (os_set_realtime(s->priority, msg, sizeof msg) != 0) {
-            if (s->realtime == RT_REQUIRED) {
-                fprintf(stderr, "pendulumd: %s (loop.realtime = required)\n", msg);
+            if (rt_refused(&a->rt, msg, "running on with normal scheduling") != 0) {
                 a->rc = -2;
                 atomic_store(&a->sh->exited, 1);
                 return NULL;
             }
-            fprintf(stderr, "pendulumd: warning: %s; running on with normal scheduling\n", msg);
         } else if (msg[0]) {
             fprintf(stderr, "pendulumd: warning: %s\n", msg);
         }
@@ -75,14 +105,16 @@ static void *rt_thread(void *p)
         }
     }
     /* This thread's own stack: mlockall(MCL_FUTURE) locks it, touching it makes it present. */
-    if (s->lock_memory && s->realtime != RT_OFF) {
+    if (a->rt.lock) {
         os_prefault_stack(STACK_PREFAULT);
     }
     a->rc = loop_run(a->loop);
     return NULL;
 }
 
-int main(int argc, char **argv)
+/* Parses the command line. @return -1 to go on, else the exit status. */
+static int parse_args(int argc, char **argv, const char **config_path, char **sets, int *nsets,
+                      int *check_only)
 {
     static const struct option opts[] = {
         {"config", required_argument, NULL, 'c'},
@@ -92,26 +124,23 @@ int main(int argc, char **argv)
         {"help", no_argument, NULL, 'h'},
         {NULL, 0, NULL, 0},
     };
-    const char *config_path = NULL;
-    char *sets[MAX_SETS + 1];
-    int nsets = 0, check_only = 0, opt;
     static char lockstep_set[] = "loop.lockstep=true";
-
+    int opt;
     while ((opt = getopt_long(argc, argv, "c:s:h", opts, NULL)) != -1) {
         switch (opt) {
         case 'c':
-            config_path = optarg;
+            *config_path = optarg;
             break;
         case 's':
         case 'L':
-            if (nsets >= MAX_SETS) {
+            if (*nsets >= MAX_SETS) {
                 fprintf(stderr, "pendulumd: more than %d --set options\n", MAX_SETS);
                 return CFG_EXIT_CONFIG;
             }
-            sets[nsets++] = opt == 'L' ? lockstep_set : optarg;
+            sets[(*nsets)++] = opt == 'L' ? lockstep_set : optarg;
             break;
         case 'C':
-            check_only = 1;
+            *check_only = 1;
             break;
         case 'h':
             usage(stdout);
@@ -124,6 +153,28 @@ int main(int argc, char **argv)
     if (optind < argc) {
         fprintf(stderr, "pendulumd: unexpected argument '%s'\n", argv[optind]);
         return CFG_EXIT_CONFIG;
+    }
+    return -1;
+}
+
+static int start_loop_thread(pthread_t *th, struct rt_arg *arg)
+{
+    pthread_attr_t attr;
+    pthread_attr_init(&attr);
+    pthread_attr_setstacksize(&attr, 2 * STACK_PREFAULT);
+    const int rc = pthread_create(th, &attr, rt_thread, arg);
+    pthread_attr_destroy(&attr);
+    return rc;
+}
+
+int main(int argc, char **argv)
+{
+    const char *config_path = NULL;
+    char *sets[MAX_SETS + 1];
+    int nsets = 0, check_only = 0;
+    int rc = parse_args(argc, argv, &config_path, sets, &nsets, &check_only);
+    if (rc >= 0) {
+        return rc;
     }
 
     static struct daemon_settings settings;
@@ -139,90 +190,38 @@ int main(int argc, char **argv)
         return 0;
     }
 
-    os_handle_stop_signals(&stop_signal);
-    static struct loop_shared shared;
-    char msg[256];
-    struct loop *loop = loop_init(&settings, &shared, msg, sizeof msg);
-    if (!loop) {
-        fprintf(stderr, "pendulumd: %s\n", msg);
-        return 1;
-    }
+    /* Start-up, in order; shutdown is the same list in reverse, from the label reached. */
+    static struct loop_shared shared = {.event_fd = -1};
     static struct status status;
+    const struct rt_policy_plan rt = rt_policy_of(&settings);
+    struct rt_arg arg = {.s = &settings, .rt = rt, .sh = &shared, .rc = 0};
+    pthread_t th;
+    char msg[256];
+    rc = 1;
+    os_handle_stop_signals(&stop_signal);
+    arg.loop = loop_init(&settings, &shared, msg, sizeof msg);
+    if (!arg.loop) {
+        fprintf(stderr, "pendulumd: %s\n", msg);
+        goto out;
+    }
     if (status_init(&status, &settings, &shared) != 0) {
         fprintf(stderr, "pendulumd: cannot open LCM (%s)\n",
                 settings.lcm_url[0] ? settings.lcm_url : "default URL");
-        loop_finalise(loop);
-        return 1;
+        goto out_loop;
     }
-    if (settings.lock_memory && settings.realtime != RT_OFF &&
-        os_lock_memory(STACK_PREFAULT, msg, sizeof msg) != 0) {
-        if (settings.realtime == RT_REQUIRED) {
-            fprintf(stderr, "pendulumd: %s (loop.realtime = required)\n", msg);
-            status_finalise(&status);
-            loop_finalise(loop);
-            return 1;
-        }
-        fprintf(stderr, "pendulumd: warning: %s; running on without locked memory\n", msg);
+    if (rt.lock && os_lock_memory(STACK_PREFAULT, msg, sizeof msg) != 0 &&
+        rt_refused(&rt, msg, "running on without locked memory") != 0) {
+        goto out_status;
     }
-
-    struct rt_arg arg = {.s = &settings, .loop = loop, .sh = &shared, .rc = 0};
-    pthread_t th;
-    pthread_attr_t attr;
-    pthread_attr_init(&attr);
-    pthread_attr_setstacksize(&attr, 2 * STACK_PREFAULT);
-    if (pthread_create(&th, &attr, rt_thread, &arg) != 0) {
+    if (start_loop_thread(&th, &arg) != 0) {
         fprintf(stderr, "pendulumd: cannot start the loop thread\n");
-        return 1;
+        goto out_status;
     }
-    pthread_attr_destroy(&attr);
     fprintf(stderr, "pendulumd: running: period %.1f ms, case %d, lambda %g, T %.0f ms, N %d, %s\n",
             settings.period * 1e3, settings.mpc_case, settings.lambda, settings.T * 1e3,
             settings.horizon, settings.lockstep ? "lockstep" : "real time");
 
-    /* The status side: publish, notify, watch the loop, wait for a stop signal. */
-    const int64_t status_ns = (int64_t)(1e9 / settings.status_rate);
-    const int64_t watchdog_ns = os_watchdog_ns();
-    int64_t next = os_mono_ns() + status_ns;
-    uint_fast64_t last_beat = 0;
-    int64_t last_watchdog = 0;
-    int told_ready = 0, told_mode = -1;
-    /* In lockstep the status follows simulated time: one per status period of loop periods. */
-    const int64_t lockstep_every = (int64_t)(1.0 / (settings.status_rate * settings.period) + 0.5);
-    int64_t last_published = -1;
-    while (!stop_signal && !atomic_load(&shared.exited)) {
-        if (settings.lockstep) {
-            status_wait_until(&status, os_mono_ns() + 1000000);
-            const int64_t periods = status_periods(&status);
-            if (periods >= 0 && periods - last_published < lockstep_every && last_published >= 0) {
-                continue;
-            }
-            last_published = periods;
-        } else {
-            status_wait_until(&status, next);
-            next += status_ns;
-        }
-        status_publish(&status);
-        /* Ready once the loop runs its periods (with or without a plant: a service must not
-         * fail to start because the rig is off); STATUS= says what it is doing. */
-        const int mode = status_mode(&status);
-        if (!told_ready && atomic_load(&shared.ready)) {
-            os_notify("READY=1");
-            told_ready = 1;
-        }
-        if (told_ready && mode >= 0 && mode != told_mode) {
-            char line[160];
-            snprintf(line, sizeof line, "STATUS=%s", status_mode_text(&status));
-            os_notify(line);
-            told_mode = mode;
-        }
-        /* The watchdog is fed, at half its interval, only while the loop keeps waking up. */
-        uint_fast64_t beat = atomic_load(&shared.heartbeat);
-        if (watchdog_ns > 0 && beat != last_beat && os_mono_ns() - last_watchdog >= watchdog_ns / 2) {
-            os_notify("WATCHDOG=1");
-            last_watchdog = os_mono_ns();
-            last_beat = beat;
-        }
-    }
+    status_run(&status, &stop_signal);
 
     if (stop_signal) {
         fprintf(stderr, "pendulumd: %s: sending zero force and stopping\n",
@@ -233,15 +232,16 @@ int main(int argc, char **argv)
     pthread_join(th, NULL);
     status_publish(&status);
     status_print_summary(&status, stderr);
-    status_finalise(&status);
-    loop_finalise(loop);
-    if (arg.rc == -2) {
-        return 1;
-    }
-    if (arg.rc != 0) {
+    if (arg.rc == 0) {
+        fprintf(stderr, "pendulumd: stopped, last force sent was zero\n");
+        rc = 0;
+    } else if (arg.rc != -2) {
         fprintf(stderr, "pendulumd: the loop could not open LCM\n");
-        return 1;
     }
-    fprintf(stderr, "pendulumd: stopped, last force sent was zero\n");
-    return 0;
+out_status:
+    status_finalise(&status);
+out_loop:
+    loop_finalise(arg.loop);
+out:
+    return rc;
 }

@@ -57,11 +57,20 @@ static const struct cfg_key keys[] = {
     CFG_D(S, track_error_max, "supervisor", "track_error_max", "1.0", 0.05, 6.3, "rad",
           "rod angle error beyond this during swing-up: new reference from where it is"),
     CFG_I(S, max_retries, "supervisor", "max_retries", "5", 0, 1000000, "",
-          "automatic recoveries from SAFE before FAULT (restart needed)"),
+          "automatic recoveries from SAFE before FAULT (an operator FAULT_RESET clears it)"),
     CFG_D(S, homing_force, "supervisor", "homing_force", "6", 0, 40, "N",
           "force limit of the slow move that brings a cart left near a track end back (0: none)"),
     CFG_D(S, max_rate, "supervisor", "max_rate", "60", 1, 1000, "rad/s",
           "a rod rate beyond this is impossible: bad state"),
+    CFG_D(S, drive_timeout, "supervisor", "drive_timeout", "0", 0, 10, "s",
+          "no drive status (PENDULUM_DRIVE) for this long: SAFE (0: no drive configured)"),
+    CFG_D(S, plan_lead, "supervisor", "plan_lead", "0.01", 0.001, 1, "s",
+          "a swing-up is planned off the loop for the state predicted this far ahead and starts "
+          "then; a plan not ready by then is thrown away (a multiple of the period)"),
+    CFG_D(S, plan_timeout, "supervisor", "plan_timeout", "0.1", 0.002, 10, "s",
+          "no usable swing-up plan this long after it was asked for: SAFE"),
+    CFG_B(S, arm_at_start, "supervisor", "arm_at_start", "true",
+          "armed from the start; false: no motion until an operator ARM (tools/ctl arm)"),
 
     CFG_D(S, status_rate, "status", "rate", "10", 0.1, 200, "Hz", "PENDULUM_CTRL publication rate"),
     CFG_S(S, lcm_url, "lcm", "url", "", "LCM URL (empty: $LCM_DEFAULT_URL or liblcm's default)"),
@@ -76,8 +85,8 @@ static const struct cfg_key keys[] = {
           "cart centring, position gain"),
     CFG_D(S, ref.k_center_d, "reference", "k_center_d", NULL, 0, 1e4, "1/s",
           "cart centring, velocity gain"),
-    /* A swing-up reference is made inside the loop (about 0.1 ms per simulated second, up to
-     * three attempts): 30 s keeps the worst case inside one period. */
+    /* A swing-up reference is planned off the loop (about 0.1 ms per simulated second, up to
+     * three attempts): 30 s keeps the worst case well inside supervisor.plan_timeout. */
     CFG_D(S, ref.t_max, "reference", "t_max", NULL, 0.1, 30, "s",
           "longest swing-up reference"),
 
@@ -124,6 +133,17 @@ int settings_load(struct daemon_settings *s, struct cfg *c, const char *config_p
         return cfg_fail(c, "limits", "track_limit", e, "%g m is far outside the track (%g m)",
                         s->track_limit, s->track_half);
     }
+    const double lead = s->plan_lead / s->period;
+    if (lead < 1.0 - 1e-9 || fabs(lead - round(lead)) > 1e-9 * lead) {
+        return cfg_fail(c, "supervisor", "plan_lead", e,
+                        "%g s is not a multiple (1 or more) of the period %g s", s->plan_lead,
+                        s->period);
+    }
+    if (!(s->plan_timeout > s->plan_lead)) {
+        return cfg_fail(c, "supervisor", "plan_timeout", e,
+                        "%g s must be longer than supervisor.plan_lead (%g s)", s->plan_timeout,
+                        s->plan_lead);
+    }
     const char *why = model_params_check(&s->model);
     if (why) {
         return cfg_fail(c, "model", "m0", e, "%s", why);
@@ -168,6 +188,25 @@ void settings_ctl_config(const struct daemon_settings *s, struct ctl_config *cc)
     if (cc->ref_seconds_max < s->ref.t_max + 1.0) {
         cc->ref_seconds_max = s->ref.t_max + 1.0;
     }
+}
+
+void settings_sup_config(const struct daemon_settings *s, struct sup_config *sc)
+{
+    memset(sc, 0, sizeof *sc);
+    sc->period = s->period;
+    sc->stale_timeout = s->stale_timeout;
+    sc->resume_window = s->resume_window;
+    sc->settle_time = s->settle_time;
+    sc->rest_rate = s->rest_rate;
+    sc->fall_angle = s->fall_angle;
+    sc->track_error_max = s->track_error_max;
+    sc->max_retries = s->max_retries;
+    sc->homing_force = s->homing_force;
+    sc->max_rate = s->max_rate;
+    sc->track_limit = s->track_limit;
+    sc->drive_timeout = s->drive_timeout;
+    sc->plan_timeout = s->plan_timeout;
+    sc->arm_at_start = s->arm_at_start;
 }
 
 void settings_print_help(FILE *f)

@@ -12,6 +12,7 @@
 #include "pendulum/estimator.h"
 #include "pendulum/model.h"
 #include "pendulum/q8.h"
+#include "supervisor.h"
 
 enum rt_policy {
     RT_OFF = 0,        /* normal scheduling (development machines, CI without privileges) */
@@ -46,9 +47,13 @@ struct daemon_settings {
     double rest_rate;          /* rad/s and m/s below which the plant counts as at rest */
     double fall_angle;         /* rad: |wrap(q2)| beyond this while balancing = fallen */
     double track_error_max;    /* rad: swing-up angle error beyond this = new reference */
-    int max_retries;
-    double homing_force;       /* N: the most a SAFE cart is pushed back to the centre with */           /* automatic recoveries from SAFE before FAULT */
+    int max_retries;           /* automatic recoveries from SAFE before FAULT */
+    double homing_force;       /* N: the most a SAFE cart is pushed back to the centre with */
     double max_rate;           /* rad/s: a rod rate beyond this is impossible = bad state */
+    double drive_timeout;      /* s without drive status: SAFE; 0: no drive configured */
+    double plan_lead;          /* s: a swing-up is planned for the state this far ahead */
+    double plan_timeout;       /* s without a usable plan after asking: SAFE */
+    int arm_at_start;          /* armed from the start (else an operator ARM) */
     /* [status] */
     double status_rate;        /* Hz */
     /* [lcm] */
@@ -70,6 +75,9 @@ int settings_load(struct daemon_settings *s, struct cfg *c, const char *config_p
 
 /** The controller's configuration from the settings. */
 void settings_ctl_config(const struct daemon_settings *s, struct ctl_config *cc);
+
+/** The supervisor's configuration from the settings. */
+void settings_sup_config(const struct daemon_settings *s, struct sup_config *sc);
 
 /** The key table, for --help. */
 void settings_print_help(FILE *f);

@@ -1,6 +1,7 @@
 /*
- * What the real-time loop hands to the status thread, without locks: a seqlock snapshot of the
- * latest period, and a single-producer single-consumer ring of per-period timings.
+ * What the real-time loop and the status thread hand each other, without locks: a seqlock
+ * snapshot of the latest period, single-producer single-consumer rings of per-period timings and
+ * of events (loop to status), one of operator commands (status to loop), and a few atomics.
  */
 #ifndef PENDULUMD_SHARED_H
 #define PENDULUMD_SHARED_H
@@ -103,6 +104,86 @@ static inline int timing_pop(struct timing_ring *r, struct timing *t)
     return 1;
 }
 
+/* One change of mode, fault code or reason (ctrl_event_t), loop to status thread. */
+struct loop_event {
+    double t;                   /* loop time, s */
+    int64_t period;             /* loop period it was made in */
+    int from_mode, to_mode;     /* ctrl_status_t.MODE_* */
+    int fault_code;
+    int command;                /* operator_cmd_t.CMD_* that caused it, 0 none */
+    char reason[128];
+};
+
+/* Events come a few a second at most; 64 cover a status thread held up for seconds. */
+#define EVENT_RING 64
+
+struct event_ring {
+    atomic_uint head;           /* written by the loop */
+    atomic_uint tail;           /* written by the status thread */
+    atomic_long lost;           /* events the loop could not hand over: the ring was full */
+    struct loop_event item[EVENT_RING];
+};
+
+static inline int event_push(struct event_ring *r, const struct loop_event *e)
+{
+    unsigned h = atomic_load_explicit(&r->head, memory_order_relaxed);
+    unsigned tl = atomic_load_explicit(&r->tail, memory_order_acquire);
+    if (h - tl >= EVENT_RING) {
+        atomic_fetch_add_explicit(&r->lost, 1, memory_order_relaxed);
+        return -1;
+    }
+    r->item[h % EVENT_RING] = *e;
+    atomic_store_explicit(&r->head, h + 1, memory_order_release);
+    return 0;
+}
+
+static inline int event_pop(struct event_ring *r, struct loop_event *e)
+{
+    unsigned tl = atomic_load_explicit(&r->tail, memory_order_relaxed);
+    unsigned h = atomic_load_explicit(&r->head, memory_order_acquire);
+    if (tl == h) {
+        return 0;
+    }
+    *e = r->item[tl % EVENT_RING];
+    atomic_store_explicit(&r->tail, tl + 1, memory_order_release);
+    return 1;
+}
+
+/* Operator commands (operator_cmd_t.CMD_*), status thread to loop, one taken per period. */
+#define COMMAND_RING 16
+
+struct command_ring {
+    atomic_uint head;           /* written by the status thread */
+    atomic_uint tail;           /* written by the loop */
+    int item[COMMAND_RING];
+};
+
+/** @return 0, or -1 when full (the command is dropped and counted by the caller). */
+static inline int command_push(struct command_ring *r, int c)
+{
+    unsigned h = atomic_load_explicit(&r->head, memory_order_relaxed);
+    unsigned tl = atomic_load_explicit(&r->tail, memory_order_acquire);
+    if (h - tl >= COMMAND_RING) {
+        return -1;
+    }
+    r->item[h % COMMAND_RING] = c;
+    atomic_store_explicit(&r->head, h + 1, memory_order_release);
+    return 0;
+}
+
+/** @return the oldest command, or 0 when none. */
+static inline int command_pop(struct command_ring *r)
+{
+    unsigned tl = atomic_load_explicit(&r->tail, memory_order_relaxed);
+    unsigned h = atomic_load_explicit(&r->head, memory_order_acquire);
+    if (tl == h) {
+        return 0;
+    }
+    int c = r->item[tl % COMMAND_RING];
+    atomic_store_explicit(&r->tail, tl + 1, memory_order_release);
+    return c;
+}
+
 struct loop_shared {
     atomic_int stop;            /* set by the main thread: send zero and leave */
     atomic_int ready;           /* the loop has started its periods (sd_notify READY=1) */
@@ -113,6 +194,15 @@ struct loop_shared {
     atomic_int drive_fault;     /* the drive reports FAULT or FAULT_REACTION */
     atomic_int drive_code;      /* its CiA 402 error code */
     atomic_long drive_malformed;/* PENDULUM_DRIVE messages that did not decode */
+    atomic_llong drive_seen_ns; /* CLOCK_MONOTONIC of the last drive status, 0 none yet */
+    /* Another controller publishes forces on the bus (set by its detection; 0 until then). */
+    atomic_int second_commander;
+    /* An eventfd (non-blocking) the loop writes after each event: wakes the status thread
+     * at once. -1: none, the status thread finds the events at its next pass. */
+    int event_fd;
+    struct event_ring events;
+    struct command_ring commands;
+    atomic_long commands_malformed; /* PENDULUM_OPERATOR messages not understood */
     struct snapshot_lock snap;
     struct timing_ring timing;
 };

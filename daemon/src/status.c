@@ -4,11 +4,15 @@
 #include <poll.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/eventfd.h>
+#include <unistd.h>
 
 #include "pendulum/msg_guard.h"
 #include "pendulum/os.h"
 #include "pendulum_ctrl_status_t.h"
+#include "pendulum_ctrl_event_t.h"
 #include "pendulum_drive_status_t.h"
+#include "pendulum_operator_cmd_t.h"
 
 /* Where drive_status_t's one string (state_name) starts in the encoded message: fingerprint 8,
  * utime 8, seq 8, statusword 2, controlword 2, state 1; and the fixed fields after it: op_mode 1,
@@ -39,9 +43,64 @@ static void on_drive(const lcm_recv_buf_t *rbuf, const char *channel, void *user
     }
     const int fault = m.state == PENDULUM_DRIVE_STATUS_T_STATE_FAULT ||
                       m.state == PENDULUM_DRIVE_STATUS_T_STATE_FAULT_REACTION;
+    atomic_store(&st->sh->drive_seen_ns, os_mono_ns());
     atomic_store(&st->sh->drive_code, (uint16_t)m.error_code);
     atomic_store(&st->sh->drive_fault, fault);
     pendulum_drive_status_t_decode_cleanup(&m);
+}
+
+/* An operator command is handed to the loop as it is; the supervisor decides what it means. */
+static void on_operator(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
+{
+    struct status *st = user;
+    pendulum_operator_cmd_t m;
+    (void)channel;
+    if (pendulum_operator_cmd_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) < 0 ||
+        m.command < PENDULUM_OPERATOR_CMD_T_CMD_ARM || m.command > PENDULUM_OPERATOR_CMD_T_CMD_START) {
+        atomic_fetch_add(&st->sh->commands_malformed, 1);
+        return;
+    }
+    if (command_push(&st->sh->commands, m.command) != 0) {
+        fprintf(stderr, "pendulumd: operator command %s dropped: the loop is not taking them\n",
+                sup_command_name((enum sup_command)m.command));
+        return;
+    }
+    fprintf(stderr, "pendulumd: operator command %s\n",
+            sup_command_name((enum sup_command)m.command));
+}
+
+static const char *mode_name(int m)
+{
+    return mode_names[m >= 0 && m <= 5 ? m : 0];
+}
+
+/* Every event the loop made, on PENDULUM_EVENT and in the journal, as soon as it is seen. */
+static void publish_events(struct status *st)
+{
+    struct loop_event e;
+    while (event_pop(&st->sh->events, &e)) {
+        const long lost = atomic_load(&st->sh->events.lost);
+        pendulum_ctrl_event_t m = {
+            .utime = os_wall_us(),
+            .seq = st->event_seq++,
+            .t = e.t,
+            .period = e.period,
+            .from_mode = (int8_t)e.from_mode,
+            .to_mode = (int8_t)e.to_mode,
+            .fault_code = e.fault_code,
+            .reason = e.reason,
+            .command = (int8_t)e.command,
+            .lost = lost - st->events_lost_told,
+        };
+        st->events_lost_told = lost;
+        pendulum_ctrl_event_t_publish(st->lcm, "PENDULUM_EVENT", &m);
+        fprintf(stderr, "pendulumd: event t=%.3f s: %s -> %s%s%s", e.t, mode_name(e.from_mode),
+                mode_name(e.to_mode), e.reason[0] ? ": " : "", e.reason);
+        if (e.fault_code) {
+            fprintf(stderr, " (fault 0x%x)", (unsigned)e.fault_code);
+        }
+        fputc('\n', stderr);
+    }
 }
 
 int status_init(struct status *st, const struct daemon_settings *s, struct loop_shared *sh)
@@ -50,25 +109,38 @@ int status_init(struct status *st, const struct daemon_settings *s, struct loop_
     st->s = s;
     st->sh = sh;
     st->lat_run.min_us = st->comp_run.min_us = INFINITY;
+    sh->event_fd = eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
     st->lcm = lcm_create(s->lcm_url[0] ? s->lcm_url : NULL);
     if (!st->lcm) {
+        status_finalise(st);
         return -1;
     }
     lcm_subscribe(st->lcm, "PENDULUM_DRIVE", on_drive, st);
+    lcm_subscribe(st->lcm, "PENDULUM_OPERATOR", on_operator, st);
     return 0;
 }
 
 void status_wait_until(struct status *st, int64_t deadline_ns)
 {
-    const int fd = lcm_get_fileno(st->lcm);
+    struct pollfd p[2] = {{.fd = lcm_get_fileno(st->lcm), .events = POLLIN},
+                          {.fd = st->sh->event_fd, .events = POLLIN}};
+    const nfds_t n = st->sh->event_fd >= 0 ? 2 : 1;
     for (;;) {
         const int64_t left = deadline_ns - os_mono_ns();
         if (left <= 0) {
             return;
         }
-        struct pollfd p = {.fd = fd, .events = POLLIN};
-        if (poll(&p, 1, (int)((left + 999999) / 1000000)) > 0 && (p.revents & POLLIN)) {
+        if (poll(p, n, (int)((left + 999999) / 1000000)) <= 0) {
+            continue;
+        }
+        if (p[0].revents & POLLIN) {
             lcm_handle(st->lcm);
+        }
+        if (n > 1 && (p[1].revents & POLLIN)) {
+            uint64_t count;
+            ssize_t r = read(st->sh->event_fd, &count, sizeof count);
+            (void)r;
+            publish_events(st);
         }
     }
 }
@@ -76,8 +148,13 @@ void status_wait_until(struct status *st, int64_t deadline_ns)
 void status_finalise(struct status *st)
 {
     if (st->lcm) {
+        publish_events(st);
         lcm_destroy(st->lcm);
         st->lcm = NULL;
+    }
+    if (st->sh && st->sh->event_fd >= 0) {
+        close(st->sh->event_fd);
+        st->sh->event_fd = -1;
     }
 }
 
@@ -131,7 +208,27 @@ static void window_stats(double *v, int n, double out[4])
     out[3] = v[n - 1];
 }
 
+/* The loop's latest snapshot into st->snap: once per pass of the status side. */
+static int read_snapshot(struct status *st)
+{
+    for (int tries = 0; tries < 1000; tries++) {
+        if (snapshot_read(&st->sh->snap, &st->snap)) {
+            return 0;
+        }
+    }
+    return -1;
+}
+
+static void publish_ctrl(struct status *st);
+
 void status_publish(struct status *st)
+{
+    if (read_snapshot(st) == 0) {
+        publish_ctrl(st);
+    }
+}
+
+static void publish_ctrl(struct status *st)
 {
     static double lat[TIMING_RING], comp[TIMING_RING];
     int n = 0;
@@ -149,14 +246,7 @@ void status_publish(struct status *st)
     window_stats(lat, n, ls);
     window_stats(comp, n, cs);
 
-    struct loop_snapshot snap;
-    int tries = 0;
-    while (!snapshot_read(&st->sh->snap, &snap)) {
-        if (++tries > 1000) {
-            return;
-        }
-    }
-
+    struct loop_snapshot snap = st->snap;
     pendulum_ctrl_status_t m;
     memset(&m, 0, sizeof m);
     m.utime = os_wall_us();
@@ -205,35 +295,64 @@ void status_publish(struct status *st)
     pendulum_ctrl_status_t_publish(st->lcm, "PENDULUM_CTRL", &m);
 }
 
-int status_mode(struct status *st)
+/*
+ * The status side's body: one pass per status period (real time) or per status period of loop
+ * periods (lockstep: the status follows simulated time), each reading the loop's snapshot once,
+ * publishing PENDULUM_CTRL, telling systemd READY/STATUS, and feeding the watchdog while the
+ * loop keeps waking up. Events go out as they come, between passes (status_wait_until).
+ */
+void status_run(struct status *st, const volatile sig_atomic_t *stop)
 {
-    struct loop_snapshot snap;
-    return snapshot_read(&st->sh->snap, &snap) ? snap.mode : -1;
-}
-
-const char *status_mode_text(struct status *st)
-{
-    static char text[160];
-    struct loop_snapshot snap;
-    memset(&snap, 0, sizeof snap);
-    for (int i = 0; i < 1000 && !snapshot_read(&st->sh->snap, &snap); i++) {
+    const struct daemon_settings *s = st->s;
+    struct loop_shared *sh = st->sh;
+    const int64_t status_ns = (int64_t)(1e9 / s->status_rate);
+    const int64_t watchdog_ns = os_watchdog_ns();
+    const int64_t lockstep_every = (int64_t)(1.0 / (s->status_rate * s->period) + 0.5);
+    int64_t next = os_mono_ns() + status_ns;
+    int64_t last_published = -1, last_watchdog = 0;
+    uint_fast64_t last_beat = 0;
+    int told_ready = 0, told_mode = -1;
+    while (!*stop && !atomic_load(&sh->exited)) {
+        status_wait_until(st, s->lockstep ? os_mono_ns() + 1000000 : next);
+        next += s->lockstep ? 0 : status_ns;
+        if (read_snapshot(st) != 0) {
+            continue;
+        }
+        if (s->lockstep) {
+            const int64_t periods = st->snap.n.periods;
+            if (last_published >= 0 && periods - last_published < lockstep_every) {
+                continue;
+            }
+            last_published = periods;
+        }
+        publish_ctrl(st);
+        /* Ready once the loop runs its periods (with or without a plant: a service must not
+         * fail to start because the rig is off); STATUS= says what it is doing. */
+        if (!told_ready && atomic_load(&sh->ready)) {
+            os_notify("READY=1");
+            told_ready = 1;
+        }
+        if (told_ready && st->snap.mode != told_mode) {
+            char line[200];
+            snprintf(line, sizeof line, "STATUS=%s%s%s", mode_name(st->snap.mode),
+                     st->snap.reason[0] ? ": " : "", st->snap.reason);
+            os_notify(line);
+            told_mode = st->snap.mode;
+        }
+        /* The watchdog is fed, at half its interval, only while the loop keeps waking up. */
+        const uint_fast64_t beat = atomic_load(&sh->heartbeat);
+        if (watchdog_ns > 0 && beat != last_beat && os_mono_ns() - last_watchdog >= watchdog_ns / 2) {
+            os_notify("WATCHDOG=1");
+            last_watchdog = os_mono_ns();
+            last_beat = beat;
+        }
     }
-    const int m = snap.mode >= 0 && snap.mode <= 5 ? snap.mode : 0;
-    snprintf(text, sizeof text, "%s%s%s", mode_names[m], snap.reason[0] ? ": " : "", snap.reason);
-    return text;
-}
-
-int64_t status_periods(struct status *st)
-{
-    struct loop_snapshot snap;
-    return snapshot_read(&st->sh->snap, &snap) ? snap.n.periods : -1;
 }
 
 void status_print_summary(struct status *st, FILE *f)
 {
-    struct loop_snapshot snap;
-    for (int i = 0; i < 1000 && !snapshot_read(&st->sh->snap, &snap); i++) {
-    }
+    read_snapshot(st);
+    const struct loop_snapshot snap = st->snap;
     const struct timing_stats *l = &st->lat_run, *c = &st->comp_run;
     fprintf(f, "pendulumd: %lld periods, %lld overruns, %lld samples (%lld lost, %lld stale "
                "periods), %lld malformed messages, %lld swing-ups, %lld faults\n",

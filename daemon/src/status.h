@@ -7,6 +7,7 @@
 #define PENDULUMD_STATUS_H
 
 #include <lcm/lcm.h>
+#include <signal.h>
 #include <stdio.h>
 
 #include "settings.h"
@@ -27,27 +28,30 @@ struct status {
     lcm_t *lcm;                  /* its own instance: never contends with the loop's */
     int64_t seq;
     struct timing_stats lat_run, comp_run;
+    struct loop_snapshot snap;   /* the loop's, read once per pass */
+    int64_t event_seq;
+    long events_lost_told;       /* events.lost already reported on PENDULUM_EVENT */
 };
 
 int status_init(struct status *st, const struct daemon_settings *s, struct loop_shared *sh);
 
 /**
- * Handles PENDULUM_DRIVE messages as they come until CLOCK_MONOTONIC reaches @p deadline_ns
- * (the status thread's sleep): a drive fault reaches the loop within a period.
+ * Handles PENDULUM_DRIVE and PENDULUM_OPERATOR messages, and publishes the loop's events, as
+ * they come until CLOCK_MONOTONIC reaches @p deadline_ns (the status thread's sleep): a drive
+ * fault or a command reaches the loop within a period, an event the bus within a wake-up.
  */
 void status_wait_until(struct status *st, int64_t deadline_ns);
 
-/** Drains the timing ring and publishes one PENDULUM_CTRL. */
+/** Drains the timing ring and publishes one PENDULUM_CTRL from a fresh snapshot. */
 void status_publish(struct status *st);
 
-/** Periods the loop has run so far (from its snapshot), or -1 while it is being written. */
-int64_t status_periods(struct status *st);
-
-/** The loop's mode (ctrl_status_t MODE_*), or -1 while its snapshot is being written. */
-int status_mode(struct status *st);
-
-/** "MODE: reason" of the loop's latest period, for sd_notify STATUS=. */
-const char *status_mode_text(struct status *st);
+/**
+ * The status side until @p *stop (a signal) or the loop has exited: PENDULUM_CTRL at
+ * status.rate (in lockstep per status period of loop periods), sd_notify READY=1 once the loop
+ * runs, STATUS= on each change of mode, WATCHDOG=1 at half its interval while the
+ * loop wakes up, events as they come.
+ */
+void status_run(struct status *st, const volatile sig_atomic_t *stop);
 
 /** Whole-run figures: latency and compute min / mean / p99 / max, overruns. */
 void status_print_summary(struct status *st, FILE *f);

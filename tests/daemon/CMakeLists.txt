@@ -6,3 +6,6 @@ pendulum_add_pytest(daemon_lockstep FILE tests/daemon/test_lockstep.py LABELS si
 pendulum_add_pytest(daemon_realtime FILE tests/daemon/test_realtime.py LABELS system TIMEOUT 600 SERIAL)
 pendulum_add_pytest(daemon_faults FILE tests/daemon/test_faults.py LABELS system TIMEOUT 400 SERIAL)
 pendulum_add_pytest(daemon_notify FILE tests/daemon/test_notify.py LABELS system TIMEOUT 120 SERIAL)
+pendulum_add_gtest(daemon_supervisor SOURCES test_supervisor.cc LIBS pendulumd_supervisor
+  LABELS unit TIMEOUT 30)
+pendulum_add_pytest(daemon_replan_timing FILE tests/daemon/test_replan_timing.py LABELS sim TIMEOUT 600)

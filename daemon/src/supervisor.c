@@ -1,0 +1,427 @@
+#include "supervisor.h"
+
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "pendulum_ctrl_status_t.h"
+
+enum {
+    WAITING = PENDULUM_CTRL_STATUS_T_MODE_WAITING,
+    SWINGUP = PENDULUM_CTRL_STATUS_T_MODE_SWINGUP,
+    BALANCE = PENDULUM_CTRL_STATUS_T_MODE_BALANCE,
+    SAFE = PENDULUM_CTRL_STATUS_T_MODE_SAFE,
+    FAULT = PENDULUM_CTRL_STATUS_T_MODE_FAULT,
+    STOPPED = PENDULUM_CTRL_STATUS_T_MODE_STOPPED,
+};
+
+/* The cart must come this far inside the track limit before SAFE counts it as centred: so that
+ * it is not caught at the edge again. */
+#define CENTRED_MARGIN 0.05
+/* Any cart speed beyond this is an impossible estimate, m/s. */
+#define MAX_CART_SPEED 50.0
+/* The homing move: a slow PD towards the centre (about 1 s), at most homing_force. */
+#define HOMING_KP 30.0
+#define HOMING_KD 25.0
+
+/* One call's context, so that each transition is a short function of it. */
+struct sup_ctx {
+    const struct sup_config *cfg;
+    struct sup_state *st;
+    const struct sup_input *in;
+    struct sup_output *out;
+};
+
+const char *sup_command_name(enum sup_command c)
+{
+    switch (c) {
+    case SUP_CMD_NONE: return "NONE";
+    case SUP_CMD_ARM: return "ARM";
+    case SUP_CMD_DISARM: return "DISARM";
+    case SUP_CMD_STOP: return "STOP";
+    case SUP_CMD_FAULT_RESET: return "FAULT_RESET";
+    case SUP_CMD_START: return "START";
+    }
+    return "unknown";
+}
+
+const char *sup_action_name(enum sup_action a)
+{
+    switch (a) {
+    case SUP_ACT_ZERO: return "zero";
+    case SUP_ACT_HOME: return "home";
+    case SUP_ACT_CONTROL: return "control";
+    }
+    return "unknown";
+}
+
+static void set_reason(struct sup_state *st, const char *fmt, va_list ap)
+{
+    vsnprintf(st->reason, sizeof st->reason, fmt, ap);
+}
+
+__attribute__((format(printf, 4, 5)))
+static void set_mode(struct sup_ctx *c, int mode, int fault_code, const char *fmt, ...)
+{
+    struct sup_state *st = c->st;
+    /* A reset from FAULT to SAFE is the way out of a fault, not a new one. */
+    if ((mode == SAFE || mode == FAULT) && mode != st->mode &&
+        !(st->mode == FAULT && mode == SAFE)) {
+        c->out->fault_entered = 1;
+    }
+    st->mode = mode;
+    st->fault_code = fault_code;
+    va_list ap;
+    va_start(ap, fmt);
+    set_reason(st, fmt, ap);
+    va_end(ap);
+    st->rest_time = 0.0;
+    st->clear_time = 0.0;
+    st->safe_time = 0.0;
+    st->homing = 0;
+    st->planning = 0;
+}
+
+__attribute__((format(printf, 2, 3)))
+static void say(struct sup_ctx *c, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    set_reason(c->st, fmt, ap);
+    va_end(ap);
+}
+
+static int state_valid(const struct sup_config *cfg, const double x[MODEL_NX])
+{
+    for (int i = 0; i < MODEL_NX; i++) {
+        if (!isfinite(x[i])) {
+            return 0;
+        }
+    }
+    return fabs(x[3]) < cfg->max_rate && fabs(x[2]) < MAX_CART_SPEED;
+}
+
+static int moving_mode(int mode)
+{
+    return mode == SWINGUP || mode == BALANCE;
+}
+
+/* A request goes out only while the planner is free; otherwise at a later period. */
+static void post_plan(struct sup_ctx *c)
+{
+    if (c->in->plan != SUP_PLAN_IDLE) {
+        return;
+    }
+    c->out->plan_request = 1;
+    memcpy(c->out->plan_x, c->in->x, sizeof c->out->plan_x);
+    c->st->planning = 2;
+}
+
+/* A new swing-up from the estimated state: zero force until the plan is ready. planning is 1
+ * while the request waits for the planner, 2 once it is posted. */
+static void request_plan(struct sup_ctx *c)
+{
+    set_mode(c, SWINGUP, 0, "planning a swing-up reference");
+    c->st->planning = 1;
+    c->st->plan_since = c->in->t;
+    c->out->swingup_started = 1;
+    post_plan(c);
+}
+
+static void on_command(struct sup_ctx *c)
+{
+    struct sup_state *st = c->st;
+    switch (c->in->command) {
+    case SUP_CMD_NONE:
+        break;
+    case SUP_CMD_ARM:
+        if (!st->armed) {
+            st->armed = 1;
+            if (st->mode == WAITING) {
+                say(c, "armed by the operator");
+            }
+        }
+        break;
+    case SUP_CMD_DISARM:
+        st->armed = 0;
+        st->resume_mode = 0;
+        if (st->mode != FAULT && st->mode != STOPPED) {
+            set_mode(c, WAITING, 0, "disarmed by the operator: ARM to go on");
+        }
+        break;
+    case SUP_CMD_STOP:
+        st->resume_mode = 0;
+        /* A FAULT stays a FAULT: its force is zero already and only a reset clears it. */
+        if (st->mode != FAULT && st->mode != STOPPED) {
+            set_mode(c, STOPPED, 0, "stopped by the operator: START to go on");
+        }
+        break;
+    case SUP_CMD_START:
+        if (st->mode == STOPPED) {
+            set_mode(c, WAITING, 0, "started by the operator");
+        }
+        break;
+    case SUP_CMD_FAULT_RESET:
+        if (st->mode == FAULT) {
+            st->retries_left = c->cfg->max_retries;
+            st->operator_retry = 1;
+            /* SAFE's recovery decides what is safe from here: the rod may be anywhere. */
+            set_mode(c, SAFE, st->fault_code, "fault reset by the operator");
+        }
+        break;
+    }
+}
+
+/* No sample for too long: zero force and wait; remember what to resume. @return 1 if stale. */
+static int on_stale(struct sup_ctx *c)
+{
+    struct sup_state *st = c->st;
+    const double age = c->in->sample_age;
+    if (!(age > c->cfg->stale_timeout)) {
+        return 0;
+    }
+    if (st->mode != WAITING) {
+        /* A swing-up still being planned cannot resume along a reference: start again. */
+        const int was = st->mode == SWINGUP && st->planning ? SAFE : st->mode;
+        set_mode(c, WAITING, PENDULUM_CTRL_STATUS_T_FAULT_STALE_SAMPLES,
+                 "no Q8 sample for %.0f ms", age * 1e3);
+        if (was == SWINGUP || was == BALANCE || was == SAFE) {
+            st->resume_mode = was;
+            st->outage_start = c->in->t;
+        }
+    }
+    return 1;
+}
+
+/* Samples are back on the same plant. After a short gap control carries on along the same
+ * reference; after a longer one, or a gap in SAFE, the rod may be anywhere and swinging (a
+ * lightly damped rod takes minutes to come to rest): SAFE's recovery, from where it is. */
+static void on_samples_back(struct sup_ctx *c)
+{
+    struct sup_state *st = c->st;
+    if (!st->resume_mode || st->mode != WAITING) {
+        return;
+    }
+    const double gap = c->in->t - st->outage_start;
+    const int mode = st->resume_mode;
+    st->resume_mode = 0;
+    if (mode != SAFE && gap <= c->cfg->resume_window) {
+        set_mode(c, mode, 0, "samples back after a short gap");
+    } else {
+        set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_STALE_SAMPLES,
+                 "samples back after %.0f ms: starting again from here", gap * 1e3);
+    }
+}
+
+static int drive_stale(const struct sup_ctx *c)
+{
+    return c->cfg->drive_timeout > 0.0 && !(c->in->drive_age <= c->cfg->drive_timeout);
+}
+
+static void in_waiting(struct sup_ctx *c)
+{
+    struct sup_state *st = c->st;
+    if (st->rest_time < c->cfg->settle_time) {
+        return;
+    }
+    if (st->armed) {
+        request_plan(c);
+    } else if (strcmp(st->reason, "at rest, not armed: ARM to swing up") != 0) {
+        say(c, "at rest, not armed: ARM to swing up");
+    }
+}
+
+/* Recover once the cause has been gone for settle_time: a new swing-up from wherever the rod is
+ * (a lightly damped rod would take minutes to come to rest). A cart left near an end of the
+ * track does not come back by itself: after settle_time of zero force it is homed, slowly and
+ * with a small force. Nothing moves while disarmed. */
+static void in_safe(struct sup_ctx *c, int valid)
+{
+    const struct sup_config *cfg = c->cfg;
+    struct sup_state *st = c->st;
+    const double *x = c->in->x;
+    const int cause_gone = valid && !c->in->drive_fault && !drive_stale(c) &&
+                           !c->in->second_commander;
+    const int centred = fabs(x[0]) < cfg->track_limit - CENTRED_MARGIN;
+    st->safe_time += cfg->period;
+    st->clear_time = cause_gone && centred ? st->clear_time + cfg->period : 0.0;
+    if (!st->armed) {
+        return;
+    }
+    if (cause_gone && !centred && st->safe_time >= cfg->settle_time) {
+        if (!st->homing) {
+            st->homing = 1;
+            say(c, "homing the cart from %.3f m", x[0]);
+        }
+        if (cfg->homing_force > 0.0) {
+            c->out->action = SUP_ACT_HOME;
+            c->out->force = fmax(-cfg->homing_force,
+                                 fmin(cfg->homing_force, -HOMING_KP * x[0] - HOMING_KD * x[2]));
+        }
+        return;
+    }
+    if (st->clear_time >= cfg->settle_time && !st->operator_retry) {
+        if (st->retries_left <= 0) {
+            set_mode(c, FAULT, st->fault_code,
+                     "automatic retries used up: FAULT_RESET to try again");
+        } else {
+            st->retries_left--;
+            request_plan(c);
+        }
+    } else if (st->clear_time >= cfg->settle_time && st->operator_retry) {
+        st->operator_retry = 0;
+        request_plan(c);
+    }
+}
+
+/* Conditions that cut the force at once while moving. @return 1 if one did. */
+static int cut(struct sup_ctx *c, int valid)
+{
+    const struct sup_config *cfg = c->cfg;
+    const struct sup_input *in = c->in;
+    if (!valid) {
+        set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_BAD_STATE,
+                 "impossible state estimate (NaN, infinite or too fast)");
+    } else if (fabs(in->x[0]) > cfg->track_limit) {
+        set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_TRACK_LIMIT,
+                 "cart at %.3f m, beyond the track limit %.3f m", in->x[0], cfg->track_limit);
+    } else if (in->drive_fault) {
+        set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_DRIVE,
+                 "the drive reports a fault (error code 0x%04x)", in->drive_code & 0xffff);
+    } else if (drive_stale(c)) {
+        set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_DRIVE, "no drive status for %.0f ms",
+                 fmin(in->drive_age, 1e6) * 1e3);
+    } else if (in->second_commander) {
+        set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_COMMANDER,
+                 "another controller publishes forces on this bus");
+    } else {
+        return 0;
+    }
+    return 1;
+}
+
+/* While a plan is asked for: zero force, adopt it when it is ready. @return 1 when adopted. */
+static int while_planning(struct sup_ctx *c)
+{
+    struct sup_state *st = c->st;
+    const struct sup_input *in = c->in;
+    if (st->planning == 1) {
+        post_plan(c);
+    } else {
+        switch (in->plan) {
+        case SUP_PLAN_READY:
+            set_mode(c, SWINGUP, 0, "%s", "");
+            c->out->adopt_plan = 1;
+            return 1;
+        case SUP_PLAN_FAILED:
+            set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_REFERENCE,
+                     "no feasible swing-up reference: %s", ref_status_name(in->plan_status));
+            return 0;
+        case SUP_PLAN_LATE:
+        case SUP_PLAN_IDLE:
+            /* Thrown away: ask again from the state now, once the planner is free. */
+            st->planning = 1;
+            post_plan(c);
+            break;
+        case SUP_PLAN_PENDING:
+            break;
+        }
+    }
+    if (in->t - st->plan_since > c->cfg->plan_timeout + 1e-9) {
+        set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_REFERENCE,
+                 "no swing-up plan within %.0f ms", c->cfg->plan_timeout * 1e3);
+    }
+    return 0;
+}
+
+static void step(struct sup_ctx *c)
+{
+    const struct sup_config *cfg = c->cfg;
+    struct sup_state *st = c->st;
+    const struct sup_input *in = c->in;
+
+    on_command(c);
+    if (in->plant_restarted) {
+        st->resume_mode = 0;
+        if (st->mode != FAULT && st->mode != STOPPED) {
+            set_mode(c, WAITING, 0, "the plant restarted: zeroing again");
+        }
+    }
+    if (!in->have_plant || st->mode == STOPPED || st->mode == FAULT) {
+        return;
+    }
+    if (on_stale(c)) {
+        return;
+    }
+    on_samples_back(c);
+
+    const double *x = in->x;
+    const int valid = state_valid(cfg, x);
+    const int at_rest = valid && fabs(x[2]) < cfg->rest_rate && fabs(x[3]) < cfg->rest_rate;
+    st->rest_time = at_rest ? st->rest_time + cfg->period : 0.0;
+    if (st->mode == WAITING) {
+        in_waiting(c);
+    } else if (st->mode == SAFE) {
+        in_safe(c, valid);
+    }
+    if (!moving_mode(st->mode) || cut(c, valid)) {
+        return;
+    }
+    if (st->planning) {
+        if (while_planning(c)) {
+            c->out->action = SUP_ACT_CONTROL;
+        }
+        return;
+    }
+    if (in->last_control && in->solve_status != MPC_OK) {
+        set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_SOLVER,
+                 "predictive control solve failed: %s", mpc_status_name(in->solve_status));
+        return;
+    }
+    /* Fallen while balancing, or far off the swing-up reference: a new reference from here. */
+    if ((st->mode == BALANCE && fabs(model_wrap_angle(x[1])) > cfg->fall_angle) ||
+        (st->mode == SWINGUP && in->last_control &&
+         fabs(in->track_error) > cfg->track_error_max)) {
+        request_plan(c);
+        return;
+    }
+    if (st->mode == SWINGUP && in->last_control && !in->on_swingup) {
+        set_mode(c, BALANCE, 0, "%s", "");
+    }
+    c->out->action = SUP_ACT_CONTROL;
+}
+
+void sup_init(const struct sup_config *cfg, struct sup_state *st)
+{
+    memset(st, 0, sizeof *st);
+    st->mode = WAITING;
+    st->armed = cfg->arm_at_start != 0;
+    st->retries_left = cfg->max_retries;
+    snprintf(st->reason, sizeof st->reason, "waiting for the first Q8 sample");
+}
+
+void sup_step(const struct sup_config *cfg, struct sup_state *st, const struct sup_input *in,
+              struct sup_output *out)
+{
+    memset(out, 0, sizeof *out);
+    const int from = st->mode, from_fault = st->fault_code;
+    char from_reason[sizeof st->reason];
+    memcpy(from_reason, st->reason, sizeof from_reason);
+    struct sup_ctx c = {cfg, st, in, out};
+    step(&c);
+    out->from_mode = from;
+    out->event = st->mode != from || st->fault_code != from_fault ||
+                 strcmp(st->reason, from_reason) != 0;
+}
+
+void sup_stop(struct sup_state *st, const char *reason, struct sup_output *out)
+{
+    memset(out, 0, sizeof *out);
+    out->from_mode = st->mode;
+    out->event = 1;
+    st->mode = STOPPED;
+    st->fault_code = 0;
+    st->planning = 0;
+    snprintf(st->reason, sizeof st->reason, "%s", reason);
+}

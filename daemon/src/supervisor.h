@@ -1,0 +1,135 @@
+/*
+ * The supervisor: which mode the controller is in, why, and what the loop does with the force
+ * this period. A pure function of its configuration, its state and one period's inputs
+ * (linuxptp fsm.c shape): no I/O, no clock, no allocation, no global state. The loop turns what
+ * it sees into a sup_input and carries out the sup_output (daemon/src/loop.c); every transition
+ * has a unit test (tests/daemon/test_supervisor.cc).
+ *
+ * Modes are ctrl_status_t.MODE_*, fault codes ctrl_status_t.FAULT_*: the generated type is the
+ * one place that defines them.
+ *
+ * Timing: every call stands for one control period of cfg->period seconds; timers count in
+ * periods of it. in->t is the loop's time (s), used only for the resume window and the plan
+ * deadline, so that a gap in the loop's calls (a stall) counts as the time it lasted.
+ *
+ * What the inputs of the previous period's action mean: the loop solves the predictive control
+ * after sup_step, so a failed solve and the end of the swing-up reference reach the supervisor
+ * in the next period (the failed solve has already given zero force, by ctl_step's contract).
+ */
+#ifndef PENDULUMD_SUPERVISOR_H
+#define PENDULUMD_SUPERVISOR_H
+
+#include <stdint.h>
+
+#include "pendulum/model.h"
+#include "pendulum/mpc.h"
+#include "pendulum/reference.h"
+
+/** Operator commands (operator_cmd_t.CMD_* carries the same numbers). */
+enum sup_command {
+    SUP_CMD_NONE = 0,
+    SUP_CMD_ARM = 1,          /* motion allowed: swing up once at rest */
+    SUP_CMD_DISARM = 2,       /* zero force, WAITING, nothing starts until ARM */
+    SUP_CMD_STOP = 3,         /* zero force, STOPPED until START */
+    SUP_CMD_FAULT_RESET = 4,  /* FAULT -> SAFE with the retries restored */
+    SUP_CMD_START = 5,        /* STOPPED -> WAITING (a swing-up follows when armed) */
+};
+
+const char *sup_command_name(enum sup_command c);
+
+/** What the planner reports this period about the swing-up plan the supervisor asked for. */
+enum sup_plan {
+    SUP_PLAN_IDLE = 0,        /* nothing pending and the worker free: a request can be posted */
+    SUP_PLAN_PENDING,         /* a plan is being made (or a thrown-away one still runs) */
+    SUP_PLAN_READY,           /* the plan is made, due now: adopt it this period */
+    SUP_PLAN_FAILED,          /* no feasible reference from that state (plan_status says why) */
+    SUP_PLAN_LATE,            /* it was not ready when due: thrown away */
+};
+
+/** What the loop does with the force this period. */
+enum sup_action {
+    SUP_ACT_ZERO = 0,         /* zero force, drive disabled */
+    SUP_ACT_HOME,             /* out->force, the slow re-centring move in SAFE */
+    SUP_ACT_CONTROL,          /* solve the predictive control and send its force */
+};
+
+const char *sup_action_name(enum sup_action a);
+
+struct sup_config {
+    double period;            /* Tc, s: one sup_step */
+    double stale_timeout;     /* s without a sample: WAITING (the loop passes age 0 in lockstep) */
+    double resume_window;     /* s: a shorter gap resumes along the same reference */
+    double settle_time;       /* s at rest before a swing-up; a cause of SAFE gone this long */
+    double rest_rate;         /* rad/s (m/s) below which the plant is at rest */
+    double fall_angle;        /* rad: |wrap(q2)| beyond this in BALANCE = fallen */
+    double track_error_max;   /* rad: swing-up angle error beyond this = plan again */
+    int max_retries;          /* recoveries from SAFE before FAULT */
+    double homing_force;      /* N, 0: no homing */
+    double max_rate;          /* rad/s: a faster rod is an impossible estimate */
+    double track_limit;       /* m: |q1| beyond this cuts the force */
+    double drive_timeout;     /* s without drive status: SAFE; 0: no drive configured */
+    double plan_timeout;      /* s after the first request without a usable plan: SAFE */
+    int arm_at_start;         /* armed from the start */
+};
+
+struct sup_state {
+    int mode;                 /* ctrl_status_t.MODE_* */
+    int fault_code;           /* ctrl_status_t.FAULT_* of the mode, 0 none */
+    char reason[128];
+    int armed;
+    int retries_left;
+    int operator_retry;       /* a FAULT_RESET grants the next recovery beside the retries */
+    double rest_time;         /* s the plant has been at rest */
+    double clear_time;        /* s the cause of SAFE has been gone */
+    double safe_time;         /* s in SAFE */
+    int homing;               /* SAFE: the re-centring move is on */
+    int resume_mode;          /* mode before a gap in the samples began, 0 none */
+    double outage_start;      /* loop time the gap began, s */
+    int planning;             /* a swing-up plan is asked for and not adopted yet */
+    double plan_since;        /* loop time of the first request of this plan, s */
+};
+
+struct sup_input {
+    double t;                 /* loop time, s */
+    int have_plant;           /* a sample has come since start (else no estimate) */
+    double sample_age;        /* s since the newest sample arrived (0 in lockstep) */
+    int plant_restarted;      /* the sample sequence started again this period */
+    double x[MODEL_NX];       /* the state estimate */
+    int drive_fault;          /* the drive reports FAULT */
+    int drive_code;           /* its error code, for the reason */
+    double drive_age;         /* s since the last drive status (used if cfg drive_timeout > 0) */
+    enum sup_plan plan;
+    enum ref_status plan_status; /* with SUP_PLAN_FAILED */
+    /* The previous period's control (valid when last_control is 1: it ran on the reference
+     * that is active now). */
+    int last_control;
+    enum mpc_status solve_status;
+    int on_swingup;           /* the reference still had swing-up left */
+    double track_error;       /* wrapped rod-angle error x - x0(t), rad */
+    enum sup_command command; /* SUP_CMD_NONE most periods */
+    int second_commander;     /* another controller publishes forces on the bus */
+};
+
+struct sup_output {
+    enum sup_action action;
+    double force;             /* N, with SUP_ACT_HOME */
+    int plan_request;         /* post a swing-up plan from plan_x now */
+    double plan_x[MODEL_NX];
+    int adopt_plan;           /* make the ready plan the active reference before controlling */
+    int event;                /* mode, fault code or reason changed in this step */
+    int from_mode;            /* the mode before this step (with event) */
+    int swingup_started;      /* a plan was asked for (the swing-ups counter) */
+    int fault_entered;        /* SAFE or FAULT entered (the faults counter) */
+};
+
+/** The state at start: WAITING for the first sample, armed as configured. */
+void sup_init(const struct sup_config *cfg, struct sup_state *st);
+
+/** One period: updates @p st and fills @p out completely. */
+void sup_step(const struct sup_config *cfg, struct sup_state *st, const struct sup_input *in,
+              struct sup_output *out);
+
+/** The loop's final STOPPED ("stopped by signal"), with its event. */
+void sup_stop(struct sup_state *st, const char *reason, struct sup_output *out);
+
+#endif

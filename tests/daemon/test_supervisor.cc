@@ -1,0 +1,429 @@
+// The supervisor's transitions, one row each: a state, one period's input, the action and mode
+// expected. The supervisor is a pure function (daemon/src/supervisor.h): no root, no LCM, no
+// clock. The last test runs whole sequences (swing-up to balance, a fall, a fault and its reset).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <functional>
+#include <string>
+#include <vector>
+
+extern "C" {
+#include "supervisor.h"
+}
+#include "pendulum_ctrl_status_t.h"
+
+namespace {
+
+const int WAITING = PENDULUM_CTRL_STATUS_T_MODE_WAITING;
+const int SWINGUP = PENDULUM_CTRL_STATUS_T_MODE_SWINGUP;
+const int BALANCE = PENDULUM_CTRL_STATUS_T_MODE_BALANCE;
+const int SAFE = PENDULUM_CTRL_STATUS_T_MODE_SAFE;
+const int FAULT = PENDULUM_CTRL_STATUS_T_MODE_FAULT;
+const int STOPPED = PENDULUM_CTRL_STATUS_T_MODE_STOPPED;
+const int F_STALE = PENDULUM_CTRL_STATUS_T_FAULT_STALE_SAMPLES;
+const int F_STATE = PENDULUM_CTRL_STATUS_T_FAULT_BAD_STATE;
+const int F_TRACK = PENDULUM_CTRL_STATUS_T_FAULT_TRACK_LIMIT;
+const int F_DRIVE = PENDULUM_CTRL_STATUS_T_FAULT_DRIVE;
+const int F_SOLVER = PENDULUM_CTRL_STATUS_T_FAULT_SOLVER;
+const int F_REF = PENDULUM_CTRL_STATUS_T_FAULT_REFERENCE;
+const int F_CMDR = PENDULUM_CTRL_STATUS_T_FAULT_COMMANDER;
+
+// The daemon's defaults (daemon/pendulumd.ini), with a drive configured where a row says so.
+sup_config defaults()
+{
+    sup_config c{};
+    c.period = 0.005;
+    c.stale_timeout = 0.009;
+    c.resume_window = 0.1;
+    c.settle_time = 0.5;
+    c.rest_rate = 0.3;
+    c.fall_angle = 0.6;
+    c.track_error_max = 1.0;
+    c.max_retries = 5;
+    c.homing_force = 6.0;
+    c.max_rate = 60.0;
+    c.track_limit = 0.47;
+    c.drive_timeout = 0.0;
+    c.plan_timeout = 0.1;
+    c.arm_at_start = 1;
+    return c;
+}
+
+// One period of a plant balancing upright, freshly sampled, the last solve fine.
+sup_input balancing()
+{
+    sup_input in{};
+    in.t = 10.0;
+    in.have_plant = 1;
+    in.sample_age = 0.001;
+    in.x[1] = 0.02;
+    in.plan = SUP_PLAN_IDLE;
+    in.plan_status = REF_OK;
+    in.last_control = 1;
+    in.solve_status = MPC_OK;
+    in.on_swingup = 0;
+    in.drive_age = 0.001;
+    return in;
+}
+
+// Hanging at rest.
+sup_input hanging()
+{
+    sup_input in = balancing();
+    in.x[1] = M_PI;
+    in.last_control = 0;
+    return in;
+}
+
+sup_state in_mode(const sup_config &c, int mode)
+{
+    sup_state s;
+    sup_init(&c, &s);
+    s.mode = mode;
+    s.reason[0] = 0;
+    return s;
+}
+
+struct Expect {
+    sup_action action;
+    int mode;
+    int fault;
+    int plan_request;
+    int adopt;
+    int event;
+    const char *reason;  // prefix, or nullptr: not checked
+};
+
+struct Row {
+    const char *name;
+    std::function<void(sup_config &, sup_state &, sup_input &)> prep;
+    Expect e;
+    std::function<void(const sup_state &, const sup_output &)> more;
+};
+
+const auto nothing_more = [](const sup_state &, const sup_output &) {};
+
+std::vector<Row> rows()
+{
+    using C = sup_config;
+    using S = sup_state;
+    using I = sup_input;
+    std::vector<Row> r;
+    auto add = [&](const char *name, std::function<void(C &, S &, I &)> prep, Expect e,
+                   std::function<void(const S &, const sup_output &)> more = nothing_more) {
+        r.push_back(Row{name, prep, e, more});
+    };
+
+    // --- WAITING
+    add("waiting: no plant yet", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); in = hanging(); in.have_plant = 0; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr});
+    add("waiting: at rest, not long enough", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.rest_time = 0.2; in = hanging(); },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_NEAR(s.rest_time, 0.205, 1e-12); });
+    add("waiting: moving resets the rest time", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.rest_time = 0.4; in = hanging(); in.x[3] = 1.0; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.rest_time, 0.0); });
+    add("waiting: at rest long enough, armed: plan a swing-up", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.rest_time = 0.5; in = hanging(); },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"},
+        [](const S &s, const sup_output &o) {
+            EXPECT_EQ(s.planning, 2);
+            EXPECT_EQ(o.swingup_started, 1);
+            EXPECT_EQ(o.plan_x[1], M_PI);
+            EXPECT_EQ(o.from_mode, WAITING);
+        });
+    add("waiting: at rest, planner still busy: request waits", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.rest_time = 0.5; in = hanging(); in.plan = SUP_PLAN_PENDING; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 1, "planning"},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, 1); });
+    add("waiting: at rest, not armed: no motion", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); s.rest_time = 0.5; in = hanging(); },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "at rest, not armed"});
+    add("waiting: not armed, said so already: no event", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); s.rest_time = 0.5; std::strcpy(s.reason, "at rest, not armed: ARM to swing up"); in = hanging(); },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr});
+    add("waiting: ARM", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); in = hanging(); in.command = SUP_CMD_ARM; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "armed by the operator"},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.armed, 1); });
+    add("waiting: ARM at rest: plans at once", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); s.rest_time = 1.0; in = hanging(); in.command = SUP_CMD_ARM; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"});
+    add("waiting: START when not stopped changes nothing", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); in = hanging(); in.command = SUP_CMD_START; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr});
+    add("waiting: stale samples, already waiting", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); in = hanging(); in.sample_age = 0.5; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.resume_mode, 0); });
+
+    // --- gaps in the samples
+    add("balance: stale samples: waiting, resume remembered", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.sample_age = 0.010; },
+        {SUP_ACT_ZERO, WAITING, F_STALE, 0, 0, 1, "no Q8 sample for 10 ms"},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.resume_mode, BALANCE); EXPECT_EQ(s.outage_start, 10.0); });
+    add("balance: sample age at the timeout is not stale", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.sample_age = 0.009; },
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 0, nullptr});
+    add("swing-up being planned: stale: resumes as SAFE", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; in = hanging(); in.sample_age = 0.02; },
+        {SUP_ACT_ZERO, WAITING, F_STALE, 0, 0, 1, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.resume_mode, SAFE); EXPECT_EQ(s.planning, 0); });
+    add("safe: stale: resumes as SAFE", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); in = hanging(); in.sample_age = 0.02; },
+        {SUP_ACT_ZERO, WAITING, F_STALE, 0, 0, 1, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.resume_mode, SAFE); });
+    add("waiting after a short gap in balance: balance again", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.resume_mode = BALANCE; s.outage_start = 9.95; in = balancing(); in.last_control = 0; },
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "samples back after a short gap"},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.resume_mode, 0); });
+    add("waiting after a short gap in swing-up: swing-up again", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.resume_mode = SWINGUP; s.outage_start = 9.95; in = balancing(); in.last_control = 0; },
+        {SUP_ACT_CONTROL, SWINGUP, 0, 0, 0, 1, "samples back"});
+    add("waiting after a long gap: SAFE from where it is", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.resume_mode = BALANCE; s.outage_start = 9.8; in = balancing(); },
+        {SUP_ACT_ZERO, SAFE, F_STALE, 0, 0, 1, "samples back after 200 ms"},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.fault_entered, 1); });
+    add("waiting after a short gap in SAFE: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.resume_mode = SAFE; s.outage_start = 9.99; in = balancing(); },
+        {SUP_ACT_ZERO, SAFE, F_STALE, 0, 0, 1, "samples back after 10 ms"});
+    add("balance: plant restarted: waiting, zeroing", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); s.resume_mode = BALANCE; in = hanging(); in.plant_restarted = 1; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "the plant restarted"},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.resume_mode, 0); });
+
+    // --- planning
+    add("planning: pending: zero force, no event", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_PENDING; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 0, nullptr});
+    add("planning: ready: adopt and control", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); std::strcpy(s.reason, "planning"); s.planning = 2; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_READY; },
+        {SUP_ACT_CONTROL, SWINGUP, 0, 0, 1, 1, ""},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, 0); });
+    add("planning: a ready plan not asked for is not adopted", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 1; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_READY; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 0, nullptr});
+    add("planning: waiting request posted once the planner is free", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 1; s.plan_since = 9.99; in = hanging(); },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 0, nullptr},
+        [](const S &s, const sup_output &o) { EXPECT_EQ(s.planning, 2); EXPECT_EQ(o.swingup_started, 0); });
+    add("planning: failed: SAFE, no feasible reference", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_FAILED; in.plan_status = REF_ERR_TRACK; },
+        {SUP_ACT_ZERO, SAFE, F_REF, 0, 0, 1, "no feasible swing-up reference"},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.fault_entered, 1); });
+    add("planning: late: thrown away, asked again when free", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_LATE; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, 1); });
+    add("planning: no plan within the deadline: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.895; in = hanging(); in.plan = SUP_PLAN_PENDING; },
+        {SUP_ACT_ZERO, SAFE, F_REF, 0, 0, 1, "no swing-up plan within 100 ms"});
+    add("planning: at the deadline still waits", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.9; in = hanging(); in.plan = SUP_PLAN_PENDING; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 0, nullptr});
+    add("planning: the cart beyond the limit: SAFE first", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; in = hanging(); in.x[0] = 0.48; in.plan = SUP_PLAN_READY; },
+        {SUP_ACT_ZERO, SAFE, F_TRACK, 0, 0, 1, "cart at 0.480 m"});
+
+    // --- swing-up and balance
+    add("swing-up: on the reference: control", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); in = hanging(); in.last_control = 1; in.on_swingup = 1; in.track_error = 0.2; },
+        {SUP_ACT_CONTROL, SWINGUP, 0, 0, 0, 0, nullptr});
+    add("swing-up: reference ended: balance", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); in = balancing(); },
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, nullptr},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.from_mode, SWINGUP); });
+    add("swing-up: no control last period: no switch to balance", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); in = balancing(); in.last_control = 0; },
+        {SUP_ACT_CONTROL, SWINGUP, 0, 0, 0, 0, nullptr});
+    add("swing-up: far off the reference: plan again", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); in = hanging(); in.last_control = 1; in.on_swingup = 1; in.track_error = -1.1; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.swingup_started, 1); });
+    add("swing-up: solve failed: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); in = hanging(); in.last_control = 1; in.on_swingup = 1; in.solve_status = MPC_ERR_NONFINITE; },
+        {SUP_ACT_ZERO, SAFE, F_SOLVER, 0, 0, 1, "predictive control solve failed"});
+    add("balance: upright: control", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); },
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 0, nullptr});
+    add("balance: fallen: plan a swing-up from here", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.x[1] = -0.7; in.x[3] = -3.0; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.plan_x[3], -3.0); });
+    add("balance: a lean of 2 pi + 0.5 is not a fall", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.x[1] = 2 * M_PI + 0.5; },
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 0, nullptr});
+    add("balance: NaN estimate: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.x[2] = NAN; },
+        {SUP_ACT_ZERO, SAFE, F_STATE, 0, 0, 1, "impossible state"});
+    add("balance: rod faster than max_rate: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.x[3] = 61.0; },
+        {SUP_ACT_ZERO, SAFE, F_STATE, 0, 0, 1, "impossible state"});
+    add("balance: cart beyond the track limit: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.x[0] = -0.471; },
+        {SUP_ACT_ZERO, SAFE, F_TRACK, 0, 0, 1, "cart at -0.471 m"});
+    add("balance: drive fault: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.drive_fault = 1; in.drive_code = 0x2310; },
+        {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 1, "the drive reports a fault (error code 0x2310)"});
+    add("balance: drive silent, drive configured: SAFE", [](C &c, S &s, I &in) { c.drive_timeout = 0.05; s = in_mode(c, BALANCE); in = balancing(); in.drive_age = 0.06; },
+        {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 1, "no drive status for 60 ms"});
+    add("balance: drive never heard of, drive configured: SAFE", [](C &c, S &s, I &in) { c.drive_timeout = 0.05; s = in_mode(c, BALANCE); in = balancing(); in.drive_age = INFINITY; },
+        {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 1, "no drive status"});
+    add("balance: drive silent, no drive configured: control", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.drive_age = INFINITY; },
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 0, nullptr});
+    add("balance: a second commander on the bus: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.second_commander = 1; },
+        {SUP_ACT_ZERO, SAFE, F_CMDR, 0, 0, 1, "another controller"});
+    add("balance: solve failed: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.solve_status = MPC_ERR_NONFINITE; },
+        {SUP_ACT_ZERO, SAFE, F_SOLVER, 0, 0, 1, nullptr});
+
+    // --- SAFE
+    add("safe: cause still there: zero, no recovery", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.clear_time = 0.4; in = hanging(); in.drive_fault = 1; },
+        {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.clear_time, 0.0); EXPECT_NEAR(s.safe_time, 0.005, 1e-12); });
+    add("safe: cause gone, not long enough", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.clear_time = 0.49; in = hanging(); in.x[3] = 5.0; },
+        {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
+    add("safe: cause gone long enough: plan a swing-up from here (rod moving)", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.clear_time = 0.495; in = hanging(); in.x[3] = 5.0; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.retries_left, 4); });
+    add("safe: retries used up: FAULT", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.fault_code = F_TRACK; s.retries_left = 0; s.clear_time = 0.5; in = hanging(); },
+        {SUP_ACT_ZERO, FAULT, F_TRACK, 0, 0, 1, "automatic retries used up"},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.fault_entered, 1); });
+    add("safe: cart near the end after settle_time: homing", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.safe_time = 0.5; in = hanging(); in.x[0] = 0.45; },
+        {SUP_ACT_HOME, SAFE, 0, 0, 0, 1, "homing the cart from 0.450 m"},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.force, -6.0); });
+    add("safe: homing near the centre is the slow PD", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.homing = 1; s.safe_time = 1.0; in = hanging(); in.x[0] = -0.43; in.x[2] = 0.0; },
+        {SUP_ACT_HOME, SAFE, 0, 0, 0, 0, nullptr},
+        [](const S &, const sup_output &o) { EXPECT_NEAR(o.force, 6.0, 1e-12); });
+    add("safe: homing, small error: PD force", [](C &c, S &s, I &in) { c.track_limit = 0.1; s = in_mode(c, SAFE); s.homing = 1; s.safe_time = 1.0; in = hanging(); in.x[0] = 0.06; in.x[2] = -0.02; },
+        {SUP_ACT_HOME, SAFE, 0, 0, 0, 0, nullptr},
+        [](const S &, const sup_output &o) { EXPECT_NEAR(o.force, -30.0 * 0.06 + 25.0 * 0.02, 1e-12); });
+    add("safe: cart near the end, homing_force 0: zero", [](C &c, S &s, I &in) { c.homing_force = 0.0; s = in_mode(c, SAFE); s.safe_time = 0.5; in = hanging(); in.x[0] = 0.45; },
+        {SUP_ACT_ZERO, SAFE, 0, 0, 0, 1, "homing the cart"});
+    add("safe: cart near the end, not settled yet: zero", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.safe_time = 0.4; in = hanging(); in.x[0] = 0.45; },
+        {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
+    add("safe: disarmed: no homing, no recovery", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.armed = 0; s.safe_time = 1.0; s.clear_time = 1.0; in = hanging(); in.x[0] = 0.45; },
+        {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
+    add("safe: drive silent blocks the recovery", [](C &c, S &s, I &in) { c.drive_timeout = 0.05; s = in_mode(c, SAFE); s.clear_time = 1.0; in = hanging(); in.drive_age = 1.0; },
+        {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
+    add("safe: second commander blocks the recovery", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.clear_time = 1.0; in = hanging(); in.second_commander = 1; },
+        {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
+
+    // --- FAULT, STOPPED and the operator
+    add("fault: at rest: stays, zero", [](C &c, S &s, I &in) { s = in_mode(c, FAULT); s.rest_time = 5.0; in = hanging(); },
+        {SUP_ACT_ZERO, FAULT, 0, 0, 0, 0, nullptr});
+    add("fault: plant restarted: stays", [](C &c, S &s, I &in) { s = in_mode(c, FAULT); in = hanging(); in.plant_restarted = 1; },
+        {SUP_ACT_ZERO, FAULT, 0, 0, 0, 0, nullptr});
+    add("fault: FAULT_RESET: SAFE, retries restored, not a new fault", [](C &c, S &s, I &in) { s = in_mode(c, FAULT); s.fault_code = F_TRACK; s.retries_left = 0; in = hanging(); in.command = SUP_CMD_FAULT_RESET; },
+        {SUP_ACT_ZERO, SAFE, F_TRACK, 0, 0, 1, "fault reset by the operator"},
+        [](const S &s, const sup_output &o) { EXPECT_EQ(s.retries_left, 5); EXPECT_EQ(o.fault_entered, 0); });
+    add("balance: FAULT_RESET does nothing", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.command = SUP_CMD_FAULT_RESET; },
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 0, nullptr});
+    add("fault: STOP keeps the fault", [](C &c, S &s, I &in) { s = in_mode(c, FAULT); in = hanging(); in.command = SUP_CMD_STOP; },
+        {SUP_ACT_ZERO, FAULT, 0, 0, 0, 0, nullptr});
+    add("balance: DISARM: zero, waiting", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.command = SUP_CMD_DISARM; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "disarmed by the operator"},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.armed, 0); });
+    add("swing-up being planned: DISARM drops the plan", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; in = hanging(); in.plan = SUP_PLAN_READY; in.command = SUP_CMD_DISARM; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "disarmed"},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, 0); });
+    add("fault: DISARM keeps the fault, disarms", [](C &c, S &s, I &in) { s = in_mode(c, FAULT); in = hanging(); in.command = SUP_CMD_DISARM; },
+        {SUP_ACT_ZERO, FAULT, 0, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.armed, 0); });
+    add("balance: STOP: zero, stopped", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.command = SUP_CMD_STOP; },
+        {SUP_ACT_ZERO, STOPPED, 0, 0, 0, 1, "stopped by the operator"});
+    add("stopped: at rest: stays", [](C &c, S &s, I &in) { s = in_mode(c, STOPPED); s.rest_time = 9.0; in = hanging(); },
+        {SUP_ACT_ZERO, STOPPED, 0, 0, 0, 0, nullptr});
+    add("stopped: stale samples: stays", [](C &c, S &s, I &in) { s = in_mode(c, STOPPED); in = hanging(); in.sample_age = 1.0; },
+        {SUP_ACT_ZERO, STOPPED, 0, 0, 0, 0, nullptr});
+    add("stopped: plant restarted: stays", [](C &c, S &s, I &in) { s = in_mode(c, STOPPED); in = hanging(); in.plant_restarted = 1; },
+        {SUP_ACT_ZERO, STOPPED, 0, 0, 0, 0, nullptr});
+    add("stopped: START: waiting", [](C &c, S &s, I &in) { s = in_mode(c, STOPPED); in = hanging(); in.command = SUP_CMD_START; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "started by the operator"});
+    return r;
+}
+
+}  // namespace
+
+TEST(Supervisor, EveryTransition)
+{
+    const std::vector<Row> table = rows();
+    int checked = 0;
+    for (const Row &row : table) {
+        SCOPED_TRACE(row.name);
+        sup_config c = defaults();
+        sup_state s;
+        sup_init(&c, &s);
+        sup_input in{};
+        row.prep(c, s, in);
+        sup_output o;
+        std::memset(&o, 0x5a, sizeof o);
+        sup_step(&c, &s, &in, &o);
+        EXPECT_EQ(o.action, row.e.action) << sup_action_name(o.action);
+        EXPECT_EQ(s.mode, row.e.mode) << s.reason;
+        if (row.e.fault) {
+            EXPECT_EQ(s.fault_code, row.e.fault);
+        }
+        EXPECT_EQ(o.plan_request, row.e.plan_request);
+        EXPECT_EQ(o.adopt_plan, row.e.adopt);
+        EXPECT_EQ(o.event, row.e.event) << s.reason;
+        if (o.action != SUP_ACT_HOME) {
+            EXPECT_EQ(o.force, 0.0);
+        }
+        if (row.e.reason) {
+            EXPECT_EQ(std::string(s.reason).rfind(row.e.reason, 0), 0u) << s.reason;
+        }
+        row.more(s, o);
+        checked++;
+    }
+    std::printf("supervisor: %d transitions checked\n", checked);
+    EXPECT_GE(checked, 60);
+}
+
+// Whole sequences through the real function, period by period.
+namespace {
+
+struct Sim {
+    sup_config c = defaults();
+    sup_state s;
+    sup_output o{};
+    sup_input in = hanging();
+    std::vector<int> modes;
+    Sim() { sup_init(&c, &s); }
+    void step()
+    {
+        sup_step(&c, &s, &in, &o);
+        if (modes.empty() || modes.back() != s.mode) {
+            modes.push_back(s.mode);
+        }
+        in.t += c.period;
+        in.command = SUP_CMD_NONE;
+        in.plant_restarted = 0;
+    }
+};
+
+}  // namespace
+
+TEST(Supervisor, FromRestToBalanceAndAFall)
+{
+    Sim m;
+    m.in.last_control = 0;
+    int requested = 0;
+    for (int i = 0; i < 100 && !m.o.plan_request; i++) {
+        m.step();
+    }
+    ASSERT_EQ(m.o.plan_request, 1);
+    EXPECT_EQ(m.s.mode, SWINGUP);
+    requested++;
+    m.in.plan = SUP_PLAN_PENDING;
+    m.step();
+    EXPECT_EQ(m.o.action, SUP_ACT_ZERO);
+    m.in.plan = SUP_PLAN_READY;
+    m.step();
+    EXPECT_EQ(m.o.adopt_plan, 1);
+    EXPECT_EQ(m.o.action, SUP_ACT_CONTROL);
+    m.in.plan = SUP_PLAN_IDLE;
+    m.in.last_control = 1;
+    m.in.on_swingup = 1;
+    m.step();
+    EXPECT_EQ(m.s.mode, SWINGUP);
+    m.in.on_swingup = 0;
+    m.in.x[1] = 0.01;
+    m.step();
+    EXPECT_EQ(m.s.mode, BALANCE);
+    m.in.x[1] = 1.0;  // fallen
+    m.step();
+    EXPECT_EQ(m.o.plan_request, 1);
+    EXPECT_EQ((std::vector<int>{WAITING, SWINGUP, BALANCE, SWINGUP}), m.modes);
+}
+
+TEST(Supervisor, FaultAndReset)
+{
+    Sim m;
+    m.c.max_retries = 0;
+    sup_init(&m.c, &m.s);
+    m.s.mode = BALANCE;
+    m.in = balancing();
+    m.in.x[0] = 0.5;  // beyond the track limit
+    m.step();
+    EXPECT_EQ(m.s.mode, SAFE);
+    m.in = hanging();
+    for (int i = 0; i < 200 && m.s.mode == SAFE; i++) {
+        m.step();
+    }
+    EXPECT_EQ(m.s.mode, FAULT);
+    m.step();
+    EXPECT_EQ(m.s.mode, FAULT);
+    m.in.command = SUP_CMD_FAULT_RESET;
+    m.step();
+    EXPECT_EQ(m.s.mode, SAFE);
+    for (int i = 0; i < 200 && m.s.mode == SAFE; i++) {
+        m.step();
+    }
+    EXPECT_EQ(m.s.mode, SWINGUP);
+    EXPECT_EQ(m.o.plan_request, 1);
+}
