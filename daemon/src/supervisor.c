@@ -65,8 +65,9 @@ __attribute__((format(printf, 4, 5)))
 static void set_mode(struct sup_ctx *c, int mode, int fault_code, const char *fmt, ...)
 {
     struct sup_state *st = c->st;
-    /* A reset from FAULT to SAFE is the way out of a fault, not a new one. */
-    if ((mode == SAFE || mode == FAULT) && mode != st->mode &&
+    /* A reset from FAULT to SAFE is the way out of a fault, not a new one; nor is an
+     * operator's restart through SAFE (fault code 0). */
+    if ((mode == SAFE || mode == FAULT) && mode != st->mode && fault_code != 0 &&
         !(st->mode == FAULT && mode == SAFE)) {
         c->out->fault_entered = 1;
     }
@@ -129,6 +130,30 @@ static void request_plan(struct sup_ctx *c)
     post_plan(c);
 }
 
+/* An operator stops the motion: the rod may be swinging when it is allowed again. */
+static void interrupt(struct sup_ctx *c)
+{
+    struct sup_state *st = c->st;
+    st->interrupted = st->interrupted || st->resume_mode || moving_mode(st->mode) ||
+                      st->mode == SAFE;
+    st->resume_mode = 0;
+}
+
+/* Motion allowed again. Stopped from rest, WAITING waits for rest as at start; stopped while it
+ * moved, the rod may swing for minutes: SAFE's recovery from wherever it is, on the operator's
+ * account rather than the automatic retries'. */
+static void go_on(struct sup_ctx *c, const char *why)
+{
+    struct sup_state *st = c->st;
+    if (!st->interrupted) {
+        say(c, "%s", why);
+        return;
+    }
+    st->interrupted = 0;
+    set_mode(c, SAFE, 0, "%s: starting again from here", why);
+    st->operator_retry = 1;
+}
+
 static void on_command(struct sup_ctx *c)
 {
     struct sup_state *st = c->st;
@@ -139,27 +164,30 @@ static void on_command(struct sup_ctx *c)
         if (!st->armed) {
             st->armed = 1;
             if (st->mode == WAITING) {
-                say(c, "armed by the operator");
+                go_on(c, "armed by the operator");
             }
         }
         break;
     case SUP_CMD_DISARM:
         st->armed = 0;
-        st->resume_mode = 0;
         if (st->mode != FAULT && st->mode != STOPPED) {
+            interrupt(c);
             set_mode(c, WAITING, 0, "disarmed by the operator: ARM to go on");
         }
         break;
     case SUP_CMD_STOP:
-        st->resume_mode = 0;
         /* A FAULT stays a FAULT: its force is zero already and only a reset clears it. */
         if (st->mode != FAULT && st->mode != STOPPED) {
+            interrupt(c);
             set_mode(c, STOPPED, 0, "stopped by the operator: START to go on");
         }
         break;
     case SUP_CMD_START:
         if (st->mode == STOPPED) {
             set_mode(c, WAITING, 0, "started by the operator");
+            if (st->armed) {
+                go_on(c, "started by the operator");
+            }
         }
         break;
     case SUP_CMD_FAULT_RESET:

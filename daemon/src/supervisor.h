@@ -28,11 +28,12 @@
 /** Operator commands (operator_cmd_t.CMD_* carries the same numbers). */
 enum sup_command {
     SUP_CMD_NONE = 0,
-    SUP_CMD_ARM = 1,          /* motion allowed: swing up once at rest */
+    SUP_CMD_ARM = 1,          /* motion allowed: swing up once at rest, or (after a DISARM
+                                 that cut a motion) SAFE's recovery from where the rod is */
     SUP_CMD_DISARM = 2,       /* zero force, WAITING, nothing starts until ARM */
     SUP_CMD_STOP = 3,         /* zero force, STOPPED until START */
     SUP_CMD_FAULT_RESET = 4,  /* FAULT -> SAFE with the retries restored */
-    SUP_CMD_START = 5,        /* STOPPED -> WAITING (a swing-up follows when armed) */
+    SUP_CMD_START = 5,        /* STOPPED -> WAITING, or as ARM after a cut motion */
 };
 
 const char *sup_command_name(enum sup_command c);
@@ -78,7 +79,8 @@ struct sup_state {
     char reason[128];
     int armed;
     int retries_left;
-    int operator_retry;       /* a FAULT_RESET grants the next recovery beside the retries */
+    int operator_retry;       /* an operator grants the next recovery beside the retries */
+    int interrupted;          /* DISARM or STOP cut a motion: going on starts from SAFE */
     double rest_time;         /* s the plant has been at rest */
     double clear_time;        /* s the cause of SAFE has been gone */
     double safe_time;         /* s in SAFE */

@@ -34,7 +34,7 @@ def compute_max_us(tmp_path, sim_sets):
         return float(m.group(2)), float(m.group(1)), int(n.group(1))
 
 
-def test_replan_costs_the_loop_no_compute_time(tmp_path):
+def test_replan_costs_the_loop_no_compute_time(tmp_path, capsys):
     # The maximum of one run is one period's worth of scheduling noise on a shared machine:
     # the smallest of three runs of each kind is compared.
     quiet, pushed, p99 = [], [], []
@@ -46,7 +46,8 @@ def test_replan_costs_the_loop_no_compute_time(tmp_path):
         assert n >= 2, "the push did not make the daemon plan again"
         pushed.append(c)
         p99.append(p)
-    print("lockstep compute max us, without re-plan: %s, with re-plan: %s (min %.0f vs %.0f); "
-          "p99 with re-plan %s" % (quiet, pushed, min(quiet), min(pushed), p99))
+    with capsys.disabled():
+        print("\nlockstep compute max us, without re-plan: %s, with re-plan: %s (min %.0f vs %.0f); "
+              "p99 with re-plan %s" % (quiet, pushed, min(quiet), min(pushed), p99))
     # The limit: with re-plans within 1.5x of a run without.
     assert min(pushed) <= 1.5 * min(quiet), (quiet, pushed)

@@ -287,7 +287,26 @@ std::vector<Row> rows()
         {SUP_ACT_ZERO, FAULT, 0, 0, 0, 0, nullptr});
     add("balance: DISARM: zero, waiting", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.command = SUP_CMD_DISARM; },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "disarmed by the operator"},
-        [](const S &s, const sup_output &) { EXPECT_EQ(s.armed, 0); });
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.armed, 0); EXPECT_EQ(s.interrupted, 1); });
+    add("waiting: DISARM at rest: nothing was cut", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); in = hanging(); in.command = SUP_CMD_DISARM; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "disarmed by the operator"},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.interrupted, 0); });
+    add("waiting, disarmed during a motion: ARM: SAFE from where it is", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.armed = 0; s.interrupted = 1; in = hanging(); in.x[3] = 4.0; in.command = SUP_CMD_ARM; },
+        {SUP_ACT_ZERO, SAFE, 0, 0, 0, 1, "armed by the operator: starting again from here"},
+        [](const S &s, const sup_output &o) {
+            EXPECT_EQ(s.fault_code, 0);
+            EXPECT_EQ(s.operator_retry, 1);
+            EXPECT_EQ(s.interrupted, 0);
+            EXPECT_EQ(o.fault_entered, 0);
+        });
+    add("stopped during a motion: START, armed: SAFE from where it is", [](C &c, S &s, I &in) { s = in_mode(c, STOPPED); s.interrupted = 1; in = hanging(); in.command = SUP_CMD_START; },
+        {SUP_ACT_ZERO, SAFE, 0, 0, 0, 1, "started by the operator: starting"});
+    add("stopped during a motion: START, disarmed: waiting for ARM", [](C &c, S &s, I &in) { s = in_mode(c, STOPPED); s.armed = 0; s.interrupted = 1; in = hanging(); in.command = SUP_CMD_START; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "started by the operator"},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.interrupted, 1); });
+    add("safe: an operator's retry beside used-up retries: plan", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.retries_left = 0; s.operator_retry = 1; s.clear_time = 0.5; in = hanging(); },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.retries_left, 0); EXPECT_EQ(s.operator_retry, 0); });
     add("swing-up being planned: DISARM drops the plan", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; in = hanging(); in.plan = SUP_PLAN_READY; in.command = SUP_CMD_DISARM; },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "disarmed"},
         [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, 0); });

@@ -1,0 +1,90 @@
+"""tools/ctl: sends one operator command (operator_cmd_t) to pendulumd and, with --wait, waits for
+the event (ctrl_event_t) the daemon publishes when the command changes its mode or reason.
+
+Command names are the generated type's CMD_* constants (fault-reset is CMD_FAULT_RESET), mode
+names ctrl_status_t's MODE_*: nothing here restates them. The bus is --lcm-url, else
+$LCM_DEFAULT_URL, else liblcm's default, as for tools/spy.
+
+Exit status: 0 sent (and with --wait, an event answered it), 1 no event within --wait,
+64 bad command line.
+"""
+import argparse
+import os
+import select
+import sys
+import time
+
+import lcm
+from pendulum import ctrl_event_t, ctrl_status_t, operator_cmd_t
+
+EX_USAGE = 64
+
+
+def names(cls, prefix):
+    """{value: NAME} of a generated type's constants with this prefix."""
+    return {getattr(cls, k): k[len(prefix):] for k in dir(cls) if k.startswith(prefix)}
+
+
+COMMANDS = {v.lower().replace("_", "-"): k for k, v in names(operator_cmd_t, "CMD_").items()}
+MODES = names(ctrl_status_t, "MODE_")
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message):
+        self.print_usage(sys.stderr)
+        print("ctl: " + message, file=sys.stderr)
+        sys.exit(EX_USAGE)
+
+
+def event_line(e):
+    line = "t=%.3f s %s -> %s" % (e.t, MODES.get(e.from_mode, e.from_mode),
+                                  MODES.get(e.to_mode, e.to_mode))
+    if e.reason:
+        line += ": " + e.reason
+    if e.fault_code:
+        line += " (fault 0x%x)" % e.fault_code
+    if e.command:
+        line += " [%s]" % names(operator_cmd_t, "CMD_").get(e.command, e.command)
+    return line
+
+
+def main(argv):
+    p = Parser(prog="tools/ctl", description=__doc__.split("\n\n")[0])
+    p.add_argument("command", choices=sorted(COMMANDS) + ["events"])
+    p.add_argument("--lcm-url", default=os.environ.get("LCM_DEFAULT_URL"))
+    p.add_argument("--wait", type=float, default=0.0, metavar="S",
+                   help="wait up to S seconds for the event that answers the command")
+    a = p.parse_args(argv)
+    lc = lcm.LCM(a.lcm_url) if a.lcm_url else lcm.LCM()
+    events = []
+    lc.subscribe("PENDULUM_EVENT", lambda ch, data: events.append(ctrl_event_t.decode(data)))
+    if a.command == "events":
+        try:
+            while True:
+                lc.handle()
+                while events:
+                    print(event_line(events.pop(0)), flush=True)
+        except KeyboardInterrupt:
+            return 0
+    m = operator_cmd_t()
+    m.utime = int(time.time() * 1e6)
+    m.seq = 0
+    m.command = COMMANDS[a.command]
+    lc.publish("PENDULUM_OPERATOR", m.encode())
+    if a.wait <= 0:
+        return 0
+    end = time.monotonic() + a.wait
+    while time.monotonic() < end:
+        r, _, _ = select.select([lc.fileno()], [], [], max(0.0, end - time.monotonic()))
+        if r:
+            lc.handle()
+        for e in events:
+            if e.command == m.command:
+                print(event_line(e))
+                return 0
+    print("ctl: no event answered %s within %g s" % (a.command, a.wait), file=sys.stderr)
+    return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
