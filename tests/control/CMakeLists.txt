@@ -6,6 +6,8 @@ foreach(_src ${_gtests})
   pendulum_add_gtest(control_${_name} SOURCES ${_src} LIBS pendulum_control pendulum_alloc_count
     LABELS unit TIMEOUT 300)
 endforeach()
+# The in-process closed loop runs the daemon's own supervisor.
+target_link_libraries(control_test_closed_loop PRIVATE pendulumd_supervisor)
 file(GLOB _pytests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.py)
 foreach(_src ${_pytests})
   get_filename_component(_name ${_src} NAME_WE)

@@ -1,18 +1,26 @@
-// In-process closed loop: an RK4 plant at 1 kHz with quantised encoders, the EKF and the
-// controller at Tc = 5 ms through ctl_step. Swings up from hanging at rest and balances, on
-// the nominal plant and on mismatched ones (the controller's model stays nominal).
+// In-process closed loop: an RK4 plant at 1 kHz with quantised encoders, the EKF, the daemon's
+// supervisor (sup_step, the real one) and the controller at Tc = 5 ms through ctl_step. Swings
+// up from hanging at rest and balances, on the nominal plant and on mismatched ones (the
+// controller's model stays nominal). A swing-up the supervisor asks for is planned here at once
+// (the daemon plans it on a worker thread) and adopted at its due time, as the daemon does.
 #include <gtest/gtest.h>
 
 #include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <vector>
 
 #include "pendulum/controller.h"
 #include "pendulum/estimator.h"
 
 #include "pendulum/alloc_count.h"
+#include "pendulum_ctrl_status_t.h"
+
+extern "C" {
+#include "supervisor.h"
+}
 
 namespace {
 
@@ -20,6 +28,28 @@ const double kCart = 22.75e-6;
 const double kRod = 2.0 * M_PI / 4096.0;
 
 double quantise(double v, double count) { return std::floor(v / count) * count; }
+
+// The daemon's supervisor settings (daemon/pendulumd.ini defaults).
+sup_config supervisor_config(const ctl_config &cc)
+{
+    sup_config c{};
+    c.period = cc.Tc;
+    c.stale_timeout = 0.009;
+    c.resume_window = 0.1;
+    c.settle_time = 0.5;
+    c.rest_rate = 0.3;
+    c.fall_angle = 0.6;
+    c.track_error_max = 1.0;
+    c.max_retries = 5;
+    c.homing_force = 6.0;
+    c.max_rate = 60.0;
+    c.track_limit = 0.47;
+    c.plan_timeout = 0.1;
+    c.arm_at_start = 1;
+    return c;
+}
+
+const double kPlanLead = 0.01;  // supervisor.plan_lead
 
 struct Disturbance {
     double t_kick = -1.0;  // a blow on the rod at this time, s ...
@@ -37,6 +67,7 @@ struct Result {
     bool swingup_flag_ok;
     double max_track_err;  // |wrap(q2 - q2_ref)| during the first swing-up, rad
     int restarts;          // swing-ups started by the supervisor after a fall
+    int safe_periods;      // periods the supervisor spent in SAFE or FAULT
     long allocs;           // heap allocations inside the loop
 };
 
@@ -66,29 +97,82 @@ Result run(const ctl_config &cc, const model_params &plant, double seconds, cons
     res.t_ref_end = ctl_reference(k)->t_end;
     res.swingup_flag_ok = true;
 
+    // The supervisor starts on the swing-up made above, as the daemon's after its first plan.
+    const sup_config sc = supervisor_config(cc);
+    sup_state sup;
+    sup_init(&sc, &sup);
+    sup.mode = PENDULUM_CTRL_STATUS_T_MODE_SWINGUP;
+    std::vector<unsigned char> plan_mem(ctl_plan_memsize(&cc));
+    ctl_plan plan;
+    EXPECT_EQ(ctl_plan_init(&cc, &plan, plan_mem.data()), nullptr);
+    double plan_due = -1.0;  // a plan is made, due then; -1: none
+
     const int periods = (int)std::lround(seconds / cc.Tc);
     const int sub = (int)std::lround(cc.Tc / 0.001);
-    double u = 0.0, sa = 0.0, sc = 0.0;
-    int n = 0, out_prev_swingup = 1;
+    double u = 0.0, sa = 0.0, sc2 = 0.0;
+    int n = 0;
+    ctl_output out{};
+    int last_control = 0;
+    enum mpc_status last_status = MPC_OK;
     const int64_t alloc_base = alloc_count_get();
     for (int j = 0; j < periods; j++) {
         const double t = j * cc.Tc;
         double xh[4];
-        ctl_output out;
         alloc_count_watch(1);
         est_update(&e, quantise(x[0], kCart), quantise(x[1], kRod), u, xh);
-        // The daemon's supervisor in its simplest form: a fall from balance restarts the
-        // swing-up from the estimated state.
-        if (!out_prev_swingup && std::fabs(model_wrap_angle(xh[1])) > 0.6) {
-            EXPECT_EQ(ctl_start_swingup(k, xh, t), REF_OK);
-            res.restarts++;
+        sup_input in{};
+        in.t = t;
+        in.have_plant = 1;
+        std::memcpy(in.x, xh, sizeof xh);
+        in.plan = plan_due < 0.0 ? SUP_PLAN_IDLE
+                  : t >= plan_due - 0.5 * cc.Tc ? (plan.status == REF_OK ? SUP_PLAN_READY
+                                                                         : SUP_PLAN_FAILED)
+                                                : SUP_PLAN_PENDING;
+        in.plan_status = plan.status;
+        in.last_control = last_control;
+        in.solve_status = last_status;
+        in.on_swingup = out.on_swingup;
+        in.track_error = out.dx[1];
+        sup_output so;
+        sup_step(&sc, &sup, &in, &so);
+        if (so.event) {
+            std::printf("  t=%.3f mode %d -> %d: %s\n", t, so.from_mode, sup.mode, sup.reason);
         }
-        if (ctl_step(k, t, xh, &out) != MPC_OK) {
-            res.solve_failures++;
+        if (in.plan == SUP_PLAN_READY || in.plan == SUP_PLAN_FAILED) {
+            if (so.adopt_plan) {
+                ctl_plan_adopt(k, &plan, plan_due);
+                res.restarts++;
+            }
+            plan_due = -1.0;
+        }
+        if (so.plan_request) {
+            // The daemon's planner: the state predicted over the lead under zero force.
+            double xp[4];
+            std::memcpy(xp, so.plan_x, sizeof xp);
+            for (int i = 0; i < 10; i++) {
+                model_rk4_step(&nominal, xp, 0.0, kPlanLead / 10);
+            }
+            ctl_plan_swingup(k, xp, &plan);
+            plan_due = t + kPlanLead;
+        }
+        last_control = 0;
+        u = 0.0;
+        if (so.action == SUP_ACT_HOME) {
+            u = so.force;
+        } else if (so.action == SUP_ACT_CONTROL) {
+            last_status = ctl_step(k, t, xh, &out);
+            last_control = 1;
+            if (last_status != MPC_OK) {
+                res.solve_failures++;
+            }
+            u = out.u;
         }
         alloc_count_watch(0);
-        out_prev_swingup = out.on_swingup;
-        if (res.restarts == 0) {
+        if (sup.mode == PENDULUM_CTRL_STATUS_T_MODE_SAFE ||
+            sup.mode == PENDULUM_CTRL_STATUS_T_MODE_FAULT) {
+            res.safe_periods++;
+        }
+        if (res.restarts == 0 && last_control) {
             if (out.on_swingup != (t < res.t_ref_end)) {
                 res.swingup_flag_ok = false;
             }
@@ -97,7 +181,6 @@ Result run(const ctl_config &cc, const model_params &plant, double seconds, cons
                                               std::fabs(model_wrap_angle(x[1] - out.x_ref[1])));
             }
         }
-        u = out.u;
         res.max_force = std::fmax(res.max_force, std::fabs(u));
         if (dist.t_kick >= 0.0 && t <= dist.t_kick && t + cc.Tc > dist.t_kick) {
             x[3] += dist.rate;
@@ -108,7 +191,7 @@ Result run(const ctl_config &cc, const model_params &plant, double seconds, cons
         if (t >= seconds - 5.0) {
             const double a = model_wrap_angle(x[1]);
             sa += a * a;
-            sc += x[0] * x[0];
+            sc2 += x[0] * x[0];
             res.max_angle = std::fmax(res.max_angle, std::fabs(a));
             res.max_cart = std::fmax(res.max_cart, std::fabs(x[0]));
             n++;
@@ -116,17 +199,20 @@ Result run(const ctl_config &cc, const model_params &plant, double seconds, cons
     }
     res.allocs = alloc_count_get() - alloc_base;
     res.rms_angle = std::sqrt(sa / n);
-    res.rms_cart = std::sqrt(sc / n);
+    res.rms_cart = std::sqrt(sc2 / n);
     std::printf("%-28s ref end %.3f s, last 5 s: rms angle %.5f rad (max %.5f), rms cart %.5f m "
-                "(max %.5f), max |F| %.1f N, swing-up tracking %.3f rad, restarts %d\n",
+                "(max %.5f), max |F| %.1f N, swing-up tracking %.3f rad, restarts %d, SAFE %.2f s\n",
                 name, res.t_ref_end, res.rms_angle, res.max_angle, res.rms_cart, res.max_cart,
-                res.max_force, res.max_track_err, res.restarts);
+                res.max_force, res.max_track_err, res.restarts, res.safe_periods * cc.Tc);
     return res;
 }
 
-void expect_balanced(const Result &r)
+void expect_balanced(const Result &r, bool safe_allowed = false)
 {
     EXPECT_EQ(r.solve_failures, 0);
+    if (!safe_allowed) {
+        EXPECT_EQ(r.safe_periods, 0);
+    }
     EXPECT_TRUE(r.swingup_flag_ok);
     EXPECT_LT(r.max_angle, 0.05);
     EXPECT_LT(r.max_cart, 0.1);
@@ -208,7 +294,9 @@ TEST(ClosedLoop, FallAndSwingUpAgain)
         std::snprintf(name, sizeof name, "case 3 kick %+.0f rad/s at 10 s", rate);
         const Result r = run(nominal_config(), p, 30.0, name, d);
         EXPECT_GE(r.restarts, 1);
-        expect_balanced(r);
+        // The -6 rad/s fall takes the cart past the track limit on the way up again: SAFE, the
+        // homing move and a swing-up after it, as in the daemon.
+        expect_balanced(r, true);
     }
 }
 
