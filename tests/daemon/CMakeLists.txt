@@ -10,3 +10,4 @@ pendulum_add_gtest(daemon_supervisor SOURCES test_supervisor.cc LIBS pendulumd_s
   LABELS unit TIMEOUT 30)
 pendulum_add_pytest(daemon_replan_timing FILE tests/daemon/test_replan_timing.py LABELS sim TIMEOUT 600)
 pendulum_add_pytest(daemon_operator FILE tests/daemon/test_operator.py LABELS sim TIMEOUT 300)
+pendulum_add_pytest(daemon_replan_realtime FILE tests/daemon/test_replan_realtime.py LABELS system TIMEOUT 120 SERIAL)
