@@ -286,7 +286,8 @@ static void publish_ctrl(struct status *st)
     m.samples_stale = snap.n.samples_stale;
     m.samples_lost = snap.n.samples_lost;
     m.samples_reordered = snap.n.samples_reordered;
-    m.msgs_malformed = snap.n.msgs_malformed + atomic_load(&st->sh->drive_malformed);
+    m.msgs_malformed = snap.n.msgs_malformed + atomic_load(&st->sh->drive_malformed) +
+                       atomic_load(&st->sh->commands_malformed);
     m.swingups = snap.n.swingups;
     m.faults = snap.n.faults;
     m.retries_left = snap.n.retries_left;
@@ -359,7 +360,8 @@ void status_print_summary(struct status *st, FILE *f)
             (long long)snap.n.periods, (long long)snap.n.overruns,
             (long long)snap.n.samples_received, (long long)snap.n.samples_lost,
             (long long)snap.n.samples_stale,
-            (long long)(snap.n.msgs_malformed + atomic_load(&st->sh->drive_malformed)),
+            (long long)(snap.n.msgs_malformed + atomic_load(&st->sh->drive_malformed) +
+                       atomic_load(&st->sh->commands_malformed)),
             (long long)snap.n.swingups, (long long)snap.n.faults);
     if (l->n) {
         fprintf(f, "pendulumd: wake-up latency us: min %.0f mean %.1f p99 %.0f max %.0f\n",

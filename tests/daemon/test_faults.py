@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import pendulum_testlib as tl
 import pendulum_hil as hil
-from pendulum import (ctrl_status_t, drive_status_t, force_cmd_t, plant_truth_t,
+from pendulum import (ctrl_status_t, drive_status_t, force_cmd_t, operator_cmd_t, plant_truth_t,
                       q8_sample_t)
 
 MODE = {n: i for i, n in enumerate(hil.MODE_NAMES)}
@@ -108,11 +108,13 @@ def test_garbage_on_every_channel_is_counted_and_survived(tmp_path):
     rng = random.Random(7)
     valid = {"PENDULUM_Q8": q8_sample_t().encode(), "PENDULUM_FORCE": force_cmd_t().encode(),
              "PENDULUM_TRUTH": plant_truth_t().encode(), "PENDULUM_CTRL": ctrl_status_t().encode(),
-             "PENDULUM_DRIVE": drive_status_t().encode()}
+             "PENDULUM_DRIVE": drive_status_t().encode(),
+             "PENDULUM_OPERATOR": operator_cmd_t().encode()}
     # Foreign: a well-formed message of another type on each channel.
     foreign = {"PENDULUM_Q8": force_cmd_t().encode(), "PENDULUM_FORCE": q8_sample_t().encode(),
                "PENDULUM_DRIVE": q8_sample_t().encode(), "PENDULUM_TRUTH": q8_sample_t().encode(),
-               "PENDULUM_CTRL": q8_sample_t().encode()}
+               "PENDULUM_CTRL": q8_sample_t().encode(),
+               "PENDULUM_OPERATOR": q8_sample_t().encode()}
     with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
         r.start_daemon()
         time.sleep(0.3)
@@ -125,7 +127,7 @@ def test_garbage_on_every_channel_is_counted_and_survived(tmp_path):
             ch = rng.choice(list(valid))
             data = foreign[ch] if i % 5 == 0 else garbage(rng, valid[ch])
             pub.publish(ch, data)
-            if ch in ("PENDULUM_Q8", "PENDULUM_FORCE", "PENDULUM_DRIVE"):
+            if ch in ("PENDULUM_Q8", "PENDULUM_FORCE", "PENDULUM_DRIVE", "PENDULUM_OPERATOR"):
                 sent_to_daemon += 1
             r.rec.pump(0.003)
         assert wait_until(r, lambda: balanced_since(r.rec, 2.0), 10)

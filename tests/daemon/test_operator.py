@@ -25,7 +25,9 @@ class Events:
     def __init__(self, run):
         self.run = run
         self.all = []
-        run.lc.subscribe("PENDULUM_EVENT", lambda ch, d: self.all.append(ctrl_event_t.decode(d)))
+        sub = run.lc.subscribe("PENDULUM_EVENT",
+                               lambda ch, d: self.all.append(ctrl_event_t.decode(d)))
+        sub.set_queue_capacity(10000)
 
     def wait(self, pred, wall=60.0, what="an event"):
         end = time.monotonic() + wall
@@ -109,6 +111,7 @@ def test_no_motion_until_armed_then_disarm_stop_start(tmp_path):
 
         rc = r.stop()
         assert rc == {"pendulumd": 0, "pendulum-sim": 0}, rc
+        ev.to("STOPPED", wall=20.0)  # through the backlog of a lockstep run's messages
         check_events_match_status(r, ev)
 
 
@@ -157,6 +160,7 @@ def test_fault_is_cleared_by_fault_reset(tmp_path):
         resets = attempt + 1
         rc = r.stop()
         assert rc == {"pendulumd": 0, "pendulum-sim": 0}, rc
+        ev.to("STOPPED", wall=20.0)  # through the backlog of a lockstep run's messages
         check_events_match_status(r, ev)
         # Each SAFE and each FAULT entered is a fault; a reset's SAFE is not another.
         entered = [e for e in ev.all if e.to_mode in (MODE["SAFE"], MODE["FAULT"]) and

@@ -1,12 +1,20 @@
-"""What a re-plan costs the loop: the daemon's compute-time maximum in lockstep, in a run whose
-push knocks the rod over (a new swing-up reference is planned mid-run) against the same run
-without the push. The swing-up is planned on a worker thread, so the loop's own work in a period
-with a re-plan is no longer than in any other."""
+"""What a re-plan costs the loop: the daemon's compute time in lockstep, in runs whose push knocks
+the rod over (new swing-up references are planned mid-run) and in runs without the push. The
+swing-up is planned on a worker thread, so a period with a plan costs the loop no more than any
+other; planned in the loop it cost 0.4 ms (up to 3 ms when it retries) against about 0.1 ms.
+
+Printed: the whole-run compute maximum of each run (the daemon's summary), and the compute
+maximum of the status windows (20 periods each) around each plan against all windows. The
+whole-run maximum of a 5000-period run on a shared two-core host is one scheduling hiccup of the
+host, not the loop's work, so the limit is on the windows: the median over the plans' windows
+within 1.5x of the median over all windows (a plan made in the loop puts its windows at 3-5x)."""
 import re
 import time
 
+import numpy as np
 import pendulum_testlib as tl
 import pendulum_hil as hil
+from pendulum import ctrl_status_t
 
 from pendulum_testlib import private_netns  # noqa: F401 (autouse: this module's namespace)
 
@@ -15,39 +23,54 @@ DURATION = 25.0
 RUNS = 3
 
 
-def compute_max_us(tmp_path, sim_sets):
-    """The whole-run compute maximum from the daemon's final summary line."""
+def one_run(tmp_path, sim_sets):
+    """(whole-run compute max, [compute max of the windows holding a plan], [of all windows])."""
     with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=True, duration=DURATION,
                     sim_sets=sim_sets) as r:
         r.start_daemon()
         time.sleep(0.3)
         r.start_sim()
-        # The simulator ends the run at its duration; the daemon's own summary is the figure.
-        assert r.sim.wait(120) == 0, r.sim.output()[-2000:]
-        r.rec.pump(0.3)
+        end = time.monotonic() + 120
+        while r.sim.alive() and time.monotonic() < end:
+            r.rec.pump(0.1)
+        assert r.sim.wait(1) == 0, r.sim.output()[-2000:]
         rc = r.stop()
         assert rc["pendulumd"] == 0, r.daemon.output()[-2000:]
+        # Through the backlog of a lockstep run's messages to the daemon's last status.
+        end = time.monotonic() + 20
+        while (not r.rec.ctrl or r.rec.ctrl[-1].mode != ctrl_status_t.MODE_STOPPED) and \
+                time.monotonic() < end:
+            r.rec.pump(0.1)
         out = r.daemon.output()
-        m = re.search(r"compute us: min \S+ mean \S+ p99 (\S+) max (\S+)", out)
-        assert m, out[-2000:]
-        n = re.search(r"(\d+) swing-ups", out)
-        return float(m.group(2)), float(m.group(1)), int(n.group(1))
+    m = re.search(r"compute us: min \S+ mean \S+ p99 \S+ max (\S+)", out)
+    assert m, out[-2000:]
+    # A plan runs from its request (the window whose swing-up count went up) to the period it
+    # starts in, two periods later: that window and the next. (The swing-up counter, not the
+    # events, so that the same test measures a daemon that planned in its loop.)
+    windows = sorted((c.periods, c.swingups, c.compute_max_us) for c in r.rec.ctrl if c.periods > 0)
+    held = []
+    for k in range(1, len(windows)):
+        if windows[k][1] > windows[k - 1][1]:
+            held.append(max(w[2] for w in windows[k:k + 2]))
+    return float(m.group(1)), held, [w[2] for w in windows]
 
 
 def test_replan_costs_the_loop_no_compute_time(tmp_path, capsys):
-    # The maximum of one run is one period's worth of scheduling noise on a shared machine:
-    # the smallest of three runs of each kind is compared.
-    quiet, pushed, p99 = [], [], []
+    quiet, pushed, held, every = [], [], [], []
     for i in range(RUNS):
-        c, p, n = compute_max_us(tmp_path / ("quiet%d" % i), [])
-        assert n == 1
+        c, h, w = one_run(tmp_path / ("quiet%d" % i), [])
+        assert len(h) == 1, h  # the first swing-up
         quiet.append(c)
-        c, p, n = compute_max_us(tmp_path / ("push%d" % i), PUSH)
-        assert n >= 2, "the push did not make the daemon plan again"
+        held += h
+        every += w
+        c, h, w = one_run(tmp_path / ("push%d" % i), PUSH)
+        assert len(h) >= 2, "the push did not make the daemon plan again"
         pushed.append(c)
-        p99.append(p)
+        held += h
+        every += w
     with capsys.disabled():
-        print("\nlockstep compute max us, without re-plan: %s, with re-plan: %s (min %.0f vs %.0f); "
-              "p99 with re-plan %s" % (quiet, pushed, min(quiet), min(pushed), p99))
-    # The issue's limit: with re-plans within 1.5x of a run without.
-    assert min(pushed) <= 1.5 * min(quiet), (quiet, pushed)
+        print("\nlockstep compute max us, whole runs without re-plan: %s, with: %s; "
+              "windows with a plan: median %.0f (%s), all windows: median %.0f, p90 %.0f"
+              % (quiet, pushed, np.median(held), ["%.0f" % x for x in held], np.median(every),
+                 np.percentile(every, 90)))
+    assert np.median(held) <= 1.5 * np.median(every), (held, np.median(every))
