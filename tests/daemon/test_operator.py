@@ -111,7 +111,8 @@ def test_no_motion_until_armed_then_disarm_stop_start(tmp_path):
 
         rc = r.stop()
         assert rc == {"pendulumd": 0, "pendulum-sim": 0}, rc
-        ev.to("STOPPED", wall=20.0)  # through the backlog of a lockstep run's messages
+        # Through the backlog of a lockstep run's messages to the daemon's last event.
+        ev.wait(lambda e: e.reason == "stopped by signal", 20.0, "the final STOPPED")
         check_events_match_status(r, ev)
 
 
@@ -160,7 +161,8 @@ def test_fault_is_cleared_by_fault_reset(tmp_path):
         resets = attempt + 1
         rc = r.stop()
         assert rc == {"pendulumd": 0, "pendulum-sim": 0}, rc
-        ev.to("STOPPED", wall=20.0)  # through the backlog of a lockstep run's messages
+        # Through the backlog of a lockstep run's messages to the daemon's last event.
+        ev.wait(lambda e: e.reason == "stopped by signal", 20.0, "the final STOPPED")
         check_events_match_status(r, ev)
         # Each SAFE and each FAULT entered is a fault; a reset's SAFE is not another.
         entered = [e for e in ev.all if e.to_mode in (MODE["SAFE"], MODE["FAULT"]) and
