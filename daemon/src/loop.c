@@ -15,7 +15,6 @@
 #include "pendulum/q8.h"
 #include "planner.h"
 #include "supervisor.h"
-#include "pendulum_ctrl_status_t.h"
 #include "pendulum_force_cmd_t.h"
 #include "pendulum_q8_sample_t.h"
 

@@ -1,8 +1,12 @@
 /*
- * The 200 Hz loop: newest Q8 sample -> SI -> state estimate -> supervisor -> online LTV gain ->
- * force on PENDULUM_FORCE. Runs in a thread of its own (SCHED_FIFO when allowed); everything it
- * needs is laid out by loop_init, so a period allocates nothing, blocks on nothing and writes
- * no file. Real time: absolute deadlines on CLOCK_MONOTONIC. Lockstep: one period per sample.
+ * The 200 Hz loop. One period: sense (newest Q8 sample, drive state, operator command), estimate
+ * (counts to SI, the state estimate, the loop's time on the card's clock), supervise (sup_step:
+ * the mode and the action), act (adopt or post a swing-up plan, the online LTV gain, force on
+ * PENDULUM_FORCE). Runs in a thread of its own (SCHED_FIFO when allowed); everything it needs is
+ * laid out by loop_init, with the planner's worker thread (planner.h), so a period allocates
+ * nothing, blocks on nothing and writes no file; events go to the status thread through a ring
+ * (shared.h). Real time: absolute deadlines on CLOCK_MONOTONIC. Lockstep: one period per sample
+ * (and, in the period a plan is due, a wait for it: planner.h).
  */
 #ifndef PENDULUMD_LOOP_H
 #define PENDULUMD_LOOP_H

@@ -2,8 +2,15 @@
  * pendulumd: swings the PS600 pendulum up and balances it with the paper's LTV predictive
  * control, at 200 Hz under SCHED_FIFO, over LCM.
  *
- * Start-up and shutdown read as two lists: settings, loop, status, real-time thread; then
- * stop flag, zero force from the loop, thread joined, summary, STOPPING=1.
+ * Start-up and shutdown read as two lists (main() below):
+ *   start-up: command line, settings_load, stop signals, loop_init (controller, estimator,
+ *             planner thread), status_init (its LCM, the event fd), lock memory, loop thread;
+ *             then status_run, the status side, until a stop signal;
+ *   shutdown: STOPPING=1, stop flag (the loop sends zero force and leaves), join, last status and
+ *             events, summary, status_finalise, loop_finalise: the start-up in reverse, on one
+ *             cleanup path that a failed start-up joins at its own step.
+ * The real-time policy (SCHED_FIFO, locked memory, required or preferred) is decided once, in
+ * rt_policy_of().
  */
 #include <getopt.h>
 #include <pthread.h>

@@ -20,6 +20,8 @@
  * tests/lcm/test_codec.cc checks both against the generated encoder. */
 #define DRIVE_STRING_OFFSET 29
 #define DRIVE_STRING_TAIL 47
+/* Operator commands liblcm may queue before the status thread takes them. */
+#define OPERATOR_QUEUE 1000
 
 static const char *const mode_names[] = {"WAITING", "SWINGUP", "BALANCE", "SAFE", "FAULT",
                                          "STOPPED"};
@@ -116,7 +118,12 @@ int status_init(struct status *st, const struct daemon_settings *s, struct loop_
         return -1;
     }
     lcm_subscribe(st->lcm, "PENDULUM_DRIVE", on_drive, st);
-    lcm_subscribe(st->lcm, "PENDULUM_OPERATOR", on_operator, st);
+    /* liblcm keeps 30 messages a subscription and drops the rest uncounted: a burst of
+     * garbage must be counted, and a command never lost. */
+    lcm_subscription_t *op = lcm_subscribe(st->lcm, "PENDULUM_OPERATOR", on_operator, st);
+    if (op) {
+        lcm_subscription_set_queue_capacity(op, OPERATOR_QUEUE);
+    }
     return 0;
 }
 
@@ -223,6 +230,7 @@ static void publish_ctrl(struct status *st);
 
 void status_publish(struct status *st)
 {
+    publish_events(st);
     if (read_snapshot(st) == 0) {
         publish_ctrl(st);
     }

@@ -210,12 +210,14 @@ static int on_stale(struct sup_ctx *c)
         return 0;
     }
     if (st->mode != WAITING) {
-        /* A swing-up still being planned cannot resume along a reference: start again. */
-        const int was = st->mode == SWINGUP && st->planning ? SAFE : st->mode;
+        const int was = st->mode;
+        /* A swing-up still being planned resumes by planning again from the state then. */
+        const int was_planning = st->mode == SWINGUP && st->planning;
         set_mode(c, WAITING, PENDULUM_CTRL_STATUS_T_FAULT_STALE_SAMPLES,
                  "no Q8 sample for %.0f ms", age * 1e3);
         if (was == SWINGUP || was == BALANCE || was == SAFE) {
             st->resume_mode = was;
+            st->resume_planning = was_planning;
             st->outage_start = c->in->t;
         }
     }
@@ -231,11 +233,17 @@ static void on_samples_back(struct sup_ctx *c)
     if (!st->resume_mode || st->mode != WAITING) {
         return;
     }
-    const double gap = c->in->t - st->outage_start;
+    /* The loop's time may step back onto the card's clock during the gap: never below 0. */
+    const double gap = fmax(0.0, c->in->t - st->outage_start);
     const int mode = st->resume_mode;
     st->resume_mode = 0;
     if (mode != SAFE && gap <= c->cfg->resume_window) {
         set_mode(c, mode, 0, "samples back after a short gap");
+        if (st->resume_planning) {
+            st->planning = 1;
+            st->plan_since = c->in->t;
+            post_plan(c);
+        }
     } else {
         set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_STALE_SAMPLES,
                  "samples back after %.0f ms: starting again from here", gap * 1e3);

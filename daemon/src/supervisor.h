@@ -86,6 +86,7 @@ struct sup_state {
     double safe_time;         /* s in SAFE */
     int homing;               /* SAFE: the re-centring move is on */
     int resume_mode;          /* mode before a gap in the samples began, 0 none */
+    int resume_planning;      /* ... and it was planning a swing-up */
     double outage_start;      /* loop time the gap began, s */
     int planning;             /* a swing-up plan is asked for and not adopted yet */
     double plan_since;        /* loop time of the first request of this plan, s */

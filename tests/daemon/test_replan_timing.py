@@ -7,7 +7,8 @@ Printed: the whole-run compute maximum of each run (the daemon's summary), and t
 maximum of the status windows (20 periods each) around each plan against all windows. The
 whole-run maximum of a 5000-period run on a shared two-core host is one scheduling hiccup of the
 host, not the loop's work, so the limit is on the windows: the median over the plans' windows
-within 1.5x of the median over all windows (a plan made in the loop puts its windows at 3-5x)."""
+within 1.5x of the median over the swing-up's windows (a plan made in the loop put its windows
+at 4-6x)."""
 import re
 import time
 
@@ -47,12 +48,15 @@ def one_run(tmp_path, sim_sets):
     # A plan runs from its request (the window whose swing-up count went up) to the period it
     # starts in, two periods later: that window and the next. (The swing-up counter, not the
     # events, so that the same test measures a daemon that planned in its loop.)
-    windows = sorted((c.periods, c.swingups, c.compute_max_us) for c in r.rec.ctrl if c.periods > 0)
+    windows = sorted((c.periods, c.swingups, c.compute_max_us, c.mode) for c in r.rec.ctrl
+                     if c.periods > 0)
     held = []
     for k in range(1, len(windows)):
         if windows[k][1] > windows[k - 1][1]:
             held.append(max(w[2] for w in windows[k:k + 2]))
-    return float(m.group(1)), held, [w[2] for w in windows]
+    # The yardstick: the other windows of a swing-up (the gain along a moving reference costs
+    # more than along the upright one).
+    return float(m.group(1)), held, [w[2] for w in windows if w[3] == ctrl_status_t.MODE_SWINGUP]
 
 
 def test_replan_costs_the_loop_no_compute_time(tmp_path, capsys):
@@ -70,7 +74,7 @@ def test_replan_costs_the_loop_no_compute_time(tmp_path, capsys):
         every += w
     with capsys.disabled():
         print("\nlockstep compute max us, whole runs without re-plan: %s, with: %s; "
-              "windows with a plan: median %.0f (%s), all windows: median %.0f, p90 %.0f"
+              "windows with a plan: median %.0f (%s), swing-up windows: median %.0f, p90 %.0f"
               % (quiet, pushed, np.median(held), ["%.0f" % x for x in held], np.median(every),
                  np.percentile(every, 90)))
     assert np.median(held) <= 1.5 * np.median(every), (held, np.median(every))

@@ -158,9 +158,25 @@ std::vector<Row> rows()
         [](const S &s, const sup_output &) { EXPECT_EQ(s.resume_mode, BALANCE); EXPECT_EQ(s.outage_start, 10.0); });
     add("balance: sample age at the timeout is not stale", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.sample_age = 0.009; },
         {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 0, nullptr});
-    add("swing-up being planned: stale: resumes as SAFE", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; in = hanging(); in.sample_age = 0.02; },
+    add("swing-up being planned: stale: resumes planning", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; in = hanging(); in.sample_age = 0.02; },
         {SUP_ACT_ZERO, WAITING, F_STALE, 0, 0, 1, nullptr},
-        [](const S &s, const sup_output &) { EXPECT_EQ(s.resume_mode, SAFE); EXPECT_EQ(s.planning, 0); });
+        [](const S &s, const sup_output &) {
+            EXPECT_EQ(s.resume_mode, SWINGUP);
+            EXPECT_EQ(s.resume_planning, 1);
+            EXPECT_EQ(s.planning, 0);
+        });
+    add("waiting after a short gap while planning: plans again from here", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.resume_mode = SWINGUP; s.resume_planning = 1; s.outage_start = 9.95; in = hanging(); },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "samples back after a short gap"},
+        [](const S &s, const sup_output &o) {
+            EXPECT_EQ(s.planning, 2);
+            EXPECT_EQ(s.plan_since, 10.0);
+            EXPECT_EQ(o.swingup_started, 0);  // the same swing-up, not another
+        });
+    add("waiting after a short gap while planning, planner busy: waits for it", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.resume_mode = SWINGUP; s.resume_planning = 1; s.outage_start = 9.95; in = hanging(); in.plan = SUP_PLAN_PENDING; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 1, "samples back"},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, 1); });
+    add("waiting after a gap that the loop's time stepped back over: a short gap", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.resume_mode = BALANCE; s.outage_start = 10.01; in = balancing(); },
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "samples back after a short gap"});
     add("safe: stale: resumes as SAFE", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); in = hanging(); in.sample_age = 0.02; },
         {SUP_ACT_ZERO, WAITING, F_STALE, 0, 0, 1, nullptr},
         [](const S &s, const sup_output &) { EXPECT_EQ(s.resume_mode, SAFE); });

@@ -154,6 +154,17 @@ class Recorder:
             if r:
                 self.lc.handle()
 
+    def drain(self, quiet=0.3, limit=20.0):
+        """Handles messages until none has come for `quiet` s (at most `limit` s): after a
+        lockstep run, what the processes sent last may still queue behind a backlog."""
+        fd = self.lc.fileno()
+        t_end = time.monotonic() + limit
+        while time.monotonic() < t_end:
+            r, _, _ = select.select([fd], [], [], quiet)
+            if not r:
+                return
+            self.lc.handle()
+
     def close(self):
         for s in self.subs:
             self.lc.unsubscribe(s)
@@ -284,7 +295,7 @@ class HilRun:
             if self.sim_time() >= t_sim - 0.0105:
                 return True
             if self.sim and not self.sim.alive():
-                self.rec.pump(0.2)
+                self.rec.drain()
                 return self.sim_time() >= t_sim - 0.0105
         return False
 
