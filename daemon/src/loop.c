@@ -351,12 +351,12 @@ static void supervise(struct loop *l, struct sup_input *in, struct sup_output *o
 }
 
 /* The state a plan is made for: the estimate predicted over the lead under the zero force the
- * loop sends while it plans, in 1 ms RK4 steps (a few us). */
-static void predict_for_plan(const struct loop *l, const double x[4], double xp[4])
+ * loop sends while it plans, in steps of at most 1 ms of RK4 (a few us each). */
+static void predict_for_plan(const struct loop *l, const double x[4], double lead, double xp[4])
 {
     memcpy(xp, x, 4 * sizeof *xp);
-    const int steps = (int)lround(l->s->plan_lead / 0.001);
-    const double h = l->s->plan_lead / steps;
+    const int steps = lead > 0.0 ? (int)ceil(lead / 0.001 - 1e-9) : 0;
+    const double h = steps ? lead / steps : 0.0;
     for (int i = 0; i < steps; i++) {
         model_rk4_step(&l->s->model, xp, 0.0, h);
     }
@@ -372,9 +372,9 @@ static void act(struct loop *l, const struct sup_input *in, const struct sup_out
     }
     if (out->plan_request) {
         double xp[4];
-        predict_for_plan(l, out->plan_x, xp);
+        predict_for_plan(l, out->plan_x, out->plan_due - l->t, xp);
         /* The supervisor asks only after an IDLE poll: the worker is free. */
-        planner_post(l->planner, xp, l->t + l->s->plan_lead);
+        planner_post(l->planner, xp, out->plan_due);
     }
     l->last_control = 0;
     l->snap.have_output = 0;

@@ -5,10 +5,10 @@
  * ctl_plan_adopt. The hand-over is one atomic state word (release by the worker, acquire by the
  * loop): the worker touches the buffer only between a post and its DONE, the loop only after.
  *
- * Timing: a plan is asked for the state predicted to a due time (the loop's time plus
- * supervisor.plan_lead) and is adopted in the period of that time. A plan not ready by then is
- * thrown away (SUP_PLAN_LATE): the supervisor asks again from the state at that time, and goes
- * to SAFE when no plan has come within supervisor.plan_timeout.
+ * Timing: a plan is asked for the state predicted to a due time (the loop's time plus the
+ * supervisor's lead, supervisor.plan_lead at first) and is adopted in the period of that time. A plan not ready by then is
+ * thrown away (SUP_PLAN_LATE): the supervisor asks again from the state at that time with twice
+ * the lead, and goes to SAFE when no plan has come within supervisor.plan_timeout.
  *
  * Lockstep: the loop waits for the worker at the due period (planner_poll blocks there), so
  * that the plan and the period it starts in are the same in every run: deterministic. That wait

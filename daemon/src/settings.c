@@ -66,8 +66,9 @@ static const struct cfg_key keys[] = {
           "no drive status (PENDULUM_DRIVE) for this long: SAFE (0: no drive configured)"),
     CFG_D(S, plan_lead, "supervisor", "plan_lead", "0.01", 0.001, 1, "s",
           "a swing-up is planned off the loop for the state predicted this far ahead and starts "
-          "then; a plan not ready by then is thrown away (a multiple of the period)"),
-    CFG_D(S, plan_timeout, "supervisor", "plan_timeout", "0.1", 0.002, 10, "s",
+          "then; a plan not ready by then is thrown away and asked for with twice the lead "
+          "(a multiple of the period)"),
+    CFG_D(S, plan_timeout, "supervisor", "plan_timeout", "0.5", 0.002, 10, "s",
           "no usable swing-up plan this long after it was asked for: SAFE"),
     CFG_B(S, arm_at_start, "supervisor", "arm_at_start", "true",
           "armed from the start; false: no motion until an operator ARM (tools/ctl arm)"),
@@ -205,6 +206,7 @@ void settings_sup_config(const struct daemon_settings *s, struct sup_config *sc)
     sc->max_rate = s->max_rate;
     sc->track_limit = s->track_limit;
     sc->drive_timeout = s->drive_timeout;
+    sc->plan_lead = s->plan_lead;
     sc->plan_timeout = s->plan_timeout;
     sc->arm_at_start = s->arm_at_start;
 }

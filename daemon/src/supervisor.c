@@ -115,6 +115,7 @@ static void post_plan(struct sup_ctx *c)
         return;
     }
     c->out->plan_request = 1;
+    c->out->plan_due = c->in->t + c->st->plan_lead;
     memcpy(c->out->plan_x, c->in->x, sizeof c->out->plan_x);
     c->st->planning = 2;
 }
@@ -126,6 +127,7 @@ static void request_plan(struct sup_ctx *c)
     set_mode(c, SWINGUP, 0, "planning a swing-up reference");
     c->st->planning = 1;
     c->st->plan_since = c->in->t;
+    c->st->plan_lead = c->cfg->plan_lead;
     c->out->swingup_started = 1;
     post_plan(c);
 }
@@ -242,6 +244,7 @@ static void on_samples_back(struct sup_ctx *c)
         if (st->resume_planning) {
             st->planning = 1;
             st->plan_since = c->in->t;
+            st->plan_lead = c->cfg->plan_lead;
             post_plan(c);
         }
     } else {
@@ -355,8 +358,13 @@ static int while_planning(struct sup_ctx *c)
                      "no feasible swing-up reference: %s", ref_status_name(in->plan_status));
             return 0;
         case SUP_PLAN_LATE:
+            /* Thrown away: ask again from the state now, once the planner is free, with twice
+             * the lead (a loaded host starves the worker for a while), within the deadline. */
+            st->plan_lead = fmin(2.0 * st->plan_lead, 0.5 * c->cfg->plan_timeout);
+            st->planning = 1;
+            post_plan(c);
+            break;
         case SUP_PLAN_IDLE:
-            /* Thrown away: ask again from the state now, once the planner is free. */
             st->planning = 1;
             post_plan(c);
             break;

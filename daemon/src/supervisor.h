@@ -69,6 +69,7 @@ struct sup_config {
     double max_rate;          /* rad/s: a faster rod is an impossible estimate */
     double track_limit;       /* m: |q1| beyond this cuts the force */
     double drive_timeout;     /* s without drive status: SAFE; 0: no drive configured */
+    double plan_lead;         /* s: a plan is for the state this far ahead (doubled when late) */
     double plan_timeout;      /* s after the first request without a usable plan: SAFE */
     int arm_at_start;         /* armed from the start */
 };
@@ -90,6 +91,7 @@ struct sup_state {
     double outage_start;      /* loop time the gap began, s */
     int planning;             /* a swing-up plan is asked for and not adopted yet */
     double plan_since;        /* loop time of the first request of this plan, s */
+    double plan_lead;         /* s ahead the next request is for: plan_lead, doubled when late */
 };
 
 struct sup_input {
@@ -116,8 +118,9 @@ struct sup_input {
 struct sup_output {
     enum sup_action action;
     double force;             /* N, with SUP_ACT_HOME */
-    int plan_request;         /* post a swing-up plan from plan_x now */
-    double plan_x[MODEL_NX];
+    int plan_request;         /* post a swing-up plan from plan_x now, to start at plan_due */
+    double plan_x[MODEL_NX];  /* the estimate now: the loop predicts it to plan_due */
+    double plan_due;          /* loop time the plan is for, s */
     int adopt_plan;           /* make the ready plan the active reference before controlling */
     int event;                /* mode, fault code or reason changed in this step */
     int from_mode;            /* the mode before this step (with event) */

@@ -29,6 +29,8 @@ const double kRod = 2.0 * M_PI / 4096.0;
 
 double quantise(double v, double count) { return std::floor(v / count) * count; }
 
+const double kPlanLead = 0.01;  // supervisor.plan_lead
+
 // The daemon's supervisor settings (daemon/pendulumd.ini defaults).
 sup_config supervisor_config(const ctl_config &cc)
 {
@@ -44,12 +46,12 @@ sup_config supervisor_config(const ctl_config &cc)
     c.homing_force = 6.0;
     c.max_rate = 60.0;
     c.track_limit = 0.47;
-    c.plan_timeout = 0.1;
+    c.plan_lead = kPlanLead;
+    c.plan_timeout = 0.5;
     c.arm_at_start = 1;
     return c;
 }
 
-const double kPlanLead = 0.01;  // supervisor.plan_lead
 
 struct Disturbance {
     double t_kick = -1.0;  // a blow on the rod at this time, s ...
@@ -149,11 +151,12 @@ Result run(const ctl_config &cc, const model_params &plant, double seconds, cons
             // The daemon's planner: the state predicted over the lead under zero force.
             double xp[4];
             std::memcpy(xp, so.plan_x, sizeof xp);
-            for (int i = 0; i < 10; i++) {
-                model_rk4_step(&nominal, xp, 0.0, kPlanLead / 10);
+            const int steps = (int)std::lround((so.plan_due - t) / 0.001);
+            for (int i = 0; i < steps; i++) {
+                model_rk4_step(&nominal, xp, 0.0, (so.plan_due - t) / steps);
             }
             ctl_plan_swingup(k, xp, &plan);
-            plan_due = t + kPlanLead;
+            plan_due = so.plan_due;
         }
         last_control = 0;
         u = 0.0;

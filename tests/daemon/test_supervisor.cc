@@ -47,7 +47,8 @@ sup_config defaults()
     c.max_rate = 60.0;
     c.track_limit = 0.47;
     c.drive_timeout = 0.0;
-    c.plan_timeout = 0.1;
+    c.plan_lead = 0.01;
+    c.plan_timeout = 0.5;
     c.arm_at_start = 1;
     return c;
 }
@@ -132,6 +133,7 @@ std::vector<Row> rows()
             EXPECT_EQ(s.planning, 2);
             EXPECT_EQ(o.swingup_started, 1);
             EXPECT_EQ(o.plan_x[1], M_PI);
+            EXPECT_DOUBLE_EQ(o.plan_due, 10.01);
             EXPECT_EQ(o.from_mode, WAITING);
         });
     add("waiting: at rest, planner still busy: request waits", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.rest_time = 0.5; in = hanging(); in.plan = SUP_PLAN_PENDING; },
@@ -208,12 +210,18 @@ std::vector<Row> rows()
     add("planning: failed: SAFE, no feasible reference", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_FAILED; in.plan_status = REF_ERR_TRACK; },
         {SUP_ACT_ZERO, SAFE, F_REF, 0, 0, 1, "no feasible swing-up reference"},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.fault_entered, 1); });
-    add("planning: late: thrown away, asked again when free", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_LATE; },
+    add("planning: late: thrown away, asked again when free with twice the lead", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.99; s.plan_lead = 0.01; in = hanging(); in.plan = SUP_PLAN_LATE; },
         {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 0, nullptr},
-        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, 1); });
-    add("planning: no plan within the deadline: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.895; in = hanging(); in.plan = SUP_PLAN_PENDING; },
-        {SUP_ACT_ZERO, SAFE, F_REF, 0, 0, 1, "no swing-up plan within 100 ms"});
-    add("planning: at the deadline still waits", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.9; in = hanging(); in.plan = SUP_PLAN_PENDING; },
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, 1); EXPECT_EQ(s.plan_lead, 0.02); });
+    add("planning: the lead doubles up to half the deadline", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.99; s.plan_lead = 0.16; in = hanging(); in.plan = SUP_PLAN_LATE; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.plan_lead, 0.25); });
+    add("planning: re-posted with the longer lead", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 1; s.plan_since = 9.99; s.plan_lead = 0.04; in = hanging(); },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 0, nullptr},
+        [](const S &, const sup_output &o) { EXPECT_DOUBLE_EQ(o.plan_due, 10.04); });
+    add("planning: no plan within the deadline: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.495; in = hanging(); in.plan = SUP_PLAN_PENDING; },
+        {SUP_ACT_ZERO, SAFE, F_REF, 0, 0, 1, "no swing-up plan within 500 ms"});
+    add("planning: at the deadline still waits", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.5; in = hanging(); in.plan = SUP_PLAN_PENDING; },
         {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 0, nullptr});
     add("planning: the cart beyond the limit: SAFE first", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; in = hanging(); in.x[0] = 0.48; in.plan = SUP_PLAN_READY; },
         {SUP_ACT_ZERO, SAFE, F_TRACK, 0, 0, 1, "cart at 0.480 m"});
