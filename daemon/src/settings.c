@@ -65,9 +65,8 @@ static const struct cfg_key keys[] = {
     CFG_D(S, drive_timeout, "supervisor", "drive_timeout", "0", 0, 10, "s",
           "no drive status (PENDULUM_DRIVE) for this long: SAFE (0: no drive configured)"),
     CFG_D(S, plan_lead, "supervisor", "plan_lead", "0.01", 0.001, 1, "s",
-          "a swing-up is planned off the loop for the state predicted this far ahead and starts "
-          "then; a plan not ready by then is thrown away and asked for with twice the lead "
-          "(a multiple of the period)"),
+          "a swing-up is planned for the state this far ahead and starts then; a late plan is "
+          "asked for again with twice the lead (a multiple of the period)"),
     CFG_D(S, plan_timeout, "supervisor", "plan_timeout", "0.5", 0.002, 10, "s",
           "no usable swing-up plan this long after it was asked for: SAFE"),
     CFG_B(S, arm_at_start, "supervisor", "arm_at_start", "true",
