@@ -8,6 +8,7 @@ pendulum_add_pytest(daemon_faults FILE tests/daemon/test_faults.py LABELS system
 pendulum_add_pytest(daemon_notify FILE tests/daemon/test_notify.py LABELS system TIMEOUT 120 SERIAL)
 pendulum_add_gtest(daemon_supervisor SOURCES test_supervisor.cc LIBS pendulumd_supervisor
   LABELS unit TIMEOUT 30)
-pendulum_add_pytest(daemon_replan_timing FILE tests/daemon/test_replan_timing.py LABELS sim TIMEOUT 600)
+# A timing figure: alone on the two cores, although lockstep.
+pendulum_add_pytest(daemon_replan_timing FILE tests/daemon/test_replan_timing.py LABELS sim TIMEOUT 600 SERIAL)
 pendulum_add_pytest(daemon_operator FILE tests/daemon/test_operator.py LABELS sim TIMEOUT 300)
 pendulum_add_pytest(daemon_replan_realtime FILE tests/daemon/test_replan_realtime.py LABELS system TIMEOUT 120 SERIAL)
