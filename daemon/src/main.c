@@ -2,8 +2,15 @@
  * pendulumd: swings the PS600 pendulum up and balances it with the paper's LTV predictive
  * control, at 200 Hz under SCHED_FIFO, over LCM.
  *
- * Start-up and shutdown read as two lists: settings, loop, status, real-time thread; then
- * stop flag, zero force from the loop, thread joined, summary, STOPPING=1.
+ * Start-up and shutdown read as two lists (main() below):
+ *   start-up: command line, settings_load, stop signals, loop_init (controller, estimator,
+ *             planner thread), status_init (its LCM, the event fd), lock memory, loop thread;
+ *             then status_run, the status side, until a stop signal;
+ *   shutdown: STOPPING=1, stop flag (the loop sends zero force and leaves), join, last status and
+ *             events, summary, status_finalise, loop_finalise: the start-up in reverse, on one
+ *             cleanup path that a failed start-up joins at its own step.
+ * The real-time policy (SCHED_FIFO, locked memory, required or preferred) is decided once, in
+ * rt_policy_of().
  */
 #include <errno.h>
 #include <pthread.h>
@@ -44,8 +51,40 @@ static void usage(FILE *f)
     settings_print_help(f);
 }
 
+/*
+ * The real-time policy, decided once from loop.realtime and loop.lock_memory: whether the loop
+ * thread asks for SCHED_FIFO, whether memory is locked, and whether a refusal stops the start.
+ */
+struct rt_policy_plan {
+    int fifo;                    /* the loop thread asks for SCHED_FIFO (and its CPU) */
+    int lock;                    /* mlockall and the stacks prefaulted */
+    int required;                /* a refusal of either stops the daemon */
+};
+
+static struct rt_policy_plan rt_policy_of(const struct daemon_settings *s)
+{
+    struct rt_policy_plan p = {
+        .fifo = s->realtime != RT_OFF,
+        .lock = s->realtime != RT_OFF && s->lock_memory,
+        .required = s->realtime == RT_REQUIRED,
+    };
+    return p;
+}
+
+/* A refusal: an error when required, else a warning and run on. @return -1 to stop. */
+static int rt_refused(const struct rt_policy_plan *p, const char *what, const char *fallback)
+{
+    if (p->required) {
+        fprintf(stderr, "pendulumd: %s (loop.realtime = required)\n", what);
+        return -1;
+    }
+    fprintf(stderr, "pendulumd: warning: %s; %s\n", what, fallback);
+    return 0;
+}
+
 struct rt_arg {
     const struct daemon_settings *s;
+    struct rt_policy_plan rt;
     struct loop *loop;
     struct loop_shared *sh;
     int rc;                      /* 0 ran, -1 LCM failed, -2 real time required but refused */
@@ -60,15 +99,13 @@ static void *rt_thread(void *p)
     struct rt_arg *a = p;
     const struct daemon_settings *s = a->s;
     char msg[256] = "";
-    if (s->realtime != RT_OFF) {
+    if (a->rt.fifo) {
         if (os_set_realtime(s->priority, msg, sizeof msg) != 0) {
-            if (s->realtime == RT_REQUIRED) {
-                fprintf(stderr, "pendulumd: %s (loop.realtime = required)\n", msg);
+            if (rt_refused(&a->rt, msg, "running on with normal scheduling") != 0) {
                 a->rc = -2;
                 atomic_store(&a->sh->exited, 1);
                 return NULL;
             }
-            fprintf(stderr, "pendulumd: warning: %s; running on with normal scheduling\n", msg);
         } else if (msg[0]) {
             fprintf(stderr, "pendulumd: warning: %s\n", msg);
         }
@@ -77,20 +114,30 @@ static void *rt_thread(void *p)
         }
     }
     /* This thread's own stack: mlockall(MCL_FUTURE) locks it, touching it makes it present. */
-    if (s->lock_memory && s->realtime != RT_OFF) {
+    if (a->rt.lock) {
         os_prefault_stack(STACK_PREFAULT);
     }
     a->rc = loop_run(a->loop);
     return NULL;
 }
 
+static int start_loop_thread(pthread_t *th, struct rt_arg *arg)
+{
+    pthread_attr_t attr;
+    pthread_attr_init(&attr);
+    pthread_attr_setstacksize(&attr, 2 * STACK_PREFAULT);
+    const int rc = pthread_create(th, &attr, rt_thread, arg);
+    pthread_attr_destroy(&attr);
+    return rc;
+}
+
 int main(int argc, char **argv)
 {
     static const struct opts_alias aliases[] = {{"lockstep", "loop.lockstep=true"}};
     static struct opts o;
-    const int usage_rc = opts_parse(&o, "pendulumd", argc, argv, aliases, 1);
-    if (usage_rc) {
-        return usage_rc;
+    int rc = opts_parse(&o, "pendulumd", argc, argv, aliases, 1);
+    if (rc) {
+        return rc;
     }
     if (o.help) {
         usage(stdout);
@@ -110,90 +157,38 @@ int main(int argc, char **argv)
         return 0;
     }
 
-    os_handle_stop_signals(&stop_signal);
-    static struct loop_shared shared;
-    char msg[256];
-    struct loop *loop = loop_init(&settings, &shared, msg, sizeof msg);
-    if (!loop) {
-        fprintf(stderr, "pendulumd: %s\n", msg);
-        return 1;
-    }
+    /* Start-up, in order; shutdown is the same list in reverse, from the label reached. */
+    static struct loop_shared shared = {.event_fd = -1};
     static struct status status;
+    const struct rt_policy_plan rt = rt_policy_of(&settings);
+    struct rt_arg arg = {.s = &settings, .rt = rt, .sh = &shared, .rc = 0};
+    pthread_t th;
+    char msg[256];
+    rc = 1;
+    os_handle_stop_signals(&stop_signal);
+    arg.loop = loop_init(&settings, &shared, msg, sizeof msg);
+    if (!arg.loop) {
+        fprintf(stderr, "pendulumd: %s\n", msg);
+        goto out;
+    }
     if (status_init(&status, &settings, &shared) != 0) {
         fprintf(stderr, "pendulumd: cannot open LCM (%s)\n",
                 settings.lcm_url[0] ? settings.lcm_url : "default URL");
-        loop_finalise(loop);
-        return 1;
+        goto out_loop;
     }
-    if (settings.lock_memory && settings.realtime != RT_OFF &&
-        os_lock_memory(STACK_PREFAULT, msg, sizeof msg) != 0) {
-        if (settings.realtime == RT_REQUIRED) {
-            fprintf(stderr, "pendulumd: %s (loop.realtime = required)\n", msg);
-            status_finalise(&status);
-            loop_finalise(loop);
-            return 1;
-        }
-        fprintf(stderr, "pendulumd: warning: %s; running on without locked memory\n", msg);
+    if (rt.lock && os_lock_memory(STACK_PREFAULT, msg, sizeof msg) != 0 &&
+        rt_refused(&rt, msg, "running on without locked memory") != 0) {
+        goto out_status;
     }
-
-    struct rt_arg arg = {.s = &settings, .loop = loop, .sh = &shared, .rc = 0};
-    pthread_t th;
-    pthread_attr_t attr;
-    pthread_attr_init(&attr);
-    pthread_attr_setstacksize(&attr, 2 * STACK_PREFAULT);
-    if (pthread_create(&th, &attr, rt_thread, &arg) != 0) {
+    if (start_loop_thread(&th, &arg) != 0) {
         fprintf(stderr, "pendulumd: cannot start the loop thread\n");
-        return 1;
+        goto out_status;
     }
-    pthread_attr_destroy(&attr);
     fprintf(stderr, "pendulumd: running: period %.1f ms, case %d, lambda %g, T %.0f ms, N %d, %s\n",
             settings.period * 1e3, settings.mpc_case, settings.lambda, settings.T * 1e3,
             settings.horizon, settings.lockstep ? "lockstep" : "real time");
 
-    /* The status side: publish, notify, watch the loop, wait for a stop signal. */
-    const int64_t status_ns = (int64_t)(1e9 / settings.status_rate);
-    const int64_t watchdog_ns = os_watchdog_ns();
-    int64_t next = os_mono_ns() + status_ns;
-    uint_fast64_t last_beat = 0;
-    int64_t last_watchdog = 0;
-    int told_ready = 0, told_mode = -1;
-    /* In lockstep the status follows simulated time: one per status period of loop periods. */
-    const int64_t lockstep_every = (int64_t)(1.0 / (settings.status_rate * settings.period) + 0.5);
-    int64_t last_published = -1;
-    while (!stop_signal && !atomic_load(&shared.exited)) {
-        if (settings.lockstep) {
-            status_wait_until(&status, os_mono_ns() + 1000000);
-            const int64_t periods = status_periods(&status);
-            if (periods >= 0 && periods - last_published < lockstep_every && last_published >= 0) {
-                continue;
-            }
-            last_published = periods;
-        } else {
-            status_wait_until(&status, next);
-            next += status_ns;
-        }
-        status_publish(&status);
-        /* Ready once the loop runs its periods (with or without a plant: a service must not
-         * fail to start because the rig is off); STATUS= says what it is doing. */
-        const int mode = status_mode(&status);
-        if (!told_ready && atomic_load(&shared.ready)) {
-            os_notify("READY=1");
-            told_ready = 1;
-        }
-        if (told_ready && mode >= 0 && mode != told_mode) {
-            char line[160];
-            snprintf(line, sizeof line, "STATUS=%s", status_mode_text(&status));
-            os_notify(line);
-            told_mode = mode;
-        }
-        /* The watchdog is fed, at half its interval, only while the loop keeps waking up. */
-        uint_fast64_t beat = atomic_load(&shared.heartbeat);
-        if (watchdog_ns > 0 && beat != last_beat && os_mono_ns() - last_watchdog >= watchdog_ns / 2) {
-            os_notify("WATCHDOG=1");
-            last_watchdog = os_mono_ns();
-            last_beat = beat;
-        }
-    }
+    status_run(&status, &stop_signal);
 
     if (stop_signal) {
         fprintf(stderr, "pendulumd: %s: sending zero force and stopping\n",
@@ -204,19 +199,19 @@ int main(int argc, char **argv)
     pthread_join(th, NULL);
     status_publish_final(&status);
     status_print_summary(&status, stderr);
-    const int rc = arg.rc == 0 ? 0 : 1;
+    if (arg.rc == 0) {
+        fprintf(stderr, "pendulumd: stopped, last force sent was zero\n");
+        rc = 0;
+    } else if (arg.rc != -2) {
+        fprintf(stderr, "pendulumd: the loop could not open LCM\n");
+    }
     if (o.summary && status_write_summary(&status, o.summary, rc) != 0) {
         fprintf(stderr, "pendulumd: cannot write the summary %s: %s\n", o.summary, strerror(errno));
     }
+out_status:
     status_finalise(&status);
-    loop_finalise(loop);
-    if (arg.rc == -2) {
-        return 1;
-    }
-    if (arg.rc != 0) {
-        fprintf(stderr, "pendulumd: the loop could not open LCM\n");
-        return 1;
-    }
-    fprintf(stderr, "pendulumd: stopped, last force sent was zero\n");
-    return 0;
+out_loop:
+    loop_finalise(arg.loop);
+out:
+    return rc;
 }

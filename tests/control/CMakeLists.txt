@@ -11,6 +11,8 @@ foreach(_src ${_gtests})
   target_compile_definitions(control_${_name} PRIVATE
     PENDULUM_CLAIMS_FILE="${CMAKE_SOURCE_DIR}/tests/claims.json")
 endforeach()
+# The in-process closed loop runs the daemon's own supervisor.
+target_link_libraries(control_test_closed_loop PRIVATE pendulumd_supervisor)
 file(GLOB _pytests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.py)
 foreach(_src ${_pytests})
   get_filename_component(_name ${_src} NAME_WE)

@@ -257,7 +257,7 @@ class HilRun:
             if self.sim_time() >= t_sim - 0.0105:
                 return True
             if self.sim and not self.sim.alive():
-                self.rec.drain()
+                self.rec.drain(quiet=0.3, limit=20.0)
                 return self.sim_time() >= t_sim - 0.0105
         return False
 
