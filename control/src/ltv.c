@@ -8,17 +8,9 @@ void ltv_build(const struct model_params *p, const struct ref_trajectory *r, dou
                int N, double *A, double *B)
 {
     for (int k = 0; k < N; k++) {
-        double x[MODEL_NX], u, Ac[MODEL_NX * MODEL_NX], Bc[MODEL_NX];
-        double *Ak = A + (size_t)k * MODEL_NX * MODEL_NX;
-        double *Bk = B + (size_t)k * MODEL_NX;
-
+        double x[MODEL_NX], u;
         ref_at(r, t0 + k * T, x, &u);
-        model_jacobians(p, x, u, Ac, Bc, NULL);
-        for (int i = 0; i < MODEL_NX; i++) {
-            for (int j = 0; j < MODEL_NX; j++) {
-                Ak[i * MODEL_NX + j] = (i == j ? 1.0 : 0.0) + T * Ac[i * MODEL_NX + j];
-            }
-            Bk[i] = T * Bc[i];
-        }
+        model_jacobians_euler(p, x, u, T, A + (size_t)k * MODEL_NX * MODEL_NX,
+                              B + (size_t)k * MODEL_NX);
     }
 }

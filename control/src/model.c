@@ -168,3 +168,64 @@ double model_wrap_angle(double a)
     }
     return w - M_PI;
 }
+
+/*
+ * model_jacobians() fused with the Euler step of eq. 21, for the N stages of every period:
+ * the same expressions in the same order (so the same bits), without the xdot branch, and
+ * without tanh while the Coulomb term is off (fc = 0 makes its terms exactly zero anyway).
+ */
+void model_jacobians_euler(const struct model_params *p, const double x[MODEL_NX], double u,
+                           double T, double Ad[MODEL_NX * MODEL_NX], double Bd[MODEL_NX])
+{
+    const double ml = p->m1 * p->ls;
+    const double M = p->m0 + p->m1;
+    const double J = model_pivot_inertia(p);
+    const double s = sin(x[1]);
+    const double c = cos(x[1]);
+    const double q1d = x[2];
+    const double q2d = x[3];
+    double fc_r1 = 0.0, fc_dr1 = 0.0;
+    if (p->fc != 0.0) {
+        const double th = tanh(q1d / p->fc_vel);
+        fc_r1 = p->fc * th;
+        fc_dr1 = p->fc * (1.0 - th * th) / p->fc_vel;
+    }
+
+    const double mlc = ml * c;
+    const double det = M * J - mlc * mlc;
+    const double r1 = u + ml * s * q2d * q2d - p->fr * q1d - fc_r1;
+    const double r2 = ml * p->g * s - p->c * q2d;
+    const double n1 = J * r1 - mlc * r2;
+    const double n2 = M * r2 - mlc * r1;
+
+    const double dmlc = -ml * s;
+    const double ddet = 2.0 * ml * ml * c * s;
+    const double dr1 = ml * c * q2d * q2d;
+    const double dr2 = ml * p->g * c;
+    const double dn1 = J * dr1 - (dmlc * r2 + mlc * dr2);
+    const double dn2 = M * dr2 - (dmlc * r1 + mlc * dr1);
+    const double dr1_dq1d = -p->fr - fc_dr1;
+    const double dr1_dq2d = 2.0 * ml * s * q2d;
+    const double dr2_dq2d = -p->c;
+
+    Ad[0] = 1.0;
+    Ad[1] = 0.0;
+    Ad[2] = T;
+    Ad[3] = 0.0;
+    Ad[4] = 0.0;
+    Ad[5] = 1.0;
+    Ad[6] = 0.0;
+    Ad[7] = T;
+    Ad[8] = 0.0;
+    Ad[9] = T * ((dn1 * det - n1 * ddet) / (det * det));
+    Ad[10] = 1.0 + T * (J * dr1_dq1d / det);
+    Ad[11] = T * ((J * dr1_dq2d - mlc * dr2_dq2d) / det);
+    Ad[12] = 0.0;
+    Ad[13] = T * ((dn2 * det - n2 * ddet) / (det * det));
+    Ad[14] = T * (-mlc * dr1_dq1d / det);
+    Ad[15] = 1.0 + T * ((M * dr2_dq2d - mlc * dr1_dq2d) / det);
+    Bd[0] = 0.0;
+    Bd[1] = 0.0;
+    Bd[2] = T * (J / det);
+    Bd[3] = T * (-mlc / det);
+}

@@ -85,6 +85,39 @@ TEST(Model, JacobiansMatchCentralDifferencesWithCoulombFriction)
     check_jacobians(p, 2);
 }
 
+// The per-period Euler form must stay the very Jacobians model_jacobians() gives, with and
+// without the Coulomb term, on perturbed parameters too: bit for bit, as the LTV build uses it.
+TEST(Model, EulerJacobiansAreIPlusTTimesTheJacobians)
+{
+    std::mt19937 rng(17);
+    std::uniform_real_distribution<double> pos(-0.5, 0.5), ang(-7.0, 7.0), vel(-2.0, 2.0),
+        rate(-10.0, 10.0), force(-40.0, 40.0), scale(0.5, 2.0);
+    for (int n = 0; n < 400; n++) {
+        model_params p;
+        model_params_default(&p);
+        p.m0 *= scale(rng);
+        p.m1 *= scale(rng);
+        p.ls *= scale(rng);
+        p.theta *= scale(rng);
+        p.fr *= scale(rng);
+        p.c *= scale(rng);
+        p.fc = n % 2 ? 2.0 * scale(rng) : 0.0;
+        const double x[4] = {pos(rng), ang(rng), vel(rng), rate(rng)};
+        const double u = force(rng);
+        const double T = 0.01 + 0.04 * (scale(rng) - 0.5);
+        double A[16], B[4], Ad[16], Bd[4];
+        model_jacobians(&p, x, u, A, B, nullptr);
+        model_jacobians_euler(&p, x, u, T, Ad, Bd);
+        for (int i = 0; i < 4; i++) {
+            for (int j = 0; j < 4; j++) {
+                EXPECT_EQ(Ad[4 * i + j], (i == j ? 1.0 : 0.0) + T * A[4 * i + j])
+                    << "A(" << i << "," << j << ") at sample " << n;
+            }
+            EXPECT_EQ(Bd[i], T * B[i]) << "B(" << i << ") at sample " << n;
+        }
+    }
+}
+
 TEST(Model, UprightIsAnEquilibrium)
 {
     model_params p;

@@ -50,6 +50,13 @@ void model_f(const struct model_params *p, const double x[MODEL_NX], double u,
 void model_jacobians(const struct model_params *p, const double x[MODEL_NX], double u,
                      double A[MODEL_NX * MODEL_NX], double B[MODEL_NX], double xdot[MODEL_NX]);
 
+/**
+ * The Euler-discretised Jacobians of eq. 21, Ad = I + T A and Bd = T B (row-major 4x4 and 4),
+ * bit for bit what model_jacobians() and that sum give, for the N stages of each period.
+ */
+void model_jacobians_euler(const struct model_params *p, const double x[MODEL_NX], double u,
+                           double T, double Ad[MODEL_NX * MODEL_NX], double Bd[MODEL_NX]);
+
 /** One classical Runge-Kutta step of length @p h with u held constant (zero-order hold). */
 void model_rk4_step(const struct model_params *p, double x[MODEL_NX], double u, double h);
 
