@@ -14,3 +14,10 @@ set_target_properties(pendulum_control PROPERTIES LINKER_LANGUAGE CXX)
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/cli/CMakeLists.txt)
   add_subdirectory(cli)
 endif()
+
+# The structured solver built a second time for AVX2 and FMA (src/mpc_structured_avx2.cpp);
+# mpc_create() runs it only where the CPU has both, so the binaries still run on any x86-64.
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64)$" AND CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  target_compile_definitions(pendulum_control PRIVATE PENDULUM_MPC_AVX2=1)
+  set_source_files_properties(src/mpc_structured_avx2.cpp PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
+endif()

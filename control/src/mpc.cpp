@@ -23,6 +23,46 @@ const char *mpc_status_name(enum mpc_status s)
     return "unknown";
 }
 
+const char *mpc_kernel_name(enum mpc_kernel k)
+{
+    switch (k) {
+    case MPC_KERNEL_PORTABLE:
+        return "portable";
+    case MPC_KERNEL_AVX2:
+        return "avx2";
+    }
+    return "unknown";
+}
+
+static bool kernel_available(enum mpc_kernel k)
+{
+    switch (k) {
+    case MPC_KERNEL_PORTABLE:
+        return true;
+    case MPC_KERNEL_AVX2:
+#if PENDULUM_MPC_AVX2
+        return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+#else
+        return false;
+#endif
+    }
+    return false;
+}
+
+enum mpc_kernel mpc_kernel_of(const struct mpc *m)
+{
+    return m->kernel;
+}
+
+enum mpc_status mpc_set_kernel(struct mpc *m, enum mpc_kernel k)
+{
+    if (!m || !kernel_available(k)) {
+        return MPC_ERR_ARGUMENT;
+    }
+    m->kernel = k;
+    return MPC_OK;
+}
+
 int mpc_nx(enum mpc_case c)
 {
     return c == MPC_CASE_INTEGRATOR ? MPC_NX_MAX : MPC_NX;
@@ -90,6 +130,7 @@ enum mpc_status mpc_create(const struct mpc_dims *dims, void *mem, struct mpc **
     m->nx = mpc_nx(dims->mpc_case);
     m->mpc_case = dims->mpc_case;
     m->solver = dims->solver;
+    m->kernel = kernel_available(MPC_KERNEL_AVX2) ? MPC_KERNEL_AVX2 : MPC_KERNEL_PORTABLE;
     m->work = reinterpret_cast<double *>(static_cast<unsigned char *>(mem) + header_bytes());
     m->work_doubles = work_doubles(dims);
     for (size_t i = 0; i < m->work_doubles; i++) {
@@ -99,14 +140,28 @@ enum mpc_status mpc_create(const struct mpc_dims *dims, void *mem, struct mpc **
     return MPC_OK;
 }
 
+/*
+ * x - x is +0 for a finite x and NaN for an infinity or a NaN, so a sum of such terms is
+ * exactly zero if and only if all are finite. Eight independent sums, which the compiler keeps
+ * in vector registers: the inputs are 20 N + 5 doubles a period, checked every period.
+ */
 static bool all_finite(const double *v, size_t n)
 {
-    for (size_t i = 0; i < n; i++) {
-        if (!std::isfinite(v[i])) {
-            return false;
+    double acc[8] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+    size_t i = 0;
+    for (; i + 8 <= n; i += 8) {
+        for (int j = 0; j < 8; j++) {
+            acc[j] += v[i + j] - v[i + j];
         }
     }
-    return true;
+    for (; i < n; i++) {
+        acc[0] += v[i] - v[i];
+    }
+    double sum = 0.0;
+    for (int j = 0; j < 8; j++) {
+        sum += acc[j];
+    }
+    return sum == 0.0;
 }
 
 enum mpc_status mpc_solve(struct mpc *m, const struct mpc_settings *s, const double *A,
@@ -152,19 +207,29 @@ enum mpc_status mpc_solve(struct mpc *m, const struct mpc_settings *s, const dou
     p.w = s->weights ? s->weights : unit;
     p.lambda = weighted ? s->lambda : 0.0;
     p.T = integ ? s->T : 0.0;
+    p.trajectory = dU || dx_N;
 
     /* The scratch at the end of the work area stands in for outputs the caller leaves NULL. */
     double *scratch = m->work + m->work_doubles - mpc_round8(N) - mpc_round8(nx);
     double *u = dU ? dU : scratch;
     double *xn = dx_N ? dx_N : scratch + mpc_round8(N);
 
-    const enum mpc_status st = m->solver == MPC_SOLVER_DENSE ? mpc_dense_solve(m, &p, khat, u, xn)
-                                                            : mpc_structured_solve(m, &p, khat, u, xn);
+    enum mpc_status st;
+    if (m->solver == MPC_SOLVER_DENSE) {
+        st = mpc_dense_solve(m, &p, khat, u, xn);
+    } else {
+#if PENDULUM_MPC_AVX2
+        st = m->kernel == MPC_KERNEL_AVX2 ? mpc_structured_solve_avx2(m, &p, khat, u, xn)
+                                          : mpc_structured_solve(m, &p, khat, u, xn);
+#else
+        st = mpc_structured_solve(m, &p, khat, u, xn);
+#endif
+    }
     if (st != MPC_OK) {
         return st;
     }
-    if (!all_finite(khat, static_cast<size_t>(nx)) || !all_finite(u, static_cast<size_t>(N)) ||
-        !all_finite(xn, static_cast<size_t>(nx))) {
+    if (!all_finite(khat, static_cast<size_t>(nx)) ||
+        (p.trajectory && (!all_finite(u, static_cast<size_t>(N)) || !all_finite(xn, static_cast<size_t>(nx))))) {
         return MPC_ERR_NONFINITE;
     }
     return MPC_OK;

@@ -23,6 +23,7 @@ struct mpc {
     int nx;
     enum mpc_case mpc_case;
     enum mpc_solver_kind solver;
+    enum mpc_kernel kernel;
     double *work;          /* the back end's buffers, inside the caller's memory */
     size_t work_doubles;
 };
@@ -35,6 +36,7 @@ struct mpc_problem {
     const double *w;       /* nx weights, never NULL here */
     double lambda;         /* 0 for cases 1 and 2 */
     double T;
+    bool trajectory;       /* dU or dx_N asked for; when not, a back end may leave them unset */
 };
 
 /** Doubles of work memory the dense back end needs. */
@@ -43,13 +45,25 @@ size_t mpc_dense_work(int N, int nx);
 /** Doubles of work memory the structured back end needs. */
 size_t mpc_structured_work(int N, int nx);
 
-/** The dense back end; @p dU and @p dx_N are never NULL here (mpc_solve() gives scratch). */
+/**
+ * The dense back end; @p dU and @p dx_N are never NULL here (mpc_solve() gives scratch), and
+ * it fills them whether or not p->trajectory asks.
+ */
 enum mpc_status mpc_dense_solve(struct mpc *m, const struct mpc_problem *p, double *khat,
                                 double *dU, double *dx_N);
 
-/** The structured back end; same contract as mpc_dense_solve(). */
+/**
+ * The structured back end; same contract as mpc_dense_solve(), except that without
+ * p->trajectory it computes Khat alone and leaves @p dU and @p dx_N as they were.
+ */
 enum mpc_status mpc_structured_solve(struct mpc *m, const struct mpc_problem *p, double *khat,
                                      double *dU, double *dx_N);
+
+#if PENDULUM_MPC_AVX2
+/** The structured back end compiled for AVX2 and FMA (mpc_structured_avx2.cpp). */
+enum mpc_status mpc_structured_solve_avx2(struct mpc *m, const struct mpc_problem *p, double *khat,
+                                          double *dU, double *dx_N);
+#endif
 
 /* Rounds a count of doubles up to whole 64-byte lines, so every buffer starts aligned. */
 static inline size_t mpc_round8(size_t n)

@@ -18,6 +18,15 @@
  */
 #include <cmath>
 
+#ifdef MPC_STRUCTURED_AVX2
+/* The AVX2 build (mpc_structured_avx2.cpp): Eigen's inline templates get a namespace of their
+ * own there, so that the linker cannot take one of their AVX2 copies for the portable code. */
+#define Eigen pendulum_eigen_avx2
+#define MPC_STRUCTURED_SOLVE mpc_structured_solve_avx2
+#else
+#define MPC_STRUCTURED_SOLVE mpc_structured_solve
+#endif
+
 #include <Eigen/Core>
 
 #include "mpc_internal.hpp"
@@ -28,46 +37,66 @@ template <int NX> using Mat = Eigen::Matrix<double, NX, NX>;
 template <int NX> using Vec = Eigen::Matrix<double, NX, 1>;
 template <int NX> using RowV = Eigen::Matrix<double, 1, NX>;
 
-/* Doubles of one stage in the cache: A (column-major) then B, padded to 16 bytes. */
+/*
+ * Rows of the left operands of the products, padded with zero rows so that their columns are
+ * whole vector packets (of 2 or 4 doubles): P and F in S, and A^T.
+ */
+template <int NX> constexpr int block_rows() { return NX; }
+template <int NX> constexpr int at_rows() { return NX == 5 ? 6 : NX; }
+
+/* Doubles of one stage in the cache: Phi^T (column-major) then B, padded to 16 bytes. */
 constexpr size_t stage_stride(int nx)
 {
     return (static_cast<size_t>(nx) * nx + nx + 1) & ~static_cast<size_t>(1);
 }
 
 /*
- * The stages as the backward pass built them (augmented for case 4, column-major), kept for
- * the forward and adjoint passes, which would otherwise rebuild them twice more.
+ * What the backward pass leaves for the vector passes: per stage the closed loop
+ * Phi_k = A_k - B_k k_k, stored transposed (the adjoint, which Khat needs, multiplies by
+ * Phi^T), and B_k (the response to mu).
  */
 template <int NX> struct stage_cache {
     double *base;
     explicit stage_cache(const mpc *m) : base(m->work + mpc_round8(2 * NX * static_cast<size_t>(m->N))) {}
-    Eigen::Map<Mat<NX>> A(int k) const { return Eigen::Map<Mat<NX>>(base + stage_stride(NX) * k); }
+    Eigen::Map<Mat<NX>> PhiT(int k) const { return Eigen::Map<Mat<NX>>(base + stage_stride(NX) * k); }
     Eigen::Map<Vec<NX>> B(int k) const
     {
         return Eigen::Map<Vec<NX>>(base + stage_stride(NX) * k + NX * NX);
     }
 };
 
-/* The model of stage k, augmented for case 4 (eq. 29). */
-template <int NX> inline void stage(const mpc_problem *p, int k, Mat<NX> &A, Vec<NX> &B);
+/*
+ * The model of stage k, augmented for case 4 (eq. 29): A_k, B_k, and A_k^T with zero rows up
+ * to whole packets, so that A^T X runs in packets down its columns.
+ */
+template <int NX> struct stage_model;
 
-template <> inline void stage<4>(const mpc_problem *p, int k, Mat<4> &A, Vec<4> &B)
-{
-    A = Eigen::Map<const Eigen::Matrix<double, 4, 4, Eigen::RowMajor>>(p->A + 16 * k);
-    B = Eigen::Map<const Eigen::Vector4d>(p->B + 4 * k);
-}
+template <> struct stage_model<4> {
+    /* The row-major 4x4 is A; read column-major, the same memory is A^T. */
+    Eigen::Map<const Eigen::Matrix<double, 4, 4, Eigen::RowMajor>> A;
+    Eigen::Map<const Mat<4>> At;
+    Eigen::Map<const Vec<4>> B;
+    stage_model(const mpc_problem *p, int k) : A(p->A + 16 * k), At(p->A + 16 * k), B(p->B + 4 * k) {}
+};
 
-template <> inline void stage<5>(const mpc_problem *p, int k, Mat<5> &A, Vec<5> &B)
-{
-    const Eigen::Map<const Eigen::Matrix<double, 4, 4, Eigen::RowMajor>> A4(p->A + 16 * k);
-    const Eigen::Map<const Eigen::Vector4d> B4(p->B + 4 * k);
-    A.template topLeftCorner<4, 4>() = A4;
-    A.template topRightCorner<4, 1>().setZero();
-    A.template block<1, 4>(4, 0) = p->T * A4.row(0);
-    A(4, 4) = 1.0;
-    B.template head<4>() = B4;
-    B(4) = p->T * B4(0);
-}
+template <> struct stage_model<5> {
+    Mat<5> A;
+    Eigen::Matrix<double, at_rows<5>(), 5> At;
+    Vec<5> B;
+    stage_model(const mpc_problem *p, int k)
+    {
+        const Eigen::Map<const Eigen::Matrix<double, 4, 4, Eigen::RowMajor>> A4(p->A + 16 * k);
+        const Eigen::Map<const Eigen::Vector4d> B4(p->B + 4 * k);
+        A.topLeftCorner<4, 4>() = A4;
+        A.topRightCorner<4, 1>().setZero();
+        A.block<1, 4>(4, 0) = p->T * A4.row(0);
+        A(4, 4) = 1.0;
+        B.head<4>() = B4;
+        B(4) = p->T * B4(0);
+        At.topRows<5>() = A.transpose();
+        At.bottomRows<at_rows<5>() - 5>().setZero();
+    }
+};
 
 /*
  * Lower Cholesky of a small SPD matrix with the same relative pivot floor as the dense solver.
@@ -119,58 +148,60 @@ template <int NX, typename Derived> void cholesky_solve(const Mat<NX> &C, Eigen:
 }
 
 /*
- * The backward pass. P and F are stacked into one (2n) x n matrix S = [P; F] so that each stage
- * is one product S B, one rank-one update S - (S B) (P B)^T / r (which turns P into
- * P - P B B^T P / r and F into F (I - B B^T P / r)), one product with A and one with A^T: 3 n^3
- * multiply-adds a stage, in few and long fixed-size products that Eigen unrolls.
+ * The backward pass. P and F are stacked into one (2n) x n matrix S = [P; F], and a stage is
+ *   SA = S A, SB = S B, r = lambda + B^T P B, k = (A^T P B)^T / r, h = F B / r,
+ *   P <- W + A^T (P A) - (A^T P B) k,   F <- F A - (F B) k,   G += (F B) h^T,
+ * which is the recursion of the file comment with the rank-one updates moved after the
+ * products with A: the products no longer wait for the division by r, so a stage's chain of
+ * dependent operations is two products deep instead of four.
  */
 template <int NX, bool CONSTRAINED>
 mpc_status backward(mpc *m, const mpc_problem *p, Mat<NX> &F, Mat<NX> &G)
 {
-    constexpr int R = CONSTRAINED ? 2 * NX : NX;
+    constexpr int BR = block_rows<NX>();
+    constexpr int R = CONSTRAINED ? 2 * BR : BR;
+    constexpr int NP = at_rows<NX>();
     double *gains = m->work;
     const Eigen::Map<const Vec<NX>> w(p->w);
-    Eigen::Matrix<double, R, NX> S;
-    S.template topRows<NX>() = w.asDiagonal();
+    /* S = [P; F], each block padded to BR rows whose padding stays zero. */
+    Eigen::Matrix<double, R, NX> S = Eigen::Matrix<double, R, NX>::Zero();
+    auto P = S.template block<NX, NX>(0, 0);
+    P.diagonal() = w;
     if constexpr (CONSTRAINED) {
-        S.template bottomRows<R - NX>().setIdentity();
+        S.template block<NX, NX>(BR, 0).setIdentity();
         G.setZero();
     }
     const stage_cache<NX> cache(m);
-    Mat<NX> A;
-    Vec<NX> B;
     for (int k = m->N - 1; k >= 0; k--) {
-        stage<NX>(p, k, A, B);
-        cache.A(k) = A;
-        cache.B(k) = B;
-        const Eigen::Matrix<double, R, 1> SB = S * B;
+        const stage_model<NX> st(p, k);
+        const Eigen::Matrix<double, R, NX> SA = S.lazyProduct(st.A);
+        const Eigen::Matrix<double, R, 1> SB = S.lazyProduct(st.B);
+        const Eigen::Matrix<double, NP, NX> AtPA = st.At.lazyProduct(SA.template topRows<NX>());
         const Vec<NX> PB = SB.template head<NX>();
-        const double r = p->lambda + B.dot(PB);
+        const Eigen::Matrix<double, NP, 1> AtPB = st.At.lazyProduct(PB);
+        const double r = p->lambda + st.B.dot(PB);
         /* r is a sum of non-negative terms; relative to them it must not vanish. */
-        if (!(r > MPC_PIVOT_REL *
-                      (p->lambda + B.squaredNorm() * S.template topRows<NX>().diagonal().maxCoeff()))) {
+        if (!(r > MPC_PIVOT_REL * (p->lambda + st.B.squaredNorm() * P.diagonal().maxCoeff()))) {
             return MPC_ERR_SINGULAR;
         }
         const double rinv = 1.0 / r;
-        Eigen::Map<RowV<NX>> k_out(gains + 2 * NX * k);
-        k_out.noalias() = rinv * (PB.transpose() * A);
+        Eigen::Map<Vec<NX>> k_out(gains + 2 * NX * k);
+        k_out = rinv * AtPB.template head<NX>();
+        cache.PhiT(k).noalias() = st.At.template topRows<NX>() - k_out * st.B.transpose();
+        cache.B(k) = st.B;
         if constexpr (CONSTRAINED) {
-            const Vec<NX> FB = SB.template tail<R - NX>();
+            const Vec<NX> FB = SB.template segment<NX>(BR);
             Eigen::Map<Vec<NX>> h_out(gains + 2 * NX * k + NX);
             h_out = rinv * FB;
             G.noalias() += FB * h_out.transpose();
-        }
-        S.noalias() -= (rinv * SB) * PB.transpose();
-        const Eigen::Matrix<double, R, NX> SA = S * A;
-        if constexpr (CONSTRAINED) {
-            F = SA.template bottomRows<R - NX>();
+            F.noalias() = SA.template block<NX, NX>(BR, 0) - FB * k_out.transpose();
         }
         if (k > 0) {
             /* P_0 is never used: the cost of dx0 is fixed. */
-            S.template topRows<NX>().noalias() = A.transpose() * SA.template topRows<NX>();
-            S.template topRows<NX>().diagonal() += w;
+            P.noalias() = AtPA.template topRows<NX>() - AtPB.template head<NX>() * k_out.transpose();
+            P.diagonal() += w;
             if constexpr (CONSTRAINED) {
-                S.template bottomRows<R - NX>() = F;
+                S.template block<NX, NX>(BR, 0) = F;
             }
         }
     }
@@ -184,43 +215,41 @@ Vec<NX> forward(const stage_cache<NX> &cache, const double *gains, int N, bool c
 {
     Vec<NX> x = x0;
     for (int k = 0; k < N; k++) {
-        double u = -Eigen::Map<const RowV<NX>>(gains + 2 * NX * k).dot(x);
-        if (constrained) {
-            u -= Eigen::Map<const Vec<NX>>(gains + 2 * NX * k + NX).dot(mu);
-        }
-        dU[k] = u;
-        const Vec<NX> xn = cache.A(k) * x + cache.B(k) * u;
+        const double hmu = constrained ? Eigen::Map<const Vec<NX>>(gains + 2 * NX * k + NX).dot(mu) : 0.0;
+        dU[k] = -Eigen::Map<const Vec<NX>>(gains + 2 * NX * k).dot(x) - hmu;
+        const Vec<NX> xn = cache.PhiT(k).transpose() * x - hmu * cache.B(k);
         x = xn;
     }
     return x;
 }
 
 /*
- * The two residuals of the refinement in one loop: x_N of the closed loop from dx0 under mu
- * (forward, into @p xN) and z^T X_N by the adjoint (backward, returned). The two chains do not
- * depend on each other, so interleaving them hides the latency of each.
+ * The residuals of the refinement: z^T X_N by the adjoint of the closed loop (returned), and
+ * when FWD also x_N of the closed loop from dx0 under mu (into @p xN). The two chains do not
+ * depend on each other, so running them in one loop hides the latency of each; the adjoint's
+ * arithmetic is the same either way, so Khat does not depend on whether dU was asked for.
  */
-template <int NX>
+template <int NX, bool FWD>
 RowV<NX> refine(const stage_cache<NX> &cache, const double *gains, int N, const Vec<NX> &x0,
                 const Vec<NX> &mu, const Vec<NX> &z, const Mat<NX> &M, Vec<NX> &xN)
 {
     Vec<NX> x = x0;
     Vec<NX> l = z;
-    RowV<NX> acc = RowV<NX>::Zero();
+    Vec<NX> acc = Vec<NX>::Zero();
     for (int j = 0; j < N; j++) {
         const int k = N - 1 - j;
-        const double u = -Eigen::Map<const RowV<NX>>(gains + 2 * NX * j).dot(x) -
-                         Eigen::Map<const Vec<NX>>(gains + 2 * NX * j + NX).dot(mu);
         const double bl = cache.B(k).dot(l);
-        acc += bl * Eigen::Map<const Vec<NX>>(gains + 2 * NX * k + NX).transpose();
-        const Vec<NX> xn = cache.A(j) * x + cache.B(j) * u;
-        const Vec<NX> ln = cache.A(k).transpose() * l -
-                           bl * Eigen::Map<const RowV<NX>>(gains + 2 * NX * k).transpose();
-        x = xn;
+        acc += bl * Eigen::Map<const Vec<NX>>(gains + 2 * NX * k + NX);
+        const Vec<NX> ln = cache.PhiT(k) * l;
+        if constexpr (FWD) {
+            const double hmu = Eigen::Map<const Vec<NX>>(gains + 2 * NX * j + NX).dot(mu);
+            const Vec<NX> xn = cache.PhiT(j).transpose() * x - hmu * cache.B(j);
+            x = xn;
+        }
         l = ln;
     }
     xN = x;
-    return l.transpose() - acc * M;
+    return l.transpose() - acc.transpose() * M;
 }
 
 template <int NX>
@@ -251,7 +280,8 @@ mpc_status solve(mpc *m, const mpc_problem *p, double *khat, double *dU, double 
          * loop itself: mu += G_0^-1 x_N(mu), with x_N simulated forward, and for Khat, whose
          * mu-part is h_0^T M, M += G_0^-1 X_N(M) seen through z = G_0^-1 h_0 only, so that
          * z^T X_N is one adjoint (vector) pass instead of n forward ones. Both vector passes
-         * run interleaved in refine(); the error drops to 1e-13.
+         * run interleaved in refine(); the error drops to 1e-13. Khat alone (the controller
+         * asks for nothing else) needs only the adjoint.
          */
         Mat<NX> M = F;
         cholesky_solve<NX>(G, M);
@@ -260,28 +290,37 @@ mpc_status solve(mpc *m, const mpc_problem *p, double *khat, double *dU, double 
         kh.noalias() += Eigen::Map<const Vec<NX>>(gains + NX).transpose() * M;
         mu.noalias() = M * x0;
         Vec<NX> r;
-        kh += refine<NX>(cache, gains, N, x0, mu, z, M, r);
-        cholesky_solve<NX>(G, r);
-        mu += r;
+        if (p->trajectory) {
+            kh += refine<NX, true>(cache, gains, N, x0, mu, z, M, r);
+            cholesky_solve<NX>(G, r);
+            mu += r;
+        } else {
+            kh += refine<NX, false>(cache, gains, N, x0, mu, z, M, r);
+        }
     }
     Eigen::Map<RowV<NX>> khat_out(khat);
     khat_out = kh;
 
-    const Vec<NX> x = forward<NX>(cache, gains, N, constrained, x0, mu, dU);
-    Eigen::Map<Vec<NX>> xN_out(dx_N);
-    xN_out = x;
+    if (p->trajectory) {
+        const Vec<NX> x = forward<NX>(cache, gains, N, constrained, x0, mu, dU);
+        Eigen::Map<Vec<NX>> xN_out(dx_N);
+        xN_out = x;
+    }
     return MPC_OK;
 }
 
 } // namespace
 
+#ifndef MPC_STRUCTURED_AVX2
 size_t mpc_structured_work(int N, int nx)
 {
     return mpc_round8(2 * static_cast<size_t>(nx) * static_cast<size_t>(N)) +
            stage_stride(nx) * static_cast<size_t>(N);
 }
 
-enum mpc_status mpc_structured_solve(struct mpc *m, const struct mpc_problem *p, double *khat,
+#endif
+
+enum mpc_status MPC_STRUCTURED_SOLVE(struct mpc *m, const struct mpc_problem *p, double *khat,
                                      double *dU, double *dx_N)
 {
     return m->nx == MPC_NX_MAX ? solve<5>(m, p, khat, dU, dx_N) : solve<4>(m, p, khat, dU, dx_N);

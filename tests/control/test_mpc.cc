@@ -135,6 +135,11 @@ struct solver {
         buf.resize(sz + 64);
         void *mem = buf.data() + (64 - reinterpret_cast<uintptr_t>(buf.data()) % 64) % 64;
         EXPECT_EQ(mpc_create(&d, mem, &m), MPC_OK);
+        /* ctest runs this file once as the CPU chooses and once on the portable kernel. */
+        const char *k = std::getenv("PENDULUM_TEST_MPC_KERNEL");
+        if (m && k && std::strcmp(k, "portable") == 0) {
+            EXPECT_EQ(mpc_set_kernel(m, MPC_KERNEL_PORTABLE), MPC_OK);
+        }
     }
 };
 
@@ -355,6 +360,53 @@ TEST(MpcStatus, EveryStatusHasAName)
     EXPECT_STREQ(mpc_status_name(MPC_ERR_ARGUMENT), "argument");
     EXPECT_STREQ(mpc_status_name(MPC_ERR_SINGULAR), "singular");
     EXPECT_STREQ(mpc_status_name(MPC_ERR_NONFINITE), "nonfinite");
+}
+
+TEST(Mpc, KernelsHaveNamesAndThePortableOneIsAlwaysThere)
+{
+    EXPECT_STREQ(mpc_kernel_name(MPC_KERNEL_PORTABLE), "portable");
+    EXPECT_STREQ(mpc_kernel_name(MPC_KERNEL_AVX2), "avx2");
+    solver s(10, MPC_CASE_INTEGRATOR, MPC_SOLVER_STRUCTURED);
+    EXPECT_EQ(mpc_set_kernel(s.m, MPC_KERNEL_PORTABLE), MPC_OK);
+    EXPECT_EQ(mpc_kernel_of(s.m), MPC_KERNEL_PORTABLE);
+    EXPECT_EQ(mpc_set_kernel(s.m, static_cast<enum mpc_kernel>(7)), MPC_ERR_ARGUMENT);
+    EXPECT_EQ(mpc_kernel_of(s.m), MPC_KERNEL_PORTABLE);
+#if defined(__x86_64__)
+    /* On x86-64 the AVX2 build exists, and is chosen exactly where the CPU has AVX2 and FMA. */
+    const bool cpu = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+    EXPECT_EQ(mpc_set_kernel(s.m, MPC_KERNEL_AVX2), cpu ? MPC_OK : MPC_ERR_ARGUMENT);
+    solver fresh(10, MPC_CASE_INTEGRATOR, MPC_SOLVER_STRUCTURED);
+    if (!std::getenv("PENDULUM_TEST_MPC_KERNEL")) {
+        EXPECT_EQ(mpc_kernel_of(fresh.m), cpu ? MPC_KERNEL_AVX2 : MPC_KERNEL_PORTABLE);
+    }
+#endif
+}
+
+/* The two kernels agree with each other well inside the 1e-9 both keep to the dense solver. */
+TEST(Mpc, KernelsAgree)
+{
+    std::mt19937 rng(31);
+    const ltv l = pendulum_swinging(30, 0.04, 0.7);
+    for (enum mpc_case c : kCases) {
+        const int nx = mpc_nx(c);
+        const std::vector<double> dx0 = random_vec(rng, nx, -0.2, 0.2);
+        result r[2];
+        for (int k = 0; k < 2; k++) {
+            solver s(30, c, MPC_SOLVER_STRUCTURED);
+            if (mpc_set_kernel(s.m, static_cast<enum mpc_kernel>(k)) != MPC_OK) {
+                GTEST_SKIP() << "no " << mpc_kernel_name(static_cast<enum mpc_kernel>(k)) << " here";
+            }
+            const struct mpc_settings set = {0.1, 0.04, nullptr};
+            r[k].khat.assign(nx, 0.0);
+            r[k].dU.assign(30, 0.0);
+            r[k].dxN.assign(nx, 0.0);
+            r[k].st = mpc_solve(s.m, &set, l.A.data(), l.B.data(), dx0.data(), r[k].khat.data(),
+                                r[k].dU.data(), r[k].dxN.data());
+            ASSERT_EQ(r[k].st, MPC_OK);
+        }
+        EXPECT_LT(rel_diff(r[0].khat, r[1].khat), 1e-11) << "case " << c;
+        EXPECT_LT(rel_diff(r[0].dU, r[1].dU), 1e-11) << "case " << c;
+    }
 }
 
 TEST(Mpc, DenseAgreesWithStructuredOnRandomLtv)

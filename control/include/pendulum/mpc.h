@@ -50,6 +50,17 @@ enum mpc_status {
     MPC_ERR_NONFINITE,   /* NaN or infinity in the input or the result */
 };
 
+/*
+ * The build of the structured back end that a solver runs: the portable one, or on x86-64 CPUs
+ * with AVX2 and FMA one compiled for them (the same source; the recursion is bound by the
+ * arithmetic of its 4x4 and 5x5 products). Both meet the same 1e-9 agreement with the dense
+ * solver; the dense solver has one build.
+ */
+enum mpc_kernel {
+    MPC_KERNEL_PORTABLE = 0,
+    MPC_KERNEL_AVX2 = 1,
+};
+
 /** Name of a status, for logs and messages ("ok", "argument", "singular", "nonfinite"). */
 const char *mpc_status_name(enum mpc_status s);
 
@@ -87,7 +98,21 @@ enum mpc_status mpc_create(const struct mpc_dims *dims, void *mem, struct mpc **
  * @param khat receives the first gain row (mpc_nx() doubles): du_0 = -khat . dx0
  * @param dU   receives the optimal du_0..du_{N-1} for this dx0 (N doubles), may be NULL
  * @param dx_N receives the predicted terminal state (mpc_nx() doubles), may be NULL
+ * With both NULL the structured solver computes khat alone, which saves it the forward passes
+ * over the horizon; khat is the same to the last bit either way.
  */
+/** Name of a kernel ("portable", "avx2"). */
+const char *mpc_kernel_name(enum mpc_kernel k);
+
+/** The kernel @p m runs: mpc_create() picks the fastest this build and CPU have. */
+enum mpc_kernel mpc_kernel_of(const struct mpc *m);
+
+/**
+ * Makes @p m run kernel @p k (for tests and comparisons; not needed otherwise).
+ * @return MPC_ERR_ARGUMENT, @p m unchanged, if this build or this CPU has no such kernel
+ */
+enum mpc_status mpc_set_kernel(struct mpc *m, enum mpc_kernel k);
+
 enum mpc_status mpc_solve(struct mpc *m, const struct mpc_settings *s, const double *A,
                           const double *B, const double *dx0, double *khat, double *dU,
                           double *dx_N);
