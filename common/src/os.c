@@ -2,6 +2,8 @@
 
 #include <alloca.h>
 #include <errno.h>
+#include <malloc.h>
+#include <pthread.h>
 #include <sched.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -55,6 +57,28 @@ int os_set_realtime(int priority, char *msg, size_t msglen)
     return 0;
 }
 
+/*
+ * Gives back the lock on mappings nobody can touch (PROT_NONE): the address space glibc
+ * reserves for each malloc arena (64 MB apiece) and guard pages. mlockall() marks them locked
+ * and VmLck counts them, though they hold no memory.
+ */
+static void os_unlock_inaccessible(void)
+{
+    FILE *f = fopen("/proc/self/maps", "r");
+    if (!f) {
+        return;
+    }
+    char line[512];
+    while (fgets(line, sizeof line, f)) {
+        unsigned long lo, hi;
+        char perm[5];
+        if (sscanf(line, "%lx-%lx %4s", &lo, &hi, perm) == 3 && !strcmp(perm, "---p")) {
+            munlock((void *)lo, hi - lo);
+        }
+    }
+    fclose(f);
+}
+
 int os_lock_memory(size_t stack_bytes, char *msg, size_t msglen)
 {
     struct rlimit rl;
@@ -68,10 +92,23 @@ int os_lock_memory(size_t stack_bytes, char *msg, size_t msglen)
             setrlimit(RLIMIT_MEMLOCK, &rl);
         }
     }
+    /* Every thread allocates from the one main arena: one more arena per thread (liblcm's
+     * receive threads) would be 64 MB more to lock, and only the status side allocates. */
+    mallopt(M_ARENA_MAX, 1);
+    /* Threads started from now on without a stack size of their own (liblcm's receive
+     * threads) get OS_THREAD_STACK instead of RLIMIT_STACK (8 MB), all of it locked. */
+    pthread_attr_t attr;
+    if (pthread_attr_init(&attr) == 0) {
+        if (pthread_attr_setstacksize(&attr, OS_THREAD_STACK) == 0) {
+            pthread_setattr_default_np(&attr);
+        }
+        pthread_attr_destroy(&attr);
+    }
     if (mlockall(MCL_CURRENT | MCL_FUTURE) != 0) {
         snprintf(msg, msglen, "mlockall refused: %s", strerror(errno));
         return -1;
     }
+    os_unlock_inaccessible();
     os_prefault_stack(stack_bytes);
     return 0;
 }

@@ -30,9 +30,17 @@ void os_sleep_until(int64_t t_ns);
  */
 int os_set_realtime(int priority, char *msg, size_t msglen);
 
+/* Stack of threads started after os_lock_memory() that do not ask for a size (liblcm's). */
+#define OS_THREAD_STACK (256 * 1024)
+
 /**
- * Raises RLIMIT_MEMLOCK if it can, then mlockall(MCL_CURRENT | MCL_FUTURE), and prefaults
- * @p stack_bytes of the calling thread's stack (os_prefault_stack).
+ * Locks what the process has and will map, and no more than it needs: raises RLIMIT_MEMLOCK
+ * if it can, limits malloc to the one main arena (M_ARENA_MAX 1: no 64 MB arena per thread),
+ * makes OS_THREAD_STACK the default stack of threads started later (instead of RLIMIT_STACK,
+ * 8 MB, which mlockall would make resident), mlockall(MCL_CURRENT | MCL_FUTURE), unlocks the
+ * inaccessible (PROT_NONE) reservations, and prefaults @p stack_bytes of the calling thread's
+ * stack (os_prefault_stack). Call it before starting the threads whose stacks should be small.
+ * Not for the loop: it reads /proc/self/maps.
  * @return 0, or -1 with the reason in @p msg.
  */
 int os_lock_memory(size_t stack_bytes, char *msg, size_t msglen);
