@@ -147,22 +147,21 @@ int main(int argc, char **argv)
         fprintf(stderr, "pendulumd: %s\n", msg);
         return 1;
     }
+    if (settings.lock_memory && settings.realtime != RT_OFF &&
+        os_lock_memory(STACK_PREFAULT, msg, sizeof msg) != 0) {
+        if (settings.realtime == RT_REQUIRED) {
+            fprintf(stderr, "pendulumd: %s (loop.realtime = required)\n", msg);
+            loop_finalise(loop);
+            return 1;
+        }
+        fprintf(stderr, "pendulumd: warning: %s; running on without locked memory\n", msg);
+    }
     static struct status status;
     if (status_init(&status, &settings, &shared) != 0) {
         fprintf(stderr, "pendulumd: cannot open LCM (%s)\n",
                 settings.lcm_url[0] ? settings.lcm_url : "default URL");
         loop_finalise(loop);
         return 1;
-    }
-    if (settings.lock_memory && settings.realtime != RT_OFF &&
-        os_lock_memory(STACK_PREFAULT, msg, sizeof msg) != 0) {
-        if (settings.realtime == RT_REQUIRED) {
-            fprintf(stderr, "pendulumd: %s (loop.realtime = required)\n", msg);
-            status_finalise(&status);
-            loop_finalise(loop);
-            return 1;
-        }
-        fprintf(stderr, "pendulumd: warning: %s; running on without locked memory\n", msg);
     }
 
     struct rt_arg arg = {.s = &settings, .loop = loop, .sh = &shared, .rc = 0};
