@@ -28,7 +28,8 @@ static void bench_usage(FILE *f)
             "the dense and the structured solver; the horizon start moves by Tc each run so\n"
             "that the whole swing is sampled. R runs (20000) after W warm-up runs (2000),\n"
             "N 30, T 0.04 s, lambda 0.01. Writes JSON: median and p99 in microseconds of the\n"
-            "whole period, of the Jacobians alone and of the solve alone.\n"
+            "whole period, of the Jacobians alone and of the solve alone (Khat, as the\n"
+            "daemon asks), and of the solve that also gives dU and dx_N.\n"
             "--dump-problem FILE writes the A_k, B_k at t0 (S seconds into the reference, 1.0)\n"
             "and dx0 with the solvers' dU and Khat, as JSON, for tools/bench-mpc.\n");
 }
@@ -72,7 +73,9 @@ struct bench_setup {
 };
 
 struct bench_result {
-    double online_med, online_p99, ltv_med, ltv_p99, solve_med, solve_p99;
+    double online_med, online_p99, ltv_med, ltv_p99, solve_med, solve_p99, solve_du_med,
+        solve_du_p99;
+    enum mpc_kernel kernel;
 };
 
 static void *bench_solver(const struct bench_setup *b, int c, enum mpc_solver_kind kd,
@@ -92,7 +95,8 @@ static void *bench_solver(const struct bench_setup *b, int c, enum mpc_solver_ki
 
 /*
  * The period's work as the daemon does it: Jacobians along the reference from t0, then the
- * solve. @return the solver's status (the first one that is not ok)
+ * solve for Khat alone (the controller passes no dU). The same solve with dU and dx_N asked
+ * for is timed beside it. @return the solver's status (the first one that is not ok)
  */
 static enum mpc_status bench_case(const struct bench_setup *b, int c, enum mpc_solver_kind kd,
                                   double *A, double *B, double *times, struct bench_result *res)
@@ -105,6 +109,7 @@ static enum mpc_status bench_case(const struct bench_setup *b, int c, enum mpc_s
     const struct mpc_settings set = {b->lambda, b->T, NULL};
     const int total = b->warmup + b->runs;
     double *t_ltv = times, *t_solve = times + b->runs, *t_all = times + 2 * b->runs;
+    double *t_du = times + 3 * b->runs;
     double khat[MPC_NX_MAX], dxN[MPC_NX_MAX], dU[MPC_HORIZON_MAX];
     const double span = b->ref.t_end > 0.0 ? b->ref.t_end : 1.0;
     enum mpc_status worst = MPC_OK;
@@ -115,8 +120,15 @@ static enum mpc_status bench_case(const struct bench_setup *b, int c, enum mpc_s
         const double ta = bench_now_us();
         ltv_build(&b->mp, &b->ref, t0, b->T, b->N, A, B);
         const double tb = bench_now_us();
-        const enum mpc_status st = mpc_solve(m, &set, A, B, b->dx0, khat, dU, dxN);
+        enum mpc_status st = mpc_solve(m, &set, A, B, b->dx0, khat, NULL, NULL);
         const double tc = bench_now_us();
+        sink += khat[0];
+        if (st != MPC_OK && worst == MPC_OK) {
+            worst = st;
+        }
+        const double td = bench_now_us();
+        st = mpc_solve(m, &set, A, B, b->dx0, khat, dU, dxN);
+        const double te = bench_now_us();
         sink += dU[0];
         if (st != MPC_OK && worst == MPC_OK) {
             worst = st;
@@ -125,12 +137,15 @@ static enum mpc_status bench_case(const struct bench_setup *b, int c, enum mpc_s
             t_ltv[i - b->warmup] = tb - ta;
             t_solve[i - b->warmup] = tc - tb;
             t_all[i - b->warmup] = tc - ta;
+            t_du[i - b->warmup] = te - td;
         }
     }
     (void)sink;
     bench_stats(t_all, b->runs, &res->online_med, &res->online_p99);
     bench_stats(t_ltv, b->runs, &res->ltv_med, &res->ltv_p99);
     bench_stats(t_solve, b->runs, &res->solve_med, &res->solve_p99);
+    bench_stats(t_du, b->runs, &res->solve_du_med, &res->solve_du_p99);
+    res->kernel = mpc_kernel_of(m);
     free(mem);
     return worst;
 }
@@ -262,7 +277,7 @@ int cli_bench(int argc, char **argv)
     void *ref_mem = malloc(ref_memsize(cap));
     double *A = malloc(sizeof(double) * 16 * (size_t)b.N);
     double *B = malloc(sizeof(double) * 4 * (size_t)b.N);
-    double *times = malloc(sizeof(double) * 3 * (size_t)b.runs);
+    double *times = malloc(sizeof(double) * 4 * (size_t)b.runs);
     if (!ref_mem || !A || !B || !times) {
         fprintf(stderr, "pendulum-mpc bench: out of memory\n");
         return CLI_EXIT_FAILED;
@@ -309,9 +324,12 @@ int cli_bench(int argc, char **argv)
             const struct bench_result *r = &res[c][kd];
             printf("%s\n  {\"case\":%d,\"solver\":\"%s\",\"online_median_us\":%.4f,"
                    "\"online_p99_us\":%.4f,\"ltv_median_us\":%.4f,\"ltv_p99_us\":%.4f,"
-                   "\"solve_median_us\":%.4f,\"solve_p99_us\":%.4f}",
+                   "\"solve_median_us\":%.4f,\"solve_p99_us\":%.4f,"
+                   "\"solve_dU_median_us\":%.4f,\"solve_dU_p99_us\":%.4f,\"kernel\":\"%s\"}",
                    c || kd ? "," : "", 3 + c, kd ? "structured" : "dense", r->online_med,
-                   r->online_p99, r->ltv_med, r->ltv_p99, r->solve_med, r->solve_p99);
+                   r->online_p99, r->ltv_med, r->ltv_p99, r->solve_med, r->solve_p99,
+                   r->solve_du_med, r->solve_du_p99,
+                   kd ? mpc_kernel_name(r->kernel) : "-");
         }
     }
     printf("],\n \"dense_over_structured\":{\"3\":{\"online\":%.3f,\"solve\":%.3f},"
