@@ -204,3 +204,20 @@ void os_page_faults(long *minor, long *major)
     *minor = ru.ru_minflt;
     *major = ru.ru_majflt;
 }
+
+long os_locked_kb(void)
+{
+    FILE *f = fopen("/proc/self/status", "r");
+    if (!f) {
+        return -1;
+    }
+    char line[256];
+    long kb = -1;
+    while (fgets(line, sizeof line, f)) {
+        if (sscanf(line, "VmLck: %ld kB", &kb) == 1) {
+            break;
+        }
+    }
+    fclose(f);
+    return kb;
+}

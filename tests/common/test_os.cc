@@ -1,6 +1,8 @@
 // The OS layer: clocks, absolute sleeps, the sd_notify protocol against a real socket.
 #include <gtest/gtest.h>
 
+#include <sys/mman.h>
+
 #include <cstdlib>
 #include <string>
 #include <sys/socket.h>
@@ -79,4 +81,18 @@ TEST(Os, RealtimeClampsAndReports)
         sched_param sp{};
         sched_setscheduler(0, SCHED_OTHER, &sp);
     }
+}
+
+// The figure the daemon's summary reports: it must see a lock of our own come and go.
+TEST(Os, LockedKbSeesAnMlock)
+{
+    const long before = os_locked_kb();
+    ASSERT_GE(before, 0);
+    static char buf[1 << 20];
+    if (mlock(buf, sizeof buf) != 0) {
+        GTEST_SKIP() << "mlock refused (RLIMIT_MEMLOCK)";
+    }
+    EXPECT_GE(os_locked_kb() - before, 1000);
+    munlock(buf, sizeof buf);
+    EXPECT_LE(os_locked_kb(), before + 4);
 }

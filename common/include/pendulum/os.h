@@ -71,6 +71,9 @@ int64_t os_watchdog_ns(void);
 /** Minor and major page faults of this process so far (getrusage). Loop-safe. */
 void os_page_faults(long *minor, long *major);
 
+/** VmLck of this process in kB (/proc/self/status), -1 if unknown. Not loop-safe. */
+long os_locked_kb(void);
+
 #ifdef __cplusplus
 }
 #endif
