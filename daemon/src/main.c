@@ -4,7 +4,7 @@
  *
  * Start-up and shutdown read as two lists (main() below):
  *   start-up: command line, settings_load, stop signals, loop_init (controller, estimator,
- *             planner thread), status_init (its LCM, the event fd), lock memory, loop thread;
+ *             planner thread), lock memory, status_init (its LCM, the event fd), loop thread;
  *             then status_run, the status side, until a stop signal;
  *   shutdown: STOPPING=1, stop flag (the loop sends zero force and leaves), join, last status and
  *             events, summary, status_finalise, loop_finalise: the start-up in reverse, on one
@@ -171,14 +171,16 @@ int main(int argc, char **argv)
         fprintf(stderr, "pendulumd: %s\n", msg);
         goto out;
     }
+    /* Memory is locked before the status side opens LCM, so that liblcm's receive thread is
+     * created under os_lock_memory's small default stack rather than locking 8 MB of its own. */
+    if (rt.lock && os_lock_memory(STACK_PREFAULT, msg, sizeof msg) != 0 &&
+        rt_refused(&rt, msg, "running on without locked memory") != 0) {
+        goto out_loop;
+    }
     if (status_init(&status, &settings, &shared) != 0) {
         fprintf(stderr, "pendulumd: cannot open LCM (%s)\n",
                 settings.lcm_url[0] ? settings.lcm_url : "default URL");
         goto out_loop;
-    }
-    if (rt.lock && os_lock_memory(STACK_PREFAULT, msg, sizeof msg) != 0 &&
-        rt_refused(&rt, msg, "running on without locked memory") != 0) {
-        goto out_status;
     }
     if (start_loop_thread(&th, &arg) != 0) {
         fprintf(stderr, "pendulumd: cannot start the loop thread\n");

@@ -432,6 +432,8 @@ int status_write_summary(struct status *st, const char *path, int exit_status)
     summary_int(&j, "retries_left", n->retries_left);
     summary_int(&j, "loop_allocations", n->loop_allocations);
     summary_int(&j, "loop_page_faults", n->loop_page_faults);
+    /* What mlockall holds resident: the loop's needs, not every thread's arena and stack. */
+    summary_int(&j, "vm_locked_kb", os_locked_kb());
     /* Periods missing from the timing figures (the status thread fell 20 s behind). */
     summary_int(&j, "untimed_periods", atomic_load(&st->sh->timing.dropped));
     summary_timing(&j, "latency_us", &st->lat_run);
