@@ -21,6 +21,8 @@ struct ctl {
     double *B;            /* 4 N */
     double t_start;       /* time the current reference starts, s */
     double x_int;         /* integral of the cart-position error, m s (case 4) */
+    double fc;            /* the model's cart Coulomb friction, N, cancelled by feedforward */
+    double fc_vel;        /* its smoothing velocity, m/s */
     int nx;               /* 4, or 5 in case 4 */
 };
 
@@ -164,6 +166,13 @@ const char *ctl_create(const struct ctl_config *c, const struct model_params *p,
     }
     k->cfg = *c;
     k->model = *p;
+    /* Coulomb friction is cancelled by a feedforward on the estimated cart velocity
+     * (ctl_friction), so the reference and the LTV model along it are made on the plant
+     * without it: a stiff smoothed sign in the Jacobian would read as fc / fc_vel of damping
+     * at rest (300 N s/m for 3 N), multiply the gains and saturate the force. */
+    k->fc = p->fc;
+    k->fc_vel = p->fc_vel;
+    k->model.fc = 0.0;
     k->nx = mpc_nx(c->mpc_case);
     k->ref.Tc = c->Tc;
     ref_set_upright(&k->ref, 0.0);
@@ -197,6 +206,28 @@ void ctl_start_balance(struct ctl *k, const double x[MODEL_NX], double t_now)
 const struct ref_trajectory *ctl_reference(const struct ctl *k)
 {
     return &k->ref;
+}
+
+/*
+ * Why a feedforward and not a disturbance state or the integrator alone: the friction force is
+ * known in size (configured or identified) and its sign changes with the cart's direction in
+ * one period, faster than any observer of a slowly varying force follows; an integrator winds
+ * while the cart sticks and overshoots when it breaks away (the stick-slip limit cycle of case
+ * 4). The sign comes from the estimated velocity, smoothed over fc_vel so that the estimate's
+ * noise near rest does not chatter at +-fc; near rest the force asked for decides the
+ * direction (the velocity a prediction step ahead), so a stuck cart is pushed loose by a small
+ * feedback force instead of waiting until the feedback alone exceeds fc. Measured, 2 N
+ * stick-slip, case 3: 0.0086 rad / 30 mm rms without, 0.0026 / 6 mm on the velocity alone,
+ * 0.0012 / 4.5 mm with the step ahead (tests/daemon/test_quality.py).
+ */
+static double ctl_friction(const struct ctl *k, double v, double u)
+{
+    if (k->fc <= 0.0) {
+        return 0.0;
+    }
+    /* The velocity one prediction step T ahead under the force asked for, as if free. */
+    const double M = k->model.m0 + k->model.m1;
+    return k->fc * tanh((v + k->cfg.T * u / M) / k->fc_vel);
 }
 
 enum mpc_status ctl_step(struct ctl *k, double t_now, const double xhat[MODEL_NX],
@@ -237,7 +268,9 @@ enum mpc_status ctl_step(struct ctl *k, double t_now, const double xhat[MODEL_NX
         fb -= out->khat[i] * out->dx[i];
     }
     out->u_fb = fb;
-    double u = u0 + fb;
+    const double uf = ctl_friction(k, xhat[2], u0 + fb);
+    out->u_ff = u0 + uf;
+    double u = u0 + uf + fb;
     if (!isfinite(u)) {
         /* Checked before the limit, which would turn an infinity into a full-scale force. */
         out->u = 0.0;
@@ -253,7 +286,11 @@ enum mpc_status ctl_step(struct ctl *k, double t_now, const double xhat[MODEL_NX
         saturated = 1;
     }
     out->u = u;
-    if (k->nx == MPC_NX_MAX && !saturated) {
+    /* Nor while the cart sticks (at rest against less force than the friction holds): the
+     * error then stays whatever the integral does, and the wound-up integral throws the cart
+     * when it breaks away: the stick-slip limit cycle of case 4. */
+    const int stuck = k->fc > 0.0 && fabs(xhat[2]) < k->fc_vel && fabs(u0 + fb) < k->fc;
+    if (k->nx == MPC_NX_MAX && !saturated && !stuck) {
         /* Integrate over the coming period; not while saturated, so that the integrator does
          * not wind up against the force limit. */
         k->x_int += c->Tc * out->dx[0];

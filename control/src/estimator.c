@@ -12,6 +12,10 @@
 /* Q8 encoder resolutions of the PS600 (cart 22.75 um per count, rod 4096 counts per turn). */
 #define EST_CART_COUNT 22.75e-6
 #define EST_ROD_COUNT (2.0 * M_PI / 4096.0)
+/* Normalised innovation squared below which the process noise stays as configured (chi^2 with
+ * two degrees of freedom: 1 % of innovations lie above 9.2), and the largest multiplier. */
+#define EST_NIS_NORMAL 9.2
+#define EST_Q_SCALE_MAX 1000.0
 
 void est_config_default(struct est_config *c)
 {
@@ -20,12 +24,15 @@ void est_config_default(struct est_config *c)
     /* Quantisation error is uniform over one count: std = count / sqrt(12). */
     c->meas_std_q1 = EST_CART_COUNT / sqrt(12.0);
     c->meas_std_q2 = EST_ROD_COUNT / sqrt(12.0);
-    /* Unmodelled accelerations: about a 2 N force error on the cart (Coulomb friction, mass
-     * error) and the rod's answer to it; larger makes the filter noisier, smaller makes it lag
-     * on a mismatched plant. */
-    c->accel_std_q1 = 0.5;
-    c->accel_std_q2 = 2.0;
+    /* Unmodelled accelerations beside the force below: small, since every count of rod noise
+     * they let through reaches the force through the rate gain (0.5 and 2 gave 1.5 N rms of
+     * chatter in balance, 0.2 and 0.3 with the force noise 0.6 N, tools/demo --lockstep). */
+    c->accel_std_q1 = 0.2;
+    c->accel_std_q2 = 0.3;
     c->diff_cutoff_hz = 20.0;
+    /* An unknown force of a few newtons on the cart (friction that sticks or is not known, a
+     * mass error): 4 N took 2 N stick-slip from 0.0039 to 0.0012 rad rms at the same chatter. */
+    c->force_std = 4.0;
 }
 
 const char *est_init(struct est *e, const struct est_config *c, const struct model_params *p)
@@ -47,6 +54,9 @@ const char *est_init(struct est *e, const struct est_config *c, const struct mod
     if (!(c->accel_std_q1 > 0.0) || !(c->accel_std_q2 > 0.0) || !isfinite(c->accel_std_q1) ||
         !isfinite(c->accel_std_q2)) {
         return "process noise std must be positive";
+    }
+    if (!(c->force_std >= 0.0) || !isfinite(c->force_std)) {
+        return "force noise std must be finite and not negative";
     }
     if (!(c->diff_cutoff_hz > 0.0) || !(c->diff_cutoff_hz < 0.5 / c->Tc)) {
         return "differentiator cut-off must be positive and below the Nyquist frequency";
@@ -72,6 +82,7 @@ void est_reset(struct est *e, const double x[MODEL_NX])
     e->prev_q[1] = x[1];
     e->missed = 0;
     e->initialised = 1;
+    e->q_scale = 1.0;
 }
 
 /* C = A B for 4x4 row-major. */
@@ -93,12 +104,12 @@ static void est_mul(const double *A, const double *B, double *C)
 static void est_predict(struct est *e, double u_prev)
 {
     const double h = e->cfg.Tc;
-    double A[16], F[16], FP[16], Ft[16];
+    double A[16], F[16], FP[16], Ft[16], Bc[4];
     double *P = e->P;
 
     /* Covariance with the discrete Jacobian at the start of the period, second order: the
      * rod's 4.4 rad/s pole over 5 ms makes the first-order term alone a few per cent off. */
-    model_jacobians(&e->model, e->x, u_prev, A, NULL, NULL);
+    model_jacobians(&e->model, e->x, u_prev, A, Bc, NULL);
     double A2[16];
     est_mul(A, A, A2);
     for (int i = 0; i < 16; i++) {
@@ -115,11 +126,28 @@ static void est_predict(struct est *e, double u_prev)
     /* Piecewise-constant white acceleration on each axis: G = (h^2/2, h). */
     const double sa[2] = {e->cfg.accel_std_q1, e->cfg.accel_std_q2};
     for (int a = 0; a < 2; a++) {
-        const double v = sa[a] * sa[a];
+        const double v = sa[a] * sa[a] * e->q_scale;
         P[a * 4 + a] += 0.25 * h * h * h * h * v;
         P[a * 4 + (a + 2)] += 0.5 * h * h * h * v;
         P[(a + 2) * 4 + a] += 0.5 * h * h * h * v;
         P[(a + 2) * 4 + (a + 2)] += h * h * v;
+    }
+    /* An unknown force on the cart (friction that sticks or slips, a push, a mass error) moves
+     * both axes at once, along B: as correlated noise G = (h^2/2 B, h B) the filter reads a cart
+     * that lags the model as a force and corrects the rod's rate with it, which independent
+     * accelerations cannot do without making the rod's estimate noisy. */
+    if (e->cfg.force_std > 0.0) {
+        const double v = e->cfg.force_std * e->cfg.force_std * e->q_scale;
+        double G[4];
+        G[0] = 0.5 * h * h * Bc[2];
+        G[1] = 0.5 * h * h * Bc[3];
+        G[2] = h * Bc[2];
+        G[3] = h * Bc[3];
+        for (int i = 0; i < 4; i++) {
+            for (int j = 0; j < 4; j++) {
+                P[i * 4 + j] += v * G[i] * G[j];
+            }
+        }
     }
 }
 
@@ -139,6 +167,11 @@ static void est_kalman(struct est *e, double q1, double q2, double u_prev)
      * that a reset to a different turn does not look like a 2 pi error. */
     const double y0 = q1 - e->x[0];
     const double y1 = model_wrap_angle(q2 - e->x[1]);
+    /* The process noise is small so that quantisation does not reach the force; a kick or a
+     * push the model did not see shows as an innovation many sigma out, and then the next
+     * predictions take proportionally more process noise until the filter has caught up. */
+    const double nis = y0 * (i00 * y0 + i01 * y1) + y1 * (i10 * y0 + i11 * y1);
+    e->q_scale = fmin(fmax(nis / EST_NIS_NORMAL, 1.0), EST_Q_SCALE_MAX);
     double K[4][2];
     for (int i = 0; i < 4; i++) {
         K[i][0] = Pn[i * 4 + 0] * i00 + Pn[i * 4 + 1] * i10;

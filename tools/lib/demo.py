@@ -71,6 +71,7 @@ def main():
     print(f"  swing-up time          {st:.2f} s" if st is not None else "  swing-up time          never")
     print(f"  rms angle, last 5 s    {f.get('rms_angle_last', float('nan')):.4f} rad")
     print(f"  rms cart, last 5 s     {f.get('rms_cart_last', float('nan')) * 1000:.1f} mm")
+    print(f"  rms force, last 5 s    {f.get('rms_force_last', float('nan')):.2f} N")
     print(f"  max |cart|, max |F|    {f.get('max_abs_cart', float('nan')):.3f} m, "
           f"{f.get('max_abs_force', float('nan')):.1f} N")
     print(f"  swing-ups, faults      {f.get('swingups')}, {f.get('faults')}")

@@ -191,6 +191,8 @@ def figures(rec, last=5.0, upright=0.1):
     f["rms_angle_last"] = float(np.sqrt(np.mean(wrap(a["q2"][tail]) ** 2)))
     f["max_angle_last"] = float(np.max(ang[tail]))
     f["rms_cart_last"] = float(np.sqrt(np.mean(a["q1"][tail] ** 2)))
+    # The applied force (truth), rms about zero: the chatter a balancing rod costs.
+    f["rms_force_last"] = float(np.sqrt(np.mean(a["force"][tail] ** 2)))
     f["max_abs_cart"] = float(np.max(np.abs(a["q1"])))
     f["max_abs_force"] = float(np.max(np.abs(a["force"])))
     f["endstop_hits"] = int(np.count_nonzero(a["flags"] & 3))

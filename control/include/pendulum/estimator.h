@@ -37,6 +37,8 @@ struct est_config {
     double accel_std_q1;   /* process noise: unmodelled cart acceleration, m/s^2 */
     double accel_std_q2;   /* process noise: unmodelled rod acceleration, rad/s^2 */
     double diff_cutoff_hz; /* differentiator: first-order low-pass cut-off, Hz */
+    double force_std;      /* process noise: unknown force on the cart, N, entering along B
+                            * (both axes, correlated); 0 (the default here): none */
 };
 
 void est_config_default(struct est_config *c);
@@ -49,6 +51,8 @@ struct est {
     double prev_q[2];      /* differentiator memory */
     int missed;            /* differentiator: periods since the last measurement */
     int initialised;
+    double q_scale;        /* process noise multiplier for the next prediction, >= 1: grown
+                            * by an innovation far outside its expected spread */
 };
 
 /** @return NULL when valid, else what is wrong. */
