@@ -6,3 +6,4 @@ pendulum_add_pytest(daemon_lockstep FILE tests/daemon/test_lockstep.py LABELS si
 pendulum_add_pytest(daemon_realtime FILE tests/daemon/test_realtime.py LABELS system TIMEOUT 600 SERIAL)
 pendulum_add_pytest(daemon_faults FILE tests/daemon/test_faults.py LABELS system TIMEOUT 400 SERIAL)
 pendulum_add_pytest(daemon_notify FILE tests/daemon/test_notify.py LABELS system TIMEOUT 120 SERIAL)
+pendulum_add_pytest(daemon_quality FILE tests/daemon/test_quality.py LABELS sim TIMEOUT 900)
