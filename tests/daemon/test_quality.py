@@ -103,10 +103,10 @@ def test_identification_of_a_mismatched_plant(tmp_path):
     log = str(tmp_path / "excite.lcmlog")
     env = dict(os.environ, LCM_DEFAULT_URL=hil.LCM_URL)
     sim = hil.Process("pendulum-sim", [tl.binary("pendulum-sim"), "--set", "sim.mode=lockstep",
-                                       "--set", "sim.duration=80"] +
+                                       "--set", "sim.duration=140"] +
                       sum([["--set", s] for s in plant], []), str(tmp_path), env)
     try:
-        subprocess.run([tool("excite"), "--out", log, "--duration", "60"], env=env, check=True,
+        subprocess.run([tool("excite"), "--out", log], env=env, check=True,
                        timeout=300)
     finally:
         sim.stop()

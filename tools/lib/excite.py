@@ -52,11 +52,14 @@ def main():
     p = argparse.ArgumentParser(prog="tools/excite", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", required=True, help="LCM log to write")
-    p.add_argument("--duration", type=float, default=60.0, help="seconds of card time (60)")
+    p.add_argument("--duration", type=float, default=120.0,
+                   help="seconds of card time (120: the rod damping c to about 1 %%; 60: 3-5 %%)")
     p.add_argument("--amplitude", type=float, default=6.0, help="multisine rms, N (6)")
     p.add_argument("--force-max", type=float, default=20.0, help="force limit, N (20)")
     p.add_argument("--track", type=float, default=0.5, help="track half-length, m (0.5)")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--give-up", type=float, default=10.0,
+                   help="stop with status 1 after this long without a sample, s (10)")
     p.add_argument("--lcm-url", default="")
     a = p.parse_args()
     if not (0 < a.force_max <= 40 and a.amplitude >= 0 and a.duration > 0):
@@ -97,11 +100,20 @@ def main():
             st["done"] = True
 
     lc.subscribe("PENDULUM_Q8", on_q8)
+    quiet = 0.0
     while not st["done"]:
-        lc.handle_timeout(1000)
+        n = st["n"]
+        lc.handle_timeout(500)
+        quiet = quiet + 0.5 if st["n"] == n else 0.0
+        if quiet >= a.give_up:
+            log.close()
+            print(f"excite: no Q8 sample for {a.give_up:g} s, stopping ({st['n']} recorded)",
+                  file=sys.stderr)
+            return 1
     log.close()
     print(f"excite: {st['n']} samples, {a.duration:g} s, log {a.out}", file=sys.stderr)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
