@@ -20,24 +20,33 @@ NOISE = ["noise.pend_std=0.006", "noise.cart_std=3e-5"]
 NOISE_EST = ["estimator.pend_std=0.006", "estimator.cart_std=3e-5"]
 
 
-def run(tmp_path, sim_sets=(), ctl_sets=(), duration=DURATION, label=""):
+def run_once(tmp_path, sim_sets, ctl_sets, duration, label):
     with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=True, duration=duration,
                     sim_sets=sim_sets, ctl_sets=ctl_sets) as r:
         ok = r.run(wall_timeout=120)
         rc = r.stop()
         f = r.figures()
         print("%-24s rms angle %.4f rad, rms cart %.1f mm, rms force %.2f N, max |cart| %.3f m, "
-              "end-stop hits %d, faults %s, swing-up %s s" % (
+              "end-stop hits %d, faults %s, swing-up %s s, truth to %.2f s" % (
                   label, f["rms_angle_last"], 1000 * f["rms_cart_last"], f["rms_force_last"],
-                  f["max_abs_cart"], f["endstop_hits"], f.get("faults"), f["swingup_time"]))
-        # The figures need the last 5 s, not the very last datagram: on a loaded host the
-        # recorder can miss the final truth messages (UDP), which says nothing of the control.
-        assert ok or f.get("t_end", 0.0) > duration - 0.5, (
-            "the simulation did not reach %g s (truth to %s s):\n%s" % (
-                duration, f.get("t_end"), r.daemon.output()[-2000:]))
+                  f["max_abs_cart"], f["endstop_hits"], f.get("faults"), f["swingup_time"],
+                  f["t_end"]))
         assert rc == {"pendulumd": 0, "pendulum-sim": 0}, (rc, r.daemon.output()[-2000:])
         assert f["mode"] == "STOPPED" and f["msgs_malformed"] == 0, f
-        return f
+        return ok, f, r.daemon.output()
+
+
+def run(tmp_path, sim_sets=(), ctl_sets=(), duration=DURATION, label=""):
+    """One lockstep run, its figures from the simulator's truth over the last 5 s. On a loaded
+    host the Python recorder can fall behind the lockstep pair and lose the end of the truth
+    (UDP), which says nothing of the control: then the run is made once more."""
+    for attempt in (1, 2):
+        ok, f, out = run_once(tmp_path / ("run%d" % attempt), sim_sets, ctl_sets, duration, label)
+        # The wait can also time out on the wall clock with the truth all there.
+        if ok or f.get("t_end", 0.0) >= duration - 0.05:
+            return f
+        print("%s: truth recorded to %.2f s of %g s only" % (label, f["t_end"], duration))
+    raise AssertionError("the simulation did not reach %g s:\n%s" % (duration, out[-2000:]))
 
 
 def assert_up(f):
