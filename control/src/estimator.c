@@ -16,6 +16,8 @@
  * two degrees of freedom: 1 % of innovations lie above 9.2), and the largest multiplier. */
 #define EST_NIS_NORMAL 9.2
 #define EST_Q_SCALE_MAX 1000.0
+/* Time constant of the learned measurement noise, s. */
+#define EST_NOISE_TIME 1.0
 
 void est_config_default(struct est_config *c)
 {
@@ -83,6 +85,9 @@ void est_reset(struct est *e, const double x[MODEL_NX])
     e->missed = 0;
     e->initialised = 1;
     e->q_scale = 1.0;
+    e->n_hist = 0;
+    e->noise_var[0] = e->cfg.meas_std_q1 * e->cfg.meas_std_q1;
+    e->noise_var[1] = e->cfg.meas_std_q2 * e->cfg.meas_std_q2;
 }
 
 /* C = A B for 4x4 row-major. */
@@ -151,15 +156,50 @@ static void est_predict(struct est *e, double u_prev)
     }
 }
 
+/*
+ * The measurement noise, learned: a second difference of the positions over two periods is
+ * the motion's (at most a count or so: 50 rad/s^2 over 5 ms is 0.8 counts) plus 6 times the
+ * variance of white noise on them. Its running mean over about a second, / 6, is the noise
+ * variance when that exceeds the configured one (the quantisation): a noisy encoder is then
+ * trusted less without being told, instead of its noise reaching the force through the rates.
+ */
+static void est_learn_noise(struct est *e, double q1, double q2)
+{
+    const double q[2] = {q1, q2};
+    const double r0[2] = {e->cfg.meas_std_q1 * e->cfg.meas_std_q1,
+                          e->cfg.meas_std_q2 * e->cfg.meas_std_q2};
+    if (e->n_hist == 2) {
+        const double alpha = e->cfg.Tc / EST_NOISE_TIME;
+        for (int a = 0; a < 2; a++) {
+            double d2 = q[a] - 2.0 * e->meas_hist[1][a] + e->meas_hist[0][a];
+            if (a == 1) {
+                d2 = model_wrap_angle(d2);
+            }
+            /* Clipped at 3 sigma: a kick is one large second difference, noise is many. */
+            const double d2sq = fmin(d2 * d2, 9.0 * 6.0 * e->noise_var[a]);
+            const double learned = e->noise_var[a] + alpha * (d2sq / 6.0 - e->noise_var[a]);
+            e->noise_var[a] = fmax(learned, r0[a]);
+        }
+    }
+    e->meas_hist[0][0] = e->meas_hist[1][0];
+    e->meas_hist[0][1] = e->meas_hist[1][1];
+    e->meas_hist[1][0] = q1;
+    e->meas_hist[1][1] = q2;
+    if (e->n_hist < 2) {
+        e->n_hist++;
+    }
+}
+
 static void est_kalman(struct est *e, double q1, double q2, double u_prev)
 {
     est_predict(e, u_prev);
     double Pn[16];
     memcpy(Pn, e->P, sizeof Pn);
 
+    est_learn_noise(e, q1, q2);
     /* Update with H = [I 0]: S = P[0:2,0:2] + R, K = P[:,0:2] S^-1. */
-    const double r1 = e->cfg.meas_std_q1 * e->cfg.meas_std_q1;
-    const double r2 = e->cfg.meas_std_q2 * e->cfg.meas_std_q2;
+    const double r1 = e->noise_var[0];
+    const double r2 = e->noise_var[1];
     const double s00 = Pn[0] + r1, s01 = Pn[1], s10 = Pn[4], s11 = Pn[5] + r2;
     const double det = s00 * s11 - s01 * s10;
     const double i00 = s11 / det, i01 = -s01 / det, i10 = -s10 / det, i11 = s00 / det;

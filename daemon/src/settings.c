@@ -90,9 +90,9 @@ static const struct cfg_key keys[] = {
     CFG_D(S, est.force_std, "estimator", "force_std", NULL, 0, 1e3, "N",
           "Kalman process noise: unknown force on the cart (acts on both axes)"),
     CFG_D(S, est.meas_std_q1, "estimator", "cart_std", NULL, 1e-9, 0.1, "m",
-          "cart position noise (default: one count / sqrt(12); raise it for a noisy encoder)"),
+          "cart position noise (at least; more is learned from the samples)"),
     CFG_D(S, est.meas_std_q2, "estimator", "pend_std", NULL, 1e-6, 1, "rad",
-          "rod angle noise (default: one count / sqrt(12); raise it for a noisy encoder)"),
+          "rod angle noise (at least; more is learned from the samples)"),
 
     CFG_I(S, q8.counter_bits, "q8", "counter_bits", "24", 8, 31, "bits", "encoder counter width"),
     CFG_D(S, q8.cart_m_per_count, "q8", "cart_m_per_count", "22.75e-6", 1e-9, 1e-2, "m",

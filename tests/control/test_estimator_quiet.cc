@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 
 #include "pendulum/estimator.h"
@@ -92,4 +93,43 @@ TEST(EstimatorQuiet, KickIsCaughtQuickly)
     const Figures f = run(0.0, 4.0, 2.1, 4.0);
     std::printf("kick 4 rad/s: rod rate error after 0.1 s %.4f rad/s rms\n", f.rate_rms);
     EXPECT_LT(f.rate_rms, 0.012);
+}
+
+TEST(EstimatorQuiet, LearnsANoisyEncoder)
+{
+    // 6 mrad of white noise on the rod encoder (four counts), not configured: the filter learns
+    // the variance from the second differences within a few seconds, and keeps the
+    // quantisation's for the cart, which has none.
+    model_params p;
+    model_params_default(&p);
+    est_config c;
+    est_config_default(&c);
+    est e;
+    ASSERT_EQ(est_init(&e, &c, &p), nullptr);
+    double x[4] = {0.0, M_PI + 0.05, 0.0, 0.0};
+    est_reset(&e, x);
+    uint64_t s = 12345;
+    auto normal = [&s]() {
+        // Box-Muller on a 64-bit LCG: enough for a noise figure, and the same on every run.
+        auto uni = [&s]() {
+            s = s * 6364136223846793005ULL + 1442695040888963407ULL;
+            return ((s >> 11) + 0.5) / 9007199254740992.0;
+        };
+        return std::sqrt(-2.0 * std::log(uni())) * std::cos(2.0 * M_PI * uni());
+    };
+    for (int k = 0; k < 1600; k++) {
+        double xh[4];
+        est_update(&e, quantise(x[0], kCart, 0.0), quantise(x[1] + 0.006 * normal(), kRod, M_PI),
+                   0.0, xh);
+        for (int i = 0; i < 5; i++) {
+            model_rk4_step(&p, x, 0.0, c.Tc / 5);
+        }
+    }
+    const double rod = std::sqrt(e.noise_var[1]);
+    const double cart = std::sqrt(e.noise_var[0]);
+    std::printf("learned noise: rod %.5f rad (true 0.006 and a count / sqrt(12)), cart %.3g m\n",
+                rod, cart);
+    // The 3-sigma clip takes a few per cent off a Gaussian's spread.
+    EXPECT_NEAR(rod, 0.006, 0.0009);
+    EXPECT_NEAR(cart, c.meas_std_q1, 0.2 * c.meas_std_q1);
 }

@@ -16,8 +16,6 @@ from pendulum_testlib import private_netns  # noqa: F401 (autouse: this module's
 
 DURATION = 20.0
 NOISE = ["noise.pend_std=0.006", "noise.cart_std=3e-5"]
-# The estimator told the encoders' noise, as a user of a noisy rig would.
-NOISE_EST = ["estimator.pend_std=0.006", "estimator.cart_std=3e-5"]
 
 
 def run_once(tmp_path, sim_sets, ctl_sets, duration, label):
@@ -88,8 +86,8 @@ def test_force_rms_nominal(tmp_path):
 
 
 def test_force_rms_noisy_encoders(tmp_path):
-    # Before: 10.5 N rms.
-    f = run(tmp_path, NOISE, NOISE_EST, label="noisy encoders")
+    # Before: 10.5 N rms. The estimator is not told the noise: it learns it.
+    f = run(tmp_path, NOISE, label="noisy encoders")
     assert_up(f)
     assert f["rms_force_last"] <= 5.0, f
     assert f["rms_angle_last"] <= 0.006, f

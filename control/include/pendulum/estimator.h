@@ -53,6 +53,9 @@ struct est {
     int initialised;
     double q_scale;        /* process noise multiplier for the next prediction, >= 1: grown
                             * by an innovation far outside its expected spread */
+    double meas_hist[2][2];/* the last two measured positions (cart, rod) */
+    int n_hist;            /* how many of them there are, 0..2 */
+    double noise_var[2];   /* learned measurement noise variance (cart, rod), >= cfg's */
 };
 
 /** @return NULL when valid, else what is wrong. */
