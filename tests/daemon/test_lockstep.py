@@ -57,9 +57,9 @@ def test_swings_up_and_balances(tmp_path, name):
 
 
 def test_push_knocks_it_over_and_it_swings_up_again(tmp_path):
-    # 120 N on the cart for 50 ms at t = 8 s, while balancing: more than the 40 N the
+    # 200 N on the cart for 50 ms at t = 8 s, while balancing: more than the 40 N the
     # controller has, so the rod falls (and the cart may reach an end stop).
-    f, a = run(tmp_path, ["push.time=8", "push.force=120", "push.duration=0.05"], duration=25.0)
+    f, a = run(tmp_path, ["push.time=8", "push.force=200", "push.duration=0.05"], duration=25.0)
     after = (a["t"] > 8.0) & (a["t"] < 12.0)
     assert np.max(np.abs(hil.wrap(a["q2"][after]))) > 1.0, "the push did not knock it over"
     assert f["swingups"] >= 2, f

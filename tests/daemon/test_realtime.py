@@ -115,7 +115,7 @@ def test_sigterm_mid_run_sends_zero_last(tmp_path):
     ("rod_mass_plus_20_percent", ["plant.m1=0.432"], DURATION),
     ("cart_coulomb_2N", ["plant.fc=2", "plant.fc_vel=0.001"], DURATION),
     ("encoder_noise", ["noise.pend_std=0.003", "noise.cart_std=3e-5"], DURATION),
-    ("push_knocks_it_over", ["push.time=8", "push.force=120", "push.duration=0.05"], 25.0),
+    ("push_knocks_it_over", ["push.time=8", "push.force=200", "push.duration=0.05"], 25.0),
 ])
 def test_realtime_scenarios(tmp_path, name, sim_sets, duration):
     """The lockstep scenarios again on the wall clock, where timing is real."""

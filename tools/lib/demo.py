@@ -15,7 +15,7 @@ SCENARIOS = {
     "heavy-rod": ["plant.m1=0.432"],
     "friction": ["plant.fc=2", "plant.fc_vel=0.001"],
     "noise": ["noise.pend_std=0.003", "noise.cart_std=3e-5"],
-    "push": ["push.time=10", "push.force=120", "push.duration=0.05"],
+    "push": ["push.time=10", "push.force=200", "push.duration=0.05"],
 }
 
 
