@@ -9,6 +9,13 @@
 #include <stddef.h>
 #include <string.h>
 
+/* Normalised innovation squared below which the process noise stays as configured (chi^2 with
+ * two degrees of freedom: 1 % of innovations lie above 9.2), and the largest multiplier. */
+#define EST_NIS_NORMAL 9.2
+#define EST_Q_SCALE_MAX 1000.0
+/* Time constant of the learned measurement noise, s. */
+#define EST_NOISE_TIME 1.0
+
 void est_config_quantisation(struct est_config *c, const struct q8_config *q8)
 {
     /* Quantisation error is uniform over one count: std = count / sqrt(12). */
@@ -21,12 +28,15 @@ void est_config_default(struct est_config *c, const struct q8_config *q8)
     c->kind = EST_KALMAN;
     c->Tc = 0.005;
     est_config_quantisation(c, q8);
-    /* Unmodelled accelerations: about a 2 N force error on the cart (Coulomb friction, mass
-     * error) and the rod's answer to it; larger makes the filter noisier, smaller makes it lag
-     * on a mismatched plant. */
-    c->accel_std_q1 = 0.5;
-    c->accel_std_q2 = 2.0;
+    /* Unmodelled accelerations beside the force below: small, since every count of rod noise
+     * they let through reaches the force through the rate gain (0.5 and 2 gave 1.5 N rms of
+     * chatter in balance, 0.2 and 0.3 with the force noise 0.6 N, tools/demo --lockstep). */
+    c->accel_std_q1 = 0.2;
+    c->accel_std_q2 = 0.3;
     c->diff_cutoff_hz = 20.0;
+    /* An unknown force of a few newtons on the cart (friction that sticks or is not known, a
+     * mass error): 4 N took 2 N stick-slip from 0.0039 to 0.0012 rad rms at the same chatter. */
+    c->force_std = 4.0;
 }
 
 const char *est_init(struct est *e, const struct est_config *c, const struct model_params *p)
@@ -48,6 +58,9 @@ const char *est_init(struct est *e, const struct est_config *c, const struct mod
     if (!(c->accel_std_q1 > 0.0) || !(c->accel_std_q2 > 0.0) || !isfinite(c->accel_std_q1) ||
         !isfinite(c->accel_std_q2)) {
         return "process noise std must be positive";
+    }
+    if (!(c->force_std >= 0.0) || !isfinite(c->force_std)) {
+        return "force noise std must be finite and not negative";
     }
     if (!(c->diff_cutoff_hz > 0.0) || !(c->diff_cutoff_hz < 0.5 / c->Tc)) {
         return "differentiator cut-off must be positive and below the Nyquist frequency";
@@ -73,6 +86,10 @@ void est_reset(struct est *e, const double x[MODEL_NX])
     e->prev_q[1] = x[1];
     e->missed = 0;
     e->initialised = 1;
+    e->q_scale = 1.0;
+    e->n_hist = 0;
+    e->noise_var[0] = e->cfg.meas_std_q1 * e->cfg.meas_std_q1;
+    e->noise_var[1] = e->cfg.meas_std_q2 * e->cfg.meas_std_q2;
 }
 
 /* C = A B for 4x4 row-major. */
@@ -94,12 +111,12 @@ static void est_mul(const double *A, const double *B, double *C)
 static void est_predict(struct est *e, double u_prev)
 {
     const double h = e->cfg.Tc;
-    double A[16], F[16], FP[16], Ft[16];
+    double A[16], F[16], FP[16], Ft[16], Bc[4];
     double *P = e->P;
 
     /* Covariance with the discrete Jacobian at the start of the period, second order: the
      * rod's 4.4 rad/s pole over 5 ms makes the first-order term alone a few per cent off. */
-    model_jacobians(&e->model, e->x, u_prev, A, NULL, NULL);
+    model_jacobians(&e->model, e->x, u_prev, A, Bc, NULL);
     double A2[16];
     est_mul(A, A, A2);
     for (int i = 0; i < 16; i++) {
@@ -116,11 +133,62 @@ static void est_predict(struct est *e, double u_prev)
     /* Piecewise-constant white acceleration on each axis: G = (h^2/2, h). */
     const double sa[2] = {e->cfg.accel_std_q1, e->cfg.accel_std_q2};
     for (int a = 0; a < 2; a++) {
-        const double v = sa[a] * sa[a];
+        const double v = sa[a] * sa[a] * e->q_scale;
         P[a * 4 + a] += 0.25 * h * h * h * h * v;
         P[a * 4 + (a + 2)] += 0.5 * h * h * h * v;
         P[(a + 2) * 4 + a] += 0.5 * h * h * h * v;
         P[(a + 2) * 4 + (a + 2)] += h * h * v;
+    }
+    /* An unknown force on the cart (friction that sticks or slips, a push, a mass error) moves
+     * both axes at once, along B: as correlated noise G = (h^2/2 B, h B) the filter reads a cart
+     * that lags the model as a force and corrects the rod's rate with it, which independent
+     * accelerations cannot do without making the rod's estimate noisy. */
+    if (e->cfg.force_std > 0.0) {
+        const double v = e->cfg.force_std * e->cfg.force_std * e->q_scale;
+        double G[4];
+        G[0] = 0.5 * h * h * Bc[2];
+        G[1] = 0.5 * h * h * Bc[3];
+        G[2] = h * Bc[2];
+        G[3] = h * Bc[3];
+        for (int i = 0; i < 4; i++) {
+            for (int j = 0; j < 4; j++) {
+                P[i * 4 + j] += v * G[i] * G[j];
+            }
+        }
+    }
+}
+
+/*
+ * The measurement noise, learned: a second difference of the positions over two periods is
+ * the motion's (at most a count or so: 50 rad/s^2 over 5 ms is 0.8 counts) plus 6 times the
+ * variance of white noise on them. Its running mean over about a second, / 6, is the noise
+ * variance when that exceeds the configured one (the quantisation): a noisy encoder is then
+ * trusted less without being told, instead of its noise reaching the force through the rates.
+ */
+static void est_learn_noise(struct est *e, double q1, double q2)
+{
+    const double q[2] = {q1, q2};
+    const double r0[2] = {e->cfg.meas_std_q1 * e->cfg.meas_std_q1,
+                          e->cfg.meas_std_q2 * e->cfg.meas_std_q2};
+    if (e->n_hist == 2) {
+        const double alpha = e->cfg.Tc / EST_NOISE_TIME;
+        for (int a = 0; a < 2; a++) {
+            double d2 = q[a] - 2.0 * e->meas_hist[1][a] + e->meas_hist[0][a];
+            if (a == 1) {
+                d2 = model_wrap_angle(d2);
+            }
+            /* Clipped at 3 sigma: a kick is one large second difference, noise is many. */
+            const double d2sq = fmin(d2 * d2, 9.0 * 6.0 * e->noise_var[a]);
+            const double learned = e->noise_var[a] + alpha * (d2sq / 6.0 - e->noise_var[a]);
+            e->noise_var[a] = fmax(learned, r0[a]);
+        }
+    }
+    e->meas_hist[0][0] = e->meas_hist[1][0];
+    e->meas_hist[0][1] = e->meas_hist[1][1];
+    e->meas_hist[1][0] = q1;
+    e->meas_hist[1][1] = q2;
+    if (e->n_hist < 2) {
+        e->n_hist++;
     }
 }
 
@@ -130,9 +198,10 @@ static void est_kalman(struct est *e, double q1, double q2, double u_prev)
     double Pn[16];
     memcpy(Pn, e->P, sizeof Pn);
 
+    est_learn_noise(e, q1, q2);
     /* Update with H = [I 0]: S = P[0:2,0:2] + R, K = P[:,0:2] S^-1. */
-    const double r1 = e->cfg.meas_std_q1 * e->cfg.meas_std_q1;
-    const double r2 = e->cfg.meas_std_q2 * e->cfg.meas_std_q2;
+    const double r1 = e->noise_var[0];
+    const double r2 = e->noise_var[1];
     const double s00 = Pn[0] + r1, s01 = Pn[1], s10 = Pn[4], s11 = Pn[5] + r2;
     const double det = s00 * s11 - s01 * s10;
     const double i00 = s11 / det, i01 = -s01 / det, i10 = -s10 / det, i11 = s00 / det;
@@ -140,6 +209,11 @@ static void est_kalman(struct est *e, double q1, double q2, double u_prev)
      * that a reset to a different turn does not look like a 2 pi error. */
     const double y0 = q1 - e->x[0];
     const double y1 = model_wrap_angle(q2 - e->x[1]);
+    /* The process noise is small so that quantisation does not reach the force; a kick or a
+     * push the model did not see shows as an innovation many sigma out, and then the next
+     * predictions take proportionally more process noise until the filter has caught up. */
+    const double nis = y0 * (i00 * y0 + i01 * y1) + y1 * (i10 * y0 + i11 * y1);
+    e->q_scale = fmin(fmax(nis / EST_NIS_NORMAL, 1.0), EST_Q_SCALE_MAX);
     double K[4][2];
     for (int i = 0; i < 4; i++) {
         K[i][0] = Pn[i * 4 + 0] * i00 + Pn[i * 4 + 1] * i10;

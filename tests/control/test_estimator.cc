@@ -280,6 +280,9 @@ TEST(Estimator, CovariancePredictionMatchesMatrixExponential)
     model_params_default(&p);
     est_config c;
     est_config_default(&c, default_q8());
+    // The transition F is under test: the unknown-force noise along B (its own term of Q) is
+    // left out here, so that Q is the acceleration noise alone in both.
+    c.force_std = 0.0;
     const double h = c.Tc;
     const double states[][4] = {{0.0, 0.02, 0.1, -0.3}, {0.1, M_PI - 0.4, -0.5, 3.0},
                                 {-0.2, 1.2, 0.8, -6.0}};

@@ -132,7 +132,7 @@ def check_events_match_status(r, ev):
 def test_fault_is_cleared_by_fault_reset(tmp_path):
     # No automatic retry: the push that knocks the rod over and drives the cart past the track
     # limit (as in test_lockstep's push scenario) ends in FAULT.
-    r, ev = start(tmp_path, 600.0, ["push.time=8", "push.force=120", "push.duration=0.05"],
+    r, ev = start(tmp_path, 600.0, ["push.time=8", "push.force=200", "push.duration=0.05"],
                   ["supervisor.max_retries=0"])
     with r:
         safe = ev.to("SAFE")

@@ -10,7 +10,7 @@ from pendulum import ctrl_event_t, ctrl_status_t
 
 from pendulum_testlib import private_netns  # noqa: F401 (autouse: this module's namespace)
 
-PUSH = ["push.time=8", "push.force=120", "push.duration=0.05"]
+PUSH = ["push.time=8", "push.force=200", "push.duration=0.05"]
 DURATION = 16.0
 AROUND = 0.5  # s after a plan's request
 

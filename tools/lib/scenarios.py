@@ -16,8 +16,9 @@ SCENARIOS = {
                       "encoder noise"),
     "case4": Scenario([], ["mpc.case=4"], DURATION, "case 4 (integrator)"),
     "T50ms": Scenario([], ["mpc.T=0.05"], DURATION, "prediction step 50 ms"),
-    # 120 N on the cart for 50 ms at t = 8 s, while balancing: more than the 40 N the
-    # controller has, so the rod falls (and the cart may reach an end stop).
-    "push": Scenario(["push.time=8", "push.force=120", "push.duration=0.05"], [], 25.0,
+    # 200 N on the cart for 50 ms at t = 8 s, while balancing: far more than the 40 N the
+    # controller has, so the rod falls (and the cart may reach an end stop); the controller
+    # catches a 120 N push now.
+    "push": Scenario(["push.time=8", "push.force=200", "push.duration=0.05"], [], 25.0,
                      "a push that knocks it over at 8 s"),
 }
