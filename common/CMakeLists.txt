@@ -1,6 +1,6 @@
 # Pieces the daemon and the simulator share beyond the mathematics: the INI configuration,
 # the operating-system layer (real-time scheduling, memory locking, clocks, sd_notify),
-# and the Q8 encoder conventions.
+# the Q8 encoder conventions, and the CANopen and CiA 402 codecs of the drive link.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(INIH REQUIRED IMPORTED_TARGET inih)
 file(GLOB PENDULUM_COMMON_SOURCES CONFIGURE_DEPENDS src/*.c)

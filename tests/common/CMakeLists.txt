@@ -1,5 +1,5 @@
 file(GLOB _gtests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cc)
 foreach(_src ${_gtests})
   get_filename_component(_name ${_src} NAME_WE)
-  pendulum_add_gtest(common_${_name} SOURCES ${_src} LIBS pendulum_common LABELS unit)
+  pendulum_add_gtest(common_${_name} SOURCES ${_src} LIBS pendulum_common pendulum_lcmtypes LABELS unit)
 endforeach()
