@@ -55,7 +55,7 @@ enable_testing()
 include(${CMAKE_SOURCE_DIR}/cmake/PendulumTesting.cmake)
 
 add_subdirectory(lcmtypes)
-set(_pendulum_dirs common control plant_sim daemon)
+set(_pendulum_dirs common control plant_sim daemon daemon/canbridge)
 if(BUILD_TESTING)
   list(APPEND _pendulum_dirs tests)
 endif()

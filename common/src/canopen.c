@@ -387,9 +387,9 @@ const char *co_hold_name(enum co_hold h)
 
 enum co_hold co_hold_phase(int64_t age_ns, int64_t zero_after_ns, int64_t quick_stop_after_ns)
 {
-    if (age_ns < 0 || age_ns > quick_stop_after_ns)
+    if (age_ns > quick_stop_after_ns)
         return CO_HOLD_QUICK_STOP;
-    if (age_ns > zero_after_ns)
+    if (age_ns < 0 || age_ns > zero_after_ns)
         return CO_HOLD_ZERO;
     return CO_HOLD_TRACK;
 }

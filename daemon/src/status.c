@@ -15,7 +15,7 @@
  * torque_target 2, torque_actual 2, force_actual 8, error_code 2, four int64 counters 32.
  * tests/lcm/test_codec.cc checks both against the generated encoder. */
 #define DRIVE_STRING_OFFSET 29
-#define DRIVE_STRING_TAIL 47
+#define DRIVE_STRING_TAIL 83
 
 static const char *const mode_names[] = {"WAITING", "SWINGUP", "BALANCE", "SAFE", "FAULT",
                                          "STOPPED"};

@@ -4,3 +4,9 @@ target_link_libraries(pendulum-canopen-frames PRIVATE pendulum_common)
 set_target_properties(pendulum-canopen-frames PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
 
 pendulum_add_pytest(test_can_files FILE tests/can/test_can_files.py LABELS unit)
+
+pendulum_add_gtest(test_canbridge SOURCES test_bridge.cc
+  LIBS pendulum_canbridge_core pendulum_lcmtypes LABELS unit)
+
+# The bridge's configuration, unit file, and an absent link, on the host's kernel.
+pendulum_add_pytest(test_canbridge_process FILE tests/can/test_canbridge_process.py LABELS unit)

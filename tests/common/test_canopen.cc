@@ -352,7 +352,7 @@ TEST(CanopenWatchdog, ExpiresOnceAndRecovers)
 TEST(CanopenHold, Phases)
 {
     const int64_t zero = 50'000'000, qs = 200'000'000;
-    EXPECT_EQ(co_hold_phase(-1, zero, qs), CO_HOLD_QUICK_STOP);  // no command yet
+    EXPECT_EQ(co_hold_phase(-1, zero, qs), CO_HOLD_ZERO);  // no command yet: enabled at zero
     EXPECT_EQ(co_hold_phase(0, zero, qs), CO_HOLD_TRACK);
     EXPECT_EQ(co_hold_phase(zero, zero, qs), CO_HOLD_TRACK);
     EXPECT_EQ(co_hold_phase(zero + 1, zero, qs), CO_HOLD_ZERO);

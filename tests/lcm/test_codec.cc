@@ -189,10 +189,10 @@ TEST(Codec, DriveStatusRoundTrip)
     EXPECT_EQ(d.torque_actual, -1000);
     EXPECT_EQ(d.error_code, (int16_t)0x2310);
     Codec<pendulum_drive_status_t>::cleanup(&d);
-    // The daemon's layout of drive_status_t (daemon/src/status.c): the string at 29, 47 bytes
+    // The daemon's layout of drive_status_t (daemon/src/status.c): the string at 29, 83 bytes
     // after it. The encoded size proves both.
-    const StringLayout sl = {29, 1, 47};
-    EXPECT_EQ((int)buf.size(), 29 + 4 + (int)std::strlen(name) + 1 + 47);
+    const StringLayout sl = {29, 1, 83};
+    EXPECT_EQ((int)buf.size(), 29 + 4 + (int)std::strlen(name) + 1 + 83);
     EXPECT_TRUE(msg_strings_fit(buf.data(), (int)buf.size(), sl.offset, sl.n, sl.tail));
     for (int32_t bad : {0, -1, 0x7fffffff, (int32_t)0x90000000, 7}) {
         std::vector<uint8_t> b = buf;

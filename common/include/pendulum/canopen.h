@@ -222,11 +222,12 @@ void co_watchdog_disarm(struct co_watchdog *w);
 /* ---- the master's command timeout: what to send when PENDULUM_FORCE stops ---- */
 enum co_hold {
     CO_HOLD_TRACK,      /* commands are fresh: send the commanded torque */
-    CO_HOLD_ZERO,       /* older than zero_after: zero torque, stay enabled */
-    CO_HOLD_QUICK_STOP, /* older than quick_stop_after (or never any): quick stop */
+    CO_HOLD_ZERO,       /* older than zero_after, or none yet: zero torque, stay enabled */
+    CO_HOLD_QUICK_STOP, /* older than quick_stop_after: quick stop */
 };
 const char *co_hold_name(enum co_hold h);
-/** The phase for a command of age @p age_ns (< 0: no command ever); zero_after <= quick_stop_after. */
+/** The phase for a command of age @p age_ns (< 0: no command yet, the drive is enabled and
+ *  held at zero); zero_after <= quick_stop_after. */
 enum co_hold co_hold_phase(int64_t age_ns, int64_t zero_after_ns, int64_t quick_stop_after_ns);
 
 #ifdef __cplusplus

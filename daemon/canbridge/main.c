@@ -1,0 +1,394 @@
+/*
+ * pendulum-canbridge: the controller's side of the drive link. PENDULUM_FORCE in (LCM), the
+ * CANopen master of one CiA 402 drive on a SocketCAN interface, PENDULUM_DRIVE out.
+ *
+ * One thread under SCHED_FIFO polls the LCM socket, the CAN socket and its own deadlines; the
+ * logic lives in bridge.c, fed with what this file reads and sending what it queues. The
+ * interface may be absent or down at start and go and come at any time: the bridge reports
+ * BUS_DOWN, looks for it every 100 ms, and boots the drive again once it is back.
+ */
+#include <errno.h>
+#include <fcntl.h>
+#include <getopt.h>
+#include <linux/can.h>
+#include <linux/can/raw.h>
+#include <lcm/lcm.h>
+#include <net/if.h>
+#include <poll.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/ioctl.h>
+#include <sys/socket.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "bridge.h"
+#include "pendulum/os.h"
+#include "pendulum_drive_status_t.h"
+#include "pendulum_force_cmd_t.h"
+#include "settings.h"
+
+#define EX_USAGE 64
+#define MAX_SETS 64
+#define LINK_POLL_NS 100000000LL
+#define RX_BURST 32
+#define STACK_PREFAULT (64 * 1024)
+
+static volatile sig_atomic_t stop_signal;
+
+struct canbridge {
+    const struct canbridge_settings *s;
+    struct bridge b;
+    lcm_t *lcm;
+    int fd;                    /* the CAN socket, -1 while the link is down */
+    int warned_no_can;
+    int64_t next_link_check_ns, next_pub_ns, next_wd_ns, wd_period_ns;
+    int64_t seq, forces_bad;
+    enum bridge_phase last_phase;
+    enum bridge_fault last_fault;
+};
+
+static void usage(FILE *f)
+{
+    fprintf(f,
+            "usage: pendulum-canbridge [--config FILE] [--set section.key=value]...\n"
+            "                          [--check-config] [--help]\n"
+            "\n"
+            "The CANopen master of the CiA 402 drive (cyclic synchronous torque): each\n"
+            "PENDULUM_FORCE becomes an RPDO and a SYNC on the CAN interface; the drive's\n"
+            "state is published on PENDULUM_DRIVE.\n"
+            "\n"
+            "  -c, --config FILE     read settings from an INI file (daemon/canbridge/pendulum-canbridge.ini)\n"
+            "  -s, --set S.K=V       override one setting (repeatable; applied after the file)\n"
+            "      --check-config    validate, print the effective settings, exit 0 or 78\n"
+            "  -h, --help            this text and every setting\n"
+            "\n"
+            "Exit status: 0 stopped by SIGTERM/SIGINT (quick stop sent), 1 start-up failure,\n"
+            "64 bad command line, 78 invalid configuration (file:line and reason on stderr).\n"
+            "\nSettings ([section] key: meaning, default, range):\n");
+    canbridge_settings_help(f);
+}
+
+static void close_can(struct canbridge *cb)
+{
+    if (cb->fd >= 0)
+        close(cb->fd);
+    cb->fd = -1;
+}
+
+/* @return 1 when the interface exists and is up with a bound socket, else 0. */
+static int open_can(struct canbridge *cb)
+{
+    const char *ifname = cb->s->interface;
+    int fd = socket(PF_CAN, SOCK_RAW | SOCK_NONBLOCK | SOCK_CLOEXEC, CAN_RAW);
+    if (fd < 0) {
+        if (!cb->warned_no_can)
+            fprintf(stderr, "pendulum-canbridge: no SocketCAN here (%s); retrying\n",
+                    strerror(errno));
+        cb->warned_no_can = 1;
+        return 0;
+    }
+    struct ifreq ifr;
+    memset(&ifr, 0, sizeof ifr);
+    snprintf(ifr.ifr_name, sizeof ifr.ifr_name, "%s", ifname);
+    unsigned idx = if_nametoindex(ifname);
+    if (!idx || ioctl(fd, SIOCGIFFLAGS, &ifr) != 0 || !(ifr.ifr_flags & IFF_UP)) {
+        close(fd);
+        return 0;
+    }
+    can_err_mask_t err_mask = CAN_ERR_MASK;
+    struct sockaddr_can addr = {.can_family = AF_CAN, .can_ifindex = (int)idx};
+    if (setsockopt(fd, SOL_CAN_RAW, CAN_RAW_ERR_FILTER, &err_mask, sizeof err_mask) != 0 ||
+        bind(fd, (struct sockaddr *)&addr, sizeof addr) != 0) {
+        fprintf(stderr, "pendulum-canbridge: %s: %s\n", ifname, strerror(errno));
+        close(fd);
+        return 0;
+    }
+    cb->fd = fd;
+    cb->warned_no_can = 0;
+    return 1;
+}
+
+static int link_up(struct canbridge *cb)
+{
+    struct ifreq ifr;
+    memset(&ifr, 0, sizeof ifr);
+    snprintf(ifr.ifr_name, sizeof ifr.ifr_name, "%s", cb->s->interface);
+    return if_nametoindex(cb->s->interface) != 0 && ioctl(cb->fd, SIOCGIFFLAGS, &ifr) == 0 &&
+           (ifr.ifr_flags & IFF_UP);
+}
+
+static void link_lost(struct canbridge *cb, int64_t now)
+{
+    close_can(cb);
+    bridge_link(&cb->b, 0, now);
+}
+
+static void check_link(struct canbridge *cb, int64_t now)
+{
+    if (now < cb->next_link_check_ns)
+        return;
+    cb->next_link_check_ns = now + LINK_POLL_NS;
+    if (cb->fd < 0) {
+        if (open_can(cb))
+            bridge_link(&cb->b, 1, now);
+    } else if (!link_up(cb)) {
+        link_lost(cb, now);
+    }
+}
+
+static void flush_tx(struct canbridge *cb, int64_t now)
+{
+    for (int i = 0; i < cb->b.ntx; i++) {
+        const struct co_frame *f = &cb->b.tx[i];
+        if (cb->fd < 0) {
+            cb->b.tx_dropped++;
+            continue;
+        }
+        struct can_frame cf;
+        memset(&cf, 0, sizeof cf);
+        cf.can_id = f->id;
+        cf.len = f->len;
+        memcpy(cf.data, f->data, f->len);
+        if (write(cb->fd, &cf, sizeof cf) == (ssize_t)sizeof cf) {
+            cb->b.frames_tx++;
+        } else {
+            cb->b.tx_dropped++;  /* ENOBUFS: the queue is full (a bus-off controller) */
+            if (errno == ENETDOWN || errno == ENODEV || errno == ENXIO)
+                link_lost(cb, now);
+        }
+    }
+    cb->b.ntx = 0;
+}
+
+static void read_can(struct canbridge *cb, int64_t now)
+{
+    for (int i = 0; i < RX_BURST && cb->fd >= 0; i++) {
+        struct can_frame cf;
+        ssize_t n = read(cb->fd, &cf, sizeof cf);
+        if (n < 0) {
+            if (errno == ENETDOWN || errno == ENODEV || errno == ENXIO)
+                link_lost(cb, now);
+            return;
+        }
+        if (n != (ssize_t)sizeof cf || cf.len > 8) {
+            cb->b.frames_bad++;
+            continue;
+        }
+        if (cf.can_id & CAN_ERR_FLAG) {
+            bridge_error_frame(&cb->b, cf.can_id & CAN_ERR_MASK, cf.data, now);
+            continue;
+        }
+        if (cf.can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG)) {
+            cb->b.frames_bad++;
+            continue;
+        }
+        struct co_frame f = {cf.can_id & CAN_SFF_MASK, cf.len, {0}};
+        memcpy(f.data, cf.data, cf.len);
+        bridge_frame(&cb->b, &f, now);
+    }
+}
+
+static void on_force(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
+{
+    struct canbridge *cb = user;
+    pendulum_force_cmd_t m;
+    (void)channel;
+    if (pendulum_force_cmd_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) < 0) {
+        cb->forces_bad++;
+        return;
+    }
+    bridge_command(&cb->b, m.force, m.enable, m.sample_seq, os_mono_ns());
+}
+
+static void publish(struct canbridge *cb)
+{
+    const struct bridge *b = &cb->b;
+    pendulum_drive_status_t m;
+    memset(&m, 0, sizeof m);
+    const enum cia402_state st = bridge_reported_state(b);
+    m.utime = os_wall_us();
+    m.seq = cb->seq++;
+    m.statusword = (int16_t)b->statusword;
+    m.controlword = (int16_t)b->controlword;
+    m.state = (int8_t)st;
+    m.state_name = (char *)cia402_state_name(st);
+    m.op_mode = b->op_mode;
+    m.torque_target = b->torque_target;
+    m.torque_actual = b->torque_actual;
+    m.force_actual = bridge_force_actual(b);
+    m.error_code = (int16_t)b->error_code;
+    m.frames_rx = b->frames_rx;
+    m.frames_tx = b->frames_tx;
+    m.frames_bad = b->frames_bad + cb->forces_bad;
+    const int64_t now = os_mono_ns();
+    m.heartbeat_age_us = b->last_hb_ns < 0 ? -1 : (now - b->last_hb_ns) / 1000;
+    m.bus_state = (int8_t)b->bus;
+    m.link_fault = (int8_t)b->fault;
+    m.emcy_code = (int16_t)b->emcy_code;
+    m.error_frames = b->error_frames;
+    m.emcy_count = b->emcy_count;
+    m.sample_seq = b->sample_seq;
+    m.recoveries = b->recoveries;
+    uint8_t buf[512];
+    int len = pendulum_drive_status_t_encode(buf, 0, sizeof buf, &m);
+    if (len > 0)
+        lcm_publish(cb->lcm, "PENDULUM_DRIVE", buf, (unsigned)len);
+}
+
+static void notify_status(struct canbridge *cb)
+{
+    const struct bridge *b = &cb->b;
+    if (b->phase == cb->last_phase && b->fault == cb->last_fault)
+        return;
+    cb->last_phase = b->phase;
+    cb->last_fault = b->fault;
+    char msg[128];
+    snprintf(msg, sizeof msg, "STATUS=%s %s, link %s", cb->s->interface,
+             bridge_phase_name(b->phase), bridge_fault_name(b->fault));
+    os_notify(msg);
+}
+
+static void side_work(struct canbridge *cb, int64_t now)
+{
+    if (cb->b.changed || now >= cb->next_pub_ns) {
+        publish(cb);
+        cb->b.changed = 0;
+        cb->next_pub_ns = now + (int64_t)(cb->s->publish_period * 1e9);
+    }
+    notify_status(cb);
+    if (cb->wd_period_ns > 0 && now >= cb->next_wd_ns) {
+        os_notify("WATCHDOG=1");
+        cb->next_wd_ns = now + cb->wd_period_ns;
+    }
+}
+
+static int64_t min64(int64_t a, int64_t b) { return a < b ? a : b; }
+
+static void run(struct canbridge *cb)
+{
+    const int lcm_fd = lcm_get_fileno(cb->lcm);
+    while (!stop_signal) {
+        int64_t now = os_mono_ns();
+        check_link(cb, now);
+        int64_t next = bridge_tick(&cb->b, now);
+        flush_tx(cb, now);
+        side_work(cb, now);
+        next = min64(next, cb->next_link_check_ns);
+        next = min64(next, cb->next_pub_ns);
+        if (cb->wd_period_ns > 0)
+            next = min64(next, cb->next_wd_ns);
+
+        struct pollfd p[2] = {{lcm_fd, POLLIN, 0}, {cb->fd, POLLIN, 0}};
+        int64_t wait = next - os_mono_ns();
+        struct timespec ts = {0, 0};
+        if (wait > 0) {
+            ts.tv_sec = wait / 1000000000;
+            ts.tv_nsec = wait % 1000000000;
+        }
+        int n = ppoll(p, cb->fd >= 0 ? 2 : 1, &ts, NULL);
+        if (n <= 0)
+            continue;
+        now = os_mono_ns();
+        if (p[0].revents & POLLIN)
+            lcm_handle_timeout(cb->lcm, 0);
+        if (cb->fd >= 0 && (p[1].revents & (POLLIN | POLLERR)))
+            read_can(cb, now);
+        flush_tx(cb, now);
+    }
+}
+
+/* The last words on the bus: zero torque and a quick stop, so that the drive holds nothing. */
+static void say_goodbye(struct canbridge *cb)
+{
+    if (cb->fd < 0)
+        return;
+    const int64_t now = os_mono_ns();
+    cb->b.cmd_ns = now - (int64_t)(cb->s->b.quick_stop_after * 1e9) - 1;
+    cb->b.next_cycle_ns = now;
+    bridge_tick(&cb->b, now);
+    flush_tx(cb, now);
+}
+
+int main(int argc, char **argv)
+{
+    static const struct option opts[] = {
+        {"config", required_argument, NULL, 'c'},
+        {"set", required_argument, NULL, 's'},
+        {"check-config", no_argument, NULL, 'C'},
+        {"help", no_argument, NULL, 'h'},
+        {NULL, 0, NULL, 0},
+    };
+    const char *config_path = NULL;
+    char *sets[MAX_SETS];
+    int nsets = 0, check_only = 0, opt;
+    while ((opt = getopt_long(argc, argv, "c:s:h", opts, NULL)) != -1) {
+        switch (opt) {
+        case 'c': config_path = optarg; break;
+        case 's':
+            if (nsets >= MAX_SETS) {
+                fprintf(stderr, "pendulum-canbridge: more than %d --set options\n", MAX_SETS);
+                return EX_USAGE;
+            }
+            sets[nsets++] = optarg;
+            break;
+        case 'C': check_only = 1; break;
+        case 'h': usage(stdout); return 0;
+        default: usage(stderr); return EX_USAGE;
+        }
+    }
+    if (optind < argc) {
+        fprintf(stderr, "pendulum-canbridge: unexpected argument '%s'\n", argv[optind]);
+        return EX_USAGE;
+    }
+    static struct canbridge_settings settings;
+    static struct cfg cfg;
+    struct cfg_error err;
+    if (canbridge_settings_load(&settings, &cfg, config_path, sets, nsets, &err) != 0) {
+        cfg_error_print(stderr, "pendulum-canbridge", &err);
+        return CFG_EXIT_CONFIG;
+    }
+    if (check_only) {
+        cfg_write(stdout, &cfg);
+        fprintf(stderr, "pendulum-canbridge: configuration is valid\n");
+        return 0;
+    }
+
+    os_handle_stop_signals(&stop_signal);
+    char msg[256] = "";
+    if (settings.priority > 0) {
+        if (os_set_realtime(settings.priority, msg, sizeof msg) != 0)
+            fprintf(stderr, "pendulum-canbridge: warning: %s; normal scheduling\n", msg);
+        else if (msg[0])
+            fprintf(stderr, "pendulum-canbridge: warning: %s\n", msg);
+    }
+    if (settings.lock_memory && os_lock_memory(STACK_PREFAULT, msg, sizeof msg) != 0)
+        fprintf(stderr, "pendulum-canbridge: warning: %s\n", msg);
+
+    static struct canbridge cb;
+    cb.s = &settings;
+    cb.fd = -1;
+    cb.last_phase = (enum bridge_phase)-1;
+    /* After SCHED_FIFO: liblcm's receive thread inherits it and delivers the commands. */
+    cb.lcm = lcm_create(settings.lcm_url[0] ? settings.lcm_url : NULL);
+    if (!cb.lcm) {
+        fprintf(stderr, "pendulum-canbridge: cannot create LCM\n");
+        return 1;
+    }
+    lcm_subscribe(cb.lcm, "PENDULUM_FORCE", on_force, &cb);
+    const int64_t now = os_mono_ns();
+    bridge_init(&cb.b, &settings.b, now);
+    cb.wd_period_ns = os_watchdog_ns() / 2;
+    cb.next_wd_ns = now;
+    check_link(&cb, now);
+    os_notify("READY=1");
+
+    run(&cb);
+
+    os_notify("STOPPING=1");
+    say_goodbye(&cb);
+    close_can(&cb);
+    lcm_destroy(cb.lcm);
+    return 0;
+}

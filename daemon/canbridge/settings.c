@@ -1,0 +1,90 @@
+#include "settings.h"
+
+#include <stddef.h>
+#include <string.h>
+
+#define S struct canbridge_settings
+
+static const struct cfg_key keys[] = {
+    CFG_S(S, interface, "can", "interface", "vcan0", "SocketCAN interface of the drive"),
+    CFG_I(S, b.node, "can", "node", "1", 1, 127, "", "the drive's CANopen node id"),
+    CFG_I(S, b.master_node, "can", "master_node", "127", 0, 127, "",
+          "the bridge's node id for its own heartbeat (0: send none)"),
+    CFG_I(S, b.master_hb_ms, "can", "heartbeat_ms", "100", 10, 10000, "ms",
+          "period of the bridge's heartbeat"),
+
+    CFG_D(S, b.scale.rated_torque, "drive", "rated_torque", "0.5", 1e-6, 1e6, "N m",
+          "the motor's rated torque (0x6076): what 1000 per mille means"),
+    CFG_D(S, b.scale.force_per_torque, "drive", "force_per_torque", "100", 1e-6, 1e6,
+          "N/(N m)", "cart force per unit motor torque (1 / pulley radius)"),
+    CFG_I(S, b.scale.max_permille, "drive", "max_torque", "900", 1, 32767, "per mille",
+          "torque limit written to 0x6072; commands beyond it are clipped"),
+    CFG_I(S, b.drive_hb_ms, "drive", "heartbeat_ms", "100", 10, 10000, "ms",
+          "heartbeat period written to the drive's 0x1017"),
+    CFG_D(S, b.hb_timeout, "drive", "heartbeat_timeout", "0.35", 0.02, 60, "s",
+          "no heartbeat from the drive for this long is a fault"),
+    CFG_I(S, b.drive_watchdog_ms, "drive", "watchdog_ms", "20", 0, 10000, "ms",
+          "the drive's RPDO timeout written to 0x2003 (0: off)"),
+    CFG_I(S, b.drive_consumer_ms, "drive", "consumer_ms", "0", 0, 60000, "ms",
+          "the drive watches the bridge's heartbeat with this timeout (0x1016:01; 0: not)"),
+
+    CFG_D(S, b.period, "bridge", "period", "0.005", 1e-4, 1.0, "s",
+          "control period: SYNC from the bridge's own timer when commands stop"),
+    CFG_D(S, b.zero_after, "bridge", "zero_after", "0.05", 0, 60, "s",
+          "a command older than this: zero torque"),
+    CFG_D(S, b.quick_stop_after, "bridge", "quick_stop_after", "0.2", 0, 60, "s",
+          "a command older than this: quick stop"),
+    CFG_D(S, b.sdo_timeout, "bridge", "sdo_timeout", "0.1", 0.001, 10, "s",
+          "an unanswered SDO is sent again after this"),
+    CFG_I(S, b.sdo_retries, "bridge", "sdo_retries", "3", 1, 100, "", "sends of one SDO"),
+    CFG_D(S, b.boot_retry, "bridge", "boot_retry", "1", 0.01, 600, "s",
+          "wait after a failed boot before the next"),
+    CFG_D(S, b.bus_off_hold, "bridge", "bus_off_hold", "0.2", 0, 60, "s",
+          "after bus-off, frames from the drive count as recovery only after this"),
+    CFG_B(S, b.lockstep, "bridge", "lockstep", "false",
+          "SYNC only on commands once the first has come (the simulator steps on each SYNC)"),
+    CFG_D(S, publish_period, "bridge", "publish_period", "0.02", 0.001, 10, "s",
+          "PENDULUM_DRIVE at least this often (and on every change)"),
+    CFG_I(S, priority, "bridge", "priority", "45", 0, 99, "",
+          "SCHED_FIFO priority (0: normal scheduling); below the daemon's loop"),
+    CFG_B(S, lock_memory, "bridge", "lock_memory", "true", "mlockall at start"),
+
+    CFG_S(S, lcm_url, "lcm", "url", "", "LCM URL (empty: $LCM_DEFAULT_URL or liblcm's default)"),
+};
+
+int canbridge_settings_load(struct canbridge_settings *s, struct cfg *c, const char *config_path,
+                            char *const *sets, int nsets, struct cfg_error *e)
+{
+    memset(s, 0, sizeof *s);
+    bridge_config_default(&s->b);
+    if (cfg_init(c, keys, sizeof keys / sizeof keys[0], s, e) != 0)
+        return -1;
+    if (config_path && cfg_load_file(c, config_path, e) != 0)
+        return -1;
+    for (int i = 0; i < nsets; i++)
+        if (cfg_set(c, sets[i], e) != 0)
+            return -1;
+    if (!s->interface[0])
+        return cfg_fail(c, "can", "interface", e, "must name an interface");
+    const char *key = NULL;
+    const char *why = bridge_config_check(&s->b, &key);
+    if (why) {
+        char sec[32];
+        const char *dot = strchr(key, '.');
+        size_t n = (size_t)(dot - key);
+        memcpy(sec, key, n);
+        sec[n] = 0;
+        return cfg_fail(c, sec, dot + 1, e, "%s", why);
+    }
+    return 0;
+}
+
+void canbridge_settings_help(FILE *f)
+{
+    static struct canbridge_settings s;
+    static struct cfg c;
+    struct cfg_error e;
+    bridge_config_default(&s.b);
+    if (cfg_init(&c, keys, sizeof keys / sizeof keys[0], &s, &e) == 0)
+        cfg_print_help(f, &c);
+}
