@@ -10,3 +10,7 @@ pendulum_add_gtest(test_canbridge SOURCES test_bridge.cc
 
 # The bridge's configuration, unit file, and an absent link, on the host's kernel.
 pendulum_add_pytest(test_canbridge_process FILE tests/can/test_canbridge_process.py LABELS unit)
+
+# Both ends of the link, bridge and drive emulator, frame by frame without sockets.
+pendulum_add_gtest(test_can_link SOURCES test_link.cc
+  LIBS pendulum_canbridge_core pendulum_plant LABELS unit)

@@ -1,0 +1,217 @@
+// Both ends of the drive link without sockets: the bridge's logic (daemon/canbridge/bridge.c)
+// against the simulator's drive emulator (plant_sim/drive_can.c), every frame passed between
+// them on a simulated clock; then the emulator alone: its RPDO watchdog, heartbeat consumer,
+// torque limit, current-loop lag and SDO server.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <vector>
+
+extern "C" {
+#include "bridge.h"
+#include "drive_can.h"
+}
+
+namespace {
+
+constexpr int64_t MS = 1000000;
+
+class Link : public ::testing::Test {
+protected:
+    void SetUp() override
+    {
+        bridge_config_default(&bc);
+        dcan_config_default(&dc);
+        bridge_init(&b, &bc, 0);
+        dcan_init(&d, &dc, 0);
+        bridge_link(&b, 1, 0);
+    }
+    void exchange()
+    {
+        for (int round = 0; round < 6 && (b.ntx || d.ntx); round++) {
+            std::vector<co_frame> to_d(b.tx, b.tx + b.ntx), to_b(d.tx, d.tx + d.ntx);
+            b.ntx = d.ntx = 0;
+            if (!bridge_alive) to_d.clear();
+            for (auto &f : to_d) dcan_frame(&d, &f, now);
+            for (auto &f : to_b) {
+                bridge_frame(&b, &f, now);
+                if (f.id == 0x081) emcys.push_back(f);
+            }
+        }
+    }
+    void run(int ms, double force = 0, bool commanding = false)
+    {
+        for (int i = 0; i < ms; i++) {
+            now += MS;
+            if (bridge_alive) {
+                if (commanding && (now / MS) % 5 == 0) bridge_command(&b, force, 1, seq++, now);
+                bridge_tick(&b, now);
+            }
+            dcan_tick(&d, now);
+            exchange();
+            cart_force = dcan_step(&d, 1e-3);
+        }
+    }
+    bridge_config bc;
+    dcan_config dc;
+    bridge b;
+    dcan d;
+    int64_t now = 0, seq = 0;
+    bool bridge_alive = true;
+    double cart_force = 0;
+    std::vector<co_frame> emcys;
+};
+
+TEST_F(Link, BridgeBootsTheEmulatorAndCommandsTorque)
+{
+    run(300);
+    ASSERT_EQ(b.phase, BRIDGE_RUN);
+    EXPECT_EQ(d.sm.state, CIA402_OPERATION_ENABLED);
+    EXPECT_EQ(d.mode, CO_MODE_CST);
+    EXPECT_EQ(d.nmt, CO_STATE_OPERATIONAL);
+    run(50, 12.5, true);
+    EXPECT_EQ(d.target, 250);
+    EXPECT_NEAR(cart_force, 12.5, 1e-6);  // 50 lag time constants later
+    EXPECT_NEAR(bridge_force_actual(&b), 12.5, 1e-9);
+    EXPECT_EQ(d.applied_seq, (uint32_t)(seq - 1));  // the last command's sample
+    EXPECT_EQ(d.watchdog_trips, 0);
+    EXPECT_TRUE(emcys.empty());
+}
+
+TEST_F(Link, WatchdogStopsTheDriveWhenTheBridgeDies)
+{
+    run(300);
+    run(50, 10.0, true);
+    ASSERT_NEAR(cart_force, 10.0, 1e-6);
+    const int64_t died = now;
+    bridge_alive = false;
+    run(100);
+    EXPECT_EQ(d.watchdog_trips, 1);
+    // The last RPDO came at `died` at the latest; 20 ms later (one 1 ms tick of ours late at
+    // most) the drive has stopped by itself.
+    EXPECT_LE(d.last_trip_ns - died, 21 * MS);
+    EXPECT_GE(d.last_trip_ns - died, 15 * MS);  // not before the last RPDO's 20 ms ran out
+    EXPECT_EQ(d.sm.state, CIA402_QUICK_STOP_ACTIVE);
+    EXPECT_EQ(d.target, 0);
+    EXPECT_NEAR(cart_force, 0.0, 1e-6);
+    ASSERT_EQ(emcys.size(), 1u);
+    EXPECT_EQ(emcys[0].data[0] | emcys[0].data[1] << 8, CO_EMCY_RPDO_TIMEOUT);
+    // A bridge that comes back re-enables the drive and the torque returns.
+    bridge_alive = true;
+    run(100, 10.0, true);
+    EXPECT_EQ(d.sm.state, CIA402_OPERATION_ENABLED);
+    EXPECT_NEAR(cart_force, 10.0, 1e-6);
+    EXPECT_EQ(b.phase, BRIDGE_RUN);
+}
+
+TEST_F(Link, TorqueLimitIsTheDrives)
+{
+    bc.scale.max_permille = 32767;  // the bridge would pass 1000 per mille...
+    bridge_init(&b, &bc, now);
+    bridge_link(&b, 1, now);
+    run(300);
+    ASSERT_EQ(b.phase, BRIDGE_RUN);
+    d.max_torque = 600;  // ...but the drive's own limit is 30 N
+    run(50, 50.0, true);
+    EXPECT_EQ(d.target, 600);
+    EXPECT_NEAR(cart_force, 30.0, 1e-6);
+}
+
+TEST_F(Link, ConsumerHeartbeatLossStopsTheDrive)
+{
+    bc.drive_consumer_ms = 250;
+    bridge_init(&b, &bc, now);
+    bridge_link(&b, 1, now);
+    run(300);
+    ASSERT_EQ(b.phase, BRIDGE_RUN);
+    EXPECT_EQ(d.consumer, (127u << 16) | 250u);
+    bc.master_node = 0;  // the bridge keeps sending PDOs but no more heartbeats
+    b.c.master_node = 0;
+    run(400, 5.0, true);
+    EXPECT_EQ(d.hb_trips, 1);
+    bool hb_emcy = false;
+    for (auto &f : emcys) hb_emcy |= (f.data[0] | f.data[1] << 8) == CO_EMCY_HEARTBEAT;
+    EXPECT_TRUE(hb_emcy);
+}
+
+TEST(DriveEmulator, CurrentLoopIsFirstOrder)
+{
+    dcan_config c;
+    dcan_config_default(&c);
+    c.current_lag = 0.002;
+    dcan d;
+    dcan_init(&d, &c, 0);
+    d.sm.state = CIA402_OPERATION_ENABLED;
+    d.target = 1000;  // 50 N
+    double f = 0;
+    for (int i = 0; i < 20; i++) f = dcan_step(&d, 1e-4);  // one time constant
+    EXPECT_NEAR(f / 50.0, 1.0 - std::exp(-1.0), 1e-9);
+    d.sm.state = CIA402_QUICK_STOP_ACTIVE;  // not enabled: the torque decays to zero
+    for (int i = 0; i < 400; i++) f = dcan_step(&d, 1e-4);
+    EXPECT_NEAR(f, 0.0, 1e-6);
+}
+
+TEST(DriveEmulator, SdoServer)
+{
+    dcan_config c;
+    dcan_config_default(&c);
+    dcan d;
+    dcan_init(&d, &c, 0);
+    ASSERT_EQ(d.ntx, 1);  // the bootup heartbeat
+    EXPECT_EQ(d.tx[0].id, 0x701u);
+    d.ntx = 0;
+    auto ask = [&](co_sdo s) {
+        co_frame f;
+        co_sdo_encode(&f, 1, &s);
+        dcan_frame(&d, &f, 0);
+        co_sdo r;
+        int n;
+        EXPECT_EQ(d.ntx, 1);
+        EXPECT_EQ(co_sdo_decode(&d.tx[0], &n, &r), CO_OK);
+        d.ntx = 0;
+        return r;
+    };
+    co_sdo r = ask({CO_SDO_DOWNLOAD_REQ, CO_OD_MODES_OF_OPERATION, 0, 1, 10});
+    EXPECT_EQ(r.kind, CO_SDO_DOWNLOAD_RESP);
+    EXPECT_EQ(d.mode, 10);
+    r = ask({CO_SDO_DOWNLOAD_REQ, CO_OD_MODES_OF_OPERATION, 0, 1, 8});  // CSP: not this drive
+    EXPECT_EQ(r.kind, CO_SDO_ABORT);
+    EXPECT_EQ(r.value, CO_SDO_ABORT_RANGE);
+    r = ask({CO_SDO_UPLOAD_REQ, CO_OD_STATUSWORD, 0, 0, 0});
+    EXPECT_EQ(r.kind, CO_SDO_UPLOAD_RESP);
+    EXPECT_EQ(r.size, 2);
+    EXPECT_EQ(r.value, 0x0260u);  // switch on disabled, quick stop bit high, remote
+    r = ask({CO_SDO_DOWNLOAD_REQ, CO_OD_STATUSWORD, 0, 2, 0});
+    EXPECT_EQ(r.value, CO_SDO_ABORT_READONLY);
+    r = ask({CO_SDO_UPLOAD_REQ, 0x7777, 0, 0, 0});
+    EXPECT_EQ(r.value, CO_SDO_ABORT_NO_OBJECT);
+    // A mapping entry is written only with the count at zero, and only as the link maps it.
+    r = ask({CO_SDO_DOWNLOAD_REQ, CO_OD_RPDO1_MAP, 1, 4, co_rpdo1_map[0]});
+    EXPECT_EQ(r.value, CO_SDO_ABORT_STATE);
+    ask({CO_SDO_DOWNLOAD_REQ, CO_OD_RPDO1_MAP, 0, 1, 0});
+    r = ask({CO_SDO_DOWNLOAD_REQ, CO_OD_RPDO1_MAP, 1, 4, 0x60FF0020});  // target velocity
+    EXPECT_EQ(r.value, CO_SDO_ABORT_RANGE);
+    r = ask({CO_SDO_UPLOAD_REQ, CO_OD_TPDO1_MAP, 2, 0, 0});
+    EXPECT_EQ(r.value, co_tpdo1_map[1]);
+}
+
+TEST(DriveEmulator, NoProcessDataBeforeNmtStart)
+{
+    dcan_config c;
+    dcan_config_default(&c);
+    dcan d;
+    dcan_init(&d, &c, 0);
+    d.ntx = 0;
+    co_frame f;
+    co_rpdo1 p = {0x06, 100, 1};
+    co_rpdo1_encode(&f, 1, &p);
+    dcan_frame(&d, &f, 0);
+    co_sync_encode(&f, 1);
+    EXPECT_EQ(dcan_frame(&d, &f, 0), 0);  // pre-operational: SYNC ignored, no TPDO
+    EXPECT_EQ(d.ntx, 0);
+    EXPECT_EQ(d.sm.state, CIA402_SWITCH_ON_DISABLED);
+    dcan_tick(&d, 1000 * MS);
+    EXPECT_EQ(d.watchdog_trips, 0);  // never armed
+}
+
+}  // namespace
