@@ -86,6 +86,8 @@ struct sim {
 
     struct counters n;
     struct lateness late;
+
+    struct dcan dc; /* drive.source = can: the emulated CiA 402 drive (drive_can.c) */
 };
 
 static struct sim sim; /* large (queues): static, allocated once before the loop */
@@ -231,6 +233,24 @@ static void apply_command(struct sim *s, int64_t now_ns)
     }
 }
 
+/* The force for the next step: the Q8's analog output (LCM), or the drive on the CAN link. */
+static void drive_input(struct sim *s, int64_t now_ns)
+{
+    if (s->cfg.drive == SIM_DRIVE_CAN) {
+        dcan_service(&s->dc, now_ns, NULL);
+        plant_drive_force(&s->pl, dcan_step(&s->dc, s->cfg.step));
+        return;
+    }
+    apply_command(s, now_ns);
+}
+
+/* Lockstep over CAN: the SYNC that applies the awaited sample's torque has come. */
+static int can_answered(struct sim *s)
+{
+    uint32_t seq = 0;
+    return dcan_service(&s->dc, os_mono_ns(), &seq) > 0 && seq == (uint32_t)s->awaited_seq;
+}
+
 /* ---- bus output ---- */
 
 static void publish_truth(struct sim *s)
@@ -325,7 +345,7 @@ static int run_realtime(struct sim *s)
             print_counters(stderr, s);
         }
         drain_lcm(s);
-        apply_command(s, os_mono_ns());
+        drive_input(s, os_mono_ns());
         if (s->pl.steps % sample_every == 0) {
             struct plant_reading r;
             pendulum_q8_sample_t m;
@@ -381,7 +401,8 @@ static int await_command(struct sim *s, pendulum_q8_sample_t *m)
     const int64_t give_up_ns = (int64_t)llround(s->cfg.lockstep_give_up * 1e9);
     const int64_t start = os_mono_ns();
     int64_t sent = start;
-    struct pollfd pfd = {.fd = lcm_get_fileno(s->lcm), .events = POLLIN};
+    struct pollfd pfd[2] = {{.fd = lcm_get_fileno(s->lcm), .events = POLLIN},
+                            {.fd = s->dc.fd, .events = POLLIN}};
 
     while (!stop_flag) {
         if (dump_flag) {
@@ -389,7 +410,7 @@ static int await_command(struct sim *s, pendulum_q8_sample_t *m)
             print_counters(stderr, s);
         }
         drain_lcm(s);
-        if (s->cmd_fresh) {
+        if (s->cfg.drive == SIM_DRIVE_CAN ? can_answered(s) : s->cmd_fresh) {
             return 0;
         }
         int64_t now = os_mono_ns();
@@ -407,7 +428,7 @@ static int await_command(struct sim *s, pendulum_q8_sample_t *m)
         if (ms < 1) {
             ms = 1;
         }
-        poll(&pfd, 1, ms);
+        poll(pfd, s->dc.fd >= 0 ? 2 : 1, ms);
     }
     return 1;
 }
@@ -466,9 +487,14 @@ static int run_lockstep(struct sim *s)
                         m.seq, s->cfg.lockstep_give_up);
                 return 1;
             }
-            apply_command(s, 0);
+            if (s->cfg.drive != SIM_DRIVE_CAN) {
+                apply_command(s, 0);
+            }
         }
         for (int64_t i = 0; i < substeps; i++) {
+            if (s->cfg.drive == SIM_DRIVE_CAN) {
+                plant_drive_force(&s->pl, dcan_step(&s->dc, s->cfg.step));
+            }
             plant_step(&s->pl);
             if (use_hist) {
                 plant_read(&s->pl, &s->hist[s->pl.steps % HIST_LEN]);
@@ -492,7 +518,7 @@ static void usage(FILE *f)
             "options:\n"
             "  --config FILE         INI file read over the defaults (before any --set)\n"
             "  --set SECTION.KEY=V   one key, after the file; repeatable, in order\n"
-            "  --drive lcm|can       = --set drive.source=...; can is not built yet (exit 78)\n"
+            "  --drive lcm|can       = --set drive.source=...; can: a CiA 402 drive on can.interface\n"
             "  --lockstep            = --set sim.mode=lockstep\n"
             "  --realtime            = --set sim.mode=realtime\n"
             "  --duration S          = --set sim.duration=S (simulated seconds, then exit 0)\n"
@@ -604,12 +630,6 @@ static int configure(struct sim *s, int argc, char **argv, int *check_only)
         cfg_error_print(stderr, PROG, &e);
         return CFG_EXIT_CONFIG;
     }
-    if (s->cfg.drive == SIM_DRIVE_CAN) {
-        cfg_fail(&s->cfgt, "drive", "source", &e,
-                 "can: the CAN drive path is not built yet (use lcm)");
-        cfg_error_print(stderr, PROG, &e);
-        return CFG_EXIT_CONFIG;
-    }
     return -1;
 }
 
@@ -655,6 +675,15 @@ int main(int argc, char **argv)
     }
 
     plant_init(&s->pl, &s->cfg);
+    dcan_init(&s->dc, &s->cfg.can, os_mono_ns());
+    if (s->cfg.drive == SIM_DRIVE_CAN) {
+        char msg[256];
+        if (dcan_open(&s->dc, s->cfg.can_interface, msg, sizeof msg) != 0) {
+            fprintf(stderr, PROG ": drive.source = can: %s\n", msg);
+            lcm_destroy(s->lcm);
+            return 1;
+        }
+    }
     s->timed_out = 1; /* no command yet: zero force */
     fprintf(stderr, PROG ": %s, step %g s, %s %g s, stops at +-%g m\n",
             s->cfg.mode == SIM_LOCKSTEP ? "lockstep" : "real time", s->cfg.step,
@@ -667,6 +696,7 @@ int main(int argc, char **argv)
 
     os_notify("STOPPING=1");
     print_counters(stderr, s);
+    dcan_close(&s->dc);
     lcm_unsubscribe(s->lcm, fsub);
     lcm_destroy(s->lcm);
     return status;

@@ -74,6 +74,13 @@ int plant_command(struct plant *pl, double force, int enable)
     return dac_sat || amp_sat;
 }
 
+void plant_drive_force(struct plant *pl, double force)
+{
+    pl->force_cmd = force;
+    pl->force = force;
+    pl->dac_saturated = 0;
+}
+
 /* Times are compared half a step early so that a scripted time on the step grid is hit exactly
  * once whatever the rounding of t. */
 static int time_reached(const struct plant *pl, double t_event)

@@ -16,6 +16,7 @@
 #include "pendulum/config.h"
 #include "pendulum/model.h"
 #include "pendulum/q8.h"
+#include "drive_can.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -64,6 +65,8 @@ struct sim_config {
 
     int drive;                /* enum sim_drive */
     double force_timeout;     /* hold the last command at most this long, s */
+    char can_interface[16];   /* drive.source = can: the SocketCAN interface */
+    struct dcan_config can;   /* drive.source = can: the emulated CiA 402 drive */
 
     double lockstep_republish;  /* re-send the awaited sample after this long, s */
     double lockstep_give_up;    /* exit 1 when no command comes for this long (0: never), s */
@@ -171,6 +174,10 @@ void plant_init(struct plant *pl, const struct sim_config *cfg);
  * rejected by the caller. @return 1 when the request was clipped, else 0.
  */
 int plant_command(struct plant *pl, double force, int enable);
+
+/** The force of a drive on the CAN link (drive.source = can), N: applied as it is, the
+ *  drive having applied its own torque limit; the Q8's DAC and amplifier are not in the path. */
+void plant_drive_force(struct plant *pl, double force);
 
 /** One integration step (cfg->step) with the current force, pushes, changes and end stops. */
 void plant_step(struct plant *pl);

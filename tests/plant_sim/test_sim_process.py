@@ -76,8 +76,12 @@ def test_bad_config_stops_with_file_line_and_78(tmp_path, text, line, reason):
 def test_bad_set_can_drive_and_bad_options():
     r = run_cli("--set", "plant.g=-1")
     assert r.returncode == 78 and "plant.g" in r.stderr
-    r = run_cli("--drive", "can")
-    assert r.returncode == 78 and "CAN drive path is not built yet" in r.stderr
+    # The CAN drive on an interface that exists nowhere (here, or any host without SocketCAN):
+    # a run-time failure, not a configuration error.
+    r = run_cli("--drive", "can", "--set", "can.interface=nocan7", "--duration", "0.1")
+    assert r.returncode == 1, r.stderr
+    r = run_cli("--drive", "can", "--set", "can.max_torque=0")
+    assert r.returncode == 78 and "can.max_torque" in r.stderr
     r = run_cli("--drive", "serial")
     assert r.returncode == 78
     r = run_cli("--frobnicate")
