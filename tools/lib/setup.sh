@@ -17,6 +17,8 @@ PENDULUM_APT_PACKAGES=(
   python3-venv                           # the project virtual environment
 )
 
+source "$PENDULUM_ROOT/tools/lib/guest/setup.sh"  # the guest kernel for SocketCAN (tools/guest)
+
 pendulum_log() { printf '\033[1m[%s]\033[0m %s\n' "${PENDULUM_TOOL:-setup}" "$*" >&2; }
 pendulum_die() { pendulum_log "error: $*"; exit 1; }
 
@@ -73,5 +75,6 @@ pendulum_setup() {
   mkdir -p "$PENDULUM_ROOT/.cache"
   pendulum_apt
   pendulum_venv
+  pendulum_guest_setup
   pendulum_build "$1"
 }

@@ -1,0 +1,3 @@
+# The guest kernel that gives these machines SocketCAN (tools/guest): one boot checks CAN, CAN
+# tools, real time and LCM inside it; two short boots check that failures come out as failures.
+pendulum_add_pytest(guest_kernel FILE tests/system/test_guest.py LABELS system TIMEOUT 300 SERIAL)

@@ -1,0 +1,83 @@
+#!/bin/bash
+# The guest's first process (tools/guest run), or, with --native, the same network set-up on a host
+# that has vcan itself. Reads the job tools/guest wrote into the run folder:
+#   job.sh   guest_root, guest_cwd, guest_cmd (array), guest_vxcan (0/1), guest_shares (array),
+#            guest_modules (the unpacked kernel's module folder), guest_helper
+#   env      the caller's environment (export -p)
+# and writes back `ready` (set up, the command starts), then `status` (the command's exit status),
+# or `error` (why the guest gave up).
+#   guest:  init=.../init.sh PENDULUM_GUEST_RUN=RUNDIR   (kernel command line; PID 1)
+#   native: init.sh --native RUNDIR                      (inside unshare --net; execs the command)
+set -u
+
+guest_net_setup() {
+  ip link set lo up && ip link set lo multicast on \
+    && ip route add 239.0.0.0/8 dev lo src 127.0.0.1 || return 1
+  ip link add dev vcan0 type vcan && ip link set vcan0 up || return 1
+  if ((guest_vxcan)); then
+    ip link add dev vxcan0 type vxcan peer name vxcan1 \
+      && ip link set vxcan0 up && ip link set vxcan1 up || return 1
+  fi
+}
+
+if [[ ${1:-} == --native ]]; then
+  run=$2
+  source "$run/job.sh"
+  if ((guest_vxcan)) && command -v modprobe >/dev/null; then modprobe -q vxcan; fi
+  guest_net_setup || { echo "guest: the network set-up failed" >&2; exit 125; }
+  cd "$guest_cwd" || exit 125
+  PENDULUM_IN_GUEST=native exec "${guest_cmd[@]}"
+fi
+
+run=$PENDULUM_GUEST_RUN
+source "$run/job.sh"
+out=/dev/tty1 err=/dev/tty2
+
+guest_fail() {
+  echo "guest: $*" >"$err"
+  echo "$*" >"$run/error.tmp" && mv "$run/error.tmp" "$run/error"
+  "$guest_helper" poweroff
+}
+
+# The repository first, so that a failure below can be reported into the run folder.
+for d in "$guest_root" "${guest_shares[@]}"; do
+  mount -t hostfs -o "$d" none "$d" || guest_fail "mounting $d writable (hostfs) failed"
+done
+# The host root is read-only: everything that must be written gets a tmpfs, as on a fresh boot.
+mount -t proc proc /proc && mount -t sysfs sysfs /sys || guest_fail "mounting /proc or /sys failed"
+mkdir -p /dev/shm /dev/pts && mount -t devpts devpts /dev/pts || guest_fail "mounting /dev/pts failed"
+for d in /tmp /run /var/tmp /dev/shm; do
+  mount -t tmpfs -o mode=1777 tmpfs "$d" || guest_fail "mounting tmpfs on $d failed"
+done
+
+m=$guest_modules
+mods=("$m/drivers/net/can/dev/can-dev.ko" "$m/net/can/can.ko" "$m/net/can/can-raw.ko"
+      "$m/drivers/net/can/vcan.ko")
+((guest_vxcan)) && mods+=("$m/drivers/net/can/vxcan.ko")
+"$guest_helper" load "${mods[@]}" 2>"$err" || guest_fail "loading the CAN modules failed"
+guest_net_setup 2>"$err" || guest_fail "the network set-up (lo, vcan0) failed"
+stty -F "$out" raw -echo && stty -F "$err" raw -echo
+
+read -r up _ </proc/uptime
+echo "guest: ready after ${up} s (kernel up time)" >"$err"
+: >"$run/ready"
+
+# The command sees pipes, as it would on the host; two cats copy them to the host's stdout/stderr.
+mkfifo /run/guest-out /run/guest-err
+cat /run/guest-out >"$out" & cat_out=$!
+cat /run/guest-err >"$err" & cat_err=$!
+(
+  source "$run/env"
+  export PENDULUM_IN_GUEST=uml
+  cd "$guest_cwd" && exec "${guest_cmd[@]}"
+) </dev/null >/run/guest-out 2>/run/guest-err
+status=$?
+# A daemon the command left running may hold the pipes open: give the copies 2 s, no more.
+for _ in {1..20}; do
+  kill -0 "$cat_out" 2>/dev/null || kill -0 "$cat_err" 2>/dev/null || break
+  sleep 0.1
+done
+kill "$cat_out" "$cat_err" 2>/dev/null
+
+echo "$status" >"$run/status.tmp" && mv "$run/status.tmp" "$run/status"
+"$guest_helper" poweroff
