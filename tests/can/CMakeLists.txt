@@ -14,3 +14,6 @@ pendulum_add_pytest(test_canbridge_process FILE tests/can/test_canbridge_process
 # Both ends of the link, bridge and drive emulator, frame by frame without sockets.
 pendulum_add_gtest(test_can_link SOURCES test_link.cc
   LIBS pendulum_canbridge_core pendulum_plant LABELS unit)
+
+# The link on a real bus in a guest kernel: one boot for every check (a few minutes).
+pendulum_add_pytest(test_can_guest FILE tests/can/test_can_system.py LABELS system TIMEOUT 1000 SERIAL)

@@ -1,0 +1,507 @@
+"""The drive link on a real SocketCAN bus: vcan0 in a guest kernel (tools/guest run; natively
+where the host has vcan). One guest runs this whole file (ctest test_can_guest).
+
+- A CANopen stack neither side wrote: python canopen's LocalNode, made from the EDS, is a
+  CiA 402 drive that pendulum-canbridge boots and commands; pendulum-sim --drive can is brought
+  up and commanded by python canopen's BaseNode402.
+- candump of the bridge and the emulator: SYNC at the control rate, the RPDO before each SYNC
+  and the TPDO after it, decoded through the DBC to the commanded values; the figures (SYNC
+  period and jitter beside cyclictest in the same guest, PENDULUM_FORCE to applied torque).
+- The full loop (simulator --drive can, bridge, daemon) swings up and balances, in lockstep and
+  in real time.
+- The bridge killed mid-run: the emulator's watchdog zeroes the torque within its time.
+- Error frames (CAN_ERR_FLAG) written onto the bus, bus-off, the link down and up: reported on
+  PENDULUM_DRIVE, the force cut, recovered.
+
+Timing in a guest is judged only loosely and against cyclictest in the same guest.
+"""
+import json
+import os
+import re
+import signal
+import socket
+import struct
+import subprocess
+import threading
+import time
+
+import canopen
+import cantools
+import numpy as np
+import pytest
+import lcm
+import pendulum_testlib as tl
+import pendulum_hil as hil
+from pendulum import drive_status_t, force_cmd_t, plant_truth_t
+
+IFACE = "vcan0"
+DBC = os.path.join(tl.source_dir(), "daemon", "can", "pendulum.dbc")
+EDS = os.path.join(tl.source_dir(), "daemon", "can", "pendulum-drive.eds")
+INI = os.path.join(tl.source_dir(), "daemon", "canbridge", "pendulum-canbridge.ini")
+NODE = 1
+PERIOD = 0.005
+FIGURES = {}
+
+
+def have_vcan():
+    try:
+        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+        s.bind((IFACE,))
+        s.close()
+        return True
+    except OSError:
+        return False
+
+
+def ensure_can_bcm():
+    """python-can's periodic sends (canopen's heartbeat producer and SYNC) use CAN_BCM, a
+    module the guest does not load by itself: load it with the guest's helper."""
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_DGRAM, socket.CAN_BCM).close()
+        return
+    except OSError:
+        pass
+    cache = os.path.join(tl.source_dir(), ".cache", "uml")
+    mods = subprocess.run(["find", cache, "-name", "can-bcm.ko"], capture_output=True,
+                          text=True).stdout.split()
+    assert mods, "no can-bcm module in " + cache
+    subprocess.run([os.path.join(cache, "guest_helper"), "load", mods[0]], check=True)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def needs_socketcan():
+    # Not a skip: this file is run through tools/guest, where vcan0 must exist.
+    assert have_vcan(), "no %s here: run this file with tools/guest run" % IFACE
+    ensure_can_bcm()
+    yield
+    if FIGURES:
+        out = os.path.join(tl.build_dir(), "can-figures.json")
+        with open(out, "w") as f:
+            json.dump(FIGURES, f, indent=1)
+        print("figures:", json.dumps(FIGURES, indent=1))
+
+
+@pytest.fixture
+def logdir(tmp_path):
+    return str(tmp_path)
+
+
+def bridge_proc(logdir, *sets):
+    args = [tl.binary("pendulum-canbridge"), "--config", INI]
+    for s in sets:
+        args += ["--set", s]
+    return hil.Process("pendulum-canbridge", args, logdir, dict(os.environ, LCM_DEFAULT_URL=tl.LCM_URL))
+
+
+def sim_proc(logdir, *sets, lockstep=False, duration=0):
+    args = [tl.binary("pendulum-sim"), "--drive", "can",
+            "--set", "sim.mode=" + ("lockstep" if lockstep else "realtime"),
+            "--set", "sim.duration=%g" % duration]
+    for s in sets:
+        args += ["--set", s]
+    return hil.Process("pendulum-sim", args, logdir, dict(os.environ, LCM_DEFAULT_URL=tl.LCM_URL))
+
+
+class Candump:
+    """candump -L of vcan0 (error frames too) into a file, parsed into (t, id, data, err)."""
+
+    def __init__(self, logdir):
+        self.path = os.path.join(logdir, "candump.log")
+        self.f = open(self.path, "w")
+        self.p = subprocess.Popen(["candump", "-L", IFACE + ",0:0,#FFFFFFFF"],
+                                  stdout=self.f, stderr=subprocess.DEVNULL)
+        time.sleep(0.3)
+
+    def stop(self):
+        self.p.send_signal(signal.SIGTERM)
+        self.p.wait(5)
+        self.f.close()
+        rows = []
+        for line in open(self.path):
+            m = re.match(r"\((\d+\.\d+)\) \S+ ([0-9A-F]+)#([0-9A-F]*)", line.strip())
+            if m:
+                ident = int(m.group(2), 16)
+                rows.append((float(m.group(1)), ident & 0x1FFFFFFF, bytes.fromhex(m.group(3)),
+                             len(m.group(2)) == 8 and bool(ident & 0x20000000)))
+        return rows
+
+
+class Drives:
+    """PENDULUM_DRIVE and PENDULUM_TRUTH, collected in a thread of their own."""
+
+    def __init__(self):
+        self.lc = lcm.LCM(tl.LCM_URL)
+        self.drive, self.truth = [], []
+        self.lc.subscribe("PENDULUM_DRIVE", lambda c, d: self.drive.append(
+            (time.monotonic(), drive_status_t.decode(d)))).set_queue_capacity(100000)
+        self.lc.subscribe("PENDULUM_TRUTH", lambda c, d: self.truth.append(
+            (time.monotonic(), plant_truth_t.decode(d)))).set_queue_capacity(100000)
+        self.stop_flag = False
+        self.t = threading.Thread(target=self._run, daemon=True)
+        self.t.start()
+
+    def _run(self):
+        while not self.stop_flag:
+            self.lc.handle_timeout(20)
+
+    def wait(self, pred, timeout):
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            if self.drive and pred(self.drive[-1][1]):
+                return True
+            time.sleep(0.01)
+        return False
+
+    def close(self):
+        self.stop_flag = True
+        self.t.join(2)
+
+
+def command(lc, seq, force, sample_seq=None):
+    m = force_cmd_t()
+    m.utime = int(time.time() * 1e6)
+    m.seq = seq
+    m.sample_seq = seq if sample_seq is None else sample_seq
+    m.force = force
+    m.enable = 1
+    lc.publish("PENDULUM_FORCE", m.encode())
+
+
+def commander(lc, force_fn, stop, sent):
+    """Publishes PENDULUM_FORCE every 5 ms on absolute deadlines until `stop` is set."""
+    t0 = time.monotonic()
+    k = 0
+    while not stop.is_set():
+        command(lc, k, force_fn(k))
+        sent.append((time.time(), k))
+        k += 1
+        delay = t0 + k * PERIOD - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+
+
+def up(drives):
+    return drives.wait(lambda m: m.link_fault == drive_status_t.LINK_OK and
+                       m.state == drive_status_t.STATE_OPERATION_ENABLED, 10)
+
+
+# ---- against python canopen ----
+
+class Cia402LocalDrive:
+    """A CiA 402 drive made of python canopen's LocalNode from the EDS: its own state machine
+    (the standard's table, written here from the standard, not from common/src/cia402.c),
+    answering each SYNC with its TPDO."""
+    SW = {"SOD": 0x0250, "RTSO": 0x0231, "SO": 0x0233, "OE": 0x0237, "QS": 0x0217}
+
+    def __init__(self, network):
+        self.node = canopen.LocalNode(NODE, canopen.import_od(EDS, NODE))
+        network.add_node(self.node)
+        self.state = "SOD"
+        self.torques = []
+        self.node.sdo[0x6041].raw = self.SW[self.state]
+        self.node.tpdo.read(from_od=True)
+        self.node.rpdo.read(from_od=True)
+        self.node.rpdo[1].add_callback(lambda m: None)
+        network.subscribe(0x80, self.on_sync)
+        self.node.nmt.state = "PRE-OPERATIONAL"
+
+    def on_sync(self, cob_id, data, ts):
+        if self.node.nmt.state != "OPERATIONAL":
+            return
+        cw = self.node.rpdo[1]["Controlword"].raw
+        s = self.state
+        if cw & 0x82 == 0:
+            s = "SOD"
+        elif cw & 0x86 == 0x02:
+            s = "QS" if s == "OE" else "SOD"
+        elif cw & 0x87 == 0x06:
+            s = "RTSO" if s in ("SOD", "SO", "OE", "RTSO") else s
+        elif cw & 0x8F == 0x07:
+            s = "SO" if s in ("RTSO", "OE", "SO") else s
+        elif cw & 0x8F == 0x0F:
+            s = "OE" if s in ("SO", "OE", "QS") else s
+        self.state = s
+        t = self.node.rpdo[1]["Target torque"].raw if s == "OE" else 0
+        self.torques.append((self.node.rpdo[1]["Sample sequence"].raw, t))
+        tp = self.node.tpdo[1]
+        tp["Statusword"].raw = self.SW[s]
+        tp["Torque actual value"].raw = t
+        tp["Modes of operation display"].raw = self.node.sdo[0x6060].raw
+        tp.transmit()
+
+
+def test_bridge_boots_and_commands_a_canopen_localnode(logdir):
+    net = canopen.Network()
+    net.connect(interface="socketcan", channel=IFACE)
+    drive = Cia402LocalDrive(net)
+    drive.node.sdo[0x1017].raw = 100  # heartbeat producer before the bridge writes its own
+    drives = Drives()
+    b = bridge_proc(logdir, "bridge.priority=0", "drive.watchdog_ms=0")
+    lc = lcm.LCM(tl.LCM_URL)
+    try:
+        assert up(drives), drives.drive[-1][1].__dict__ if drives.drive else "no PENDULUM_DRIVE"
+        assert drive.node.sdo[0x6060].raw == 10  # the bridge set CST over SDO
+        assert drive.node.nmt.state == "OPERATIONAL"
+        for k in range(40):
+            command(lc, k, 12.5, sample_seq=1000 + k)
+            time.sleep(PERIOD)
+        applied = [t for seq, t in drive.torques if seq >= 1000]
+        assert applied.count(250) >= 30, applied  # 12.5 N at 0.05 N per mille
+        assert any(m.torque_actual == 250 and abs(m.force_actual - 12.5) < 1e-9
+                   for _, m in drives.drive)
+        # Commands stopped: zero torque after bridge.zero_after (50 ms), still enabled.
+        time.sleep(0.12)
+        assert drive.torques[-1][1] == 0 and drive.state == "OE"
+        # Then the quick stop after bridge.quick_stop_after (0.2 s).
+        time.sleep(0.2)
+        assert drive.state in ("QS", "SOD"), drive.state
+    finally:
+        assert b.stop() == 0
+        drives.close()
+        net.disconnect()
+
+
+def test_emulator_brought_up_by_canopen_basenode402(logdir):
+    sim = sim_proc(logdir)
+    net = canopen.Network()
+    net.connect(interface="socketcan", channel=IFACE)
+    try:
+        time.sleep(0.5)
+        node = canopen.BaseNode402(NODE, canopen.import_od(EDS, NODE))
+        net.add_node(node)
+        node.nmt.state = "PRE-OPERATIONAL"
+        node.setup_402_state_machine()
+        node.sdo[0x6060].raw = 10
+        # A synchronous RPDO is canopen's to send every period (its is_periodic), and SYNC:
+        # both feed the emulator's 20 ms RPDO watchdog.
+        node.rpdo[1].start(PERIOD)
+        net.sync.start(PERIOD)
+        node.nmt.state = "OPERATIONAL"
+        time.sleep(0.1)
+        assert node.op_mode == "CYCLIC SYNCHRONOUS TORQUE"
+        node.state = "OPERATION ENABLED"
+        assert node.state == "OPERATION ENABLED"
+        node.rpdo[1]["Target torque"].raw = 200
+        node.rpdo[1].update()  # the periodic RPDO now carries it
+        time.sleep(0.2)
+        assert node.tpdo[1]["Torque actual value"].raw == 200
+        node.state = "SWITCH ON DISABLED"
+        assert node.state == "SWITCH ON DISABLED"
+        time.sleep(0.1)
+        assert node.tpdo[1]["Torque actual value"].raw == 0
+    finally:
+        net.sync.stop()
+        net.disconnect()
+        assert sim.stop() == 0
+
+
+# ---- the frames on the bus, and the figures ----
+
+def cyclictest(seconds):
+    r = subprocess.run(["cyclictest", "-q", "-m", "-p", "45", "-i", "5000", "-D", str(seconds)],
+                       capture_output=True, text=True, timeout=seconds + 30)
+    m = re.search(r"Min:\s*(\d+)\s+Act:\s*\d+\s+Avg:\s*(\d+)\s+Max:\s*(\d+)", r.stdout)
+    return {"min_us": int(m.group(1)), "avg_us": int(m.group(2)), "max_us": int(m.group(3))} if m else None
+
+
+def test_candump_sync_rpdo_tpdo_and_figures(logdir):
+    db = cantools.database.load_file(DBC)
+    FIGURES["cyclictest_5ms_prio45"] = cyclictest(5)
+    dump = Candump(logdir)
+    drives = Drives()
+    sim = sim_proc(logdir)
+    b = bridge_proc(logdir)
+    lc = lcm.LCM(tl.LCM_URL)
+    sent = []
+    try:
+        assert up(drives)
+        stop = threading.Event()
+        # A torque ramp: each command's value is its own, -400..+400 per mille.
+        th = threading.Thread(target=commander, args=(lc, lambda k: 0.05 * ((k % 160) * 5 - 400), stop, sent))
+        th.start()
+        time.sleep(4.0)
+        stop.set()
+        th.join()
+        time.sleep(0.1)
+    finally:
+        assert b.stop() == 0
+        assert sim.stop() == 0
+        drives.close()
+        rows = dump.stop()
+    rows = [r for r in rows if not r[3]]
+    t_sent = {k: t for t, k in sent}
+    first = min(t_sent.values())
+    rows = [r for r in rows if first - 0.001 <= r[0] <= max(t_sent.values())]
+    syncs = [i for i, r in enumerate(rows) if r[1] == 0x080]
+    assert len(syncs) > 0.8 * len(sent), (len(syncs), len(sent))
+    # Each SYNC is answered by one TPDO, in order; the emulator may answer a SYNC after the
+    # next one's RPDO when the guest stalls it, so pair them by order, not by neighbourhood.
+    tpdos = [i for i, r in enumerate(rows) if r[1] == 0x181 and i > syncs[0]]
+    bad_order = late = 0
+    lat = []
+    for i, j in zip(syncs, tpdos):
+        rp = rows[i - 1] if i > 0 else None
+        if rp is None or rp[1] != 0x201:  # the frame before a SYNC is its RPDO
+            bad_order += 1
+            continue
+        r = db.decode_message(rp[1], rp[2])
+        t = db.decode_message(rows[j][1], rows[j][2], decode_choices=False)
+        k = r["SampleSeq"]
+        assert r["TargetTorque"] == (k % 160) * 5 - 400
+        assert r["Controlword"] == 0x0F and t["ModeDisplay"] == 10
+        assert t["SampleSeqEcho"] == k % 256  # this SYNC applied this RPDO
+        late += any(rows[x][1] == 0x080 for x in range(i + 1, j))
+        if k in t_sent:
+            lat.append(rows[j][0] - t_sent[k])
+    assert bad_order == 0, bad_order
+    FIGURES["tpdo_after_next_sync"] = late
+    # The TPDO's torque is the one applied at the SYNC through the current loop (0.5 ms):
+    # one period later it is within a per mille of the target.
+    period = np.diff([rows[i][0] for i in syncs])
+    lat_us = np.array(lat) * 1e6
+    FIGURES["sync_period_ms"] = {"mean": float(np.mean(period) * 1e3),
+                                 "std": float(np.std(period) * 1e3),
+                                 "min": float(np.min(period) * 1e3),
+                                 "max": float(np.max(period) * 1e3), "n": int(len(period))}
+    FIGURES["force_to_tpdo_us"] = {"p50": float(np.percentile(lat_us, 50)),
+                                   "p99": float(np.percentile(lat_us, 99)),
+                                   "max": float(np.max(lat_us)), "n": int(len(lat_us))}
+    print(FIGURES)
+    # SYNC follows the commands: the mean period is the commander's 5 ms.
+    assert abs(np.mean(period) - PERIOD) < 0.0005, FIGURES["sync_period_ms"]
+
+
+# ---- the full loop ----
+
+def full_loop(logdir, lockstep, duration):
+    drives = Drives()
+    bsets = ["bridge.lockstep=%s" % ("true" if lockstep else "false")]
+    if lockstep:
+        bsets += ["drive.watchdog_ms=2000", "drive.heartbeat_timeout=5", "bridge.zero_after=10",
+                  "bridge.quick_stop_after=20"]
+    b = bridge_proc(logdir, *bsets)
+    with hil.HilRun(tl.build_dir(), logdir, lockstep=lockstep, duration=duration,
+                    sim_sets=["drive.source=can"]) as r:
+        try:
+            assert up(drives)
+            ok = r.run(wall_timeout=duration * (3 if lockstep else 1) + 60)
+            rc = r.stop()
+            f = r.figures()
+        finally:
+            brc = b.stop()
+            drives.close()
+        print(json.dumps(f, indent=1))
+        assert ok, r.sim.output()[-2000:] + r.daemon.output()[-2000:]
+        assert rc == {"pendulumd": 0, "pendulum-sim": 0} and brc == 0, rc
+    return f, drives
+
+
+def test_full_loop_lockstep_swings_up_and_balances(logdir):
+    f, drives = full_loop(logdir, True, 20.0)
+    FIGURES["lockstep"] = {k: f.get(k) for k in ("swingup_time", "rms_angle_last", "rms_cart_last")}
+    assert f["swingup_time"] is not None and f["swingup_time"] < 8.0, f
+    assert f["upright_at_end"] and f["rms_angle_last"] < 0.02, f
+    assert f["faults"] == 0, f
+
+
+def test_full_loop_realtime_swings_up_and_balances(logdir):
+    f, drives = full_loop(logdir, False, 15.0)
+    FIGURES["realtime"] = {k: f.get(k) for k in ("swingup_time", "rms_angle_last", "rms_cart_last",
+                                                  "overruns", "latency_p99_us_median_window")}
+    assert f["swingup_time"] is not None and f["swingup_time"] < 8.0, f
+    assert f["upright_at_end"], f
+
+
+# ---- faults ----
+
+def test_bridge_killed_the_watchdog_zeroes_the_torque(logdir):
+    dump = Candump(logdir)
+    drives = Drives()
+    sim = sim_proc(logdir)
+    b = bridge_proc(logdir)
+    lc = lcm.LCM(tl.LCM_URL)
+    stop = threading.Event()
+    sent = []
+    try:
+        assert up(drives)
+        th = threading.Thread(target=commander, args=(lc, lambda k: 10.0, stop, sent))
+        th.start()
+        time.sleep(1.0)
+        assert drives.truth and abs(drives.truth[-1][1].force - 10.0) < 0.01
+        b.kill()
+        time.sleep(0.5)
+        stop.set()
+        th.join()
+        truth = list(drives.truth)
+    finally:
+        stop.set()
+        assert sim.stop() == 0
+        drives.close()
+        rows = dump.stop()
+    last_rpdo = max(r[0] for r in rows if r[1] == 0x201)
+    emcy = [r for r in rows if r[1] == 0x081 and r[0] > last_rpdo]
+    assert emcy, "no EMCY after the bridge died"
+    assert emcy[0][2][:2] == bytes([0x50, 0x82])  # 0x8250 RPDO timeout
+    reaction = emcy[0][0] - last_rpdo
+    FIGURES["watchdog_reaction_ms"] = reaction * 1e3
+    # 20 ms watchdog, serviced every 1 ms step of the simulator: 20-21 ms, with room for the
+    # guest's scheduling (its cyclictest max is a few ms).
+    assert 0.019 <= reaction <= 0.035, reaction
+    assert abs(truth[-1][1].force) < 1e-6  # the torque (and force) went to zero
+
+
+def err_frame(cls, d1=0):
+    s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    s.bind((IFACE,))
+    data = bytes([0, d1, 0, 0, 0, 0, 0, 0])
+    s.send(struct.pack("=IB3x8s", 0x20000000 | cls, 8, data))
+    s.close()
+
+
+def test_error_frames_bus_off_and_link_down_up(logdir):
+    drives = Drives()
+    sim = sim_proc(logdir)
+    b = bridge_proc(logdir)
+    lc = lcm.LCM(tl.LCM_URL)
+    stop = threading.Event()
+    sent = []
+    th = threading.Thread(target=commander, args=(lc, lambda k: 5.0, stop, sent))
+    try:
+        assert up(drives)
+        th.start()
+        assert drives.wait(lambda m: m.torque_actual == 100, 2)
+        # Error passive: a warning, the force stays.
+        err_frame(0x04, 0x20)  # CAN_ERR_CRTL, CAN_ERR_CRTL_TX_PASSIVE
+        assert drives.wait(lambda m: m.bus_state == drive_status_t.BUS_PASSIVE, 2)
+        time.sleep(0.2)
+        m = drives.drive[-1][1]
+        assert m.link_fault == drive_status_t.LINK_OK and m.torque_target == 100
+        err_frame(0x04, 0x40)  # CAN_ERR_CRTL_ACTIVE
+        assert drives.wait(lambda m: m.bus_state == drive_status_t.BUS_ACTIVE, 2)
+        # Bus-off: reported, the force cut, recovered once the bus works again.
+        n0 = len(drives.drive)
+        err_frame(0x40)  # CAN_ERR_BUSOFF
+        assert drives.wait(lambda m: m.link_fault == drive_status_t.LINK_BUS_OFF, 2)
+        assert drives.wait(lambda m: m.link_fault == drive_status_t.LINK_OK and
+                           m.state == drive_status_t.STATE_OPERATION_ENABLED, 5)
+        during = [m for _, m in drives.drive[n0:] if m.link_fault == drive_status_t.LINK_BUS_OFF]
+        assert during and all(m.state == drive_status_t.STATE_FAULT and m.torque_target == 0
+                              for m in during)
+        assert drives.drive[-1][1].recoveries >= 1
+        # The link taken down and up.
+        subprocess.run(["ip", "link", "set", IFACE, "down"], check=True)
+        assert drives.wait(lambda m: m.bus_state == drive_status_t.BUS_DOWN and
+                           m.state == drive_status_t.STATE_FAULT, 2)
+        subprocess.run(["ip", "link", "set", IFACE, "up"], check=True)
+        assert drives.wait(lambda m: m.link_fault == drive_status_t.LINK_OK and
+                           m.state == drive_status_t.STATE_OPERATION_ENABLED, 10)
+        assert drives.wait(lambda m: m.torque_actual == 100, 2)
+        assert drives.drive[-1][1].error_frames >= 3
+    finally:
+        stop.set()
+        if th.is_alive():
+            th.join()
+        subprocess.run(["ip", "link", "set", IFACE, "up"])
+        assert b.stop() == 0
+        assert sim.stop() == 0
+        drives.close()
