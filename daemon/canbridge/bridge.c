@@ -139,6 +139,9 @@ static void set_fault(struct bridge *b, enum bridge_fault f)
     if (b->fault != f)
         b->changed = 1;
     b->fault = f;
+    /* What the drive is to apply from now on is zero, whether or not a frame can say so. */
+    if (f != BRIDGE_FAULT_OK && f != BRIDGE_FAULT_BOOT)
+        b->torque_target = 0;
 }
 
 static void send_sdo(struct bridge *b, int64_t now)
@@ -419,7 +422,8 @@ static void cycle(struct bridge *b, int64_t now)
     if (torque != b->torque_target)
         b->changed = 1;
     b->torque_target = torque;
-    struct co_rpdo1 p = {cw, torque, b->sample_seq < 0 ? 0u : (uint32_t)b->sample_seq};
+    /* No sample yet: all ones, which a lockstep simulator never awaits early on. */
+    struct co_rpdo1 p = {cw, torque, b->sample_seq < 0 ? 0xFFFFFFFFu : (uint32_t)b->sample_seq};
     struct co_frame f;
     co_rpdo1_encode(&f, b->c.node, &p);
     queue(b, &f);
