@@ -343,7 +343,14 @@ def test_candump_sync_rpdo_tpdo_and_figures(logdir):
     # Each SYNC is answered by one TPDO, in order; the emulator may answer a SYNC after the
     # next one's RPDO when the guest stalls it, so pair them by order, not by neighbourhood.
     tpdos = [i for i, r in enumerate(rows) if r[1] == 0x181 and i > syncs[0]]
-    bad_order = late = 0
+    # The first TPDOs of the window may answer SYNCs from before it: align on the first one
+    # whose echo is the first SYNC's sample.
+    k0 = db.decode_message(0x201, rows[syncs[0] - 1][2])["SampleSeq"] % 256
+    while tpdos and db.decode_message(0x181, rows[tpdos[0]][2])["SampleSeqEcho"] != k0:
+        tpdos.pop(0)
+    assert len(tpdos) > 0.8 * len(syncs)
+    bad_order = late = timer_cycles = zeroed = 0
+    seen, seen_lat = set(), set()
     lat = []
     for i, j in zip(syncs, tpdos):
         rp = rows[i - 1] if i > 0 else None
@@ -353,16 +360,24 @@ def test_candump_sync_rpdo_tpdo_and_figures(logdir):
         r = db.decode_message(rp[1], rp[2])
         t = db.decode_message(rows[j][1], rows[j][2], decode_choices=False)
         k = r["SampleSeq"]
-        assert r["TargetTorque"] == (k % 160) * 5 - 400
+        # Zero instead of the command: the bridge cut the torque (a timer cycle after zero_after,
+        # or a heartbeat fault when the loaded guest stalls a process for over 0.35 s).
+        assert r["TargetTorque"] in ((k % 160) * 5 - 400, 0)
+        zeroed += r["TargetTorque"] != (k % 160) * 5 - 400
+        timer_cycles += k in seen
+        seen.add(k)
         assert r["Controlword"] == 0x0F and t["ModeDisplay"] == 10
         assert t["SampleSeqEcho"] == k % 256  # this SYNC applied this RPDO
         late += any(rows[x][1] == 0x080 for x in range(i + 1, j))
-        if k in t_sent:
+        if k in t_sent and k not in seen_lat:  # the command's own cycle, not a timer's
             lat.append(rows[j][0] - t_sent[k])
+            seen_lat.add(k)
     assert bad_order == 0, bad_order
     FIGURES["tpdo_after_next_sync"] = late
-    # The TPDO's torque is the one applied at the SYNC through the current loop (0.5 ms):
-    # one period later it is within a per mille of the target.
+    FIGURES["timer_cycles"] = timer_cycles
+    FIGURES["zeroed_cycles"] = zeroed
+    # On a quiet host none; a guest stall of a second cuts some 100 of 800 cycles.
+    assert zeroed <= 0.2 * len(syncs), zeroed
     period = np.diff([rows[i][0] for i in syncs])
     lat_us = np.array(lat) * 1e6
     FIGURES["sync_period_ms"] = {"mean": float(np.mean(period) * 1e3),
