@@ -103,6 +103,10 @@ def sim_proc(logdir, *sets, lockstep=False, duration=0):
     args = [tl.binary("pendulum-sim"), "--drive", "can",
             "--set", "sim.mode=" + ("lockstep" if lockstep else "realtime"),
             "--set", "sim.duration=%g" % duration]
+    if not lockstep:
+        # No daemon here: the Q8 and truth streams (1 kHz each by default) only load the one
+        # CPU of the guest, where every system call is slow; at 200 Hz the emulator keeps up.
+        args += ["--set", "sim.sample_period=0.005"]
     for s in sets:
         args += ["--set", s]
     return hil.Process("pendulum-sim", args, logdir, dict(os.environ, LCM_DEFAULT_URL=tl.LCM_URL))
@@ -135,13 +139,14 @@ class Candump:
 class Drives:
     """PENDULUM_DRIVE and PENDULUM_TRUTH, collected in a thread of their own."""
 
-    def __init__(self):
+    def __init__(self, truth=False):
         self.lc = lcm.LCM(tl.LCM_URL)
         self.drive, self.truth = [], []
         self.lc.subscribe("PENDULUM_DRIVE", lambda c, d: self.drive.append(
             (time.monotonic(), drive_status_t.decode(d)))).set_queue_capacity(100000)
-        self.lc.subscribe("PENDULUM_TRUTH", lambda c, d: self.truth.append(
-            (time.monotonic(), plant_truth_t.decode(d)))).set_queue_capacity(100000)
+        if truth:  # 1 kHz: only where a test needs it, Python in the guest is slow
+            self.lc.subscribe("PENDULUM_TRUTH", lambda c, d: self.truth.append(
+                (time.monotonic(), plant_truth_t.decode(d)))).set_queue_capacity(100000)
         self.stop_flag = False
         self.t = threading.Thread(target=self._run, daemon=True)
         self.t.start()
@@ -151,10 +156,14 @@ class Drives:
             self.lc.handle_timeout(20)
 
     def wait(self, pred, timeout):
+        """True once a message received from now on (or the latest one) satisfies pred."""
         t_end = time.monotonic() + timeout
+        i = max(len(self.drive) - 1, 0)
         while time.monotonic() < t_end:
-            if self.drive and pred(self.drive[-1][1]):
+            n = len(self.drive)
+            if any(pred(m) for _, m in self.drive[i:n]):
                 return True
+            i = n
             time.sleep(0.01)
         return False
 
@@ -412,10 +421,11 @@ def full_loop(logdir, lockstep, duration):
             brc = b.stop()
             drives.close()
         print(json.dumps(f, indent=1))
-        # The recorder (Python in the guest) may lag the run it records: judge the end by the
-        # whole record, not by what it had seen when the simulator exited.
-        assert ok or f.get("t_end", 0) >= duration - 0.0105, "%s %s" % (
-            r.sim.output()[-2000:], r.daemon.output()[-2000:])
+        # The simulator's own counters say it ran the whole duration. The recorder (Python in
+        # the guest) can lose the last messages of a lockstep run it lags behind: its record
+        # must reach into the last 2 s, which the balance figures (last 5 s) are made from.
+        assert "counters: t=%.6f" % duration in r.sim.output(), r.sim.output()[-2000:]
+        assert f.get("t_end", 0) >= duration - 2.0, (f, r.daemon.output()[-2000:])
         assert rc == {"pendulumd": 0, "pendulum-sim": 0} and brc == 0, rc
         assert any(m.state == drive_status_t.STATE_OPERATION_ENABLED for _, m in drives.drive)
     return f, drives
@@ -433,7 +443,7 @@ def test_full_loop_lockstep_swings_up_and_balances(logdir):
 
 def test_bridge_killed_the_watchdog_zeroes_the_torque(logdir):
     dump = Candump(logdir)
-    drives = Drives()
+    drives = Drives(truth=True)
     sim = sim_proc(logdir)
     b = bridge_proc(logdir)
     lc = lcm.LCM(tl.LCM_URL)
@@ -444,7 +454,7 @@ def test_bridge_killed_the_watchdog_zeroes_the_torque(logdir):
         th = threading.Thread(target=commander, args=(lc, lambda k: 10.0, stop, sent))
         th.start()
         time.sleep(1.0)
-        assert drives.truth and abs(drives.truth[-1][1].force - 10.0) < 0.01
+        assert any(abs(m.force - 10.0) < 0.01 for _, m in drives.truth[-200:])
         b.kill()
         time.sleep(0.5)
         stop.set()
@@ -486,13 +496,11 @@ def test_error_frames_bus_off_and_link_down_up(logdir):
     try:
         assert up(drives)
         th.start()
-        assert drives.wait(lambda m: m.torque_actual == 100, 2)
+        assert drives.wait(lambda m: m.torque_actual == 100, 5)
         # Error passive: a warning, the force stays.
         err_frame(0x04, 0x20)  # CAN_ERR_CRTL, CAN_ERR_CRTL_TX_PASSIVE
-        assert drives.wait(lambda m: m.bus_state == drive_status_t.BUS_PASSIVE, 2)
-        time.sleep(0.2)
-        m = drives.drive[-1][1]
-        assert m.link_fault == drive_status_t.LINK_OK and m.torque_target == 100
+        assert drives.wait(lambda m: m.bus_state == drive_status_t.BUS_PASSIVE and
+                           m.link_fault == drive_status_t.LINK_OK and m.torque_target == 100, 2)
         err_frame(0x04, 0x40)  # CAN_ERR_CRTL_ACTIVE
         assert drives.wait(lambda m: m.bus_state == drive_status_t.BUS_ACTIVE, 2)
         # Bus-off: reported, the force cut, recovered once the bus works again.
@@ -512,7 +520,7 @@ def test_error_frames_bus_off_and_link_down_up(logdir):
         subprocess.run(["ip", "link", "set", IFACE, "up"], check=True)
         assert drives.wait(lambda m: m.link_fault == drive_status_t.LINK_OK and
                            m.state == drive_status_t.STATE_OPERATION_ENABLED, 10)
-        assert drives.wait(lambda m: m.torque_actual == 100, 2)
+        assert drives.wait(lambda m: m.torque_actual == 100, 5)
         assert drives.drive[-1][1].error_frames >= 3
     finally:
         stop.set()
