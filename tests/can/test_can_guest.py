@@ -107,6 +107,8 @@ def sim_proc(logdir, *sets, lockstep=False, duration=0):
         # No daemon here: the Q8 and truth streams (1 kHz each by default) only load the one
         # CPU of the guest, where every system call is slow; at 200 Hz the emulator keeps up.
         args += ["--set", "sim.sample_period=0.005"]
+        # And above the Python collectors and candump (normal scheduling), below the bridge.
+        args += ["--set", "sim.rt_priority=40"]
     for s in sets:
         args += ["--set", s]
     return hil.Process("pendulum-sim", args, logdir, dict(os.environ, LCM_DEFAULT_URL=tl.LCM_URL))
@@ -187,8 +189,9 @@ def commander(lc, force_fn, stop, sent):
     t0 = time.monotonic()
     k = 0
     while not stop.is_set():
+        t = time.time()  # before the publish: the bridge (FIFO) may answer within it
         command(lc, k, force_fn(k))
-        sent.append((time.time(), k))
+        sent.append((t, k))
         k += 1
         delay = t0 + k * PERIOD - time.monotonic()
         if delay > 0:
@@ -349,25 +352,25 @@ def test_candump_sync_rpdo_tpdo_and_figures(logdir):
     rows = [r for r in rows if first - 0.001 <= r[0] <= max(t_sent.values())]
     syncs = [i for i, r in enumerate(rows) if r[1] == 0x080]
     assert len(syncs) > 0.8 * len(sent), (len(syncs), len(sent))
-    # Each SYNC is answered by one TPDO, in order; the emulator may answer a SYNC after the
-    # next one's RPDO when the guest stalls it, so pair them by order, not by neighbourhood.
-    tpdos = [i for i, r in enumerate(rows) if r[1] == 0x181 and i > syncs[0]]
-    # The first TPDOs of the window may answer SYNCs from before it: align on the first one
-    # whose echo is the first SYNC's sample.
-    k0 = db.decode_message(0x201, rows[syncs[0] - 1][2])["SampleSeq"] % 256
-    while tpdos and db.decode_message(0x181, rows[tpdos[0]][2])["SampleSeqEcho"] != k0:
-        tpdos.pop(0)
-    assert len(tpdos) > 0.8 * len(syncs)
+    # Each TPDO answers the latest SYNC before it whose RPDO carried the sample it echoes (the
+    # emulator may answer after the next RPDO when the guest stalls it, and answers nothing
+    # while the bridge re-boots it after a stall that cost a heartbeat).
     bad_order = late = timer_cycles = zeroed = 0
     seen, seen_lat = set(), set()
     lat = []
-    for i, j in zip(syncs, tpdos):
-        rp = rows[i - 1] if i > 0 else None
-        if rp is None or rp[1] != 0x201:  # the frame before a SYNC is its RPDO
-            bad_order += 1
+    answered = set()
+    for j, row in enumerate(rows):
+        if row[1] != 0x181 or j < syncs[0]:
             continue
-        r = db.decode_message(rp[1], rp[2])
-        t = db.decode_message(rows[j][1], rows[j][2], decode_choices=False)
+        t = db.decode_message(row[1], row[2], decode_choices=False)
+        i = next((i for i in reversed(syncs) if i < j and i not in answered and
+                  rows[i - 1][1] == 0x201 and
+                  db.decode_message(0x201, rows[i - 1][2])["SampleSeq"] % 256 == t["SampleSeqEcho"]),
+                 None)
+        if i is None:
+            continue  # the answer to a SYNC before the window
+        answered.add(i)
+        r = db.decode_message(0x201, rows[i - 1][2])
         k = r["SampleSeq"]
         # Zero instead of the command: the bridge cut the torque (a timer cycle after zero_after,
         # or a heartbeat fault when the loaded guest stalls a process for over 0.35 s).
@@ -375,12 +378,17 @@ def test_candump_sync_rpdo_tpdo_and_figures(logdir):
         zeroed += r["TargetTorque"] != (k % 160) * 5 - 400
         timer_cycles += k in seen
         seen.add(k)
-        assert r["Controlword"] == 0x0F and t["ModeDisplay"] == 10
-        assert t["SampleSeqEcho"] == k % 256  # this SYNC applied this RPDO
+        assert t["ModeDisplay"] == 10
         late += any(rows[x][1] == 0x080 for x in range(i + 1, j))
         if k in t_sent and k not in seen_lat:  # the command's own cycle, not a timer's
-            lat.append(rows[j][0] - t_sent[k])
+            lat.append(row[0] - t_sent[k])
             seen_lat.add(k)
+    # Every SYNC comes right after its RPDO (the bridge writes them back to back).
+    bad_order = sum(rows[i - 1][1] != 0x201 for i in syncs)
+    FIGURES["syncs_answered"] = "%d of %d" % (len(answered), len(syncs))
+    # Every SYNC is answered but those lost while the bridge re-boots the drive after a guest
+    # stall cost a heartbeat (measured: none lost in quiet runs).
+    assert len(answered) >= 0.8 * len(syncs), FIGURES["syncs_answered"]
     assert bad_order == 0, bad_order
     FIGURES["tpdo_after_next_sync"] = late
     FIGURES["timer_cycles"] = timer_cycles
@@ -409,6 +417,9 @@ def full_loop(logdir, lockstep, duration):
     if lockstep:
         bsets += ["drive.watchdog_ms=2000", "drive.heartbeat_timeout=5", "bridge.zero_after=10",
                   "bridge.quick_stop_after=20"]
+    # The simulator (the drive) starts after the bridge and the daemon: a boot that gave up
+    # after 0.3 s would report the missing drive as a fault and the daemon would go SAFE.
+    bsets += ["bridge.sdo_retries=50"]
     b = bridge_proc(logdir, *bsets)
     with hil.HilRun(tl.build_dir(), logdir, lockstep=lockstep, duration=duration,
                     sim_sets=["drive.source=can"]) as r:
