@@ -200,7 +200,7 @@ def commander(lc, force_fn, stop, sent):
 
 def up(drives):
     return drives.wait(lambda m: m.link_fault == drive_status_t.LINK_OK and
-                       m.state == drive_status_t.STATE_OPERATION_ENABLED, 10)
+                       m.state == drive_status_t.STATE_OPERATION_ENABLED, 20)
 
 
 # ---- against python canopen ----
@@ -286,6 +286,12 @@ def test_emulator_brought_up_by_canopen_basenode402(logdir):
     try:
         time.sleep(0.5)
         node = canopen.BaseNode402(NODE, canopen.import_od(EDS, NODE))
+        # canopen's own waits (0.2-0.8 s) are for a drive on a dedicated bus; the guest on a
+        # loaded host stalls the emulator longer than that now and then.
+        node.TIMEOUT_CHECK_TPDO = 1.0
+        node.TIMEOUT_SWITCH_STATE_SINGLE = 2.0
+        node.TIMEOUT_SWITCH_STATE_FINAL = 5.0
+        node.TIMEOUT_SWITCH_OP_MODE = 2.0
         net.add_node(node)
         node.nmt.state = "PRE-OPERATIONAL"
         node.setup_402_state_machine()
