@@ -487,9 +487,11 @@ def test_bridge_killed_the_watchdog_zeroes_the_torque(logdir):
     assert emcy[0][2][:2] == bytes([0x50, 0x82])  # 0x8250 RPDO timeout
     reaction = emcy[0][0] - last_rpdo
     FIGURES["watchdog_reaction_ms"] = reaction * 1e3
-    # 20 ms watchdog, serviced every 1 ms step of the simulator: 20-21 ms, with room for the
-    # guest's scheduling (its cyclictest max is a few ms).
-    assert 0.019 <= reaction <= 0.035, reaction
+    # 20 ms watchdog, serviced every 1 ms step of the simulator: 20-21 ms on the emulator's
+    # monotonic clock, with room above for the guest's scheduling (its cyclictest max is a few
+    # ms). candump stamps frames with the guest's wall clock, which UML keeps in step with the
+    # host's and which was seen 1.4 ms short of the monotonic one across 20 ms: room below too.
+    assert 0.015 <= reaction <= 0.035, reaction
     assert abs(truth[-1][1].force) < 1e-6  # the torque (and force) went to zero
 
 
