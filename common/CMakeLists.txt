@@ -1,7 +1,7 @@
 # Pieces the daemon and the simulator share beyond the mathematics: the INI configuration,
 # the operating-system layer (real-time scheduling, memory locking, clocks, sd_notify),
-# the Q8 encoder conventions, the command line, the bounded LCM drain, percentiles and the
-# machine-readable summary.
+# the Q8 encoder conventions, the command line, the bounded LCM drain, percentiles, the
+# machine-readable summary, and the CANopen and CiA 402 codecs of the drive link.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(INIH REQUIRED IMPORTED_TARGET inih)
 file(GLOB PENDULUM_COMMON_SOURCES CONFIGURE_DEPENDS src/*.c)

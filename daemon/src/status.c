@@ -17,10 +17,11 @@
 
 /* Where drive_status_t's one string (state_name) starts in the encoded message: fingerprint 8,
  * utime 8, seq 8, statusword 2, controlword 2, state 1; and the fixed fields after it: op_mode 1,
- * torque_target 2, torque_actual 2, force_actual 8, error_code 2, four int64 counters 32.
+ * torque_target 2, torque_actual 2, force_actual 8, error_code 2, four int64 counters 32,
+ * bus_state 1, link_fault 1, emcy_code 2, four int64 (error frames, EMCYs, sample, recoveries) 32.
  * tests/lcm/test_codec.cc checks both against the generated encoder. */
 #define DRIVE_STRING_OFFSET 29
-#define DRIVE_STRING_TAIL 47
+#define DRIVE_STRING_TAIL 83
 /* Operator commands liblcm may queue before the status thread takes them. */
 #define OPERATOR_QUEUE 1000
 
