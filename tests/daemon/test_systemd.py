@@ -39,6 +39,9 @@ def test_unit_promises():
     assert "Kind=vcan" in netdev
     lo = open(os.path.join(UNITS, "pendulum-lcm-lo.network")).read()
     assert "Name=lo" in lo and "Destination=239.0.0.0/8" in lo and "Multicast=yes" in lo
+    # The datagrams' source that IPAddressAllow=localhost accepts (tests/system/test_systemd_unit.py
+    # shows the daemon failing without it under a real systemd).
+    assert "PreferredSource=127.0.0.1" in lo
     # LCM's URL in the example configuration keeps its datagrams on the host.
     assert "IPAddressAllow=localhost" in text and "IPAddressAllow=multicast" in text
 

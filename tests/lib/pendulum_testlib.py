@@ -2,8 +2,8 @@
 
 Every test that sends LCM traffic calls `enter_private_netns()` first (pytest: in a module-level
 fixture). It moves the test process into a network namespace of its own, which disappears with
-it, then brings up `lo` with multicast and routes 239.0.0.0/8 there. No traffic ever leaves
-loopback.
+it, then brings up `lo` with multicast and routes 239.0.0.0/8 there from 127.0.0.1. No traffic
+ever leaves loopback.
 """
 import ctypes
 import os
@@ -63,7 +63,8 @@ def enter_private_netns():
         raise RuntimeError("unshare(CLONE_NEWNET) failed: " + os.strerror(err))
     for cmd in (["ip", "link", "set", "lo", "up"],
                 ["ip", "link", "set", "lo", "multicast", "on"],
-                ["ip", "route", "add", "239.0.0.0/8", "dev", "lo"]):
+                # src: else LCM's datagrams leave from 0.0.0.0, as a firewall sees them.
+                ["ip", "route", "add", "239.0.0.0/8", "dev", "lo", "src", "127.0.0.1"]):
         subprocess.run(cmd, check=True)
     _in_private_netns = True
 

@@ -27,11 +27,14 @@ def wrap(a):
 
 
 def setup_loopback_multicast():
-    """lo up with multicast and 239.0.0.0/8 routed to it (in a namespace of the caller's own)."""
+    """lo up with multicast and 239.0.0.0/8 routed to it from 127.0.0.1 (in a namespace of the
+    caller's own)."""
     for cmd in (["ip", "link", "set", "lo", "up"],
                 ["ip", "link", "set", "lo", "multicast", "on"]):
         subprocess.run(cmd, check=True)
-    subprocess.run(["ip", "route", "replace", "239.0.0.0/8", "dev", "lo"], check=True)
+    # src: else LCM's datagrams leave from 0.0.0.0, which a unit's IPAddressAllow=localhost drops.
+    subprocess.run(["ip", "route", "replace", "239.0.0.0/8", "dev", "lo", "src", "127.0.0.1"],
+                   check=True)
 
 
 class Process:

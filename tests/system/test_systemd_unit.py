@@ -1,0 +1,107 @@
+"""pendulumd.service and the networkd files of daemon/systemd/ under a real systemd (PID 1 in a
+guest kernel, tools/guest run --systemd), one boot: tests/system/systemd_checks.py installs them
+as README.md says, starts, freezes, kills and stops the daemon beside a simulator, and writes what
+it saw; this side asserts on it."""
+import json
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+import pendulum_testlib as tl
+
+GUEST = os.path.join(tl.source_dir(), "tools", "guest")
+# The unit's own figures (daemon/systemd/pendulumd.service).
+WATCHDOG_S, RESTART_S, STOP_TIMEOUT_S = 2.0, 2.0, 5.0
+# systemd's range for DynamicUser= ids (systemd.exec(5)).
+DYNAMIC_UIDS = range(61184, 65520)
+
+
+@pytest.fixture(scope="module")
+def res():
+    out = os.path.join(tl.build_dir(), "systemd-checks")
+    report = os.path.join(out, "systemd-checks.json")
+    if os.path.exists(report):
+        os.remove(report)
+    script = os.path.join(tl.source_dir(), "tests", "system", "systemd_checks.py")
+    t0 = time.monotonic()
+    r = subprocess.run([GUEST, "run", "--systemd", "--timeout", "240", "--", sys.executable, script,
+                        out], capture_output=True, text=True, timeout=300)
+    print(r.stdout + r.stderr)
+    print(f"systemd boot and checks: {time.monotonic() - t0:.1f} s wall")
+    assert r.returncode == 0, r.stderr[-3000:]
+    with open(report) as f:
+        res = json.load(f)
+    print("\n".join(res.get("journal", [])))
+    return res
+
+
+def test_checks_ran_to_the_end(res):
+    assert "error" not in res, res["error"]
+
+
+def test_systemd_is_pid1(res):
+    assert res["pid1"] == "systemd"
+
+
+def test_networkd_brings_up_lo_route_and_vcan0(res):
+    n = res["network"]
+    assert n["ready"], n
+    # PreferredSource=127.0.0.1: without it LCM's datagrams leave from 0.0.0.0 and the unit's
+    # IPAddressAllow=localhost drops them.
+    assert "src 127.0.0.1" in n["route"] and "dev lo" in n["route"], n
+    assert "MULTICAST" in n["lo"] and ",UP" in n["lo"], n
+    assert n["vcan0_is_vcan"] and "UP" in n["vcan0"], n
+
+
+def test_notify_start(res):
+    s = res["start"]
+    assert s["rc"] == 0 and s["Type"] == "notify", s
+    assert (s["ActiveState"], s["SubState"]) == ("active", "running"), s
+    # One failing liblcm self test costs 10 s; with the route's source missing the start took
+    # 31 s (three of them). A start without any stays below one.
+    assert s["seconds"] < 10.0, s
+
+
+def test_dynamic_user_with_two_capabilities(res):
+    p = res["process"]
+    assert p["uid"] in DYNAMIC_UIDS and not p["in_etc_passwd"], p
+    assert p["unit_user"] == "pendulum", p
+    for k in ("CapPrm", "CapEff", "CapBnd", "CapAmb"):
+        assert p["caps"][k] == ["CAP_IPC_LOCK", "CAP_SYS_NICE"], (k, p["caps"])
+    assert p["no_new_privs"] == "1", p
+    assert p["sched_fifo_threads"], "no thread of the daemon runs SCHED_FIFO"
+
+
+def test_watchdog_fed_while_it_controls(res):
+    f = res["fed"]
+    assert f["stamp_moved"] and f["substate"] == "running", f
+    assert f["nrestarts"] == 0 and f["same_pid"], f
+    assert f["nonzero_forces"] > 0, f  # the simulator's plant is being controlled
+
+
+def test_watchdog_fires_when_frozen(res):
+    f = res["frozen"]
+    assert f["journal_watchdog"] and f["new_pid"] and f["restarts"] == 1, f
+    # WatchdogSec, the abort, RestartSec and a start: measured 5.6-6.2 s; 2x.
+    assert f["seconds_to_new_pid"] < 2 * 6.2, f
+
+
+def test_restart_after_sigkill(res):
+    k = res["killed"]
+    assert k["new_pid"] and k["restarts"] == 1, k
+    # RestartSec and a start: measured 2.8-6.3 s; 2x.
+    assert k["seconds_to_new_pid"] < 2 * 6.3, k
+
+
+@pytest.mark.parametrize("which", ["stop", "final_stop"])
+def test_stop_leaves_zero_force_last(res, which):
+    s = res[which]
+    assert s["ActiveState"] == "inactive" and s["Result"] == "success", s
+    assert not s["sigkill"], s["journal"]
+    assert s["seconds"] < STOP_TIMEOUT_S, s
+    assert s["last"] is not None and s["last"][2] == 0.0, s
+    if which == "stop":
+        # It was pushing the cart just before: the zero is the stop's, not the plant's rest.
+        assert s["nonzero_in_second_before"] > 0, s
