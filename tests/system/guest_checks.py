@@ -178,12 +178,25 @@ def check_sync_jitter():
             **cyc_fig, "cyclictest_rc": cyc.returncode}
 
 
+def check_native_path():
+    """Inside the guest this kernel has vcan, as a real target does: tools/guest must see that and
+    run a command directly (no guest in the guest), with the same network set-up, status out."""
+    guest = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "tools", "guest")
+    native = subprocess.run([guest, "native"]).returncode
+    r = subprocess.run([guest, "run", "--vxcan", "--", "sh", "-c",
+                        'echo "$PENDULUM_IN_GUEST"; ip -br link; ip route show table all 239.0.0.0/8;'
+                        ' exit 5'], capture_output=True, text=True, timeout=60)
+    return {"native": native == 0, "rc": r.returncode, "stdout": r.stdout.splitlines(),
+            "stderr": r.stderr[-1000:],
+            "uml_booted": "ready after" in r.stderr}
+
+
 def main():
     out_path = sys.argv[1]
     results = {"in_guest": os.environ.get("PENDULUM_IN_GUEST", ""), "uname": os.uname().release}
     for name, fn in [("can_raw", check_can_raw), ("can_utils", check_can_utils),
                      ("realtime", check_realtime), ("lcm", check_lcm),
-                     ("sync_jitter", check_sync_jitter)]:
+                     ("sync_jitter", check_sync_jitter), ("native_path", check_native_path)]:
         try:
             results[name] = fn()
         except Exception as e:  # one broken check must not hide the others' figures

@@ -22,7 +22,7 @@ UNITS = os.path.join(SRC, "daemon", "systemd")
 SUBSCRIBER = r"""
 import json, sys, lcm
 from pendulum import force_cmd_t
-lc = lcm.LCM("udpm://239.255.76.67:7667?ttl=0")
+lc = lcm.LCM("udpm://239.255.76.67:7667?ttl=0&recv_buf_size=4194304")
 out = open(sys.argv[1], "w", buffering=1)
 def on(ch, data):
     m = force_cmd_t.decode(data)
@@ -32,6 +32,9 @@ while True:
     lc.handle_timeout(100)
 """
 CAP_NAMES = {14: "CAP_IPC_LOCK", 23: "CAP_SYS_NICE"}
+# systemd's catalogue ids of "Stopping UNIT..." and "Stopped UNIT." (sd-messages.h).
+UNIT_STOPPING = "de5b426a63be47a7b6ac3eaac82e2f6f"
+UNIT_STOPPED = "9d1aaa27d60140bd96365438aad20286"
 
 
 def sh(*args, timeout=60):
@@ -125,23 +128,54 @@ def forces(path):
         return []
 
 
+def fork_to_ready():
+    """The daemon's own share of a start: from its fork to its READY=1, on systemd's clock
+    (systemctl's wall time adds the wait for network-online.target)."""
+    st = show("ExecMainStartTimestampMonotonic", "ActiveEnterTimestampMonotonic")
+    return round((int(st["ActiveEnterTimestampMonotonic"]) -
+                  int(st["ExecMainStartTimestampMonotonic"])) / 1e6, 3)
+
+
+def fork_after(t0):
+    """Seconds from t0 (time.monotonic(), the guest's CLOCK_MONOTONIC, as systemd's) to the fork
+    of the unit's current main process, on systemd's own clock: no polling latency in it."""
+    return round(int(show("ExecMainStartTimestampMonotonic")["ExecMainStartTimestampMonotonic"])
+                 / 1e6 - t0, 3)
+
+
+def require(cond, why):
+    """The later steps mean nothing without this one: stop here (recorded as the error)."""
+    if not cond:
+        raise RuntimeError(why)
+
+
 def run(out_dir, res):
     install()
     res["network"] = network()
     # The plant beside it: the simulator as a transient unit of its own (root, no firewall).
-    sh("systemd-run", "--unit=pendulum-sim", "--quiet", os.path.join(BUILD, "bin", "pendulum-sim"))
+    # Under SCHED_FIFO below the daemon's 50: the guest has one CPU for the plant, the daemon
+    # and this script, and a starved plant sends no samples, so the daemon would only wait.
+    sh("systemd-run", "--unit=pendulum-sim", "--quiet", os.path.join(BUILD, "bin", "pendulum-sim"),
+       "--set", "sim.rt_priority=40")
     force_log = os.path.join(out_dir, "forces.jsonl")
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([os.path.join(BUILD, "python"), env.get("PYTHONPATH", "")])
+    # The recorder stays under normal scheduling (it hears the whole bus, 2200 datagrams a second:
+    # above normal it would starve this script in the guest's one CPU); its 4 MB socket buffer
+    # carries it through the moments the real-time processes take the CPU.
     sub = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, force_log], env=env)
+    res["_sub"] = sub
 
-    t0 = time.monotonic()
-    r = sh("systemctl", "start", "pendulumd", timeout=90)
+    t0, start_wall = time.monotonic(), time.time()
+    r = sh("systemctl", "start", "pendulumd", timeout=60)
+    st = show("Type", "ActiveState", "SubState", "NRestarts", "StatusText")
     res["start"] = {"seconds": round(time.monotonic() - t0, 2), "rc": r.returncode,
-                    **show("Type", "ActiveState", "SubState", "NRestarts", "StatusText")}
+                    "fork_to_ready_s": fork_to_ready(), **st}
     pid = main_pid()
+    require(res["start"]["SubState"] == "running" and pid, "pendulumd did not reach running")
     time.sleep(1)  # the loop thread switches to SCHED_FIFO once it runs
-    res["process"] = proc_status(pid) if pid else {}
+    require(os.path.exists(f"/proc/{pid}"), f"pendulumd ({pid}) ended within 1 s of its start")
+    res["process"] = proc_status(pid)
 
     # Fed: the unit's watchdog stamp moves on and nothing restarts over 2.5 watchdog intervals.
     w0 = show("WatchdogTimestampMonotonic")["WatchdogTimestampMonotonic"]
@@ -154,9 +188,13 @@ def run(out_dir, res):
                   "nonzero_forces": sum(1 for f in forces(force_log) if f[2] != 0.0)}
 
     # Stopped while it controls; then started again for the rest.
-    res["stop"] = stop(force_log)
-    sh("systemctl", "start", "pendulumd", timeout=90)
+    time.sleep(1)
+    res["stop"] = stop(force_log, start_wall)
+    require(not res["stop"]["sigkill"], "the first stop needed SIGKILL")
+    sh("systemctl", "start", "pendulumd", timeout=60)
+    res["start"]["again_fork_to_ready_s"] = fork_to_ready()
     pid = main_pid()
+    require(pid, "pendulumd did not start again")
 
     # Frozen: the watchdog fires and Restart= brings it back.
     n0, wall0 = int(show("NRestarts")["NRestarts"]), time.time()
@@ -165,45 +203,67 @@ def run(out_dir, res):
         os.kill(pid, signal.SIGSTOP)
     new = wait_until(running_with_new_pid(pid), 40)
     res["frozen"] = {"seconds_to_new_pid": round(time.monotonic() - t0, 2), "new_pid": new or 0,
+                     "to_new_fork_s": fork_after(t0),
                      "restarts": int(show("NRestarts")["NRestarts"]) - n0,
                      "journal_watchdog": "Watchdog timeout" in sh(
                          "journalctl", "-u", "pendulumd", "-o", "cat", "--no-pager",
                          "--since", f"@{wall0:.3f}").stdout}
 
+    require(new, "pendulumd did not come back after the watchdog")
     # Killed: Restart= brings it back.
-    pid = new or main_pid()
+    pid = new
     n0 = int(show("NRestarts")["NRestarts"])
     t0 = time.monotonic()
     if pid:
         os.kill(pid, signal.SIGKILL)
     new = wait_until(running_with_new_pid(pid), 30)
+    start_wall = time.time()
     res["killed"] = {"seconds_to_new_pid": round(time.monotonic() - t0, 2), "new_pid": new or 0,
+                     "to_new_fork_s": fork_after(t0),
                      "restarts": int(show("NRestarts")["NRestarts"]) - n0}
+    require(new, "pendulumd did not come back after SIGKILL")
 
-    res["final_stop"] = stop(force_log)
+    time.sleep(1)
+    res["final_stop"] = stop(force_log, start_wall)
     sub.terminate()
     sub.wait()
 
 
-def stop(force_log):
-    """SIGTERM: the daemon's zero force goes out last and it exits 0, not by SIGKILL."""
-    before = len(forces(force_log))
-    time.sleep(1)
-    fs = forces(force_log)
-    nonzero_before = sum(1 for f in fs[before:] if f[2] != 0.0)
-    n_before = len(fs)
+def stop(force_log, since_wall):
+    """SIGTERM: the daemon's zero force goes out last and it exits 0, not by SIGKILL.
+    `since_wall`: when this run of the daemon started (time.time())."""
     stop_wall = time.time()
     t0 = time.monotonic()
     sh("systemctl", "stop", "pendulumd", timeout=30)
     stop_s = time.monotonic() - t0
-    time.sleep(1)  # anything sent after the last command would arrive by now
+    # The subscriber may lag behind the bus in the guest: wait until it has been quiet for 1 s.
+    n, quiet_since = -1, time.monotonic()
+    while time.monotonic() - quiet_since < 1.0 and time.monotonic() - t0 < 10:
+        m = len(forces(force_log))
+        if m != n:
+            n, quiet_since = m, time.monotonic()
+        time.sleep(0.1)
     fs = forces(force_log)
     s = show("ActiveState", "Result")
+    # systemd's own clock of the stop (systemctl's wall time adds its exec, slow in a loaded
+    # guest): its "Stopping" and "Stopped" journal entries, by their message ids.
+    stamps = {}
+    for line in sh("journalctl", "-u", "pendulumd", "-o", "json", "--no-pager",
+                   "--since", f"@{stop_wall:.3f}").stdout.splitlines():
+        e = json.loads(line)
+        if e.get("MESSAGE_ID") in (UNIT_STOPPING, UNIT_STOPPED):
+            stamps.setdefault(e["MESSAGE_ID"], int(e["__MONOTONIC_TIMESTAMP"]))
+    unit_s = ((stamps[UNIT_STOPPED] - stamps[UNIT_STOPPING]) / 1e6
+              if len(stamps) == 2 else -1.0)
     journal = sh("journalctl", "-u", "pendulumd", "-o", "cat", "--no-pager",
                  "--since", f"@{stop_wall:.3f}").stdout
-    return {"seconds": round(stop_s, 2), **s, "journal": journal.splitlines(),
+    # By publication time (utime, us): what this run of the daemon sent before it was told to stop.
+    run = [f for f in fs if since_wall <= f[0] / 1e6 < stop_wall]
+    return {"seconds": round(stop_s, 2), "unit_stop_s": round(unit_s, 3), **s,
+            "journal": journal.splitlines(),
             "sigkill": "SIGKILL" in journal or "timed out" in journal,
-            "nonzero_in_second_before": nonzero_before, "after_stop": len(fs) - n_before,
+            "sent_before": len(run), "nonzero_before": sum(1 for f in run if f[2] != 0.0),
+            "sent_in_1s_before": sum(1 for f in run if f[0] / 1e6 >= stop_wall - 1.0),
             "last": fs[-1] if fs else None}
 
 
@@ -217,6 +277,13 @@ def main():
         run(out_dir, res)
     except Exception as e:
         res["error"] = f"{type(e).__name__}: {e}"
+    finally:
+        # Whatever happened, nothing real-time may keep the guest's one CPU from powering off.
+        sh("systemctl", "stop", "pendulumd", "pendulum-sim")
+        sub = res.pop("_sub", None)
+        if sub is not None:
+            sub.kill()
+            sub.wait()
     res["seconds"] = round(time.monotonic() - t0, 1)
     res["journal"] = sh("journalctl", "-u", "pendulumd", "-u", "systemd-networkd", "-o",
                         "short-monotonic", "--no-pager").stdout.splitlines()[-60:]

@@ -40,13 +40,16 @@ def checks():
         os.remove(out)
     script = os.path.join(tl.source_dir(), "tests", "system", "guest_checks.py")
     # cwd: the build folder, inside the repository, which the guest mounts writable.
-    r, wall = guest_run(["--timeout", "150", "--", sys.executable, script, out], timeout=200)
+    # --vxcan: the module the native-path check's own --vxcan needs.
+    r, wall = guest_run(["--timeout", "150", "--vxcan", "--", sys.executable, script, out],
+                        timeout=200)
     m = re.search(r"ready after ([0-9.]+) s", r.stderr)
-    print(f"guest boot: ready after {m.group(1) if m else '?'} s, {wall:.1f} s wall for the checks boot")
+    boot = f"boot: ready after {m.group(1) if m else '?'} s, {wall:.1f} s wall for the checks boot"
     assert os.path.exists(out), "the guest wrote no results: " + r.stderr[-2000:]
     with open(out) as f:
         res = json.load(f)
     res["_returncode"] = r.returncode
+    res["_boot"] = boot
     return res
 
 
@@ -82,18 +85,33 @@ def test_lcm_on_loopback(checks):
     assert c["sources"] == ["127.0.0.1"], c
 
 
-def test_sync_jitter_beside_cyclictest(checks):
+def test_sync_jitter_beside_cyclictest(checks, capsys):
     c = checks["sync_jitter"]
     assert "error" not in c, c
-    print("SYNC every 5 ms: period mean %.1f us, std %.0f us, |dev| p99 %.0f us, max %.0f us; "
-          "sender wake-up avg %.0f us, max %.0f us; cyclictest in the same guest: avg %s us, max %s us"
-          % (c["period_mean_us"], c["period_std_us"], c["period_dev_us_p99"], c["period_dev_us_max"],
-             c["wake_us_avg"], c["wake_us_max"], c.get("cyclictest_avg_us"), c.get("cyclictest_max_us")))
+    with capsys.disabled():  # the figure belongs in the test log even when the test passes
+        print("\nguest_kernel: " + checks["_boot"])
+        print("SYNC every 5 ms: period mean %.1f us, std %.0f us, |dev| p99 %.0f us, max %.0f us;"
+              " sender wake-up avg %.0f us, max %.0f us; cyclictest in the same guest: avg %s us,"
+              " max %s us"
+              % (c["period_mean_us"], c["period_std_us"], c["period_dev_us_p99"],
+                 c["period_dev_us_max"], c["wake_us_avg"], c["wake_us_max"],
+                 c.get("cyclictest_avg_us"), c.get("cyclictest_max_us")))
     assert c["received"] == c["sent"]
     assert c["cyclictest_rc"] == 0 and "cyclictest_max_us" in c, c
     # Absolute deadlines do not drift: the mean period is 5 ms, give or take one late last frame
     # spread over the 599 intervals (5 ms / 599 = 8 us; 25 us allows 3 such).
     assert abs(c["period_mean_us"] - 5000.0) < 25.0
+
+
+def test_native_path_where_vcan_exists(checks):
+    # Inside the guest (or on a real target) the kernel has vcan: tools/guest runs the command
+    # directly, in a network namespace of its own with the same set-up, and passes its status.
+    c = checks["native_path"]
+    assert c.get("native") is True and c["rc"] == 5 and not c["uml_booted"], c
+    out = c["stdout"]
+    assert out[0] == "native", c
+    assert any(l.startswith("vcan0 ") and "UP" in l for l in out), c
+    assert any(l.startswith("vxcan0@vxcan1") for l in out) and any("src 127.0.0.1" in l for l in out), c
 
 
 @pytest.mark.skipif(native(), reason="this host has vcan itself: no guest boots")

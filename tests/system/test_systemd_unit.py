@@ -29,10 +29,10 @@ def res():
     r = subprocess.run([GUEST, "run", "--systemd", "--timeout", "240", "--", sys.executable, script,
                         out], capture_output=True, text=True, timeout=300)
     print(r.stdout + r.stderr)
-    print(f"systemd boot and checks: {time.monotonic() - t0:.1f} s wall")
     assert r.returncode == 0, r.stderr[-3000:]
     with open(report) as f:
         res = json.load(f)
+    res["_wall"] = time.monotonic() - t0
     print("\n".join(res.get("journal", [])))
     return res
 
@@ -55,13 +55,25 @@ def test_networkd_brings_up_lo_route_and_vcan0(res):
     assert n["vcan0_is_vcan"] and "UP" in n["vcan0"], n
 
 
-def test_notify_start(res):
+def test_notify_start(res, capsys):
     s = res["start"]
+    def fig(part, key):
+        return res.get(part, {}).get(key, "?")
+    with capsys.disabled():  # the figures belong in the test log even when the test passes
+        print(f"\nsystemd_unit: {res['_wall']:.1f} s wall for the boot and the checks;"
+              f" start {s['seconds']} s (fork to READY=1 {s['fork_to_ready_s']} s,"
+              f" again {s.get('again_fork_to_ready_s', '?')} s),"
+              f" SIGSTOP to new fork {fig('frozen', 'to_new_fork_s')} s"
+              f" (running {fig('frozen', 'seconds_to_new_pid')} s),"
+              f" SIGKILL to new fork {fig('killed', 'to_new_fork_s')} s"
+              f" (running {fig('killed', 'seconds_to_new_pid')} s),"
+              f" stop {fig('stop', 'unit_stop_s')} s (systemctl {fig('stop', 'seconds')} s)")
     assert s["rc"] == 0 and s["Type"] == "notify", s
     assert (s["ActiveState"], s["SubState"]) == ("active", "running"), s
-    # One failing liblcm self test costs 10 s; with the route's source missing the start took
-    # 31 s (three of them). A start without any stays below one.
-    assert s["seconds"] < 10.0, s
+    # One failing liblcm self test costs 10 s; with the route's source missing the daemon took
+    # 31 s from its fork to READY=1 (three of them), every time. A start without any stays below
+    # one; the better of two starts, because a loaded host has stalled a first start for 22 s.
+    assert 0 < min(s["fork_to_ready_s"], s["again_fork_to_ready_s"]) < 10.0, s
 
 
 def test_dynamic_user_with_two_capabilities(res):
@@ -84,15 +96,16 @@ def test_watchdog_fed_while_it_controls(res):
 def test_watchdog_fires_when_frozen(res):
     f = res["frozen"]
     assert f["journal_watchdog"] and f["new_pid"] and f["restarts"] == 1, f
-    # WatchdogSec, the abort, RestartSec and a start: measured 5.6-6.2 s; 2x.
-    assert f["seconds_to_new_pid"] < 2 * 6.2, f
+    # From SIGSTOP to the new process's fork on systemd's clock: at most WatchdogSec, then
+    # RestartSec (4 s; the abort of a stopped process is immediate: systemd sends SIGCONT); 2x.
+    assert 0 < f["to_new_fork_s"] < 2 * (WATCHDOG_S + RESTART_S), f
 
 
 def test_restart_after_sigkill(res):
     k = res["killed"]
     assert k["new_pid"] and k["restarts"] == 1, k
-    # RestartSec and a start: measured 2.8-6.3 s; 2x.
-    assert k["seconds_to_new_pid"] < 2 * 6.3, k
+    # From SIGKILL to the new process's fork on systemd's clock: RestartSec; 2x.
+    assert 0 < k["to_new_fork_s"] < 2 * RESTART_S, k
 
 
 @pytest.mark.parametrize("which", ["stop", "final_stop"])
@@ -100,8 +113,11 @@ def test_stop_leaves_zero_force_last(res, which):
     s = res[which]
     assert s["ActiveState"] == "inactive" and s["Result"] == "success", s
     assert not s["sigkill"], s["journal"]
-    assert s["seconds"] < STOP_TIMEOUT_S, s
+    # Within the unit's TimeoutStopSec (past it systemd would SIGKILL), on systemd's own clock.
+    assert 0 <= s["unit_stop_s"] < STOP_TIMEOUT_S, s
     assert s["last"] is not None and s["last"][2] == 0.0, s
+    assert s["sent_in_1s_before"] > 0, s  # it was commanding up to the stop
     if which == "stop":
-        # It was pushing the cart just before: the zero is the stop's, not the plant's rest.
-        assert s["nonzero_in_second_before"] > 0, s
+        # It pushed the cart in this run: the zero is the stop's, not only the plant's rest.
+        # (A loaded host can make it wait or go SAFE, zero force, in the last second.)
+        assert s["nonzero_before"] > 0, s
