@@ -22,7 +22,7 @@ UNITS = os.path.join(SRC, "daemon", "systemd")
 SUBSCRIBER = r"""
 import json, sys, lcm
 from pendulum import force_cmd_t
-lc = lcm.LCM("udpm://239.255.76.67:7667?ttl=0&recv_buf_size=4194304")
+lc = lcm.LCM("udpm://239.255.76.67:7667?ttl=0")
 out = open(sys.argv[1], "w", buffering=1)
 def on(ch, data):
     m = force_cmd_t.decode(data)
@@ -153,16 +153,15 @@ def run(out_dir, res):
     install()
     res["network"] = network()
     # The plant beside it: the simulator as a transient unit of its own (root, no firewall).
-    # Under SCHED_FIFO below the daemon's 50: the guest has one CPU for the plant, the daemon
-    # and this script, and a starved plant sends no samples, so the daemon would only wait.
-    sh("systemd-run", "--unit=pendulum-sim", "--quiet", os.path.join(BUILD, "bin", "pendulum-sim"),
-       "--set", "sim.rt_priority=40")
+    # Normal scheduling: a real-time simulator that falls behind in a loaded guest's one CPU
+    # starves everything below the daemon, this script included.
+    sh("systemd-run", "--unit=pendulum-sim", "--quiet", os.path.join(BUILD, "bin", "pendulum-sim"))
     force_log = os.path.join(out_dir, "forces.jsonl")
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([os.path.join(BUILD, "python"), env.get("PYTHONPATH", "")])
     # The recorder stays under normal scheduling (it hears the whole bus, 2200 datagrams a second:
-    # above normal it would starve this script in the guest's one CPU); its 4 MB socket buffer
-    # carries it through the moments the real-time processes take the CPU.
+    # above normal it would starve this script in the guest's one CPU); its socket buffer
+    # (the default) loses datagrams only when the guest is starved.
     sub = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, force_log], env=env)
     res["_sub"] = sub
 
