@@ -2,7 +2,7 @@
 
 Every test that sends LCM traffic calls `enter_private_netns()` first (pytest: in a module-level
 fixture). It moves the test process into a network namespace of its own, which disappears with
-it, then brings up `lo` with multicast and routes 239.0.0.0/8 there. No traffic ever leaves
+it, then brings up `lo` with multicast and routes 239.0.0.0/8 there from 127.0.0.1. No traffic ever leaves
 loopback. The bus itself (URL, namespace, recorder, mode names) is tools/lib/pendulum_bus.py,
 shared with the demo.
 """
