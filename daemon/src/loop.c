@@ -567,8 +567,10 @@ static void run_lockstep(struct loop *l)
             continue;
         }
         const int64_t wake = os_mono_ns();
+        /* One message a pass, no drain: each sample gets a period of its own, so that the
+         * answers are a function of the samples alone and not of how many arrived together
+         * (a simulator waits for each answer; a log player does not). */
         lcm_handle(l->lcm);
-        drain(l);
         if (l->fresh == 2) {
             /* The simulator repeated a sample it waits on: send the same answer again. */
             publish_force(l, l->u_prev, l->u_prev != 0.0);
