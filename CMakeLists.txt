@@ -18,6 +18,12 @@ option(PENDULUM_WERROR "Treat compiler warnings as errors" OFF)
 option(PENDULUM_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 
 add_compile_options(-Wall -Wextra -Wshadow -Wpointer-arith -Wformat=2)
+# Hardening as Debian builds its packages: checked string and memory calls where the size is
+# known, and every symbol bound at start (no lazy binding on a first call inside the 200 Hz loop).
+if(NOT PENDULUM_SANITIZE)
+  add_compile_definitions($<$<NOT:$<CONFIG:Debug>>:_FORTIFY_SOURCE=2>)
+endif()
+add_link_options(-Wl,-z,relro,-z,now)
 if(PENDULUM_WERROR)
   add_compile_options(-Werror)
 endif()
@@ -53,6 +59,7 @@ find_package(Python3 COMPONENTS Interpreter REQUIRED)
 include(CTest)
 enable_testing()
 include(${CMAKE_SOURCE_DIR}/cmake/PendulumTesting.cmake)
+include(${CMAKE_SOURCE_DIR}/cmake/PendulumPackaging.cmake)
 
 add_subdirectory(lcmtypes)
 set(_pendulum_dirs common control plant_sim daemon)
@@ -64,3 +71,5 @@ foreach(_dir ${_pendulum_dirs})
     add_subdirectory(${_dir})
   endif()
 endforeach()
+# The package (cpack -G DEB), once every target exists.
+pendulum_packaging_finish()

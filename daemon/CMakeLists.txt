@@ -4,3 +4,15 @@ add_executable(pendulumd
 target_include_directories(pendulumd PRIVATE src)
 target_link_libraries(pendulumd PRIVATE pendulum_control pendulum_common pendulum_lcmtypes
   pendulum_alloc_count Threads::Threads)
+
+# Installed (cmake/PendulumPackaging.cmake): the program and its man page, its INI file as a
+# conffile, the systemd unit and the networkd files (none enabled), the two-host examples.
+pendulum_install_program(pendulumd "inverted pendulum controller daemon (LTV predictive control over LCM)")
+pendulum_install_config(${CMAKE_CURRENT_SOURCE_DIR}/pendulumd.ini)
+pendulum_install_unit(${CMAKE_CURRENT_SOURCE_DIR}/systemd/pendulumd.service)
+file(GLOB PENDULUM_NETWORKD_FILES CONFIGURE_DEPENDS
+  ${CMAKE_CURRENT_SOURCE_DIR}/systemd/*.network ${CMAKE_CURRENT_SOURCE_DIR}/systemd/*.netdev)
+install(FILES ${PENDULUM_NETWORKD_FILES} DESTINATION ${PENDULUM_NETWORKDIR})
+file(GLOB PENDULUM_SYSTEMD_EXAMPLES CONFIGURE_DEPENDS
+  ${CMAKE_CURRENT_SOURCE_DIR}/systemd/*.example ${CMAKE_CURRENT_SOURCE_DIR}/systemd/*/*.example)
+install(FILES ${PENDULUM_SYSTEMD_EXAMPLES} DESTINATION ${PENDULUM_DOCDIR}/examples)

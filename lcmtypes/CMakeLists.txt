@@ -35,3 +35,17 @@ if(Java_FOUND)
 else()
   message(WARNING "No Java compiler: the lcm-spy type jar is not built")
 endif()
+
+# Installed: the Python module (beside, not in, dist-packages: see cmake/PendulumPackaging.cmake)
+# and the type jar for lcm-spy.
+install(DIRECTORY ${CMAKE_BINARY_DIR}/python/pendulum DESTINATION ${PENDULUM_PYTHONDIR}
+  FILES_MATCHING PATTERN "*.py" PATTERN "__pycache__" EXCLUDE)
+# Debian's Java policy: /usr/share/java/NAME-VERSION.jar and the link NAME.jar to it.
+if(Java_FOUND)
+  get_target_property(_pendulum_jar pendulum_lcmtypes_jar JAR_FILE)
+  set(_pendulum_jar_name pendulum-lcmtypes-${PROJECT_VERSION}.jar)
+  file(MAKE_DIRECTORY ${CMAKE_BINARY_DIR}/packaging)
+  file(CREATE_LINK ${_pendulum_jar_name} ${CMAKE_BINARY_DIR}/packaging/pendulum-lcmtypes.jar SYMBOLIC)
+  install(FILES ${_pendulum_jar} DESTINATION ${CMAKE_INSTALL_DATADIR}/java RENAME ${_pendulum_jar_name})
+  install(FILES ${CMAKE_BINARY_DIR}/packaging/pendulum-lcmtypes.jar DESTINATION ${CMAKE_INSTALL_DATADIR}/java)
+endif()

@@ -6,3 +6,6 @@ target_link_libraries(pendulum_plant PUBLIC pendulum_control pendulum_common m)
 
 add_executable(pendulum-sim main.c)
 target_link_libraries(pendulum-sim PRIVATE pendulum_plant pendulum_lcmtypes)
+
+pendulum_install_program(pendulum-sim "simulator of the Amira PS600 pendulum and its Quanser Q8 card over LCM")
+pendulum_install_config(${CMAKE_CURRENT_SOURCE_DIR}/pendulum-sim.ini)

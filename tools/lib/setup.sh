@@ -15,6 +15,9 @@ PENDULUM_APT_PACKAGES=(
   can-utils                              # candump/cansend for the CAN path
   rt-tests                               # cyclictest, the yardstick for loop timing
   python3-venv                           # the project virtual environment
+  dpkg-dev file                          # cpack -G DEB: dpkg-shlibdeps for Depends, file for ELF
+  help2man                               # the man pages, made from each program's --help
+  lintian                                # the package's check (tests/deploy/test_package.py)
 )
 
 pendulum_log() { printf '\033[1m[%s]\033[0m %s\n' "${PENDULUM_TOOL:-setup}" "$*" >&2; }

@@ -1,0 +1,141 @@
+# The Debian package, made by CPack: cmake --build build && (cd build && cpack -G DEB).
+#
+# One package, `pendulum`, rather than a controller and a plant package. The programs are small
+# (liblcm is linked statically), share the LCM types, the INI conventions and the man pages, and
+# the package enables no service by itself: the controller host starts pendulumd.service, the
+# plant host runs pendulum-sim (or a real rig's I/O process), from the same package. Two
+# packages would need a third one for the shared types and versioned dependencies between the
+# three, for a saving of a few hundred kB on each host.
+#
+# Layout: programs in /usr/bin, their INI files in /etc/pendulum (conffiles), the systemd unit
+# and the networkd files in /lib/systemd/{system,network} (nothing enabled), the lcm-spy type jar
+# in /usr/share/java, the generated Python module in /usr/share/pendulum/python (not in
+# dist-packages: Debian's python3-pendulum, a date library, owns the name `pendulum` there), the
+# two-host drop-in and network example under /usr/share/doc/pendulum/examples, a man page per
+# program made from its --help by help2man.
+#
+# The installed unit is the one of daemon/systemd/ with ExecStart pointing at the installed
+# binary; the file in the source tree stays as it is for installing by hand.
+
+include(GNUInstallDirs)
+
+set(PENDULUM_SYSCONFDIR "/etc/pendulum" CACHE PATH "Where the INI files are installed")
+set(PENDULUM_UNITDIR "/lib/systemd/system" CACHE PATH "Where the systemd units are installed")
+set(PENDULUM_NETWORKDIR "/lib/systemd/network" CACHE PATH "Where the networkd files are installed")
+set(PENDULUM_PYTHONDIR "${CMAKE_INSTALL_DATADIR}/pendulum/python" CACHE STRING
+    "Where the generated Python module is installed (relative to the prefix)")
+set(PENDULUM_DOCDIR "${CMAKE_INSTALL_DATADIR}/doc/pendulum")
+# The conffiles of the package: every INI file installed through pendulum_install_config().
+set_property(GLOBAL PROPERTY PENDULUM_CONFFILES "")
+
+find_program(PENDULUM_HELP2MAN help2man)
+find_program(PENDULUM_GZIP gzip)
+if(NOT PENDULUM_HELP2MAN OR NOT PENDULUM_GZIP)
+  message(WARNING "help2man or gzip not found: no man pages (tools/lib/setup.sh installs help2man)")
+endif()
+
+# pendulum_install_program(TARGET "one line of what it does"): the binary to /usr/bin and its
+# man page, made at build time from its --help (the same text a user sees, so it never drifts).
+function(pendulum_install_program target description)
+  install(TARGETS ${target} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+  if(NOT PENDULUM_HELP2MAN OR NOT PENDULUM_GZIP)
+    return()
+  endif()
+  set(dir ${CMAKE_BINARY_DIR}/man)
+  set(page ${dir}/${target}.1.gz)
+  # --version-string: the programs have no --version; -N: no pointer to a Texinfo manual.
+  # gzip -n: no name or time stamp inside, so the page is the same from build to build.
+  add_custom_command(OUTPUT ${page}
+    COMMAND ${CMAKE_COMMAND} -E make_directory ${dir}
+    COMMAND ${PENDULUM_HELP2MAN} -N --no-discard-stderr
+            --version-string=${PROJECT_VERSION} --name=${description}
+            --output=${dir}/${target}.1 $<TARGET_FILE:${target}>
+    COMMAND ${PENDULUM_GZIP} -9nf ${dir}/${target}.1
+    DEPENDS ${target}
+    COMMENT "Man page of ${target} (help2man)"
+    VERBATIM)
+  add_custom_target(${target}_man ALL DEPENDS ${page})
+  install(FILES ${page} DESTINATION ${CMAKE_INSTALL_MANDIR}/man1)
+endfunction()
+
+# pendulum_install_config(FILE): an INI file to /etc/pendulum, listed as a conffile so that an
+# upgrade keeps the user's edits.
+function(pendulum_install_config file)
+  install(FILES ${file} DESTINATION ${PENDULUM_SYSCONFDIR})
+  get_filename_component(name ${file} NAME)
+  set_property(GLOBAL APPEND PROPERTY PENDULUM_CONFFILES "${PENDULUM_SYSCONFDIR}/${name}")
+endfunction()
+
+# pendulum_install_unit(FILE): a systemd unit with its ExecStart pointed at the installed
+# program (the source's says /usr/local/bin, for installing by hand). Rewritten at install time,
+# when the prefix is known: cpack installs with /usr, `cmake --install` with whatever it is given.
+function(pendulum_install_unit file)
+  get_filename_component(name ${file} NAME)
+  set(out ${CMAKE_BINARY_DIR}/packaging/systemd/${name})
+  install(CODE "
+    file(READ \"${file}\" text)
+    string(REPLACE \"/usr/local/bin/\" \"\${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_BINDIR}/\" text \"\${text}\")
+    string(REPLACE \"/usr/local/share/doc/pendulum/\" \"\${CMAKE_INSTALL_PREFIX}/${PENDULUM_DOCDIR}/\"
+           text \"\${text}\")
+    file(WRITE \"${out}\" \"\${text}\")")
+  install(FILES ${out} DESTINATION ${PENDULUM_UNITDIR})
+endfunction()
+
+# Called at the end of the top CMakeLists, once every target exists.
+function(pendulum_packaging_finish)
+  if(TARGET pendulum-canbridge)
+    pendulum_install_program(pendulum-canbridge "bridge between LCM and the drive's CAN link")
+  endif()
+
+  install(FILES ${CMAKE_SOURCE_DIR}/README.md DESTINATION ${PENDULUM_DOCDIR})
+  install(FILES ${CMAKE_SOURCE_DIR}/cmake/debian/copyright DESTINATION ${PENDULUM_DOCDIR})
+  # Debian wants a changelog in every package; CPack writes none. The package is native (built
+  # from the project's own tree, no Debian revision): changelog.gz, not changelog.Debian.gz.
+  set(changelog ${CMAKE_BINARY_DIR}/packaging/changelog)
+  # string(TIMESTAMP) takes $SOURCE_DATE_EPOCH when it is set (a reproducible build).
+  string(TIMESTAMP date "%a, %d %b %Y %H:%M:%S +0000" UTC)
+  file(WRITE ${changelog}
+    "pendulum (${PROJECT_VERSION}) unstable; urgency=medium\n\n"
+    "  * Built from the project's source tree with CPack.\n\n"
+    " -- ${CPACK_PACKAGE_CONTACT}  ${date}\n")
+  add_custom_command(OUTPUT ${changelog}.gz
+    COMMAND ${PENDULUM_GZIP} -9nkf ${changelog}
+    DEPENDS ${CMAKE_CURRENT_LIST_FILE}
+    VERBATIM)
+  add_custom_target(pendulum_changelog ALL DEPENDS ${changelog}.gz)
+  install(FILES ${changelog}.gz DESTINATION ${PENDULUM_DOCDIR})
+
+  get_property(conffiles GLOBAL PROPERTY PENDULUM_CONFFILES)
+  list(JOIN conffiles "\n" text)
+  file(WRITE ${CMAKE_BINARY_DIR}/packaging/conffiles "${text}\n")
+  set(CPACK_DEBIAN_PACKAGE_CONTROL_EXTRA ${CMAKE_BINARY_DIR}/packaging/conffiles PARENT_SCOPE)
+  set(CPACK_DEBIAN_PACKAGE_CONTROL_EXTRA ${CMAKE_BINARY_DIR}/packaging/conffiles)
+  include(CPack)
+endfunction()
+
+set(CPACK_PACKAGE_NAME pendulum)
+set(CPACK_PACKAGE_VENDOR "pendulum")
+set(PENDULUM_PACKAGE_CONTACT "pendulum maintainers <pendulum@example.org>" CACHE STRING
+    "Maintainer of the Debian package (name <address>)")
+set(CPACK_PACKAGE_CONTACT "${PENDULUM_PACKAGE_CONTACT}")
+set(CPACK_PACKAGE_VERSION ${PROJECT_VERSION})
+set(CPACK_PACKAGE_DESCRIPTION_SUMMARY "inverted pendulum controller with LTV predictive control over LCM")
+set(CPACK_PACKAGE_DESCRIPTION "A controller daemon that swings an inverted pendulum on a cart up and balances
+it with the linear-time-varying model predictive control of Varga and Lantos
+(2005), at 200 Hz under SCHED_FIFO, talking to the plant over LCM; a simulator
+of the Amira PS600 pendulum and its Quanser Q8 card; and a command-line tool
+for the control library. Ships a systemd unit and networkd files.")
+set(CPACK_PACKAGING_INSTALL_PREFIX /usr)
+set(CPACK_GENERATOR DEB)
+set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)
+set(CPACK_DEBIAN_PACKAGE_SECTION science)
+set(CPACK_DEBIAN_PACKAGE_PRIORITY optional)
+# The run-time libraries of the programs, found by dpkg-shlibdeps (GLib, inih, cJSON, libstdc++).
+set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
+set(CPACK_DEBIAN_PACKAGE_GENERATE_SHLIBS OFF)
+# iproute2 for the networkd-less set-up of the README; the Python module needs LCM's Python
+# binding, which Debian has only in a version too old for the project (1.3.1): suggested.
+set(CPACK_DEBIAN_PACKAGE_RECOMMENDS "iproute2")
+set(CPACK_DEBIAN_PACKAGE_SUGGESTS "python3, default-jre-headless")
+set(CPACK_STRIP_FILES ON)
+set(CPACK_SOURCE_IGNORE_FILES "/build.*/;/\\\\.venv/;/\\\\.cache/;/runs/;/\\\\.git/")

@@ -1,0 +1,151 @@
+"""The Debian package as a user gets it: `cpack -G DEB` on the build, unpacked into a scratch
+root with `dpkg -x`, its programs run from there, its control data and lintian's verdict read."""
+import glob
+import gzip
+import os
+import re
+import shutil
+import subprocess
+import sys
+import zipfile
+
+import pytest
+import pendulum_testlib as tl
+
+PROGRAMS = ["pendulumd", "pendulum-sim", "pendulum-mpc"]
+CONFFILES = ["/etc/pendulum/pendulumd.ini", "/etc/pendulum/pendulum-sim.ini"]
+UNITS = ["lib/systemd/system/pendulumd.service", "lib/systemd/network/pendulum-lcm-lo.network",
+         "lib/systemd/network/pendulum-vcan.netdev", "lib/systemd/network/pendulum-vcan.network"]
+# Warnings and errors lintian may give this package, each with its reason; any other fails.
+ACCEPTED_TAGS = {}
+
+
+def programs():
+    names = list(PROGRAMS)
+    if os.path.exists(os.path.join(tl.build_dir(), "bin", "pendulum-canbridge")):
+        names.append("pendulum-canbridge")
+    return names
+
+
+@pytest.fixture(scope="module")
+def deb(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cpack")
+    r = subprocess.run(["cpack", "-G", "DEB", "--config",
+                        os.path.join(tl.build_dir(), "CPackConfig.cmake"), "-B", str(out)],
+                       capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stdout + r.stderr
+    debs = glob.glob(str(out / "*.deb"))
+    assert len(debs) == 1, (debs, r.stdout)
+    return debs[0]
+
+
+@pytest.fixture(scope="module")
+def root(deb, tmp_path_factory):
+    root = tmp_path_factory.mktemp("root")
+    subprocess.run(["dpkg", "-x", deb, str(root)], check=True, timeout=60)
+    return root
+
+
+def control_field(deb, field):
+    return subprocess.run(["dpkg-deb", "-f", deb, field], capture_output=True, text=True,
+                          check=True).stdout.strip()
+
+
+def test_programs_run_from_the_scratch_root(root):
+    # Nothing but the scratch root's copy: an rpath or a file left in the build would show here.
+    for name in programs():
+        exe = root / "usr" / "bin" / name
+        assert exe.is_file() and os.access(exe, os.X_OK), name
+        r = subprocess.run([str(exe), "--help"], capture_output=True, text=True, timeout=30,
+                           cwd="/")
+        assert r.returncode == 0 and "usage" in r.stdout.lower(), (name, r.stdout, r.stderr)
+        ldd = subprocess.run(["ldd", str(exe)], capture_output=True, text=True).stdout
+        assert ".venv" not in ldd and tl.build_dir() not in ldd, ldd
+
+
+def test_conffiles_are_the_ini_files(deb, root, tmp_path):
+    subprocess.run(["dpkg-deb", "-e", deb, str(tmp_path / "DEBIAN")], check=True)
+    listed = (tmp_path / "DEBIAN" / "conffiles").read_text().split()
+    assert sorted(listed) == sorted(CONFFILES), listed
+    for f in CONFFILES:
+        assert (root / f.lstrip("/")).is_file(), f
+    # The installed INI files are the examples of the tree, which the programs accept as they are.
+    cfg = root / "etc/pendulum/pendulumd.ini"
+    r = subprocess.run([str(root / "usr/bin/pendulumd"), "--config", str(cfg), "--check-config"],
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_units_and_network_files(root):
+    for f in UNITS:
+        assert (root / f).is_file(), f
+    unit = (root / "lib/systemd/system/pendulumd.service").read_text()
+    # The unit starts the program the package installs, with the configuration it installs.
+    m = re.search(r"^ExecStart=(\S+) --config (\S+)", unit, re.M)
+    assert m and m.group(1) == "/usr/bin/pendulumd" and m.group(2) == CONFFILES[0], m
+    assert (root / "usr/share/doc/pendulum/examples/two-hosts.conf.example").is_file()
+    assert (root / "usr/share/doc/pendulum/examples/pendulum-lcm-two-hosts.network.example").is_file()
+
+
+def test_man_pages(root):
+    for name in programs():
+        page = root / "usr/share/man/man1" / (name + ".1.gz")
+        assert page.is_file(), name
+        text = gzip.decompress(page.read_bytes()).decode()
+        assert re.search(r'^\.TH %s "?1"? ' % re.escape(name.upper()), text, re.M), text[:300]
+        # From the program's own --help: its options are in it.
+        assert "\\-\\-help" in text or "--help" in text, name
+
+
+def test_lcm_types(root):
+    jar = root / "usr/share/java/pendulum-lcmtypes.jar"
+    if shutil.which("javac"):
+        assert jar.is_symlink() and jar.is_file(), jar
+        names = zipfile.ZipFile(jar).namelist()
+        for t in ("q8_sample_t", "force_cmd_t", "ctrl_status_t", "plant_truth_t"):
+            assert f"pendulum/{t}.class" in names, names
+    py = root / "usr/share/pendulum/python/pendulum"
+    for t in ("q8_sample_t", "force_cmd_t", "ctrl_status_t", "plant_truth_t", "drive_status_t"):
+        assert (py / (t + ".py")).is_file(), t
+    # The installed module decodes what the build's encodes.
+    code = ("import sys; sys.path.insert(0, %r); import pendulum; "
+            "m = pendulum.q8_sample_t(); m.seq = 7; "
+            "print(pendulum.q8_sample_t.decode(m.encode()).seq, pendulum.__file__)" % str(py.parent))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30,
+                       env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
+    assert r.returncode == 0 and r.stdout.startswith("7 " + str(py)), r.stdout + r.stderr
+
+
+def needed_packages(exe):
+    """The Debian packages that hold the shared libraries `exe` needs (its ELF NEEDED entries)."""
+    dump = subprocess.run(["objdump", "-p", str(exe)], capture_output=True, text=True,
+                          check=True).stdout
+    pkgs = set()
+    for lib in re.findall(r"^\s*NEEDED\s+(\S+)", dump, re.M):
+        r = subprocess.run(["dpkg", "-S", "*/" + lib], capture_output=True, text=True)
+        assert r.returncode == 0, (exe, lib, r.stderr)
+        pkgs.add(r.stdout.split(":")[0].strip())
+    return pkgs
+
+
+def test_depends_cover_what_the_programs_link(deb, root):
+    # Made by dpkg-shlibdeps: every library a program links is in Depends, GLib (the static
+    # liblcm's) among them.
+    depends = {d.split()[0] for d in control_field(deb, "Depends").split(",")}
+    print("Depends:", control_field(deb, "Depends"))
+    need = set()
+    for name in programs():
+        need |= needed_packages(root / "usr" / "bin" / name)
+    assert "libglib2.0-0" in need, need
+    assert need <= depends, (need - depends, depends)
+
+
+@pytest.mark.skipif(not shutil.which("lintian"), reason="lintian not installed")
+def test_lintian(deb):
+    r = subprocess.run(["lintian", "--no-tag-display-limit", "--allow-root", deb],
+                       capture_output=True, text=True, timeout=240)
+    out = r.stdout + r.stderr
+    print(out)
+    tags = re.findall(r"^([EWIPX]): pendulum[^:]*: (\S+)", out, re.M)
+    bad = [(sev, tag) for sev, tag in tags if sev in "EW" and tag not in ACCEPTED_TAGS]
+    assert not bad, out
