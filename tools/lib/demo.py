@@ -4,10 +4,10 @@ and gives this process a network namespace of its own."""
 import argparse
 import json
 import os
-import subprocess
 import sys
 import time
 
+import demo_deploy
 import pendulum_hil as hil
 
 SCENARIOS = {
@@ -30,24 +30,25 @@ def main():
                    metavar="S.K=V", help="a pendulumd setting (repeatable)")
     p.add_argument("--sim-set", dest="sim_sets", action="append", default=[],
                    metavar="S.K=V", help="a pendulum-sim setting (repeatable)")
+    demo_deploy.add_options(p)
     p.add_argument("--build", required=True)
     p.add_argument("--out", required=True, help="run folder")
     a = p.parse_args()
+    a.sim_sets = SCENARIOS[a.scenario] + a.sim_sets
+    if a.paper:
+        return demo_deploy.paper(a)
 
-    hil.setup_loopback_multicast()
+    plant = demo_deploy.setup_network(a)
     os.makedirs(a.out, exist_ok=True)
     log = os.path.join(a.out, "run.lcmlog")
-    venv_bin = os.path.join(os.path.dirname(sys.executable))
-    logger = subprocess.Popen([os.path.join(venv_bin, "lcm-logger"), "--lcm-url=" + hil.LCM_URL,
-                               "--quiet", "--force", log],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    sim_sets = SCENARIOS[a.scenario] + a.sim_sets
+    logger = demo_deploy.start_logger(demo_deploy.lcm_url(plant), log)
+    sim_sets = a.sim_sets
     mode = "lockstep" if a.lockstep else "real time"
     print(f"[demo] {a.duration:g} s, {mode}, scenario {a.scenario}: pendulum-sim and pendulumd "
-          f"on LCM (private network namespace), recording {os.path.relpath(log)}", flush=True)
+          f"{demo_deploy.where(plant)}, recording {os.path.relpath(log)}", flush=True)
     try:
-        with hil.HilRun(a.build, a.out, lockstep=a.lockstep, duration=a.duration,
-                        sim_sets=sim_sets, ctl_sets=a.ctl_sets) as r:
+        with demo_deploy.make_run(plant, a.build, a.out, lockstep=a.lockstep, duration=a.duration,
+                                  sim_sets=sim_sets, ctl_sets=a.ctl_sets) as r:
             t_wall = time.monotonic()
             ok = r.run(progress=hil.progress_line, wall_timeout=a.duration + 60)
             t_wall = time.monotonic() - t_wall
@@ -55,9 +56,9 @@ def main():
             f = r.figures()
             daemon_out = r.daemon.output()
     finally:
-        time.sleep(0.3)
-        logger.terminate()
-        logger.wait(timeout=5)
+        demo_deploy.stop_logger(logger)
+        if plant is not None:
+            plant.close()
 
     f["exit_status"] = rc
     f["wall_seconds"] = t_wall
@@ -76,11 +77,13 @@ def main():
     print(f"  swing-ups, faults      {f.get('swingups')}, {f.get('faults')}")
     for l in summary[-4:]:
         print("  " + l)
+    demo_deploy.report_latency(log)
     png = None
     try:
         import plot_run
         png = plot_run.plot(log, os.path.join(a.out, "run.png"),
                             f"pendulumd, {mode}, {a.scenario}")
+        plot_run.plot_paper_kinds(log, png)
     except SystemExit as e:
         print(f"[demo] no plot: {e}")
     print(f"[demo] log {os.path.relpath(log)}  plot {os.path.relpath(png) if png else '-'}  "
