@@ -1,0 +1,52 @@
+"""Replay: a recorded lockstep run's PENDULUM_Q8 samples, played by lcm-logplayer into a fresh
+pendulumd in lockstep, give the recorded force commands again, bit for bit; a daemon with
+another setting does not."""
+import os
+
+import pytest
+import pendulum_testlib as tl
+import pendulum_hil as hil
+import demo_deploy
+import replay
+
+from pendulum_testlib import private_netns  # noqa: F401 (autouse: this module's namespace)
+
+DURATION = 10.0  # s: the swing-up, its switch to balancing, and balance
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rec")
+    log = str(out / "run.lcmlog")
+    logger = demo_deploy.start_logger(hil.LCM_URL, log)
+    try:
+        with hil.HilRun(tl.build_dir(), str(out), lockstep=True, duration=DURATION,
+                        ctl_sets=["mpc.case=4"]) as r:
+            assert r.run(wall_timeout=120)
+            assert r.stop() == {"pendulumd": 0, "pendulum-sim": 0}
+            f = r.figures()
+    finally:
+        demo_deploy.stop_logger(logger)
+    assert f["swingups"] == 1 and f["upright_at_end"], f
+    return log
+
+
+def test_replay_gives_the_recorded_commands(recording, tmp_path):
+    # Speed 1: as fast as the recording ran (thousands of samples a second), the player not
+    # waiting for any answer; each sample still gets a period of its own.
+    r = replay.replay(recording, tl.build_dir(), str(tmp_path), speed=1.0)
+    print(r)
+    assert "mpc.case=4" in r["settings"], r
+    assert r["samples"] > 0.99 * DURATION / 0.005, r  # the recording is whole
+    assert r["answers_recorded"] == r["samples"], r
+    assert r["missing"] == 0 and r["differ"] == 0 and r["replay_samples_lost"] == 0, r
+    assert r["daemon_exit"] == 0, r
+
+
+def test_another_setting_gives_other_commands(recording, tmp_path):
+    # The comparison can fail: a heavier input weight changes the gain from the first period
+    # of the swing-up on.
+    r = replay.replay(recording, tl.build_dir(), str(tmp_path), speed=1.0,
+                      ctl_sets=["mpc.lambda=0.2"])
+    print(r)
+    assert r["missing"] == 0 and r["differ"] > 0.5 * r["answers_recorded"], r
