@@ -1,5 +1,7 @@
 """Plots a recorded run (an LCM log of PENDULUM_* channels) to a PNG: rod angle and cart position
-against the reference, the force with its feedforward part, and the controller's mode."""
+against the reference, the force with its feedforward part, and the controller's mode; beside it
+the paper's three kinds of figure (force, rod angle, cart against their references) as PNGs of
+their own."""
 import argparse
 import os
 import sys
@@ -98,6 +100,16 @@ def main():
     a = p.parse_args()
     out = a.output or os.path.splitext(a.log)[0] + ".png"
     print(plot(a.log, out, a.title))
+    for path in plot_paper_kinds(a.log, out):
+        print(path)
+
+
+def plot_paper_kinds(log, overview):
+    """The paper's three kinds of figure (force, angle, cart: tools/lib/plot_paper.py) beside the
+    overview PNG, named after it: run-force.png, run-angle.png, run-cart.png."""
+    import plot_paper
+    stem = os.path.splitext(os.path.basename(overview))[0]
+    return [d["file"] for d in plot_paper.run_figures(log, os.path.dirname(overview) or ".", stem)]
 
 
 if __name__ == "__main__":
