@@ -120,10 +120,18 @@ def needed_packages(exe):
     """The Debian packages that hold the shared libraries `exe` needs (its ELF NEEDED entries)."""
     dump = subprocess.run(["objdump", "-p", str(exe)], capture_output=True, text=True,
                           check=True).stdout
+    needed = re.findall(r"^\s*NEEDED\s+(\S+)", dump, re.M)
+    # The file the loader takes for each (another architecture's copy may have the same name).
+    ldd = dict(re.findall(r"^\s*(\S+) => (/\S+)", subprocess.run(
+        ["ldd", str(exe)], capture_output=True, text=True, check=True).stdout, re.M))
     pkgs = set()
-    for lib in re.findall(r"^\s*NEEDED\s+(\S+)", dump, re.M):
-        r = subprocess.run(["dpkg", "-S", "*/" + lib], capture_output=True, text=True)
-        assert r.returncode == 0, (exe, lib, r.stderr)
+    for lib in needed:
+        path = ldd[lib]
+        for candidate in (path, os.path.realpath(path), "/usr" + path):
+            r = subprocess.run(["dpkg", "-S", candidate], capture_output=True, text=True)
+            if r.returncode == 0:
+                break
+        assert r.returncode == 0, (exe, lib, path, r.stderr)
         pkgs.add(r.stdout.split(":")[0].strip())
     return pkgs
 
