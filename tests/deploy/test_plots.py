@@ -31,7 +31,7 @@ def paper_dir(tmp_path_factory):
     env = dict(os.environ)
     r = subprocess.run([sys.executable, os.path.join(TOOLS, "lib", "demo.py"), "--paper",
                         "--duration", "%g" % DURATION, "--build", tl.build_dir(), "--out", str(out)],
-                       capture_output=True, text=True, timeout=400, env=env)
+                       capture_output=True, text=True, timeout=1500, env=env)
     print(r.stdout[-4000:], r.stderr[-2000:])
     assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
     return out

@@ -12,6 +12,7 @@ import replay
 from pendulum_testlib import private_netns  # noqa: F401 (autouse: this module's namespace)
 
 DURATION = 10.0  # s: the swing-up, its switch to balancing, and balance
+SPEED = 0.2      # lcm-logplayer's pace against the recording's
 
 
 @pytest.fixture(scope="module")
@@ -32,9 +33,11 @@ def recording(tmp_path_factory):
 
 
 def test_replay_gives_the_recorded_commands(recording, tmp_path):
-    # Speed 1: as fast as the recording ran (thousands of samples a second), the player not
-    # waiting for any answer; each sample still gets a period of its own.
-    r = replay.replay(recording, tl.build_dir(), str(tmp_path), speed=1.0)
+    # The player waits for no answer; each sample still gets a period of its own. At 0.2 of the
+    # recording's pace (a few hundred samples a second) a host stall must last 30 samples, the
+    # daemon's LCM queue, before a sample is dropped; at 1x one was, under a load average of 15
+    # (the replay then says how many it lost, as replay_samples_lost).
+    r = replay.replay(recording, tl.build_dir(), str(tmp_path), speed=SPEED)
     print(r)
     assert "mpc.case=4" in r["settings"], r
     assert r["samples"] > 0.99 * DURATION / 0.005, r  # the recording is whole
@@ -46,7 +49,7 @@ def test_replay_gives_the_recorded_commands(recording, tmp_path):
 def test_another_setting_gives_other_commands(recording, tmp_path):
     # The comparison can fail: a heavier input weight changes the gain from the first period
     # of the swing-up on.
-    r = replay.replay(recording, tl.build_dir(), str(tmp_path), speed=1.0,
+    r = replay.replay(recording, tl.build_dir(), str(tmp_path), speed=SPEED,
                       ctl_sets=["mpc.lambda=0.2"])
     print(r)
-    assert r["missing"] == 0 and r["differ"] > 0.5 * r["answers_recorded"], r
+    assert r["differ"] > 0.5 * r["answers_replayed"] > 0, r

@@ -83,7 +83,8 @@ def paper(a):
             try:
                 with make_run(plant, a.build, out, lockstep=lockstep, duration=a.duration,
                               sim_sets=a.sim_sets, ctl_sets=ctl_sets) as r:
-                    ok = r.run(wall_timeout=a.duration + 60)
+                    # Lockstep's pace is the host's: on a loaded one 10 s took over 70 s.
+                    ok = r.run(wall_timeout=(600 if lockstep else a.duration + 60))
                     rc = r.stop()
                     f = r.figures()
             finally:
@@ -92,7 +93,11 @@ def paper(a):
             print(f"  swing-up {st:.2f} s, rms angle last 5 s {f.get('rms_angle_last', float('nan')):.4f} rad, "
                   f"rms cart {f.get('rms_cart_last', float('nan')) * 1000:.1f} mm"
                   if st is not None else "  never swung up")
-            good = good and ok and rc.get("pendulumd") == 0 and bool(f.get("upright_at_end"))
+            this = ok and rc.get("pendulumd") == 0 and bool(f.get("upright_at_end"))
+            if not this:
+                print(f"  NOT balanced: reached the end {ok}, exit statuses {rc}, upright at the "
+                      f"end {f.get('upright_at_end')}, {f.get('samples_truth')} truths recorded")
+            good = good and this
             overview = plot_run.plot(log, os.path.join(out, "run.png"), f"pendulumd, {name}")
             plot_paper.run_figures(log, out, "run")
             print(f"  plots {os.path.relpath(overview)} and run-force/-angle/-cart.png")
