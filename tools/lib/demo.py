@@ -8,6 +8,7 @@ import signal
 import sys
 import time
 
+import demo_deploy
 import pendulum_bus as bus
 import pendulum_hil as hil
 from scenarios import SCENARIOS
@@ -73,24 +74,41 @@ def main():
                    metavar="S.K=V", help="a pendulumd setting (repeatable)")
     p.add_argument("--sim-set", dest="sim_sets", action="append", default=[],
                    metavar="S.K=V", help="a pendulum-sim setting (repeatable)")
+    demo_deploy.add_options(p)
     p.add_argument("--build", required=True)
     p.add_argument("--out", help="run folder (default: RUNS/<date-time>)")
     p.add_argument("--runs", help="where the default run folder goes")
+    demo_deploy.add_options(p)
     a = p.parse_args()
     if not a.out and not a.runs:
         p.error("--out or --runs is needed")
     out = a.out or os.path.join(a.runs, time.strftime("%Y%m%d-%H%M%S"))
     stop_on_sigterm()
+    sc = SCENARIOS[a.scenario]
+    if a.paper:
+        a.out = out
+        a.duration = a.duration or sc.duration
+        a.sim_sets = sc.sim_sets + a.sim_sets
+        a.ctl_sets = sc.ctl_sets + a.ctl_sets
+        return demo_deploy.paper(a)
 
-    bus.setup_loopback_multicast()
+    # One host: loopback multicast here; --two-hosts: the simulator behind a veth pair as well.
+    plant = demo_deploy.setup_network(a)
     os.makedirs(out, exist_ok=True)
     log = os.path.join(out, "run.lcmlog")
-    sc = SCENARIOS[a.scenario]
     mode = "lockstep" if a.lockstep else "real time"
-    with hil.HilRun.scenario(a.build, out, sc, lockstep=a.lockstep, duration=a.duration,
-                             sim_sets=a.sim_sets, ctl_sets=a.ctl_sets, log_path=log) as r:
+    if plant is None:
+        run = hil.HilRun.scenario(a.build, out, sc, lockstep=a.lockstep, duration=a.duration,
+                                  sim_sets=a.sim_sets, ctl_sets=a.ctl_sets, log_path=log)
+    else:
+        import two_hosts
+        run = two_hosts.TwoHostRun(a.build, out, plant, lockstep=a.lockstep,
+                                   duration=sc.duration if a.duration is None else a.duration,
+                                   sim_sets=sc.sim_sets + a.sim_sets,
+                                   ctl_sets=sc.ctl_sets + a.ctl_sets, log_path=log)
+    with run as r:
         print(f"[demo] {r.duration:g} s, {mode}, scenario {a.scenario}: pendulum-sim and "
-              f"pendulumd on LCM (private network namespace), recording {os.path.relpath(log)}",
+              f"pendulumd {demo_deploy.where(plant)}, recording {os.path.relpath(log)}",
               flush=True)
         t_wall = time.monotonic()
         ok = r.run(progress=hil.progress_line, wall_timeout=r.duration + 60)
@@ -99,6 +117,8 @@ def main():
         counts = dict(r.rec.counts)
         r.rec.close()
         s = run_summary(r, rc, t_wall, ok, counts)
+    if plant is not None:
+        plant.close()
     path = os.path.join(out, "summary.json")
     with open(path + ".tmp", "w") as fh:
         json.dump(s, fh, indent=1)
@@ -106,10 +126,12 @@ def main():
 
     print(f"[demo] {s['run']['sim_seconds']:.1f} simulated seconds in {t_wall:.1f} s of wall time")
     print_figures(s)
+    demo_deploy.report_latency(log)
     png = None
     try:
         import plot_run
         png = plot_run.plot(log, os.path.join(out, "run.png"), f"pendulumd, {mode}, {a.scenario}")
+        plot_run.plot_paper_kinds(log, png)
     except SystemExit as e:
         print(f"[demo] no plot: {e}")
     print(f"[demo] log {os.path.relpath(log)}  plot {os.path.relpath(png) if png else '-'}  "
