@@ -1,12 +1,10 @@
 # Pieces the daemon and the simulator share beyond the mathematics: the INI configuration,
 # the operating-system layer (real-time scheduling, memory locking, clocks, sd_notify),
 # and the Q8 encoder conventions.
-find_package(PkgConfig REQUIRED)
-pkg_check_modules(INIH REQUIRED IMPORTED_TARGET inih)
 file(GLOB PENDULUM_COMMON_SOURCES CONFIGURE_DEPENDS src/*.c)
 add_library(pendulum_common STATIC ${PENDULUM_COMMON_SOURCES})
 target_include_directories(pendulum_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(pendulum_common PUBLIC PkgConfig::INIH m Threads::Threads)
+target_link_libraries(pendulum_common PUBLIC m Threads::Threads)
 
 # The allocation counter replaces malloc: only the executables that link it get it.
 add_library(pendulum_alloc_count OBJECT alloc_count/alloc_count.c)

@@ -1,12 +1,14 @@
 #include "pendulum/config.h"
 
 #include <errno.h>
-#include <ini.h>
+#include <fcntl.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 static const struct cfg_key *find_key(const struct cfg *c, const char *section, const char *key,
                                       size_t *index)
@@ -149,37 +151,118 @@ int cfg_init(struct cfg *c, const struct cfg_key *keys, size_t n, void *target,
     return 0;
 }
 
-/* inih as Debian builds it does not pass line numbers to the handler: the reader counts them. */
-struct line_reader {
-    FILE *f;
-    int line;
-    struct cfg *c;
-};
+/* ---- the file: read whole, then parsed line by line (no line limit) ---- */
 
-static char *read_line(char *str, int num, void *stream)
+/* Reports the first error of a file: the later ones are usually consequences. */
+static int file_error(struct cfg *c, int line, const char *fmt, ...)
+    __attribute__((format(printf, 3, 4)));
+static int file_error(struct cfg *c, int line, const char *fmt, ...)
 {
-    struct line_reader *r = stream;
-    char *s = fgets(str, num, r->f);
-    if (s) {
-        r->line++;
+    if (!c->failed) {
+        struct cfg_error *e = c->err;
+        snprintf(e->where, sizeof e->where, "%s:%d", c->loading, line);
+        va_list ap;
+        va_start(ap, fmt);
+        vsnprintf(e->msg, sizeof e->msg, fmt, ap);
+        va_end(ap);
+        c->failed = 1;
     }
-    return s;
+    return -1;
 }
 
-static int on_key(void *user, const char *section, const char *name, const char *value)
+static int is_blank(char ch)
 {
-    struct line_reader *r = user;
-    struct cfg *c = r->c;
-    int lineno = r->line;
+    return ch == ' ' || ch == '\t';
+}
+
+static int hex_digit(char ch)
+{
+    if (ch >= '0' && ch <= '9') {
+        return ch - '0';
+    }
+    if (ch >= 'a' && ch <= 'f') {
+        return ch - 'a' + 10;
+    }
+    if (ch >= 'A' && ch <= 'F') {
+        return ch - 'A' + 10;
+    }
+    return -1;
+}
+
+/* What may follow a value or a [section]: blanks, then nothing or a comment. */
+static int only_comment(const char *s)
+{
+    while (is_blank(*s)) {
+        s++;
+    }
+    return *s == '\0' || *s == ';' || *s == '#';
+}
+
+/*
+ * A "quoted value" in place: @p s points at the opening quote; the unescaped text is written
+ * over it. @return NULL, or the reason it is not a quoted value.
+ */
+static const char *unquote(char *s)
+{
+    char *out = s;
+    const char *in = s + 1;
+    for (;;) {
+        char ch = *in++;
+        if (ch == '\0') {
+            return "the closing quote is missing";
+        }
+        if (ch == '"') {
+            break;
+        }
+        if (ch == '\\') {
+            ch = *in++;
+            switch (ch) {
+            case '\\':
+            case '"':
+                break;
+            case 'n':
+                ch = '\n';
+                break;
+            case 't':
+                ch = '\t';
+                break;
+            case 'r':
+                ch = '\r';
+                break;
+            case 'x': {
+                const int hi = hex_digit(in[0]);
+                const int lo = hi < 0 ? -1 : hex_digit(in[1]);
+                if (lo < 0) {
+                    return "\\x needs two hex digits";
+                }
+                ch = (char)(hi << 4 | lo);
+                in += 2;
+                if (ch == '\0') {
+                    return "\\x00: a value cannot hold a NUL byte";
+                }
+                break;
+            }
+            default:
+                return "unknown escape (use \\\\, \\\", \\n, \\t, \\r or \\xHH)";
+            }
+        }
+        *out++ = ch;
+    }
+    if (!only_comment(in)) {
+        return "text after the closing quote";
+    }
+    *out = '\0';
+    return NULL;
+}
+
+static int on_key(struct cfg *c, int lineno, const char *section, const char *name,
+                  const char *value)
+{
     size_t idx;
     struct cfg_error local;
-    struct cfg_error *e = c->failed ? &local : c->err;
 
-    snprintf(e->where, sizeof e->where, "%s:%d", c->loading, lineno);
     if (!section[0]) {
-        set_msg(e, "%s: keys belong in a [section]", name);
-        c->failed = 1;
-        return 0;
+        return file_error(c, lineno, "%s: keys belong in a [section]", name);
     }
     const struct cfg_key *k = find_key(c, section, name, &idx);
     if (!k) {
@@ -188,60 +271,180 @@ static int on_key(void *user, const char *section, const char *name, const char 
             known_section |= !strcmp(c->keys[i].section, section);
         }
         if (known_section) {
-            set_msg(e, "%s.%s: unknown key", section, name);
-        } else {
-            set_msg(e, "[%s]: unknown section", section);
+            return file_error(c, lineno, "%s.%s: unknown key", section, name);
         }
-        c->failed = 1;
-        return 0;
+        return file_error(c, lineno, "[%s]: unknown section", section);
     }
-    char buf[1024];
-    snprintf(buf, sizeof buf, "%s", value);
-    if (parse_value(c, k, trim(buf), e) != 0) {
-        c->failed = 1;
-        return 0;
+    if (parse_value(c, k, value, &local) != 0) {
+        return file_error(c, lineno, "%s", local.msg);
     }
     c->origin[idx].file = c->loading;
     c->origin[idx].line = lineno;
-    return 1;
+    return 0;
+}
+
+/* One line, NUL-terminated, without its newline. */
+static int parse_line(struct cfg *c, int lineno, char *line, char *section, size_t section_size)
+{
+    char *s = line;
+    while (is_blank(*s)) {
+        s++;
+    }
+    char *end = s + strlen(s);
+    while (end > s && (is_blank(end[-1]) || end[-1] == '\r')) {
+        *--end = '\0';
+    }
+    if (*s == '\0' || *s == ';' || *s == '#') {
+        return 0;
+    }
+    if (*s == '[') {
+        char *close = strchr(s, ']');
+        if (!close || !only_comment(close + 1)) {
+            return file_error(c, lineno, "not a 'key = value' line or a [section]");
+        }
+        *close = '\0';
+        const char *name = trim(s + 1);
+        if (strlen(name) >= section_size) {
+            return file_error(c, lineno, "[%.40s...]: unknown section", name);
+        }
+        strcpy(section, name);
+        return 0;
+    }
+    char *eq = strchr(s, '=');
+    if (!eq) {
+        return file_error(c, lineno, "not a 'key = value' line or a [section]");
+    }
+    *eq = '\0';
+    const char *name = trim(s);
+    char *value = eq + 1;
+    while (is_blank(*value)) {
+        value++;
+    }
+    if (!name[0]) {
+        return file_error(c, lineno, "not a 'key = value' line or a [section]");
+    }
+    if (*value == '"') {
+        const char *why = unquote(value);
+        if (why) {
+            return file_error(c, lineno, "%s.%s: %s", section[0] ? section : "?", name, why);
+        }
+    } else {
+        /* An inline comment starts at ';' or '#' after a blank, as in the example files. */
+        for (char *p = value; *p; p++) {
+            if ((*p == ';' || *p == '#') && (p == value || is_blank(p[-1]))) {
+                *p = '\0';
+                break;
+            }
+        }
+        value = (char *)trim(value);
+    }
+    return on_key(c, lineno, section, name, value);
 }
 
 int cfg_load_file(struct cfg *c, const char *path, struct cfg_error *e)
 {
-    FILE *f = fopen(path, "r");
-    if (!f) {
-        snprintf(e->where, sizeof e->where, "%s", path);
+    snprintf(e->where, sizeof e->where, "%s", path);
+    /* O_NONBLOCK: opening a FIFO must not wait for a writer before it can be refused. */
+    const int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC | O_NOCTTY);
+    if (fd < 0) {
         set_msg(e, "cannot open: %s", strerror(errno));
         return -1;
     }
-    struct line_reader reader = {f, 0, c};
+    struct stat st;
+    if (fstat(fd, &st) != 0) {
+        set_msg(e, "cannot stat: %s", strerror(errno));
+        close(fd);
+        return -1;
+    }
+    if (S_ISDIR(st.st_mode)) {
+        set_msg(e, "is a directory, not a configuration file");
+        close(fd);
+        return -1;
+    }
+    if (!S_ISREG(st.st_mode)) {
+        set_msg(e, "not a regular file (a device, FIFO or socket cannot be a configuration)");
+        close(fd);
+        return -1;
+    }
+    if (st.st_size > CFG_FILE_MAX) {
+        set_msg(e, "larger than %d bytes: not a configuration file", CFG_FILE_MAX);
+        close(fd);
+        return -1;
+    }
+    /* One byte more than the limit: a file that grew since fstat is caught too. */
+    char *text = malloc(CFG_FILE_MAX + 2);
+    if (!text) {
+        set_msg(e, "out of memory");
+        close(fd);
+        return -1;
+    }
+    size_t len = 0;
+    for (;;) {
+        const ssize_t got = read(fd, text + len, CFG_FILE_MAX + 1 - len);
+        if (got < 0 && errno == EINTR) {
+            continue;
+        }
+        if (got < 0) {
+            set_msg(e, "cannot read: %s", strerror(errno));
+            free(text);
+            close(fd);
+            return -1;
+        }
+        if (got == 0 || len + (size_t)got > CFG_FILE_MAX) {
+            len += (size_t)got;
+            break;
+        }
+        len += (size_t)got;
+    }
+    close(fd);
+    if (len > CFG_FILE_MAX) {
+        set_msg(e, "larger than %d bytes: not a configuration file", CFG_FILE_MAX);
+        free(text);
+        return -1;
+    }
+    text[len] = '\0';
+
     c->loading = path;
     c->err = e;
     c->failed = 0;
-    int rc = ini_parse_stream(read_line, &reader, on_key, &reader);
-    fclose(f);
-    if (c->failed) {
-        return -1;
+    char section[CFG_NAME_MAX] = "";
+    char *line = text;
+    /* A UTF-8 byte order mark, as some editors write. */
+    if (len >= 3 && !memcmp(line, "\xEF\xBB\xBF", 3)) {
+        line += 3;
     }
-    if (rc != 0) {
-        /* A line inih could not read: no '=' or an unclosed [section]. */
-        snprintf(e->where, sizeof e->where, "%s:%d", path, rc);
-        set_msg(e, "not a 'key = value' line or a [section]");
-        return -1;
+    int lineno = 0;
+    while (line < text + len && !c->failed) {
+        lineno++;
+        char *nl = memchr(line, '\n', (size_t)(text + len - line));
+        char *stop = nl ? nl : text + len;
+        *stop = '\0';
+        if (strlen(line) != (size_t)(stop - line)) {
+            file_error(c, lineno, "a NUL byte: not a text file");
+            break;
+        }
+        parse_line(c, lineno, line, section, sizeof section);
+        line = stop + 1;
     }
-    return 0;
+    free(text);
+    return c->failed ? -1 : 0;
 }
 
 int cfg_set(struct cfg *c, const char *assignment, struct cfg_error *e)
 {
-    char buf[1024];
     snprintf(e->where, sizeof e->where, "--set %s", assignment);
-    snprintf(buf, sizeof buf, "%s", assignment);
+    /* A copy as long as the argument: a long value is not cut short. */
+    char *buf = strdup(assignment);
+    if (!buf) {
+        set_msg(e, "out of memory");
+        return -1;
+    }
+    int rc = -1;
     char *eq = strchr(buf, '=');
     char *dot = strchr(buf, '.');
     if (!eq || !dot || dot > eq) {
         set_msg(e, "expected section.key=value");
-        return -1;
+        goto out;
     }
     *eq = '\0';
     *dot = '\0';
@@ -251,14 +454,17 @@ int cfg_set(struct cfg *c, const char *assignment, struct cfg_error *e)
     const struct cfg_key *k = find_key(c, section, name, &idx);
     if (!k) {
         set_msg(e, "%s.%s: unknown key", section, name);
-        return -1;
+        goto out;
     }
     if (parse_value(c, k, trim(eq + 1), e) != 0) {
-        return -1;
+        goto out;
     }
     c->origin[idx].file = "--set";
     c->origin[idx].line = 0;
-    return 0;
+    rc = 0;
+out:
+    free(buf);
+    return rc;
 }
 
 int cfg_fail(const struct cfg *c, const char *section, const char *key, struct cfg_error *e,
@@ -319,8 +525,6 @@ static void format_value(const struct cfg *c, const struct cfg_key *k, char *out
     }
 }
 
-static void format_value(const struct cfg *c, const struct cfg_key *k, char *out, size_t n);
-
 static void describe_range(const struct cfg_key *k, char *out, size_t n)
 {
     out[0] = '\0';
@@ -355,23 +559,72 @@ void cfg_print_help(FILE *f, const struct cfg *c)
     }
 }
 
+/* A string that the parser would not read back as it is: quoted, with escapes. */
+static int needs_quotes(const char *v)
+{
+    if (v[0] == '"' || is_blank(v[0]) || (v[0] && is_blank(v[strlen(v) - 1]))) {
+        return 1;
+    }
+    for (const unsigned char *p = (const unsigned char *)v; *p; p++) {
+        if (*p < 0x20 || *p == 0x7f || *p == ';' || *p == '#' || *p == '\\') {
+            return 1;
+        }
+    }
+    return 0;
+}
+
+static void write_escaped(FILE *f, const char *v)
+{
+    for (const unsigned char *p = (const unsigned char *)v; *p; p++) {
+        if (*p == '"' || *p == '\\') {
+            fprintf(f, "\\%c", *p);
+        } else if (*p == '\n') {
+            fputs("\\n", f);
+        } else if (*p == '\t') {
+            fputs("\\t", f);
+        } else if (*p == '\r') {
+            fputs("\\r", f);
+        } else if (*p < 0x20 || *p == 0x7f) {
+            fprintf(f, "\\x%02x", *p);
+        } else {
+            fputc(*p, f);
+        }
+    }
+}
+
 void cfg_write(FILE *f, const struct cfg *c)
 {
     const char *section = "";
     for (size_t i = 0; i < c->n; i++) {
         const struct cfg_key *k = &c->keys[i];
-        char value[512];
         if (strcmp(section, k->section)) {
             section = k->section;
             fprintf(f, "%s[%s]\n", i ? "\n" : "", section);
         }
-        format_value(c, k, value, sizeof value);
-        fprintf(f, "%s = %s", k->key, value);
+        fprintf(f, "%s = ", k->key);
+        if (k->type == CFG_STRING) {
+            const char *v = (const char *)c->target + k->offset;
+            if (needs_quotes(v)) {
+                fputc('"', f);
+                write_escaped(f, v);
+                fputc('"', f);
+            } else {
+                fputs(v, f);
+            }
+        } else {
+            char value[64];
+            format_value(c, k, value, sizeof value);
+            fputs(value, f);
+        }
         fprintf(f, "    ; %s%s%s", k->unit, k->unit[0] ? ", " : "", k->help);
-        if (c->origin[i].file && c->origin[i].line > 0) {
-            fprintf(f, " [%s:%d]", c->origin[i].file, c->origin[i].line);
-        } else if (c->origin[i].file) {
-            fprintf(f, " [%s]", c->origin[i].file);
+        /* The origin is a comment: escaped, so that no path can start a line of its own. */
+        if (c->origin[i].file) {
+            fputs(" [", f);
+            write_escaped(f, c->origin[i].file);
+            if (c->origin[i].line > 0) {
+                fprintf(f, ":%d", c->origin[i].line);
+            }
+            fputc(']', f);
         }
         fprintf(f, "\n");
     }

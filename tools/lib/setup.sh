@@ -8,7 +8,6 @@ PENDULUM_APT_PACKAGES=(
   libeigen3-dev                          # the dense and structured MPC solvers (Eigen shim)
   libglib2.0-dev                         # the static liblcm links against GLib
   libcjson-dev                           # JSON in and out of pendulum-mpc
-  libinih-dev                            # the INI config files of the daemon and the simulator
   googletest libgtest-dev                # unit tests
   openjdk-17-jdk-headless                # javac for the lcm-spy type jar
   iproute2                               # private network namespaces for LCM tests

@@ -4,6 +4,14 @@
  * --set overrides all read the same table. Errors name the file, the line and the reason
  * ("pendulumd.ini:12: mpc.horizon: 500 is above the maximum 200"); the programs then stop
  * with exit status 78 (EX_CONFIG).
+ *
+ * The file: lines of any length (the file itself at most CFG_FILE_MAX bytes, a regular file:
+ * a directory, a FIFO or a device is refused before anything is read). `[section]`, then
+ * `key = value`; blank lines and lines starting with ';' or '#' are comments, and so is the rest
+ * of a line from a ';' or '#' that follows a blank. A value in double quotes is taken as it
+ * stands, comment characters and blanks included, with the escapes \\ \" \n \t \r \xHH;
+ * cfg_write quotes every string that needs it, so that what it writes reads back to the same
+ * settings.
  */
 #ifndef PENDULUM_CONFIG_H
 #define PENDULUM_CONFIG_H
@@ -17,6 +25,8 @@ extern "C" {
 
 #define CFG_EXIT_CONFIG 78  /* sysexits.h EX_CONFIG */
 #define CFG_MAX_KEYS 256
+#define CFG_FILE_MAX (1 << 20)  /* bytes: a larger file is refused, not read */
+#define CFG_NAME_MAX 128        /* a [section] name, bytes with the NUL */
 
 enum cfg_type {
     CFG_DOUBLE,   /* double */
