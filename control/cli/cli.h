@@ -12,8 +12,15 @@
 
 #include <stdio.h>
 
-/** Reads all of @p f into a NUL-terminated heap string; NULL if out of memory (cli_util.c). */
-char *cli_read_all(FILE *f);
+/* The most a JSON input may hold: the largest legal one (gain at N = 200) is about 100 kB. */
+#define CLI_INPUT_MAX (1 << 20)
+
+/**
+ * Reads all of @p f into a NUL-terminated heap string (cli_util.c). NULL when the input is
+ * larger than CLI_INPUT_MAX (CLI_EXIT_INPUT) or memory ran out (CLI_EXIT_FAILED): the message,
+ * prefixed with @p prog, is on stderr and the exit status in @p status.
+ */
+char *cli_read_all(FILE *f, const char *prog, int *status);
 
 int cli_model(int argc, char **argv);      /* cli_model.c */
 int cli_reference(int argc, char **argv);  /* cli_reference.c */

@@ -15,6 +15,8 @@
 #include "pendulum/ltv.h"
 #include "pendulum/model.h"
 #include "pendulum/mpc.h"
+
+#define BENCH_RUNS_MAX 100000
 #include "pendulum/reference.h"
 
 static void bench_usage(FILE *f)
@@ -26,7 +28,8 @@ static void bench_usage(FILE *f)
             "Times the online work of one control period: ltv_build() of N Jacobians along the\n"
             "swing-up reference from hanging at rest, then mpc_solve(), for cases 3 and 4 with\n"
             "the dense and the structured solver; the horizon start moves by Tc each run so\n"
-            "that the whole swing is sampled. R runs (20000) after W warm-up runs (2000),\n"
+            "that the whole swing is sampled. R runs (20000) after W warm-up runs (2000), each at\n"
+            "most 100000; T in [0.001, 1] s, t0 in [0, 1000] s;\n"
             "N 30, T 0.04 s, lambda 0.01. Writes JSON: median and p99 in microseconds of the\n"
             "whole period, of the Jacobians alone and of the solve alone.\n"
             "--dump-problem FILE writes the A_k, B_k at t0 (S seconds into the reference, 1.0)\n"
@@ -235,17 +238,18 @@ int cli_bench(int argc, char **argv)
             fprintf(stderr, "pendulum-mpc bench: %s must be a finite number, not '%s'\n", opt, val);
             return CLI_EXIT_INPUT;
         }
-        if (!strcmp(opt, "--runs") && v >= 1 && v <= 1e7 && v == floor(v)) {
+        /* Bounds on the work: 4 problems x (1e5 + 1e5) runs of about 60 us is about a minute. */
+        if (!strcmp(opt, "--runs") && v >= 1 && v <= BENCH_RUNS_MAX && v == floor(v)) {
             b.runs = (int)v;
-        } else if (!strcmp(opt, "--warmup") && v >= 0 && v <= 1e7 && v == floor(v)) {
+        } else if (!strcmp(opt, "--warmup") && v >= 0 && v <= BENCH_RUNS_MAX && v == floor(v)) {
             b.warmup = (int)v;
         } else if (!strcmp(opt, "--horizon") && v >= 5 && v <= MPC_HORIZON_MAX && v == floor(v)) {
             b.N = (int)v;
-        } else if (!strcmp(opt, "--T") && v > 0.0) {
+        } else if (!strcmp(opt, "--T") && v >= 1e-3 && v <= 1.0) {
             b.T = v;
         } else if (!strcmp(opt, "--lambda") && v >= 0.0) {
             b.lambda = v;
-        } else if (!strcmp(opt, "--t0") && v >= 0.0) {
+        } else if (!strcmp(opt, "--t0") && v >= 0.0 && v <= 1e3) {
             b.t0 = v;
         } else {
             fprintf(stderr, "pendulum-mpc bench: bad option or value out of range: %s %s\n", opt,

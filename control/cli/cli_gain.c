@@ -263,10 +263,10 @@ int cli_gain(int argc, char **argv)
         return CLI_EXIT_INPUT;
     }
 
-    char *text = cli_read_all(stdin);
+    int status;
+    char *text = cli_read_all(stdin, "pendulum-mpc gain", &status);
     if (!text) {
-        fprintf(stderr, "pendulum-mpc gain: out of memory reading stdin\n");
-        return CLI_EXIT_FAILED;
+        return status;
     }
     cJSON *root = cJSON_Parse(text);
     free(text);

@@ -121,10 +121,10 @@ int cli_model(int argc, char **argv)
         model_usage(stderr);
         return CLI_EXIT_INPUT;
     }
-    char *text = cli_read_all(stdin);
+    int status;
+    char *text = cli_read_all(stdin, "pendulum-mpc model", &status);
     if (!text) {
-        fprintf(stderr, "pendulum-mpc model: out of memory reading stdin\n");
-        return CLI_EXIT_FAILED;
+        return status;
     }
     cJSON *root = cJSON_Parse(text);
     free(text);

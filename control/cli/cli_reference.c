@@ -26,7 +26,8 @@ static void ref_usage(FILE *f)
             "--input reads a JSON object {\"x0\":[4], \"params\":{m0,m1,ls,theta,fr,c,fc,fc_vel,g},\n"
             "\"config\":{Tc,n_accel,k_energy,k_center_p,k_center_d,track_half,force_max,\n"
             "force_ref_max,t_max,upright_angle,upright_rate,upright_cart,catch_angle,\n"
-            "catch_energy}}; flags given after it win. Every config and params key is also a flag,\n"
+            "catch_energy}}; flags given after it win. At most 1e5 samples (t_max / Tc + 1, Tc in\n"
+            "[1e-4, 0.1] s; 4 MB of memory and 13 MB of CSV) and 1 MiB of input. Every config and params key is also a flag,\n"
             "e.g. --n_accel 0.6 --m1 0.4.\n"
             "Exit: 0 reference made (status ok), 1 no reference inside the limits (status says\n"
             "why, the partial trajectory is still written), 2 invalid input.\n");
@@ -95,12 +96,12 @@ static int ref_read_input(const char *path, double x0[MODEL_NX], const struct re
                 strerror(errno));
         return 0;
     }
-    char *text = cli_read_all(f);
+    int status;
+    char *text = cli_read_all(f, "pendulum-mpc reference", &status);
     if (f != stdin) {
         fclose(f);
     }
     if (!text) {
-        fprintf(stderr, "pendulum-mpc reference: out of memory reading the input\n");
         return 0;
     }
     cJSON *root = cJSON_Parse(text);
@@ -281,8 +282,12 @@ int cli_reference(int argc, char **argv)
         fprintf(stderr, "pendulum-mpc reference: invalid params: %s\n", bad);
         return CLI_EXIT_INPUT;
     }
-    if (!(c.Tc > 0.0) || !(c.t_max > 0.0) || c.t_max / c.Tc > 1e7) {
-        fprintf(stderr, "pendulum-mpc reference: Tc and t_max must be positive, t_max/Tc <= 1e7\n");
+    /* Before anything is allocated: t_max / Tc is the memory, the work and the output. */
+    const char *field = NULL;
+    bad = ref_config_check(&c, &field);
+    if (bad) {
+        fprintf(stderr, "pendulum-mpc reference: config.%s: %s (Tc %g s, t_max %g s)\n", field,
+                bad, c.Tc, c.t_max);
         return CLI_EXIT_INPUT;
     }
     if (!(fabs(x0[0]) < c.track_half)) {

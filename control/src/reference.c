@@ -55,38 +55,59 @@ void ref_config_default(struct ref_config *c)
     c->force_ref_max = 30.0;
 }
 
-static const char *ref_config_check(const struct ref_config *c)
+/* The reason is the check's; @p field (may be NULL) names the member it is about. */
+static const char *ref_bad(const char **field, const char *name, const char *why)
 {
-    if (!(c->Tc > 0.0) || !isfinite(c->Tc)) {
-        return "Tc must be positive";
+    if (field) {
+        *field = name;
+    }
+    return why;
+}
+
+const char *ref_config_check(const struct ref_config *c, const char **field)
+{
+    if (!(c->Tc >= REF_TC_MIN) || !(c->Tc <= REF_TC_MAX)) {
+        return ref_bad(field, "Tc", "Tc must be in [1e-4, 0.1] s");
     }
     if (!(c->n_accel > 0.0) || !isfinite(c->n_accel)) {
-        return "n_accel must be positive";
+        return ref_bad(field, "n_accel", "n_accel must be positive");
     }
     if (!(c->k_energy > 0.0) || !isfinite(c->k_energy)) {
-        return "k_energy must be positive";
+        return ref_bad(field, "k_energy", "k_energy must be positive (no energy gain: no swing-up)");
     }
-    if (!(c->k_center_p >= 0.0) || !(c->k_center_d >= 0.0) || !isfinite(c->k_center_p) ||
-        !isfinite(c->k_center_d)) {
-        return "centring gains must be finite and not negative";
+    if (!(c->k_center_p >= 0.0) || !isfinite(c->k_center_p)) {
+        return ref_bad(field, "k_center_p", "centring gains must be finite and not negative");
+    }
+    if (!(c->k_center_d >= 0.0) || !isfinite(c->k_center_d)) {
+        return ref_bad(field, "k_center_d", "centring gains must be finite and not negative");
     }
     if (!(c->track_half > 0.0) || !isfinite(c->track_half)) {
-        return "track_half must be positive";
+        return ref_bad(field, "track_half", "track_half must be positive");
     }
     if (!(c->force_max > 0.0) || !isfinite(c->force_max)) {
-        return "force_max must be positive";
+        return ref_bad(field, "force_max", "force_max must be positive");
     }
     if (!(c->force_ref_max > 0.0) || !(c->force_ref_max <= c->force_max)) {
-        return "force_ref_max must be positive and not above force_max";
+        return ref_bad(field, "force_ref_max",
+                       "force_ref_max must be positive and not above force_max");
     }
     if (!(c->t_max > 0.0) || !isfinite(c->t_max)) {
-        return "t_max must be positive";
+        return ref_bad(field, "t_max", "t_max must be positive");
+    }
+    /* The work and the memory a reference may ask for: samples are t_max / Tc + 1. */
+    if (!(ceil(c->t_max / c->Tc - 1e-9) + 1.0 <= (double)REF_SAMPLES_MAX)) {
+        return ref_bad(field, "t_max", "t_max / Tc is above REF_SAMPLES_MAX (1e5) samples");
     }
     if (!(c->upright_angle > 0.0) || !(c->upright_rate > 0.0) || !(c->upright_cart > 0.0)) {
-        return "the truncation set (upright_angle, upright_rate, upright_cart) must be positive";
+        return ref_bad(field, "upright_angle",
+                       "the truncation set (upright_angle, upright_rate, upright_cart) must be "
+                       "positive");
     }
-    if (!(c->catch_angle >= 0.0) || !(c->catch_angle < 1.5) || !(c->catch_energy >= 0.0)) {
-        return "catch_angle must be in [0, 1.5) rad and catch_energy not negative";
+    if (!(c->catch_angle >= 0.0) || !(c->catch_angle < 1.5)) {
+        return ref_bad(field, "catch_angle", "catch_angle must be in [0, 1.5) rad");
+    }
+    if (!(c->catch_energy >= 0.0)) {
+        return ref_bad(field, "catch_energy", "catch_energy must not be negative");
     }
     return NULL;
 }
@@ -283,7 +304,7 @@ static enum ref_status ref_generate_once(const struct ref_config *c,
     r->t_end = 0.0;
     r->max_abs_force = 0.0;
     r->max_abs_q1 = 0.0;
-    if (ref_config_check(c) || model_params_check(p)) {
+    if (ref_config_check(c, NULL) || model_params_check(p)) {
         r->status = REF_ERR_ARGUMENT;
         return r->status;
     }
@@ -368,7 +389,7 @@ enum ref_status ref_generate(const struct ref_config *c, const struct model_para
     enum ref_status st;
 
     r->len = 0;
-    if (ref_config_check(c) || model_params_check(p)) {
+    if (ref_config_check(c, NULL) || model_params_check(p)) {
         r->status = REF_ERR_ARGUMENT;
         return r->status;
     }

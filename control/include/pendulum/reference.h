@@ -51,6 +51,19 @@ const char *ref_status_name(enum ref_status s);
 /** The defaults: Tc 5 ms, track 0.5 m, force 40 N, gains that swing up in under 6 s. */
 void ref_config_default(struct ref_config *c);
 
+/* Bounds on what one reference may ask for: the grid step, and samples (t_max / Tc + 1) of
+ * (MODEL_NX + 1) doubles: 4 MB at the most (the daemon needs 6001 at Tc 5 ms, t_max 30 s). */
+#define REF_TC_MIN 1e-4
+#define REF_TC_MAX 0.1
+#define REF_SAMPLES_MAX 100000
+
+/**
+ * @return NULL when @p c can make a reference, else a static string saying why not, and
+ * @p field (may be NULL) set to the name of the member at fault ("k_energy", "t_max", ...).
+ * ref_generate refuses such a configuration with REF_ERR_ARGUMENT.
+ */
+const char *ref_config_check(const struct ref_config *c, const char **field);
+
 struct ref_trajectory {
     int capacity;          /* samples the buffers hold */
     int len;               /* samples recorded: t_k = k Tc, k = 0..len-1 */
