@@ -1,5 +1,6 @@
 #include <math.h>
 #include <stddef.h>
+#include <stdlib.h>
 
 #include "plant.h"
 #include "pendulum/model_config.h"
@@ -148,7 +149,18 @@ int sim_config_check(const struct cfg *c, const struct sim_config *s, struct cfg
     }
     why = q8_config_check(&s->q8);
     if (why) {
-        return cfg_fail(c, "q8", "counter_bits", e, "%s", why);
+        const int pend = cfg_is_set(c, "q8", "pend_counts_per_rev") &&
+                         !cfg_is_set(c, "q8", "counter_bits");
+        return cfg_fail(c, "q8", pend ? "pend_counts_per_rev" : "counter_bits", e, "%s", why);
+    }
+    /* lcm_create's own checks, made without creating anything. */
+    why = cfg_lcm_url_check(s->lcm_url);
+    if (why) {
+        return cfg_fail(c, "lcm", "url", e, "'%s': %s", s->lcm_url, why);
+    }
+    const char *env = getenv("LCM_DEFAULT_URL");
+    if (!s->lcm_url[0] && env && (why = cfg_lcm_url_check(env))) {
+        return cfg_fail(c, "lcm", "url", e, "empty, and $LCM_DEFAULT_URL '%s': %s", env, why);
     }
     if (!multiple_of(s->sample_period, s->step)) {
         return cfg_fail(c, "sim", "sample_period", e, "%g s is not a multiple of the step %g s",

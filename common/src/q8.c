@@ -26,6 +26,12 @@ const char *q8_config_check(const struct q8_config *c)
     if (c->pend_counts_per_rev < 4) {
         return "pend_counts_per_rev must be at least 4";
     }
+    /* q8_unwrap_step takes the shortest way round the counter: only a counter that holds two
+     * revolutions tells every move of up to half a turn either way, whatever a gap lasted. */
+    if ((int64_t)c->pend_counts_per_rev > ((int64_t)1 << (c->counter_bits - 1))) {
+        return "counter_bits is too small for pend_counts_per_rev: the counter must hold two "
+               "revolutions (2^counter_bits >= 2 pend_counts_per_rev)";
+    }
     if (c->dac_bits < 2 || c->dac_bits > 24) {
         return "dac_bits must be in [2, 24]";
     }

@@ -3,6 +3,7 @@
 #include "pendulum/model_config.h"
 
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 typedef struct daemon_settings S;
@@ -93,6 +94,64 @@ static const struct cfg_key keys[] = {
 
 static const size_t n_keys = sizeof keys / sizeof keys[0];
 
+/* The [reference] key, or the key of another section, that a ref_config member comes from. */
+static int fail_ref(const struct cfg *c, const char *field, struct cfg_error *e, const char *why)
+{
+    static const char *const from[][3] = {
+        {"Tc", "loop", "period"},
+        {"track_half", "limits", "track_half"},
+        {"force_max", "limits", "force_max"},
+        {"force_ref_max", "limits", "force_max"},
+    };
+    for (size_t i = 0; i < sizeof from / sizeof from[0]; i++) {
+        if (!strcmp(field, from[i][0])) {
+            return cfg_fail(c, from[i][1], from[i][2], e, "%s", why);
+        }
+    }
+    for (size_t i = 0; i < n_keys; i++) {
+        if (!strcmp(keys[i].section, "reference") && !strcmp(keys[i].key, field)) {
+            return cfg_fail(c, "reference", field, e, "%s", why);
+        }
+    }
+    /* A member no key sets (the truncation set): the library's default is wrong. */
+    return cfg_fail(c, "reference", "t_max", e, "%s (reference.%s)", why, field);
+}
+
+/*
+ * What the start checks later (the reference at the first swing-up, the estimator and the card
+ * in loop_init, the URL in lcm_create), checked here so that --check-config refuses whatever
+ * the start would refuse.
+ */
+static int settings_check_start(const struct daemon_settings *s, const struct cfg *c,
+                                struct cfg_error *e)
+{
+    const char *field = NULL;
+    const char *why = ref_config_check(&s->ref, &field);
+    if (why) {
+        return fail_ref(c, field, e, why);
+    }
+    struct est est;
+    why = est_init(&est, &s->est, &s->model);
+    if (why) {
+        return cfg_fail(c, "estimator", "kind", e, "%s", why);
+    }
+    why = q8_config_check(&s->q8);
+    if (why) {
+        const int pend = cfg_is_set(c, "q8", "pend_counts_per_rev") &&
+                         !cfg_is_set(c, "q8", "counter_bits");
+        return cfg_fail(c, "q8", pend ? "pend_counts_per_rev" : "counter_bits", e, "%s", why);
+    }
+    why = cfg_lcm_url_check(s->lcm_url);
+    if (why) {
+        return cfg_fail(c, "lcm", "url", e, "'%s': %s", s->lcm_url, why);
+    }
+    const char *env = getenv("LCM_DEFAULT_URL");
+    if (!s->lcm_url[0] && env && (why = cfg_lcm_url_check(env))) {
+        return cfg_fail(c, "lcm", "url", e, "empty, and $LCM_DEFAULT_URL '%s': %s", env, why);
+    }
+    return 0;
+}
+
 int settings_load(struct daemon_settings *s, struct cfg *c, const char *config_path,
                   char *const *sets, int nsets, struct cfg_error *e)
 {
@@ -142,6 +201,9 @@ int settings_load(struct daemon_settings *s, struct cfg *c, const char *config_p
     }
     s->est.Tc = s->period;
     s->est.kind = (enum est_kind)s->est_kind;
+    if (settings_check_start(s, c, e) != 0) {
+        return -1;
+    }
     struct ctl_config cc;
     settings_ctl_config(s, &cc);
     why = ctl_config_check(&cc);

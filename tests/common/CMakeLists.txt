@@ -3,3 +3,6 @@ foreach(_src ${_gtests})
   get_filename_component(_name ${_src} NAME_WE)
   pendulum_add_gtest(common_${_name} SOURCES ${_src} LIBS pendulum_common LABELS unit)
 endforeach()
+# Both programs' configuration as a user meets it (the binaries, not the library).
+pendulum_add_pytest(common_config_programs FILE tests/common/test_config_programs.py LABELS unit
+  TIMEOUT 120)

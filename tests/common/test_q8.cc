@@ -43,6 +43,12 @@ TEST_F(Q8, CheckRejectsNonsense)
     b = c;
     b.amp_force_max = NAN;
     EXPECT_NE(q8_config_check(&b), nullptr);
+    // The counter must hold two revolutions: 13 bits for 4096 counts, not 12.
+    b = c;
+    b.counter_bits = 13;
+    EXPECT_EQ(q8_config_check(&b), nullptr);
+    b.counter_bits = 12;
+    EXPECT_NE(q8_config_check(&b), nullptr);
 }
 
 TEST_F(Q8, CountsWrapLikeA24BitCounter)

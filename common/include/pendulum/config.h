@@ -102,6 +102,17 @@ int cfg_set(struct cfg *c, const char *assignment, struct cfg_error *e);
 int cfg_fail(const struct cfg *c, const char *section, const char *key, struct cfg_error *e,
              const char *fmt, ...) __attribute__((format(printf, 5, 6)));
 
+/** 1 when a file or --set gave @p section.@p key a value, 0 when it holds its default. */
+int cfg_is_set(const struct cfg *c, const char *section, const char *key);
+
+/**
+ * An LCM URL as liblcm 1.5.3 would take it, checked without opening anything (a file:// URL
+ * would create its file): "" (liblcm's default), udpm://[a.b.c.d[:port]][?ttl=N&recv_buf_size=B]
+ * with a multicast address, mpudpm://, file://PATH[?mode=r|w|a...], memq://, tcpq://.
+ * @return NULL, or the reason it is not one.
+ */
+const char *cfg_lcm_url_check(const char *url);
+
 /** "file:line: section.key: reason" on one line. */
 void cfg_error_print(FILE *f, const char *prog, const struct cfg_error *e);
 
