@@ -94,6 +94,22 @@ static const struct cfg_key keys[] = {
 
 static const size_t n_keys = sizeof keys / sizeof keys[0];
 
+const struct cfg_key *settings_table(size_t *n)
+{
+    *n = n_keys;
+    return keys;
+}
+
+void settings_defaults(struct daemon_settings *s)
+{
+    memset(s, 0, sizeof *s);
+    /* The library defaults first, for every field the table does not name. */
+    model_params_default(&s->model);
+    ref_config_default(&s->ref);
+    est_config_default(&s->est);
+    q8_config_default(&s->q8);
+}
+
 /* The [reference] key, or the key of another section, that a ref_config member comes from. */
 static int fail_ref(const struct cfg *c, const char *field, struct cfg_error *e, const char *why)
 {
@@ -155,12 +171,7 @@ static int settings_check_start(const struct daemon_settings *s, const struct cf
 int settings_load(struct daemon_settings *s, struct cfg *c, const char *config_path,
                   char *const *sets, int nsets, struct cfg_error *e)
 {
-    memset(s, 0, sizeof *s);
-    /* The library defaults first, for every field the table does not name. */
-    model_params_default(&s->model);
-    ref_config_default(&s->ref);
-    est_config_default(&s->est);
-    q8_config_default(&s->q8);
+    settings_defaults(s);
     if (cfg_init(c, keys, n_keys, s, e) != 0) {
         return -1;
     }
@@ -237,11 +248,7 @@ void settings_print_help(FILE *f)
     struct daemon_settings s;
     struct cfg c;
     struct cfg_error e;
-    memset(&s, 0, sizeof s);
-    model_params_default(&s.model);
-    ref_config_default(&s.ref);
-    est_config_default(&s.est);
-    q8_config_default(&s.q8);
+    settings_defaults(&s);
     if (cfg_init(&c, keys, n_keys, &s, &e) == 0) {
         cfg_print_help(f, &c);
     }

@@ -74,4 +74,10 @@ void settings_ctl_config(const struct daemon_settings *s, struct ctl_config *cc)
 /** The key table, for --help. */
 void settings_print_help(FILE *f);
 
+/** The key table itself (@p n rows), for tests that iterate it. */
+const struct cfg_key *settings_table(size_t *n);
+
+/** Zeroes @p s and writes the libraries' defaults, as settings_load starts (before the table). */
+void settings_defaults(struct daemon_settings *s);
+
 #endif

@@ -6,3 +6,9 @@ pendulum_add_pytest(daemon_lockstep FILE tests/daemon/test_lockstep.py LABELS si
 pendulum_add_pytest(daemon_realtime FILE tests/daemon/test_realtime.py LABELS system TIMEOUT 600 SERIAL)
 pendulum_add_pytest(daemon_faults FILE tests/daemon/test_faults.py LABELS system TIMEOUT 400 SERIAL)
 pendulum_add_pytest(daemon_notify FILE tests/daemon/test_notify.py LABELS system TIMEOUT 120 SERIAL)
+# The key table's bounds, generated from the table (tests/lib/config_boundaries.hpp).
+pendulum_add_gtest(daemon_config_boundaries
+  SOURCES test_config_boundaries.cc ${CMAKE_SOURCE_DIR}/daemon/src/settings.c
+  LIBS pendulum_control pendulum_common LABELS unit)
+target_include_directories(daemon_config_boundaries PRIVATE ${CMAKE_SOURCE_DIR}/daemon/src
+  ${CMAKE_SOURCE_DIR}/tests/lib)
