@@ -341,6 +341,33 @@ static int parse_line(struct cfg *c, int lineno, char *line, char *section, size
     return on_key(c, lineno, section, name, value);
 }
 
+int cfg_load_text(struct cfg *c, const char *name, char *text, size_t len, struct cfg_error *e)
+{
+    c->loading = name;
+    c->err = e;
+    c->failed = 0;
+    char section[CFG_NAME_MAX] = "";
+    char *line = text;
+    /* A UTF-8 byte order mark, as some editors write. */
+    if (len >= 3 && !memcmp(line, "\xEF\xBB\xBF", 3)) {
+        line += 3;
+    }
+    int lineno = 0;
+    while (line < text + len && !c->failed) {
+        lineno++;
+        char *nl = memchr(line, '\n', (size_t)(text + len - line));
+        char *stop = nl ? nl : text + len;
+        *stop = '\0';
+        if (strlen(line) != (size_t)(stop - line)) {
+            file_error(c, lineno, "a NUL byte: not a text file");
+            break;
+        }
+        parse_line(c, lineno, line, section, sizeof section);
+        line = stop + 1;
+    }
+    return c->failed ? -1 : 0;
+}
+
 int cfg_load_file(struct cfg *c, const char *path, struct cfg_error *e)
 {
     snprintf(e->where, sizeof e->where, "%s", path);
@@ -403,31 +430,9 @@ int cfg_load_file(struct cfg *c, const char *path, struct cfg_error *e)
         return -1;
     }
     text[len] = '\0';
-
-    c->loading = path;
-    c->err = e;
-    c->failed = 0;
-    char section[CFG_NAME_MAX] = "";
-    char *line = text;
-    /* A UTF-8 byte order mark, as some editors write. */
-    if (len >= 3 && !memcmp(line, "\xEF\xBB\xBF", 3)) {
-        line += 3;
-    }
-    int lineno = 0;
-    while (line < text + len && !c->failed) {
-        lineno++;
-        char *nl = memchr(line, '\n', (size_t)(text + len - line));
-        char *stop = nl ? nl : text + len;
-        *stop = '\0';
-        if (strlen(line) != (size_t)(stop - line)) {
-            file_error(c, lineno, "a NUL byte: not a text file");
-            break;
-        }
-        parse_line(c, lineno, line, section, sizeof section);
-        line = stop + 1;
-    }
+    const int rc = cfg_load_text(c, path, text, len, e);
     free(text);
-    return c->failed ? -1 : 0;
+    return rc;
 }
 
 int cfg_set(struct cfg *c, const char *assignment, struct cfg_error *e)

@@ -21,3 +21,64 @@ int msg_strings_fit(const void *buf, int len, int offset, int n, int tail)
     }
     return pos + tail <= len;
 }
+
+/* The numbers are the generated encoder's (tests/lcm/test_codec.cc compares): the fingerprint
+ * 8, then the fields in the order of the .lcm file. */
+const struct msg_layout msg_layouts[MSG_TYPE_COUNT] = {
+    /* utime, seq, t_card, enc_cart, enc_pend, lockstep, flags */
+    [MSG_Q8_SAMPLE] = {"q8_sample_t", 8 + 8 + 8 + 8 + 4 + 4 + 1 + 4, 0, {0, 0}, 0},
+    /* utime, seq, sample_seq, force, mode, enable */
+    [MSG_FORCE_CMD] = {"force_cmd_t", 8 + 8 + 8 + 8 + 8 + 1 + 1, 0, {0, 0}, 0},
+    /* utime, seq, mode | mode_name, reason | fault_code, 4 + 1 + 4 + 1 + 4 + 5 + 3 doubles with
+     * n_gain, khat, ..., mpc_case, input_weight, T_pred, horizon, period, 8 timing doubles,
+     * 12 int64 counters */
+    [MSG_CTRL_STATUS] = {"ctrl_status_t", 8 + 8 + 8 + 1, 2, {15, 127},
+                         4 + 8 + 32 + 8 + 32 + 8 + 32 + 1 + 40 + 8 + 8 + 8 + 1 + 8 + 8 + 2 + 8 +
+                             64 + 96},
+    /* utime, seq, statusword, controlword, state | state_name | op_mode, torque_target,
+     * torque_actual, force_actual, error_code, four int64 counters */
+    [MSG_DRIVE_STATUS] = {"drive_status_t", 8 + 8 + 8 + 2 + 2 + 1, 1, {31, 0},
+                          1 + 2 + 2 + 8 + 2 + 32},
+    /* utime, seq, t, x[4], force, force_cmd, energy, flags */
+    [MSG_PLANT_TRUTH] = {"plant_truth_t", 8 + 8 + 8 + 8 + 32 + 8 + 8 + 8 + 4, 0, {0, 0}, 0},
+};
+
+int msg_max_size(enum msg_type t)
+{
+    if ((unsigned)t >= MSG_TYPE_COUNT) {
+        return 0;
+    }
+    const struct msg_layout *l = &msg_layouts[t];
+    int n = l->head + l->tail;
+    for (int i = 0; i < l->nstrings; i++) {
+        n += 4 + l->string_max[i] + 1;
+    }
+    return n;
+}
+
+int msg_check(enum msg_type t, const void *buf, int len)
+{
+    if ((unsigned)t >= MSG_TYPE_COUNT || !buf || len < 0 || len > msg_max_size(t)) {
+        return 0;
+    }
+    const struct msg_layout *l = &msg_layouts[t];
+    const uint8_t *b = buf;
+    int64_t pos = l->head;
+    for (int i = 0; i < l->nstrings; i++) {
+        if (pos + 4 > len) {
+            return 0;
+        }
+        const int64_t slen = (int32_t)((uint32_t)b[pos] << 24 | (uint32_t)b[pos + 1] << 16 |
+                                       (uint32_t)b[pos + 2] << 8 | (uint32_t)b[pos + 3]);
+        pos += 4;
+        if (slen < 1 || slen > l->string_max[i] + 1 || slen > len - pos) {
+            return 0;
+        }
+        /* The decoder copies the bytes as they are: the NUL must be where the length says. */
+        if (b[pos + slen - 1] != 0) {
+            return 0;
+        }
+        pos += slen;
+    }
+    return pos + l->tail == len;
+}

@@ -4,6 +4,7 @@
 
 #include <cstring>
 #include <random>
+#include <string>
 #include <vector>
 
 extern "C" {
@@ -213,6 +214,76 @@ TEST(Codec, ForeignTypeRejected)
     auto buf = encode(fc);
     pendulum_q8_sample_t q8;
     EXPECT_LT(Codec<pendulum_q8_sample_t>::decode(buf.data(), (int)buf.size(), &q8), 0);
+}
+
+// msg_layouts (common/src/msg_guard.c) against the generated encoder: for every type, a message
+// with each string at its stated maximum encodes to exactly msg_max_size() bytes and passes
+// msg_check; one character more, one byte more or less, a string without its NUL do not.
+template <typename T, typename Bind>
+void expect_layout(enum msg_type t, Bind bind)
+{
+    const msg_layout &l = msg_layouts[t];
+    auto encode_with = [&](std::vector<std::string> text) {
+        T m;
+        std::memset(&m, 0, sizeof m);
+        char *p[MSG_STRINGS_MAX] = {nullptr, nullptr};
+        for (int i = 0; i < l.nstrings; i++) {
+            p[i] = &text[i][0];
+        }
+        bind(&m, p);
+        return encode(m);
+    };
+    std::vector<std::string> full(l.nstrings);
+    for (int i = 0; i < l.nstrings; i++) {
+        full[i] = std::string(l.string_max[i], (char)('a' + i));
+    }
+    auto buf = encode_with(full);
+    EXPECT_EQ((int)buf.size(), msg_max_size(t)) << l.name;
+    EXPECT_EQ(msg_check(t, buf.data(), (int)buf.size()), 1) << l.name;
+    T d;
+    std::memset(&d, 0, sizeof d);
+    EXPECT_EQ(Codec<T>::decode(buf.data(), (int)buf.size(), &d), (int)buf.size()) << l.name;
+    Codec<T>::cleanup(&d);
+    EXPECT_EQ(msg_check(t, buf.data(), (int)buf.size() - 1), 0) << l.name;
+    auto longer = buf;
+    longer.push_back(0);
+    EXPECT_EQ(msg_check(t, longer.data(), (int)longer.size()), 0) << l.name;
+    // Empty strings: the smallest message, where head and tail are what the encoder makes.
+    auto small = encode_with(std::vector<std::string>(l.nstrings));
+    EXPECT_EQ((int)small.size(), l.head + 5 * l.nstrings + l.tail) << l.name;
+    EXPECT_EQ(msg_check(t, small.data(), (int)small.size()), 1) << l.name;
+    for (int i = 0; i < l.nstrings; i++) {
+        auto text = full;
+        text[i] += 'z';
+        auto over = encode_with(text);
+        EXPECT_EQ(msg_check(t, over.data(), (int)over.size()), 0) << l.name << " string " << i;
+    }
+    if (l.nstrings) {
+        // The first string's NUL replaced: the decoder would copy an unterminated string.
+        auto bad = buf;
+        bad[l.head + 4 + l.string_max[0]] = 'x';
+        EXPECT_EQ(msg_check(t, bad.data(), (int)bad.size()), 0) << l.name;
+        // A length that claims 2 GB.
+        bad = buf;
+        bad[l.head] = 0x7f;
+        EXPECT_EQ(msg_check(t, bad.data(), (int)bad.size()), 0) << l.name;
+    }
+}
+
+TEST(Codec, LayoutsAndMaxSizesMatchTheEncoder)
+{
+    auto none = [](auto *, char **) {};
+    expect_layout<pendulum_q8_sample_t>(MSG_Q8_SAMPLE, none);
+    expect_layout<pendulum_force_cmd_t>(MSG_FORCE_CMD, none);
+    expect_layout<pendulum_plant_truth_t>(MSG_PLANT_TRUTH, none);
+    expect_layout<pendulum_ctrl_status_t>(MSG_CTRL_STATUS, [](pendulum_ctrl_status_t *m, char **s) {
+        m->mode_name = s[0];
+        m->reason = s[1];
+    });
+    expect_layout<pendulum_drive_status_t>(MSG_DRIVE_STATUS,
+                                           [](pendulum_drive_status_t *m, char **s) {
+                                               m->state_name = s[0];
+                                           });
 }
 
 }  // namespace

@@ -91,6 +91,12 @@ int cfg_init(struct cfg *c, const struct cfg_key *keys, size_t n, void *target,
 /** Reads an INI file over the current values. @return 0, or -1 with the first error in @p e. */
 int cfg_load_file(struct cfg *c, const char *path, struct cfg_error *e);
 
+/**
+ * Parses @p len bytes of @p text (modified in place, text[len] must be writable) as a file named
+ * @p name, which the values' origins keep pointing at. @return 0, or -1 with @p e filled.
+ */
+int cfg_load_text(struct cfg *c, const char *name, char *text, size_t len, struct cfg_error *e);
+
 /** Applies one "section.key=value". @return 0, or -1 with @p e filled. */
 int cfg_set(struct cfg *c, const char *assignment, struct cfg_error *e);
 
