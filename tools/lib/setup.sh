@@ -9,6 +9,7 @@ PENDULUM_APT_PACKAGES=(
   libglib2.0-dev                         # the static liblcm links against GLib
   libcjson-dev                           # JSON in and out of pendulum-mpc
   googletest libgtest-dev                # unit tests
+  clang libclang-rt-14-dev               # libFuzzer runs of the config parser and the decoders
   openjdk-17-jdk-headless                # javac for the lcm-spy type jar
   iproute2                               # private network namespaces for LCM tests
   can-utils                              # candump/cansend for the CAN path
