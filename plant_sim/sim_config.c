@@ -1,5 +1,7 @@
 #include <math.h>
 #include <stddef.h>
+#include <stdlib.h>
+#include <string.h>
 
 #include "plant.h"
 #include "pendulum/model_config.h"
@@ -164,7 +166,21 @@ int sim_config_check(const struct cfg *c, const struct sim_config *s, struct cfg
     }
     why = q8_config_check_key(&s->q8, &key);
     if (why) {
+        /* The counter too narrow for the resolution: the key the file set is the one to name. */
+        if (!strcmp(key, "counter_bits") && cfg_is_set(c, "q8", "pend_counts_per_rev") &&
+            !cfg_is_set(c, "q8", "counter_bits")) {
+            key = "pend_counts_per_rev";
+        }
         return cfg_fail(c, "q8", key, e, "%s", why);
+    }
+    /* lcm_create's own checks, made without creating anything. */
+    why = cfg_lcm_url_check(s->lcm_url);
+    if (why) {
+        return cfg_fail(c, "lcm", "url", e, "'%s': %s", s->lcm_url, why);
+    }
+    const char *env = getenv("LCM_DEFAULT_URL");
+    if (!s->lcm_url[0] && env && (why = cfg_lcm_url_check(env))) {
+        return cfg_fail(c, "lcm", "url", e, "empty, and $LCM_DEFAULT_URL '%s': %s", env, why);
     }
     if (!multiple_of(s->sample_period, s->step)) {
         return cfg_fail(c, "sim", "sample_period", e, "%g s is not a multiple of the step %g s",

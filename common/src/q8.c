@@ -25,6 +25,12 @@ const char *q8_config_check_key(const struct q8_config *c, const char **key)
         bad = "cart_m_per_count", why = "cart_m_per_count must be positive";
     } else if (c->pend_counts_per_rev < 4) {
         bad = "pend_counts_per_rev", why = "pend_counts_per_rev must be at least 4";
+    } else if ((int64_t)c->pend_counts_per_rev > ((int64_t)1 << (c->counter_bits - 1))) {
+        /* q8_unwrap_step takes the shortest way round the counter: only a counter that holds two
+         * revolutions tells every move of up to half a turn either way, whatever a gap lasted. */
+        bad = "counter_bits", why = "counter_bits is too small for pend_counts_per_rev: the counter "
+                                    "must hold two revolutions (2^counter_bits >= 2 "
+                                    "pend_counts_per_rev)";
     } else if (c->dac_bits < 2 || c->dac_bits > 24) {
         bad = "dac_bits", why = "dac_bits must be in [2, 24]";
     } else if (!(c->dac_volts_max > 0.0) || !isfinite(c->dac_volts_max)) {

@@ -4,6 +4,14 @@
  * --set overrides all read the same table. Errors name the file, the line and the reason
  * ("pendulumd.ini:12: mpc.horizon: 500 is above the maximum 200"); the programs then stop
  * with exit status 78 (EX_CONFIG).
+ *
+ * The file: lines of any length (the file itself at most CFG_FILE_MAX bytes, a regular file:
+ * a directory, a FIFO or a device is refused before anything is read). `[section]`, then
+ * `key = value`; blank lines and lines starting with ';' or '#' are comments, and so is the rest
+ * of a line from a ';' or '#' that follows a blank. A value in double quotes is taken as it
+ * stands, comment characters and blanks included, with the escapes \\ \" \n \t \r \xHH;
+ * cfg_write quotes every string that needs it, so that what it writes reads back to the same
+ * settings.
  */
 #ifndef PENDULUM_CONFIG_H
 #define PENDULUM_CONFIG_H
@@ -17,6 +25,8 @@ extern "C" {
 
 #define CFG_EXIT_CONFIG 78  /* sysexits.h EX_CONFIG */
 #define CFG_MAX_KEYS 256
+#define CFG_FILE_MAX (1 << 20)  /* bytes: a larger file is refused, not read */
+#define CFG_NAME_MAX 128        /* a [section] name, bytes with the NUL */
 
 enum cfg_type {
     CFG_DOUBLE,   /* double */
@@ -81,6 +91,12 @@ int cfg_init(struct cfg *c, const struct cfg_key *keys, size_t n, void *target,
 /** Reads an INI file over the current values. @return 0, or -1 with the first error in @p e. */
 int cfg_load_file(struct cfg *c, const char *path, struct cfg_error *e);
 
+/**
+ * Parses @p len bytes of @p text (modified in place, text[len] must be writable) as a file named
+ * @p name, which the values' origins keep pointing at. @return 0, or -1 with @p e filled.
+ */
+int cfg_load_text(struct cfg *c, const char *name, char *text, size_t len, struct cfg_error *e);
+
 /** Applies one "section.key=value". @return 0, or -1 with @p e filled. */
 int cfg_set(struct cfg *c, const char *assignment, struct cfg_error *e);
 
@@ -91,6 +107,17 @@ int cfg_set(struct cfg *c, const char *assignment, struct cfg_error *e);
  */
 int cfg_fail(const struct cfg *c, const char *section, const char *key, struct cfg_error *e,
              const char *fmt, ...) __attribute__((format(printf, 5, 6)));
+
+/** 1 when a file or --set gave @p section.@p key a value, 0 when it holds its default. */
+int cfg_is_set(const struct cfg *c, const char *section, const char *key);
+
+/**
+ * An LCM URL as liblcm 1.5.3 would take it, checked without opening anything (a file:// URL
+ * would create its file): "" (liblcm's default), udpm://[a.b.c.d[:port]][?ttl=N&recv_buf_size=B]
+ * with a multicast address, mpudpm://, file://PATH[?mode=r|w|a...], memq://, tcpq://.
+ * @return NULL, or the reason it is not one.
+ */
+const char *cfg_lcm_url_check(const char *url);
 
 /** "file:line: section.key: reason" on one line. */
 void cfg_error_print(FILE *f, const char *prog, const struct cfg_error *e);
