@@ -6,6 +6,7 @@ import os
 
 import numpy as np
 import pytest
+import claims
 import pendulum_testlib as tl
 import pendulum_hil as hil
 from scenarios import SCENARIOS
@@ -30,11 +31,16 @@ def run(tmp_path, name="nominal", duration=None):
         return f, r.rec.arrays()
 
 
-def assert_balanced(f, rms_angle=0.02, rms_cart=0.05, swingup=8.0):
-    assert f["swingup_time"] is not None and f["swingup_time"] < swingup, f
+def assert_balanced(f, name):
+    """Up and balanced, with the figures of tests/claims.json under "lockstep/NAME/..." (the
+    README's table of figures is made from the same file)."""
+    assert f["swingup_time"] is not None, f
     assert f["upright_at_end"], f
-    assert f["rms_angle_last"] < rms_angle, f
-    assert f["rms_cart_last"] < rms_cart, f
+    claims.check(f"lockstep/{name}/swingup_time", f["swingup_time"])
+    claims.check(f"lockstep/{name}/rms_angle", f["rms_angle_last"])
+    claims.check(f"lockstep/{name}/rms_cart", f["rms_cart_last"])
+    if f"lockstep/{name}/rms_force" in claims.figures():
+        claims.check(f"lockstep/{name}/rms_force", f["rms_force_last"])
     assert f["mode"] == "STOPPED" and f["msgs_malformed"] == 0, f
     assert hil.allocations_ok(f), f
 
@@ -42,7 +48,7 @@ def assert_balanced(f, rms_angle=0.02, rms_cart=0.05, swingup=8.0):
 @pytest.mark.parametrize("name", [n for n in SCENARIOS if n != "push"])
 def test_swings_up_and_balances(tmp_path, name):
     f, _ = run(tmp_path, name)
-    assert_balanced(f)
+    assert_balanced(f, name)
     assert f["endstop_hits"] == 0 and f["max_abs_cart"] < 0.47, f
     assert f["swingups"] == 1 and f["faults"] == 0, f
 
@@ -57,7 +63,7 @@ def test_push_knocks_it_over_and_it_swings_up_again(tmp_path):
     if f["endstop_hits"]:
         # Left at the end of the track with zero force, the cart was brought back to the centre.
         assert any(r.startswith("homing the cart") for r in f["reasons"]), f["reasons"]
-    assert_balanced(f)
+    assert_balanced(f, "push")
 
 
 def test_lockstep_is_deterministic(tmp_path):
