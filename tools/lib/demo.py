@@ -78,7 +78,6 @@ def main():
     p.add_argument("--build", required=True)
     p.add_argument("--out", help="run folder (default: RUNS/<date-time>)")
     p.add_argument("--runs", help="where the default run folder goes")
-    demo_deploy.add_options(p)
     a = p.parse_args()
     if not a.out and not a.runs:
         p.error("--out or --runs is needed")
@@ -126,7 +125,12 @@ def main():
 
     print(f"[demo] {s['run']['sim_seconds']:.1f} simulated seconds in {t_wall:.1f} s of wall time")
     print_figures(s)
-    demo_deploy.report_latency(log)
+    # The sample-to-force latency from the log (PENDULUM_Q8 utime to the PENDULUM_FORCE that
+    # answers it), into the same summary.
+    s["run"]["sample_to_force_us"] = demo_deploy.report_latency(log)
+    with open(path + ".tmp", "w") as fh:
+        json.dump(s, fh, indent=1)
+    os.replace(path + ".tmp", path)
     png = None
     try:
         import plot_run
