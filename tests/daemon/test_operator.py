@@ -130,13 +130,15 @@ def check_events_match_status(r, ev):
 
 
 def test_fault_is_cleared_by_fault_reset(tmp_path):
-    # No automatic retry: the push that knocks the rod over and drives the cart past the track
-    # limit (as in test_lockstep's push scenario) ends in FAULT.
-    r, ev = start(tmp_path, 600.0, ["push.time=8", "push.force=200", "push.duration=0.05"],
+    # No automatic retry: a push that knocks the rod over and throws the cart towards an end
+    # (300 N for 50 ms; the controller catches 120 N) ends in FAULT, through a track-limit cut
+    # or a cart too near the end for any swing-up reference.
+    r, ev = start(tmp_path, 600.0, ["push.time=8", "push.force=300", "push.duration=0.05"],
                   ["supervisor.max_retries=0"])
     with r:
         safe = ev.to("SAFE")
-        assert safe.fault_code == ctrl_status_t.FAULT_TRACK_LIMIT, safe
+        assert safe.fault_code in (ctrl_status_t.FAULT_TRACK_LIMIT,
+                                   ctrl_status_t.FAULT_REFERENCE), safe
         fault = ev.to("FAULT")
         while r.sim_time() < fault.t + 2.0:
             r.rec.pump(0.05)
