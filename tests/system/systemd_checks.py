@@ -113,6 +113,19 @@ def main_pid():
     return int(show("MainPID").get("MainPID", "0"))
 
 
+def signal_main(pid, sig):
+    """Sends `sig` to the unit's main process `pid`; if that one has just gone (restarted by
+    systemd meanwhile), to the one that replaced it. Returns the PID signalled."""
+    for _ in range(5):
+        try:
+            os.kill(pid, sig)
+            return pid
+        except ProcessLookupError:
+            time.sleep(0.5)
+            pid = main_pid()
+    raise RuntimeError("no main process of pendulumd to signal")
+
+
 def running_with_new_pid(old):
     def f():
         s = show("ActiveState", "SubState", "MainPID")
@@ -199,7 +212,7 @@ def run(out_dir, res):
     n0, wall0 = int(show("NRestarts")["NRestarts"]), time.time()
     t0 = time.monotonic()
     if pid:
-        os.kill(pid, signal.SIGSTOP)
+        pid = signal_main(pid, signal.SIGSTOP)
     new = wait_until(running_with_new_pid(pid), 40)
     res["frozen"] = {"seconds_to_new_pid": round(time.monotonic() - t0, 2), "new_pid": new or 0,
                      "to_new_fork_s": fork_after(t0),
@@ -214,7 +227,7 @@ def run(out_dir, res):
     n0 = int(show("NRestarts")["NRestarts"])
     t0 = time.monotonic()
     if pid:
-        os.kill(pid, signal.SIGKILL)
+        pid = signal_main(pid, signal.SIGKILL)
     new = wait_until(running_with_new_pid(pid), 30)
     start_wall = time.time()
     res["killed"] = {"seconds_to_new_pid": round(time.monotonic() - t0, 2), "new_pid": new or 0,
