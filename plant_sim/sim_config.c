@@ -164,14 +164,8 @@ int sim_config_check(const struct cfg *c, const struct sim_config *s, struct cfg
     if (why) {
         return cfg_fail(c, "plant", key, e, "%s", why);
     }
-    why = q8_config_check_key(&s->q8, &key);
-    if (why) {
-        /* The counter too narrow for the resolution: the key the file set is the one to name. */
-        if (!strcmp(key, "counter_bits") && cfg_is_set(c, "q8", "pend_counts_per_rev") &&
-            !cfg_is_set(c, "q8", "counter_bits")) {
-            key = "pend_counts_per_rev";
-        }
-        return cfg_fail(c, "q8", key, e, "%s", why);
+    if (q8_config_check_cfg(c, &s->q8, e) != 0) {
+        return -1;
     }
     /* lcm_create's own checks, made without creating anything. */
     why = cfg_lcm_url_check(s->lcm_url);

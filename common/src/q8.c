@@ -1,5 +1,9 @@
 #include "pendulum/q8.h"
 
+#include <string.h>
+
+#include "pendulum/config.h"
+
 #include <math.h>
 #include <stddef.h>
 
@@ -44,6 +48,21 @@ const char *q8_config_check_key(const struct q8_config *c, const char **key)
         *key = bad;
     }
     return why;
+}
+
+int q8_config_check_cfg(const struct cfg *c, const struct q8_config *q8, struct cfg_error *e)
+{
+    const char *key = NULL;
+    const char *why = q8_config_check_key(q8, &key);
+    if (!why) {
+        return 0;
+    }
+    /* The counter too narrow for the resolution: the key the file set is the one to name. */
+    if (!strcmp(key, "counter_bits") && cfg_is_set(c, "q8", "pend_counts_per_rev") &&
+        !cfg_is_set(c, "q8", "counter_bits")) {
+        key = "pend_counts_per_rev";
+    }
+    return cfg_fail(c, "q8", key, e, "%s", why);
 }
 
 const char *q8_config_check(const struct q8_config *c)

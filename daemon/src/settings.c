@@ -259,14 +259,8 @@ int settings_load(struct daemon_settings *s, struct cfg *c, const char *config_p
     if (why) {
         return cfg_fail(c, "model", key, e, "%s", why);
     }
-    why = q8_config_check_key(&s->q8, &key);
-    if (why) {
-        /* The counter too narrow for the resolution: the key the file set is the one to name. */
-        if (!strcmp(key, "counter_bits") && cfg_is_set(c, "q8", "pend_counts_per_rev") &&
-            !cfg_is_set(c, "q8", "counter_bits")) {
-            key = "pend_counts_per_rev";
-        }
-        return cfg_fail(c, "q8", key, e, "%s", why);
+    if (q8_config_check_cfg(c, &s->q8, e) != 0) {
+        return -1;
     }
     s->ref.Tc = s->period;
     s->ref.track_half = s->track_half;

@@ -44,6 +44,15 @@ const char *q8_config_check(const struct q8_config *c);
 /** q8_config_check, naming the key of [q8] that is wrong in @p key. */
 const char *q8_config_check_key(const struct q8_config *c, const char **key);
 
+struct cfg;
+struct cfg_error;
+/**
+ * q8_config_check_key() for a configuration being loaded: fills @p e against the line that set
+ * the key to change (a counter too narrow for the resolution names pend_counts_per_rev when
+ * only that was set). @return 0, or -1 with @p e filled.
+ */
+int q8_config_check_cfg(const struct cfg *c, const struct q8_config *q8, struct cfg_error *e);
+
 /* ---- plant side: what the card measures and what the amplifier does ---- */
 
 /** @p counts reduced into the counter range [0, 2^bits), as the card's counter wraps. */
