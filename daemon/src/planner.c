@@ -42,8 +42,10 @@ static void *worker(void *arg)
             return NULL;
         }
         ctl_plan_swingup(p->k, p->x, &p->plan);
-        atomic_store_explicit(&p->state, PLAN_DONE, memory_order_release);
+        /* Posted before DONE is stored: a loop that sees DONE finds the post there to take, so
+         * no post of this plan is left over to end the next plan's lockstep wait early. */
         sem_post(&p->done);
+        atomic_store_explicit(&p->state, PLAN_DONE, memory_order_release);
     }
 }
 
@@ -146,8 +148,14 @@ enum sup_plan planner_poll(struct planner *p, double t, enum ref_status *status,
     if (s == PLAN_WORKING && p->live && p->lockstep && t >= p->t_due - half) {
         const int64_t t0 = os_mono_ns();
         take_done(p, 1);
+        /* The worker stores DONE right after its post: a few instructions, bounded anyway. */
+        for (long spin = 0; spin < 100000000L; spin++) {
+            s = atomic_load_explicit(&p->state, memory_order_acquire);
+            if (s != PLAN_WORKING) {
+                break;
+            }
+        }
         *waited_ns = os_mono_ns() - t0;
-        s = atomic_load_explicit(&p->state, memory_order_acquire);
     }
     if (s == PLAN_WORKING) {
         if (p->live && t > p->t_due + half) {

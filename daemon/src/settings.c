@@ -196,11 +196,8 @@ static int settings_check_start(const struct daemon_settings *s, const struct cf
     if (why) {
         return cfg_fail(c, "estimator", "kind", e, "%s", why);
     }
-    why = q8_config_check(&s->q8);
-    if (why) {
-        const int pend = cfg_is_set(c, "q8", "pend_counts_per_rev") &&
-                         !cfg_is_set(c, "q8", "counter_bits");
-        return cfg_fail(c, "q8", pend ? "pend_counts_per_rev" : "counter_bits", e, "%s", why);
+    if (q8_config_check_cfg(c, &s->q8, e) != 0) {
+        return -1;
     }
     why = cfg_lcm_url_check(s->lcm_url);
     if (why) {

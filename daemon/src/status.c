@@ -196,8 +196,8 @@ static void window_stats(double *v, int n, double out[4])
 static void run_stats(const struct qnt_hist *h, double out[4])
 {
     out[0] = h->n ? h->min : 0.0;
-    out[1] = qnt_hist_mean(h);
-    out[2] = qnt_hist_quantile(h, 0.99);
+    out[1] = h->n ? qnt_hist_mean(h) : 0.0;
+    out[2] = h->n ? qnt_hist_quantile(h, 0.99) : 0.0;
     out[3] = h->n ? h->max : 0.0;
 }
 
