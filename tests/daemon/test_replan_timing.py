@@ -11,7 +11,6 @@ within 1.5x of the median over the swing-up's windows (a plan made in the loop p
 at 4-6x). It is a timing figure of a shared host, so it is reported, not asserted: a benchmark
 does not fail CI on noise (one quiet CI-like run gave 3.8x, the runs beside it 1.1-1.6x). What
 is asserted is that the plans happened and that no plan's window reached a whole period."""
-import re
 import time
 
 import numpy as np
@@ -45,8 +44,8 @@ def one_run(tmp_path, sim_sets):
                 time.monotonic() < end:
             r.rec.pump(0.1)
         out = r.daemon.output()
-    m = re.search(r"compute us: min \S+ mean \S+ p99 \S+ max (\S+)", out)
-    assert m, out[-2000:]
+        summary = r.summaries().get("pendulumd")
+    assert summary, out[-2000:]
     # A plan runs from its request (the window whose swing-up count went up) to the period it
     # starts in, two periods later: that window and the next. (The swing-up counter, not the
     # events, so that the same test measures a daemon that planned in its loop.)
@@ -58,7 +57,8 @@ def one_run(tmp_path, sim_sets):
             held.append(max(w[2] for w in windows[k:k + 2]))
     # The yardstick: the other windows of a swing-up (the gain along a moving reference costs
     # more than along the upright one).
-    return float(m.group(1)), held, [w[2] for w in windows if w[3] == ctrl_status_t.MODE_SWINGUP]
+    swingup = [w[2] for w in windows if w[3] == ctrl_status_t.MODE_SWINGUP]
+    return float(summary["compute_us"]["max"]), held, swingup
 
 
 def test_replan_costs_the_loop_no_compute_time(tmp_path, capsys):
