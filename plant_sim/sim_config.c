@@ -168,13 +168,8 @@ int sim_config_check(const struct cfg *c, const struct sim_config *s, struct cfg
         return -1;
     }
     /* lcm_create's own checks, made without creating anything. */
-    why = cfg_lcm_url_check(s->lcm_url);
-    if (why) {
-        return cfg_fail(c, "lcm", "url", e, "'%s': %s", s->lcm_url, why);
-    }
-    const char *env = getenv("LCM_DEFAULT_URL");
-    if (!s->lcm_url[0] && env && (why = cfg_lcm_url_check(env))) {
-        return cfg_fail(c, "lcm", "url", e, "empty, and $LCM_DEFAULT_URL '%s': %s", env, why);
+    if (cfg_lcm_url_fail(c, s->lcm_url, e) != 0) {
+        return -1;
     }
     if (!multiple_of(s->sample_period, s->step)) {
         return cfg_fail(c, "sim", "sample_period", e, "%g s is not a multiple of the step %g s",

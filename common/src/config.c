@@ -780,3 +780,16 @@ const char *cfg_lcm_url_check(const char *url)
     }
     return NULL;
 }
+
+int cfg_lcm_url_fail(const struct cfg *c, const char *url, struct cfg_error *e)
+{
+    const char *why = cfg_lcm_url_check(url);
+    if (why) {
+        return cfg_fail(c, "lcm", "url", e, "'%s': %s", url, why);
+    }
+    const char *env = getenv("LCM_DEFAULT_URL");
+    if (!url[0] && env && (why = cfg_lcm_url_check(env))) {
+        return cfg_fail(c, "lcm", "url", e, "empty, and $LCM_DEFAULT_URL '%s': %s", env, why);
+    }
+    return 0;
+}

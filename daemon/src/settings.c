@@ -199,13 +199,8 @@ static int settings_check_start(const struct daemon_settings *s, const struct cf
     if (q8_config_check_cfg(c, &s->q8, e) != 0) {
         return -1;
     }
-    why = cfg_lcm_url_check(s->lcm_url);
-    if (why) {
-        return cfg_fail(c, "lcm", "url", e, "'%s': %s", s->lcm_url, why);
-    }
-    const char *env = getenv("LCM_DEFAULT_URL");
-    if (!s->lcm_url[0] && env && (why = cfg_lcm_url_check(env))) {
-        return cfg_fail(c, "lcm", "url", e, "empty, and $LCM_DEFAULT_URL '%s': %s", env, why);
+    if (cfg_lcm_url_fail(c, s->lcm_url, e) != 0) {
+        return -1;
     }
     return 0;
 }

@@ -119,6 +119,12 @@ int cfg_is_set(const struct cfg *c, const char *section, const char *key);
  */
 const char *cfg_lcm_url_check(const char *url);
 
+/**
+ * cfg_lcm_url_check() of the [lcm] url key @p url, or of $LCM_DEFAULT_URL when @p url is empty,
+ * reported against the line that set lcm.url. @return 0, or -1 with @p e filled.
+ */
+int cfg_lcm_url_fail(const struct cfg *c, const char *url, struct cfg_error *e);
+
 /** "file:line: section.key: reason" on one line. */
 void cfg_error_print(FILE *f, const char *prog, const struct cfg_error *e);
 
