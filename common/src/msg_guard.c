@@ -31,10 +31,10 @@ const struct msg_layout msg_layouts[MSG_TYPE_COUNT] = {
     [MSG_FORCE_CMD] = {"force_cmd_t", 8 + 8 + 8 + 8 + 8 + 1 + 1, 0, {0, 0}, 0},
     /* utime, seq, mode | mode_name, reason | fault_code, 4 + 1 + 4 + 1 + 4 + 5 + 3 doubles with
      * n_gain, khat, ..., mpc_case, input_weight, T_pred, horizon, period, 8 timing doubles,
-     * 12 int64 counters */
+     * 12 int64 counters, 6 latency and age doubles, phase_locked, card_period, phase_locks */
     [MSG_CTRL_STATUS] = {"ctrl_status_t", 8 + 8 + 8 + 1, 2, {15, 127},
                          4 + 8 + 32 + 8 + 32 + 8 + 32 + 1 + 40 + 8 + 8 + 8 + 1 + 8 + 8 + 2 + 8 +
-                             64 + 96},
+                             64 + 96 + 48 + 1 + 8 + 8},
     /* utime, seq, statusword, controlword, state | state_name | op_mode, torque_target,
      * torque_actual, force_actual, error_code, four int64 counters, bus_state, link_fault,
      * emcy_code, four int64 (error frames, EMCYs, sample, recoveries) */

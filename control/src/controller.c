@@ -11,6 +11,7 @@
 #include <string.h>
 
 #include "pendulum/ltv.h"
+#include "pendulum/os.h"
 
 struct ctl {
     struct ctl_config cfg;
@@ -278,6 +279,7 @@ enum mpc_status ctl_step(struct ctl *k, double t_now, const double xhat[MODEL_NX
     const struct ctl_config *c = &k->cfg;
     double u0;
 
+    const int64_t t0 = os_mono_ns();
     memset(out, 0, sizeof *out);
     out->t_ref = t_now - k->t_start;
     out->n_gain = k->nx;
@@ -293,7 +295,11 @@ enum mpc_status ctl_step(struct ctl *k, double t_now, const double xhat[MODEL_NX
         out->dx[4] = k->x_int;
     }
 
+    const int64_t t1 = os_mono_ns();
+    out->ns_reference = t1 - t0;
     ltv_build(&k->model, &k->ref, out->t_ref, c->T, c->N, k->A, k->B);
+    const int64_t t2 = os_mono_ns();
+    out->ns_jacobians = t2 - t1;
     struct mpc_settings s;
     s.lambda = c->lambda;
     s.T = c->T;
@@ -303,6 +309,7 @@ enum mpc_status ctl_step(struct ctl *k, double t_now, const double xhat[MODEL_NX
         /* The contract: no force from a failed solve; the supervisor decides what next. */
         out->u = 0.0;
         out->u_fb = 0.0;
+        out->ns_solve = os_mono_ns() - t2;
         return out->status;
     }
     double fb = 0.0;
@@ -317,6 +324,7 @@ enum mpc_status ctl_step(struct ctl *k, double t_now, const double xhat[MODEL_NX
         /* Checked before the limit, which would turn an infinity into a full-scale force. */
         out->u = 0.0;
         out->status = MPC_ERR_NONFINITE;
+        out->ns_solve = os_mono_ns() - t2;
         return out->status;
     }
     int saturated = 0;
@@ -337,5 +345,6 @@ enum mpc_status ctl_step(struct ctl *k, double t_now, const double xhat[MODEL_NX
          * not wind up against the force limit. */
         k->x_int += c->Tc * out->dx[0];
     }
+    out->ns_solve = os_mono_ns() - t2;
     return MPC_OK;
 }

@@ -1,8 +1,11 @@
 #include "loop.h"
 
+#include <errno.h>
 #include <lcm/lcm.h>
 #include <math.h>
 #include <poll.h>
+#include <pthread.h>
+#include <semaphore.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -16,6 +19,7 @@
 #include "pendulum/q8.h"
 #include "planner.h"
 #include "supervisor.h"
+#include "pendulum_ctrl_status_t.h"
 #include "pendulum_force_cmd_t.h"
 #include "pendulum_q8_sample_t.h"
 
@@ -28,8 +32,59 @@
 /* After a gap the estimate is carried across at most this many periods of the plant's time
  * (0.2 s at 200 Hz): bounded work in the period that follows. */
 #define GAP_PREDICT_MAX 40
-/* How much of a small error against the card's clock the loop's time takes up per period. */
+/* Free-running, how much of a small error against the card's clock the loop's time takes up
+ * per period (the sampling phase wanders across a card period and must add no jitter). */
 #define CARD_DRIFT_GAIN 0.01
+/* The phase lock on the card's samples: a proportional-integral filter of each arrival's
+ * error against the prediction. At 1 kHz the phase follows in about 16 samples and the period
+ * in about a second, slow enough that one late datagram moves the phase by a few us. */
+#define PHASE_KP (1.0 / 16.0)
+#define PHASE_KI (1.0 / 1024.0)
+/* Samples that fit before the deadlines follow the card; samples in a row off the prediction
+ * by more than half a card period, or a gap of more samples than this, start again. */
+#define PHASE_FITS_MIN 50
+#define PHASE_MISSES_MAX 20
+#define PHASE_GAP_MAX 100
+/* The loop's period must be a whole number of the card's, to this fraction, for a phase. */
+#define PHASE_RATIO_TOL 0.01
+
+/* The card's sample clock as this host sees it: when the samples arrive (CLOCK_MONOTONIC),
+ * filtered, so that the next arrival can be predicted. */
+struct phase_lock {
+    int64_t seq;                 /* the sample `at` stands for; -1 none */
+    double at;                   /* its arrival, as filtered, ns */
+    double t_card;               /* its card time, s */
+    double period;               /* the card's period on this host's clock, ns; 0 unknown */
+    int fits;                    /* samples that fitted since the lock started (up to the minimum) */
+    int misses;                  /* samples in a row more than half a period off the prediction */
+};
+
+/* Force commands on their way to the sender thread; it takes them all at each wake-up, so a
+ * few slots cover a sender held up for several periods. */
+#define SEND_RING 8
+
+struct sent_force {
+    pendulum_force_cmd_t m;      /* utime is stamped by the sender, as it sends */
+    int64_t sample_utime;        /* the sample it answers; with measure */
+    int measure;                 /* a sample-to-force latency to report */
+};
+
+/* PENDULUM_FORCE from a thread of its own at the loop's priority (real time): on loopback
+ * multicast a send delivers to every subscriber's socket and wakes its reader inside the
+ * system call, tens of us that the loop need not spend. The sender stamps utime as it sends,
+ * so the sample-to-force latency includes the hand-over. */
+struct sender {
+    pthread_t thread;
+    int started;
+    sem_t wake;
+    atomic_int stop;
+    atomic_uint head;            /* written by the loop */
+    atomic_uint tail;            /* written by the sender */
+    atomic_long dropped;         /* commands the ring had no room for (the sender held up) */
+    struct sent_force item[SEND_RING];
+    lcm_t *lcm;
+    struct loop_shared *sh;
+};
 
 struct loop {
     const struct daemon_settings *s;
@@ -44,7 +99,9 @@ struct loop {
     pendulum_q8_sample_t sample;
     int64_t sample_seq_seen;     /* newest seq handled; -1 none */
     int fresh;                   /* a new sample arrived since the last period */
-    int64_t last_sample_us;      /* wall-clock arrival of the newest sample (liblcm's stamp) */
+    int64_t sample_arrival_ns;   /* CLOCK_MONOTONIC arrival of the newest sample */
+    int64_t mono_minus_wall_ns;  /* this drain's CLOCK_MONOTONIC minus the wall clock */
+    struct phase_lock pll;       /* the card's sample clock, from the arrivals */
     int plant_restarted;         /* the sample sequence went backwards */
     int have_plant;
 
@@ -62,6 +119,10 @@ struct loop {
     double u_prev;               /* force sent last period */
     int64_t force_seq;
     int64_t plan_wait_ns;        /* lockstep: this period's wait for the planner */
+    struct timing tm;            /* this period's figures, made as it runs */
+    int64_t use_age_ns;          /* this period took a fresh sample this old; -1 none */
+    int64_t answered_seq;        /* the newest sample a force has answered; -1 none */
+    struct sender send;          /* real time with loop.publish_thread */
 
     struct loop_snapshot snap;
     struct ctl_output out;       /* the last solve */
@@ -71,12 +132,101 @@ struct loop {
     int64_t alloc0;
 };
 
+/* One sample's arrival into the phase lock: a prediction error within half a card period is
+ * filtered into the phase and the period; a run of misses or a gap starts the lock again. */
+static void phase_sample(struct phase_lock *p, int64_t seq, double t_card, int64_t arrival)
+{
+    const int64_t k = seq - p->seq;
+    if (p->seq < 0 || k <= 0 || k > PHASE_GAP_MAX) {
+        p->period = 0.0;
+        goto anchor;
+    }
+    if (p->period <= 0.0) {
+        /* The card's own clock gives the first period; the arrivals refine it. */
+        const double dt = (t_card - p->t_card) / (double)k;
+        p->period = dt > 0.0 && dt < 1.0 ? dt * 1e9 : 0.0;
+        goto anchor;
+    }
+    const double pred = p->at + (double)k * p->period;
+    const double err = (double)arrival - pred;
+    if (fabs(err) > 0.5 * p->period) {
+        /* A late datagram (or the card has moved): the prediction goes on; only a run of
+         * misses starts again. */
+        if (++p->misses > PHASE_MISSES_MAX) {
+            p->period = 0.0;
+            goto anchor;
+        }
+        p->at = pred;
+    } else {
+        p->misses = 0;
+        p->at = pred + PHASE_KP * err;
+        p->period += PHASE_KI * err / (double)k;
+        p->fits += p->fits < PHASE_FITS_MIN;
+    }
+    p->seq = seq;
+    p->t_card = t_card;
+    return;
+anchor:
+    p->seq = seq;
+    p->at = (double)arrival;
+    p->t_card = t_card;
+    p->fits = 0;
+    p->misses = 0;
+}
+
+/* The newest sample (l->sample) has arrived at @p arrival_ns (CLOCK_MONOTONIC): the one fact
+ * about the receive path that the deadlines and the sample's age need. */
+static void loop_sample_arrived(struct loop *l, int64_t arrival_ns)
+{
+    l->sample_arrival_ns = arrival_ns;
+    phase_sample(&l->pll, l->sample.seq, l->sample.t_card, arrival_ns);
+}
+
+/* The deadlines may follow the card: locked, samples coming, and a whole number of card
+ * periods in the loop's. */
+static int phase_usable(const struct loop *l, int64_t now)
+{
+    const struct phase_lock *p = &l->pll;
+    if (!l->s->phase_lock || p->period <= 0.0 || p->fits < PHASE_FITS_MIN ||
+        (double)(now - l->sample_arrival_ns) > l->s->stale_timeout * 1e9) {
+        return 0;
+    }
+    const double ratio = l->s->period * 1e9 / p->period;
+    return ratio > 0.5 && fabs(ratio - round(ratio)) < PHASE_RATIO_TOL * ratio;
+}
+
+/* The deadline @p next moved onto the card's grid: the nearest time that is the phase offset
+ * after a predicted arrival (a shift of at most half a card period). Free-running, as it is. */
+static int64_t phase_align(struct loop *l, int64_t next, int64_t now)
+{
+    const int locked = phase_usable(l, now);
+    if (locked && !l->snap.phase_locked) {
+        l->snap.n.phase_locks++;
+    }
+    l->snap.phase_locked = locked;
+    l->snap.card_period = l->pll.period * 1e-9;
+    if (!locked) {
+        return next;
+    }
+    const double P = l->pll.period;
+    double d = fmod((double)next - (l->pll.at + l->s->phase_offset * 1e9), P);
+    if (d > 0.5 * P) {
+        d -= P;
+    } else if (d <= -0.5 * P) {
+        d += P;
+    }
+    return next - (int64_t)llround(d);
+}
+
 static void on_q8(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
 {
     struct loop *l = user;
     pendulum_q8_sample_t m;
     (void)channel;
-    if (pendulum_q8_sample_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) < 0) {
+    const int64_t t0 = os_mono_ns();
+    const int bad = pendulum_q8_sample_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) < 0;
+    l->tm.part_ns[LOOP_PART_DECODE] += (int32_t)(os_mono_ns() - t0);
+    if (bad) {
         l->snap.n.msgs_malformed++;
         return;
     }
@@ -103,10 +253,10 @@ static void on_q8(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
     l->sample_seq_seen = m.seq;
     l->fresh = 1;
     l->have_plant = 1;
-    /* Arrival as liblcm's receive thread stamped it, not when this period got to it: the age
-     * of the plant's silence must not be short by up to a period. (A wall-clock step can make a
-     * gap look longer; control then resumes along the same reference.) */
-    l->last_sample_us = rbuf->recv_utime;
+    /* Arrival as liblcm's receive thread stamped it (wall clock, turned into CLOCK_MONOTONIC
+     * with this drain's offset), not when this period got to it: the age of the plant's
+     * silence must not be short by up to a period. */
+    loop_sample_arrived(l, rbuf->recv_utime * 1000 + l->mono_minus_wall_ns);
     l->snap.n.samples_received++;
 }
 
@@ -122,6 +272,12 @@ static void on_force_echo(const lcm_recv_buf_t *rbuf, const char *channel, void 
     }
 }
 
+/* A stall of seconds must not wrap the 32-bit figures into small or negative ones. */
+static int32_t clamp_ns(int64_t ns)
+{
+    return ns > INT32_MAX ? INT32_MAX : ns < INT32_MIN ? INT32_MIN : (int32_t)ns;
+}
+
 struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, char *msg,
                        size_t msglen)
 {
@@ -133,6 +289,9 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
     l->s = s;
     l->sh = sh;
     l->sample_seq_seen = -1;
+    l->answered_seq = -1;
+    l->pll.seq = -1;
+    l->use_age_ns = -1;
     l->force_seq = 0;
     settings_sup_config(s, &l->supc);
     sup_init(&l->supc, &l->sup);
@@ -182,37 +341,126 @@ void loop_finalise(struct loop *l)
     free(l);
 }
 
+/* Stamps, encodes (on the stack: the generated _publish() would malloc a buffer) and sends
+ * one command; its sample-to-force latency when asked. */
+static void send_force(lcm_t *lcm, struct loop_shared *sh, struct sent_force *f)
+{
+    f->m.utime = os_wall_us();
+    uint8_t buf[128];
+    int len = pendulum_force_cmd_t_encode(buf, 0, sizeof buf, &f->m);
+    if (len > 0) {
+        lcm_publish(lcm, "PENDULUM_FORCE", buf, (unsigned)len);
+    }
+    if (f->measure) {
+        latency_push(&sh->sample_to_force, clamp_ns((f->m.utime - f->sample_utime) * 1000));
+    }
+}
+
+static void *sender_main(void *arg)
+{
+    struct sender *q = arg;
+    for (;;) {
+        while (sem_wait(&q->wake) != 0 && errno == EINTR) {
+        }
+        unsigned tl = atomic_load_explicit(&q->tail, memory_order_relaxed);
+        const unsigned h = atomic_load_explicit(&q->head, memory_order_acquire);
+        for (; tl != h; tl++) {
+            send_force(q->lcm, q->sh, &q->item[tl % SEND_RING]);
+            atomic_store_explicit(&q->tail, tl + 1, memory_order_release);
+        }
+        if (atomic_load(&q->stop)) {
+            return NULL;
+        }
+    }
+}
+
+/* The sender, started from the loop's thread so that it inherits its real-time priority.
+ * @return 0, or -1 (the loop then sends inline). */
+static int sender_start(struct loop *l)
+{
+    struct sender *q = &l->send;
+    q->lcm = l->lcm;
+    q->sh = l->sh;
+    if (sem_init(&q->wake, 0, 0) != 0) {
+        return -1;
+    }
+    if (pthread_create(&q->thread, NULL, sender_main, q) != 0) {
+        sem_destroy(&q->wake);
+        return -1;
+    }
+    q->started = 1;
+    return 0;
+}
+
+/* Sends what is queued and ends the sender: the loop's own last commands come after. */
+static void sender_stop(struct loop *l)
+{
+    struct sender *q = &l->send;
+    if (!q->started) {
+        return;
+    }
+    atomic_store(&q->stop, 1);
+    sem_post(&q->wake);
+    pthread_join(q->thread, NULL);
+    sem_destroy(&q->wake);
+    q->started = 0;
+}
+
 static void publish_force(struct loop *l, double force, int enable)
 {
-    pendulum_force_cmd_t m = {
-        .utime = os_wall_us(),
-        .seq = l->force_seq++,
-        .sample_seq = l->sample_seq_seen,
-        .force = enable ? force : 0.0,
-        .mode = (int8_t)l->sup.mode,
-        .enable = (int8_t)enable,
+    const int64_t t0 = os_mono_ns();
+    struct sent_force f = {
+        .m = {.seq = l->force_seq++,
+              .sample_seq = l->sample_seq_seen,
+              .force = enable ? force : 0.0,
+              .mode = (int8_t)l->sup.mode,
+              .enable = (int8_t)enable},
+        .sample_utime = l->sample.utime,
     };
-    /* Encoded on the stack: the generated _publish() would malloc a buffer. */
-    uint8_t buf[128];
-    int len = pendulum_force_cmd_t_encode(buf, 0, sizeof buf, &m);
-    if (len > 0) {
-        lcm_publish(l->lcm, "PENDULUM_FORCE", buf, (unsigned)len);
+    /* The first answer to a fresh sample while controlling: what the plant feels. */
+    if (l->use_age_ns >= 0 && l->answered_seq != f.m.sample_seq &&
+        (l->sup.mode == PENDULUM_CTRL_STATUS_T_MODE_SWINGUP ||
+         l->sup.mode == PENDULUM_CTRL_STATUS_T_MODE_BALANCE)) {
+        l->tm.sample_age_ns = clamp_ns(l->use_age_ns);
+        f.measure = 1;
     }
-    l->u_prev = m.force;
+    l->answered_seq = f.m.sample_seq;
+    l->u_prev = f.m.force;
+    struct sender *q = &l->send;
+    if (q->started) {
+        const unsigned h = atomic_load_explicit(&q->head, memory_order_relaxed);
+        if (h - atomic_load_explicit(&q->tail, memory_order_acquire) < SEND_RING) {
+            q->item[h % SEND_RING] = f;
+            atomic_store_explicit(&q->head, h + 1, memory_order_release);
+        } else {
+            atomic_fetch_add_explicit(&q->dropped, 1, memory_order_relaxed);
+        }
+        sem_post(&q->wake);
+    } else {
+        send_force(l->lcm, l->sh, &f);
+    }
+    l->tm.part_ns[LOOP_PART_PUBLISH] += (int32_t)(os_mono_ns() - t0);
 }
 
 /* Handles what LCM has queued, without waiting. */
 static void drain(struct loop *l)
 {
+    const int64_t t0 = os_mono_ns();
+    l->mono_minus_wall_ns = t0 - os_wall_us() * 1000;
+    const int32_t decode0 = l->tm.part_ns[LOOP_PART_DECODE];
     bus_drain(l->lcm, DRAIN_MAX);
+    l->tm.part_ns[LOOP_PART_TAKE] +=
+        (int32_t)(os_mono_ns() - t0) - (l->tm.part_ns[LOOP_PART_DECODE] - decode0);
 }
 
 /* The newest sample's counters in SI, through the unwrapping of the 24-bit counters. */
 static void decode_sample(struct loop *l, double *q1, double *q2)
 {
+    const int64_t t0 = os_mono_ns();
     const struct q8_config *q8 = &l->s->q8;
     *q1 = q8_cart_position(q8, q8_unwrap_step(&l->uw_cart, q8->counter_bits, l->sample.enc_cart));
     *q2 = q8_pend_angle(q8, q8_unwrap_step(&l->uw_pend, q8->counter_bits, l->sample.enc_pend));
+    l->tm.part_ns[LOOP_PART_DECODE] += (int32_t)(os_mono_ns() - t0);
 }
 
 /* Sense: what came in since the last period (samples, drive, operator), as supervisor input. */
@@ -225,7 +473,7 @@ static void sense(struct loop *l, struct sup_input *in)
     in->have_plant = l->have_plant;
     /* In lockstep the samples are the clock: a sample is never late. */
     in->sample_age = l->have_plant && !l->s->lockstep
-                         ? fmax(0.0, (double)(os_wall_us() - l->last_sample_us) * 1e-6)
+                         ? fmax(0.0, (double)(os_mono_ns() - l->sample_arrival_ns) * 1e-9)
                          : 0.0;
     if (l->plant_restarted) {
         l->plant_restarted = 0;
@@ -242,11 +490,23 @@ static void sense(struct loop *l, struct sup_input *in)
 }
 
 /* Counts to SI and the state estimate; the loop's time kept on the card's clock. */
+static void estimate_sample(struct loop *l, struct sup_input *in);
+
 static void estimate(struct loop *l, struct sup_input *in)
+{
+    const int64_t t0 = os_mono_ns();
+    const int32_t decode0 = l->tm.part_ns[LOOP_PART_DECODE];
+    estimate_sample(l, in);
+    l->tm.part_ns[LOOP_PART_ESTIMATE] +=
+        (int32_t)(os_mono_ns() - t0) - (l->tm.part_ns[LOOP_PART_DECODE] - decode0);
+}
+
+static void estimate_sample(struct loop *l, struct sup_input *in)
 {
     const struct daemon_settings *s = l->s;
     const double Tc = s->period;
     double x[4] = {0.0, 0.0, 0.0, 0.0};
+    l->use_age_ns = -1;
     if (!l->have_plant) {
         in->t = l->t;
         return;
@@ -256,6 +516,9 @@ static void estimate(struct loop *l, struct sup_input *in)
      * does not freeze the estimate. */
     const int fresh = l->fresh != 0;
     l->fresh = 0;
+    if (fresh && !s->lockstep) {
+        l->use_age_ns = os_mono_ns() - l->sample_arrival_ns;
+    }
     if (!l->zeroed) {
         q8_unwrap_reset(&l->uw_cart);
         q8_unwrap_reset(&l->uw_pend);
@@ -292,12 +555,17 @@ static void estimate(struct loop *l, struct sup_input *in)
             l->snap.t_sample = l->sample.t_card;
             /* So does the reference's time: the loop's time is kept at the card's plus the
              * offset of the two at the zero. A jump between them (a stall of either process;
-             * right after one, a sample from its start delivered first) is taken at once; a
-             * smaller error (the sampling phase, what is left of a stall, a drift of the
-             * card's clock) is pulled in slowly, so that the sampling phase adds no jitter. */
+             * right after one, a sample from its start delivered first) is taken at once. In
+             * phase with the card, the sample taken on time is the one latched the offset
+             * before the wake-up, every period: its time is the loop's, taken whole. Free
+             * running (or a sample late), the sampling phase wanders across a card period and
+             * a small error is pulled in slowly, so that it adds no jitter. */
             const double err = l->sample.t_card + l->card_to_loop - l->t;
+            const int on_time = l->snap.phase_locked &&
+                                (double)l->use_age_ns <
+                                    (s->phase_offset + 0.5 * l->snap.card_period) * 1e9;
             if (!s->lockstep) {
-                l->t += fabs(err) > s->stale_timeout ? err : CARD_DRIFT_GAIN * err;
+                l->t += fabs(err) > s->stale_timeout || on_time ? err : CARD_DRIFT_GAIN * err;
             }
         } else {
             l->est_card += Tc;
@@ -383,6 +651,9 @@ static void act(struct loop *l, const struct sup_input *in, const struct sup_out
         break;
     }
     enum mpc_status st = ctl_step(l->ctl, l->t, in->x, &l->out);
+    l->tm.part_ns[LOOP_PART_REFERENCE] = clamp_ns(l->out.ns_reference);
+    l->tm.part_ns[LOOP_PART_JACOBIANS] = clamp_ns(l->out.ns_jacobians);
+    l->tm.part_ns[LOOP_PART_SOLVE] = clamp_ns(l->out.ns_solve);
     if (st == MPC_OK && !isfinite(l->out.u)) {
         st = MPC_ERR_NONFINITE;
     }
@@ -411,6 +682,7 @@ static void finish_period(struct loop *l)
         l->snap.n.loop_page_faults =
             (ru.ru_minflt - l->ru0.ru_minflt) + (ru.ru_majflt - l->ru0.ru_majflt);
         l->snap.n.loop_allocations = l->alloc0 < 0 ? -1 : alloc_count_get() - l->alloc0;
+        l->snap.n.forces_dropped = atomic_load_explicit(&l->send.dropped, memory_order_relaxed);
     }
     snapshot_write(&l->sh->snap, &l->snap);
     l->t += l->s->period;
@@ -437,18 +709,19 @@ static void start_counting(struct loop *l)
     alloc_count_watch(1);
 }
 
-/* A stall of seconds must not wrap the 32-bit figures into small or negative ones. */
-static int32_t clamp_ns(int64_t ns)
-{
-    return ns > INT32_MAX ? INT32_MAX : ns < INT32_MIN ? INT32_MIN : (int32_t)ns;
-}
-
 /* Moves the loop's grid past `n` slots it could not run: they are counted as overruns, and
  * the loop's time keeps pace with the plant's, so that the reference is not followed late. */
 static void skip_slots(struct loop *l, int64_t n)
 {
     l->snap.n.overruns += n;
     l->t += (double)n * l->s->period;
+}
+
+/* This period's figures start empty: no sample answered, no time spent. */
+static void start_period(struct loop *l)
+{
+    memset(&l->tm, 0, sizeof l->tm);
+    l->tm.sample_age_ns = -1;
 }
 
 static void run_realtime(struct loop *l)
@@ -467,13 +740,14 @@ static void run_realtime(struct loop *l)
             next += late * Tc_ns;
         }
         atomic_fetch_add_explicit(&l->sh->heartbeat, 1, memory_order_relaxed);
+        start_period(l);
         drain(l);
         period(l);
         const int64_t end = os_mono_ns();
-        struct timing tm = {.latency_ns = clamp_ns(wake - deadline),
-                            .compute_ns = clamp_ns(end - wake)};
-        timing_push(&l->sh->timing, tm);
-        next += Tc_ns;
+        l->tm.latency_ns = clamp_ns(wake - deadline);
+        l->tm.compute_ns = clamp_ns(end - wake);
+        timing_push(&l->sh->timing, l->tm);
+        next = phase_align(l, next + Tc_ns, end);
         if (end > next) {
             /* Missed deadlines are counted, and the grid moves on rather than bursting. */
             const int64_t missed = (end - next) / Tc_ns + 1;
@@ -496,10 +770,13 @@ static void run_lockstep(struct loop *l)
             continue;
         }
         const int64_t wake = os_mono_ns();
+        start_period(l);
         /* One message a pass, no drain: each sample gets a period of its own, so that the
          * answers are a function of the samples alone and not of how many arrived together
          * (a simulator waits for each answer; a log player does not). */
         lcm_handle(l->lcm);
+        l->tm.part_ns[LOOP_PART_TAKE] =
+            clamp_ns(os_mono_ns() - wake) - l->tm.part_ns[LOOP_PART_DECODE];
         if (l->fresh == 2) {
             /* The simulator repeated a sample it waits on: send the same answer again. */
             publish_force(l, l->u_prev, l->u_prev != 0.0);
@@ -513,10 +790,10 @@ static void run_lockstep(struct loop *l)
         l->t = l->sample.t_card;
         period(l);
         /* The wait for a plan due in this period is lockstep's pacing, not the loop's work. */
-        struct timing tm = {.latency_ns = 0,
-                            .compute_ns = clamp_ns(os_mono_ns() - wake - l->plan_wait_ns)};
+        l->tm.latency_ns = 0;
+        l->tm.compute_ns = clamp_ns(os_mono_ns() - wake - l->plan_wait_ns);
         l->plan_wait_ns = 0;
-        timing_push(&l->sh->timing, tm);
+        timing_push(&l->sh->timing, l->tm);
     }
 }
 
@@ -533,7 +810,12 @@ int loop_run(struct loop *l)
     if (l->s->lockstep) {
         run_lockstep(l);
     } else {
+        /* Without its sender the loop sends inline, as in lockstep. */
+        if (l->s->publish_thread && sender_start(l) != 0) {
+            l->snap.n.sender_failed = 1;
+        }
         run_realtime(l);
+        sender_stop(l);
     }
 
     /* The last command on the bus is zero, twice in case one datagram is lost. */

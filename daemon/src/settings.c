@@ -23,6 +23,15 @@ static const struct cfg_key keys[] = {
     CFG_B(S, lock_memory, "loop", "lock_memory", "true", "mlockall and prefault before the loop"),
     CFG_B(S, lockstep, "loop", "lockstep", "false",
           "tick on each Q8 sample instead of the clock (with pendulum-sim --lockstep)"),
+    CFG_B(S, phase_lock, "loop", "phase_lock", "true",
+          "real time: wake up in phase with the card's samples (false: a free-running grid)"),
+    /* Past the arrival's jitter, so that the sample is there, and well inside the card's
+     * period (1 ms), so that it is the one just latched; modulo the card's period. */
+    CFG_D(S, phase_offset, "loop", "phase_offset", "0.0002", 0, 0.005, "s",
+          "wake-up this long after a sample's expected arrival (with phase_lock)"),
+    CFG_B(S, publish_thread, "loop", "publish_thread", "true",
+          "real time: PENDULUM_FORCE sent by a thread of its own at the loop's priority "
+          "(false: by the loop)"),
 
     CFG_I(S, mpc_case, "mpc", "case", "3", 1, 4, "", "closed-form case of the paper, 1..4"),
     CFG_E(S, solver, "mpc", "solver", "structured", solver_names, "gain solver"),

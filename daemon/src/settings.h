@@ -28,6 +28,9 @@ struct daemon_settings {
     int cpu;                   /* -1: no pinning */
     int lock_memory;
     int lockstep;              /* tick on each sample instead of the clock */
+    int phase_lock;            /* real time: deadlines in phase with the card's samples */
+    double phase_offset;       /* s after a sample's expected arrival the loop wakes up */
+    int publish_thread;        /* real time: PENDULUM_FORCE from a sender thread */
     /* [mpc] */
     int mpc_case;              /* 1..4 */
     int solver;                /* enum mpc_solver_kind */

@@ -25,6 +25,9 @@ struct loop_counters {
     int64_t retries_left;
     int64_t loop_allocations;   /* heap allocations made by the loop thread since it started */
     int64_t loop_page_faults;   /* page faults taken by the loop thread since it started */
+    int64_t phase_locks;        /* times the loop's wake-up was locked to the card's samples */
+    int64_t sender_failed;      /* 1: no sender thread, the loop sent PENDULUM_FORCE itself */
+    int64_t forces_dropped;     /* commands the sender thread was too far behind to take */
 };
 
 struct loop_snapshot {
@@ -36,6 +39,8 @@ struct loop_snapshot {
     double t_sample;            /* card time of the sample behind x_est, s */
     struct ctl_output out;
     int have_output;
+    int phase_locked;           /* the deadlines follow the card's samples (else free-running) */
+    double card_period;         /* the card's sample period on this host's clock, s (0: unknown) */
     struct loop_counters n;
 };
 
@@ -68,9 +73,26 @@ static inline int snapshot_read(struct snapshot_lock *l, struct loop_snapshot *o
 
 #define TIMING_RING 4096  /* 20 s of periods at 200 Hz: the status thread drains it at 10 Hz */
 
+/* Where a period's compute time goes, in the order of the work. What the parts do not cover
+ * (the supervisor, the snapshot, the loop's bookkeeping) is the compute time minus their sum. */
+enum loop_part {
+    LOOP_PART_TAKE = 0,         /* taking the queued messages (liblcm), their decoding excluded */
+    LOOP_PART_DECODE,           /* decoding PENDULUM_Q8, and the counts to SI */
+    LOOP_PART_ESTIMATE,         /* the state estimate */
+    LOOP_PART_REFERENCE,        /* the reference at the period's time (ctl_step) */
+    LOOP_PART_JACOBIANS,        /* A_k, B_k along the reference (ctl_step) */
+    LOOP_PART_SOLVE,            /* the closed-form gain and the force (ctl_step) */
+    LOOP_PART_PUBLISH,          /* PENDULUM_FORCE encoded and sent */
+    LOOP_PARTS
+};
+
 struct timing {
     int32_t latency_ns;         /* wake-up time minus deadline */
     int32_t compute_ns;         /* work of the period */
+    /* A fresh sample answered in SWINGUP or BALANCE (real time only), else -1: how long it had
+     * been on this host when the period took it (CLOCK_MONOTONIC). */
+    int32_t sample_age_ns;
+    int32_t part_ns[LOOP_PARTS];
 };
 
 struct timing_ring {
@@ -100,6 +122,40 @@ static inline int timing_pop(struct timing_ring *r, struct timing *t)
         return 0;
     }
     *t = r->item[tl % TIMING_RING];
+    atomic_store_explicit(&r->tail, tl + 1, memory_order_release);
+    return 1;
+}
+
+/* The sample-to-force latency of each such sample, its utime to the utime of the
+ * PENDULUM_FORCE that answers it (the wall clock both programs stamp), ns: pushed by whichever
+ * thread sends the force (the loop, or its sender), taken by the status thread. */
+struct latency_ring {
+    atomic_uint head;
+    atomic_uint tail;
+    atomic_long dropped;
+    int32_t item[TIMING_RING];
+};
+
+static inline void latency_push(struct latency_ring *r, int32_t v)
+{
+    unsigned h = atomic_load_explicit(&r->head, memory_order_relaxed);
+    unsigned tl = atomic_load_explicit(&r->tail, memory_order_acquire);
+    if (h - tl >= TIMING_RING) {
+        atomic_fetch_add_explicit(&r->dropped, 1, memory_order_relaxed);
+        return;
+    }
+    r->item[h % TIMING_RING] = v;
+    atomic_store_explicit(&r->head, h + 1, memory_order_release);
+}
+
+static inline int latency_pop(struct latency_ring *r, int32_t *v)
+{
+    unsigned tl = atomic_load_explicit(&r->tail, memory_order_relaxed);
+    unsigned h = atomic_load_explicit(&r->head, memory_order_acquire);
+    if (tl == h) {
+        return 0;
+    }
+    *v = r->item[tl % TIMING_RING];
     atomic_store_explicit(&r->tail, tl + 1, memory_order_release);
     return 1;
 }
@@ -205,6 +261,7 @@ struct loop_shared {
     atomic_long commands_malformed; /* PENDULUM_OPERATOR messages not understood */
     struct snapshot_lock snap;
     struct timing_ring timing;
+    struct latency_ring sample_to_force;
 };
 
 #endif

@@ -28,6 +28,13 @@
 static const char *const mode_names[] = {"WAITING", "SWINGUP", "BALANCE", "SAFE", "FAULT",
                                          "STOPPED"};
 
+/* The summary's names of the compute time's parts (enum loop_part, then what is left). */
+static const char *const part_names[STATUS_PARTS] = {
+    "take", "decode", "estimate", "reference", "jacobians", "solve", "publish", "other"};
+/* The control itself: the estimate, the reference, the Jacobians and the solve. The rest is
+ * what it costs to get a sample in and a force out. */
+static const int part_is_control[STATUS_PARTS] = {0, 0, 1, 1, 1, 1, 0, 0};
+
 static void on_drive(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
 {
     struct status *st = user;
@@ -114,6 +121,12 @@ int status_init(struct status *st, const struct daemon_settings *s, struct loop_
     st->sh = sh;
     qnt_hist_init(&st->lat_run, st->lat_bins, STATUS_HIST_BINS, 1.0);
     qnt_hist_init(&st->comp_run, st->comp_bins, STATUS_HIST_BINS, 1.0);
+    qnt_hist_init(&st->s2f_run, st->s2f_bins, STATUS_HIST_BINS, 1.0);
+    qnt_hist_init(&st->age_run, st->age_bins, STATUS_HIST_BINS, 1.0);
+    for (int i = 0; i < STATUS_PARTS; i++) {
+        /* 0.1 us bins: each part is a few us. */
+        qnt_hist_init(&st->part_run[i], st->part_bins[i], STATUS_PART_BINS, 0.1);
+    }
     sh->event_fd = eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
     st->lcm = lcm_create(s->lcm_url[0] ? s->lcm_url : NULL);
     if (!st->lcm) {
@@ -192,6 +205,39 @@ static void window_stats(double *v, int n, double out[4])
     out[3] = v[n - 1];
 }
 
+/* p50 / p99 / max of one window of values (sorted here). */
+static void window_p50_p99_max(double *v, int n, double out[3])
+{
+    if (n == 0) {
+        out[0] = out[1] = out[2] = 0.0;
+        return;
+    }
+    qsort(v, (size_t)n, sizeof *v, cmp_double);
+    out[0] = qnt_sorted(v, n, 0.5);
+    out[1] = qnt_sorted(v, n, 0.99);
+    out[2] = v[n - 1];
+}
+
+/* p50 / p99 / max of a whole run. */
+static void run_p50_p99_max(const struct qnt_hist *h, double out[3])
+{
+    out[0] = h->n ? qnt_hist_quantile(h, 0.5) : 0.0;
+    out[1] = h->n ? qnt_hist_quantile(h, 0.99) : 0.0;
+    out[2] = h->n ? h->max : 0.0;
+}
+
+/* One period's parts into the whole-run figures; what they leave of the compute time is
+ * "other" (the supervisor, the snapshot, the bookkeeping). */
+static void add_parts(struct status *st, const struct timing *tm)
+{
+    int64_t sum = 0;
+    for (int i = 0; i < LOOP_PARTS; i++) {
+        qnt_hist_add(&st->part_run[i], tm->part_ns[i] * 1e-3);
+        sum += tm->part_ns[i];
+    }
+    qnt_hist_add(&st->part_run[LOOP_PARTS], (double)(tm->compute_ns - sum) * 1e-3);
+}
+
 /* min / mean / p99 / max of a whole run. */
 static void run_stats(const struct qnt_hist *h, double out[4])
 {
@@ -233,8 +279,8 @@ void status_publish_final(struct status *st)
 /* PENDULUM_CTRL with the timing of the last window, or with @p whole_run, of the whole run. */
 static void publish_ctrl(struct status *st, int whole_run)
 {
-    static double lat[TIMING_RING], comp[TIMING_RING];
-    int n = 0;
+    static double lat[TIMING_RING], comp[TIMING_RING], s2f[TIMING_RING], age[TIMING_RING];
+    int n = 0, na = 0;
     struct timing tm;
     while (n < TIMING_RING && timing_pop(&st->sh->timing, &tm)) {
         lat[n] = tm.latency_ns * 1e-3;
@@ -243,15 +289,32 @@ static void publish_ctrl(struct status *st, int whole_run)
             qnt_hist_add(&st->lat_run, lat[n]);
         }
         qnt_hist_add(&st->comp_run, comp[n]);
+        add_parts(st, &tm);
+        if (tm.sample_age_ns >= 0) {
+            age[na] = tm.sample_age_ns * 1e-3;
+            qnt_hist_add(&st->age_run, age[na]);
+            na++;
+        }
         n++;
     }
-    double ls[4], cs[4];
+    int nf = 0;
+    int32_t v;
+    while (nf < TIMING_RING && latency_pop(&st->sh->sample_to_force, &v)) {
+        s2f[nf] = v * 1e-3;
+        qnt_hist_add(&st->s2f_run, s2f[nf]);
+        nf++;
+    }
+    double ls[4], cs[4], fs[3], as[3];
     if (whole_run) {
         run_stats(&st->lat_run, ls);
         run_stats(&st->comp_run, cs);
+        run_p50_p99_max(&st->s2f_run, fs);
+        run_p50_p99_max(&st->age_run, as);
     } else {
         window_stats(lat, n, ls);
         window_stats(comp, n, cs);
+        window_p50_p99_max(s2f, nf, fs);
+        window_p50_p99_max(age, na, as);
     }
 
     struct loop_snapshot snap = st->snap;
@@ -301,6 +364,15 @@ static void publish_ctrl(struct status *st, int whole_run)
     m.retries_left = snap.n.retries_left;
     m.loop_allocations = snap.n.loop_allocations;
     m.loop_page_faults = snap.n.loop_page_faults;
+    m.sample_to_force_p50_us = fs[0];
+    m.sample_to_force_p99_us = fs[1];
+    m.sample_to_force_max_us = fs[2];
+    m.sample_age_p50_us = as[0];
+    m.sample_age_p99_us = as[1];
+    m.sample_age_max_us = as[2];
+    m.phase_locked = (int8_t)snap.phase_locked;
+    m.card_period = snap.card_period;
+    m.phase_locks = snap.n.phase_locks;
     pendulum_ctrl_status_t_publish(st->lcm, "PENDULUM_CTRL", &m);
 }
 
@@ -379,6 +451,21 @@ void status_print_summary(struct status *st, FILE *f)
         fprintf(f, "pendulumd: compute us: min %.0f mean %.1f p99 %.0f max %.0f\n", c->min,
                 qnt_hist_mean(c), qnt_hist_quantile(c, 0.99), c->max);
     }
+    const struct qnt_hist *sf = &st->s2f_run, *sa = &st->age_run;
+    if (sf->n) {
+        fprintf(f, "pendulumd: sample to force us: p50 %.0f p99 %.0f max %.0f; sample age at use "
+                   "us: p50 %.0f p99 %.0f max %.0f (%lld samples)\n",
+                qnt_hist_quantile(sf, 0.5), qnt_hist_quantile(sf, 0.99), sf->max,
+                qnt_hist_quantile(sa, 0.5), qnt_hist_quantile(sa, 0.99), sa->max,
+                (long long)sf->n);
+    }
+    if (c->n) {
+        fprintf(f, "pendulumd: compute mean us:");
+        for (int i = 0; i < STATUS_PARTS; i++) {
+            fprintf(f, " %s %.1f", part_names[i], qnt_hist_mean(&st->part_run[i]));
+        }
+        fputc('\n', f);
+    }
     const long untimed = atomic_load(&st->sh->timing.dropped);
     if (untimed > 0) {
         /* The ring holds 20 s: only a status thread starved that long loses periods. */
@@ -433,12 +520,30 @@ int status_write_summary(struct status *st, const char *path, int exit_status)
     summary_int(&j, "retries_left", n->retries_left);
     summary_int(&j, "loop_allocations", n->loop_allocations);
     summary_int(&j, "loop_page_faults", n->loop_page_faults);
+    summary_int(&j, "phase_locks", n->phase_locks);
+    summary_int(&j, "forces_dropped", n->forces_dropped);
+    summary_int(&j, "sender_failed", n->sender_failed);
     /* What mlockall holds resident: the loop's needs, not every thread's arena and stack. */
     summary_int(&j, "vm_locked_kb", os_locked_kb());
     /* Periods missing from the timing figures (the status thread fell 20 s behind). */
     summary_int(&j, "untimed_periods", atomic_load(&st->sh->timing.dropped));
     summary_timing(&j, "latency_us", &st->lat_run);
     summary_timing(&j, "compute_us", &st->comp_run);
+    summary_timing(&j, "sample_to_force_us", &st->s2f_run);
+    summary_timing(&j, "sample_age_us", &st->age_run);
+    summary_int(&j, "phase_locked", snap.phase_locked);
+    summary_num(&j, "card_period", snap.card_period);
+    /* Where a period's compute time went, and how much of it is the control itself. */
+    summary_object(&j, "compute_parts_us");
+    double control = 0.0, rest = 0.0;
+    for (int i = 0; i < STATUS_PARTS; i++) {
+        summary_timing(&j, part_names[i], &st->part_run[i]);
+        const double mean = qnt_hist_mean(&st->part_run[i]);
+        *(part_is_control[i] ? &control : &rest) += mean;
+    }
+    summary_end(&j);
+    summary_num(&j, "control_mean_us", st->comp_run.n ? control : NAN);
+    summary_num(&j, "non_control_mean_us", st->comp_run.n ? rest : NAN);
     summary_end(&j);
     return summary_close(&j);
 }

@@ -16,6 +16,10 @@
 
 /* Whole-run distribution of one timing, 1 us bins up to 20 ms. */
 #define STATUS_HIST_BINS 20000
+/* The same of one part of a period's compute time, up to 2 ms (each part is a few us). */
+#define STATUS_PART_BINS 2000
+/* The parts of shared.h's enum loop_part, and what they leave of the compute time. */
+#define STATUS_PARTS (LOOP_PARTS + 1)
 
 
 struct status {
@@ -25,6 +29,10 @@ struct status {
     int64_t seq;
     struct qnt_hist lat_run, comp_run;   /* us; latency in real time only */
     int64_t lat_bins[STATUS_HIST_BINS], comp_bins[STATUS_HIST_BINS];
+    struct qnt_hist s2f_run, age_run;    /* us; sample to force, sample age at use */
+    int64_t s2f_bins[STATUS_HIST_BINS], age_bins[STATUS_HIST_BINS];
+    struct qnt_hist part_run[STATUS_PARTS];  /* us; where the compute time went */
+    int64_t part_bins[STATUS_PARTS][STATUS_PART_BINS];
     struct loop_snapshot snap;   /* the loop's, read once per pass */
     int64_t event_seq;
     long events_lost_told;       /* events.lost already reported on PENDULUM_EVENT */
@@ -61,8 +69,8 @@ void status_print_summary(struct status *st, FILE *f);
 
 /**
  * The same figures as data (--summary): every counter of PENDULUM_CTRL, latency and compute
- * min / mean / p50 / p99 / max, the loop's allocations and page faults, the final mode and
- * reason, written atomically to @p path (schema in README.md, "Results as data").
+ * min / mean / p50 / p99 / max, sample to force and sample age at use, the compute time's
+ * parts, the phase lock, the loop's allocations and page faults, the final mode and reason, written atomically to @p path (schema in README.md, "Results as data").
  * @return 0, or -1 with errno set.
  */
 int status_write_summary(struct status *st, const char *path, int exit_status);

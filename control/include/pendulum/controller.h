@@ -17,6 +17,7 @@
 #define PENDULUM_CONTROLLER_H
 
 #include <stddef.h>
+#include <stdint.h>
 
 #include "pendulum/model.h"
 #include "pendulum/mpc.h"
@@ -55,6 +56,9 @@ struct ctl_output {
     int n_gain;                    /* 4 or 5 */
     int on_swingup;                /* 1 while the swing-up reference lasts, 0 balancing */
     enum mpc_status status;        /* of the solve; not MPC_OK: u = 0 */
+    /* Where the step's time went (CLOCK_MONOTONIC, ns): the reference at t_now, the N
+     * Jacobians along it, the solve and the force after it. For the caller's breakdown only. */
+    int64_t ns_reference, ns_jacobians, ns_solve;
 };
 
 struct ctl;
