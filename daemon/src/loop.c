@@ -717,6 +717,37 @@ static void skip_slots(struct loop *l, int64_t n)
     l->t += (double)n * l->s->period;
 }
 
+/* In phase, the sample due by this wake-up may come a little late (its sender held up): it is
+ * waited for, at most half a card period past the deadline, rather than a sample a whole card
+ * period older taken. A bounded sleep like the deadline's. @return the time slept, ns. */
+static int64_t wait_due_sample(struct loop *l, int64_t deadline)
+{
+    if (!l->snap.phase_locked) {
+        return 0;
+    }
+    const double P = l->pll.period;
+    const double due = (double)deadline - l->s->phase_offset * 1e9;
+    const int64_t until = deadline + (int64_t)(0.5 * P);
+    const int64_t t0 = os_mono_ns();
+    int64_t now = t0;
+    if (l->pll.at >= due - 0.5 * P) {
+        return 0;
+    }
+    l->snap.n.sample_waits++;
+    const int32_t work0 = l->tm.part_ns[LOOP_PART_TAKE] + l->tm.part_ns[LOOP_PART_DECODE];
+    while (l->pll.at < due - 0.5 * P && now < until) {
+        const int64_t left = until - now;
+        const struct timespec ts = {.tv_sec = 0, .tv_nsec = (long)left};
+        struct pollfd p = {.fd = lcm_get_fileno(l->lcm), .events = POLLIN};
+        if (ppoll(&p, 1, &ts, NULL) > 0) {
+            drain(l);
+        }
+        now = os_mono_ns();
+    }
+    /* Taking the sample when it comes is work, not the wait. */
+    return now - t0 - (l->tm.part_ns[LOOP_PART_TAKE] + l->tm.part_ns[LOOP_PART_DECODE] - work0);
+}
+
 /* This period's figures start empty: no sample answered, no time spent. */
 static void start_period(struct loop *l)
 {
@@ -742,10 +773,12 @@ static void run_realtime(struct loop *l)
         atomic_fetch_add_explicit(&l->sh->heartbeat, 1, memory_order_relaxed);
         start_period(l);
         drain(l);
+        const int64_t waited = wait_due_sample(l, deadline);
         period(l);
         const int64_t end = os_mono_ns();
         l->tm.latency_ns = clamp_ns(wake - deadline);
-        l->tm.compute_ns = clamp_ns(end - wake);
+        /* The wait for a late sample is the loop's sleep, not its work. */
+        l->tm.compute_ns = clamp_ns(end - wake - waited);
         timing_push(&l->sh->timing, l->tm);
         next = phase_align(l, next + Tc_ns, end);
         if (end > next) {

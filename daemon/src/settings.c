@@ -25,9 +25,10 @@ static const struct cfg_key keys[] = {
           "tick on each Q8 sample instead of the clock (with pendulum-sim --lockstep)"),
     CFG_B(S, phase_lock, "loop", "phase_lock", "true",
           "real time: wake up in phase with the card's samples (false: a free-running grid)"),
-    /* Past the arrival's jitter, so that the sample is there, and well inside the card's
-     * period (1 ms), so that it is the one just latched; modulo the card's period. */
-    CFG_D(S, phase_offset, "loop", "phase_offset", "0.0002", 0, 0.005, "s",
+    /* Past most of the arrivals' jitter, so that the sample is there (a late one is waited
+     * for, up to half a card period), and well inside the card's period (1 ms), so that it is
+     * the one just latched; taken modulo the card's period. */
+    CFG_D(S, phase_offset, "loop", "phase_offset", "0.0001", 0, 0.005, "s",
           "wake-up this long after a sample's expected arrival (with phase_lock)"),
     CFG_B(S, publish_thread, "loop", "publish_thread", "true",
           "real time: PENDULUM_FORCE sent by a thread of its own at the loop's priority "

@@ -3,3 +3,7 @@ pendulum_add_pytest(tools_skips FILE tests/tools/test_skips.py LABELS unit TIMEO
 pendulum_add_pytest(tools_claims FILE tests/tools/test_claims.py LABELS unit TIMEOUT 60)
 # tools/demo's run (lockstep, so sim) and its clean exits.
 pendulum_add_pytest(tools_demo FILE tests/tools/test_demo.py LABELS sim TIMEOUT 300)
+# tools/bench-latency's run (real time beside cyclictest, about 15 s): reports, never fails on
+# the host's timing.
+pendulum_add_pytest(tools_bench_latency FILE tests/tools/test_bench_latency.py LABELS bench
+                    TIMEOUT 120 SERIAL)

@@ -12,8 +12,10 @@ import numpy as np
 from pendulum import force_cmd_t, q8_sample_t
 
 
-def sample_to_force_us(log):
-    """The latencies in us, one per answered sample, in the order of the answers."""
+def sample_to_force_us(log, modes=None):
+    """The latencies in us, one per answered sample, in the order of the answers; with `modes`
+    (ctrl_status_t.MODE_* values), only the answers sent in one of them (the daemon's own
+    figure counts SWINGUP and BALANCE)."""
     sample_utime = {}
     answered = set()
     lat = []
@@ -27,7 +29,8 @@ def sample_to_force_us(log):
                 m = force_cmd_t.decode(ev.data)
                 if m.sample_seq in sample_utime and m.sample_seq not in answered:
                     answered.add(m.sample_seq)
-                    lat.append(m.utime - sample_utime[m.sample_seq])
+                    if modes is None or m.mode in modes:
+                        lat.append(m.utime - sample_utime[m.sample_seq])
         except Exception:  # malformed: not a latency
             pass
     return np.array(lat, dtype=float)
