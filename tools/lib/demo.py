@@ -55,6 +55,17 @@ def print_figures(s):
             if t["n"]:
                 print(f"  pendulumd {name + ' us:':21s} min {t['min']:.0f} mean {t['mean']:.1f} "
                       f"p99 {t['p99']:.0f} max {t['max']:.0f}")
+        for name, key in (("sample to force", "sample_to_force_us"),
+                          ("sample age at use", "sample_age_us")):
+            t = d.get(key)
+            if t and t["n"]:
+                print(f"  pendulumd {name + ' us:':21s} p50 {t['p50']:.0f} p99 {t['p99']:.0f} "
+                      f"max {t['max']:.0f} (SWINGUP and BALANCE)")
+        parts = d.get("compute_parts_us")
+        if parts and d["compute_us"]["n"]:
+            print("  pendulumd compute parts mean us: " +
+                  " ".join(f"{k} {v['mean']:.1f}" for k, v in parts.items()) +
+                  f" (control {d['control_mean_us']:.1f}, not control {d['non_control_mean_us']:.1f})")
         print(f"  pendulumd loop thread  {d['loop_allocations']} heap allocations, "
               f"{d['loop_page_faults']} page faults after start")
     sent = s.get("pendulum-sim", {}).get("truth_sent")
