@@ -30,6 +30,8 @@ def test_bench_latency_reports(tmp_path):
     assert s2f["n"] > 0.5 * DURATION / 0.005, d
     assert d["sample_age_us"]["n"] == s2f["n"], d
     assert f["cyclictest_us"] and f["cyclictest_us"]["cycles"] > 0.5 * DURATION / 0.005, f
+    # The loop locked onto the card's samples (50 samples that fit its prediction).
+    assert d["phase_locks"] >= 1 and abs(d["card_period"] - 0.001) < 1e-5, d
     assert set(d["compute_parts_us"]) == {"take", "decode", "estimate", "reference", "jacobians",
                                           "solve", "publish", "other"}, d
     # The daemon stamps and measures each force as it sends it; the log sees the same stamps.
