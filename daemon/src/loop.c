@@ -59,10 +59,6 @@ struct phase_lock {
     int misses;                  /* samples in a row more than half a period off the prediction */
 };
 
-/* Force commands on their way to the sender thread; it takes them all at each wake-up, so a
- * few slots cover a sender held up for several periods. */
-#define SEND_RING 8
-
 struct sent_force {
     pendulum_force_cmd_t m;      /* utime is stamped by the sender, as it sends */
     int64_t sample_utime;        /* the sample it answers; with measure */
@@ -72,16 +68,17 @@ struct sent_force {
 /* PENDULUM_FORCE from a thread of its own at the loop's priority (real time): on loopback
  * multicast a send delivers to every subscriber's socket and wakes its reader inside the
  * system call, tens of us that the loop need not spend. The sender stamps utime as it sends,
- * so the sample-to-force latency includes the hand-over. */
+ * so the sample-to-force latency includes the hand-over. One slot, the newest command wins:
+ * after a stall the drive wants the latest force, not the queue of those it missed. */
 struct sender {
     pthread_t thread;
     int started;
     sem_t wake;
     atomic_int stop;
-    atomic_uint head;            /* written by the loop */
-    atomic_uint tail;            /* written by the sender */
-    atomic_long dropped;         /* commands the ring had no room for (the sender held up) */
-    struct sent_force item[SEND_RING];
+    atomic_uint seq;             /* seqlock over item, written by the loop: odd while writing */
+    struct sent_force item;
+    unsigned sent;               /* the sender's: seq of the command it sent last */
+    atomic_long superseded;      /* commands a newer one replaced before the sender took them */
     lcm_t *lcm;
     struct loop_shared *sh;
 };
@@ -362,11 +359,19 @@ static void *sender_main(void *arg)
     for (;;) {
         while (sem_wait(&q->wake) != 0 && errno == EINTR) {
         }
-        unsigned tl = atomic_load_explicit(&q->tail, memory_order_relaxed);
-        const unsigned h = atomic_load_explicit(&q->head, memory_order_acquire);
-        for (; tl != h; tl++) {
-            send_force(q->lcm, q->sh, &q->item[tl % SEND_RING]);
-            atomic_store_explicit(&q->tail, tl + 1, memory_order_release);
+        struct sent_force f;
+        unsigned v;
+        do {
+            /* The loop writes a slot of some 100 bytes: a retry is rare and short. */
+            v = atomic_load_explicit(&q->seq, memory_order_acquire);
+            memcpy(&f, &q->item, sizeof f);
+            atomic_thread_fence(memory_order_acquire);
+        } while ((v & 1u) || atomic_load_explicit(&q->seq, memory_order_relaxed) != v);
+        if (v != q->sent) {
+            atomic_fetch_add_explicit(&q->superseded, (long)((v - q->sent) / 2u) - 1,
+                                      memory_order_relaxed);
+            q->sent = v;
+            send_force(q->lcm, q->sh, &f);
         }
         if (atomic_load(&q->stop)) {
             return NULL;
@@ -428,13 +433,12 @@ static void publish_force(struct loop *l, double force, int enable)
     l->u_prev = f.m.force;
     struct sender *q = &l->send;
     if (q->started) {
-        const unsigned h = atomic_load_explicit(&q->head, memory_order_relaxed);
-        if (h - atomic_load_explicit(&q->tail, memory_order_acquire) < SEND_RING) {
-            q->item[h % SEND_RING] = f;
-            atomic_store_explicit(&q->head, h + 1, memory_order_release);
-        } else {
-            atomic_fetch_add_explicit(&q->dropped, 1, memory_order_relaxed);
-        }
+        const unsigned v = atomic_load_explicit(&q->seq, memory_order_relaxed);
+        atomic_store_explicit(&q->seq, v + 1, memory_order_relaxed);
+        atomic_thread_fence(memory_order_release);
+        memcpy(&q->item, &f, sizeof f);
+        atomic_thread_fence(memory_order_release);
+        atomic_store_explicit(&q->seq, v + 2, memory_order_release);
         sem_post(&q->wake);
     } else {
         send_force(l->lcm, l->sh, &f);
@@ -682,7 +686,8 @@ static void finish_period(struct loop *l)
         l->snap.n.loop_page_faults =
             (ru.ru_minflt - l->ru0.ru_minflt) + (ru.ru_majflt - l->ru0.ru_majflt);
         l->snap.n.loop_allocations = l->alloc0 < 0 ? -1 : alloc_count_get() - l->alloc0;
-        l->snap.n.forces_dropped = atomic_load_explicit(&l->send.dropped, memory_order_relaxed);
+        l->snap.n.forces_superseded =
+            atomic_load_explicit(&l->send.superseded, memory_order_relaxed);
     }
     snapshot_write(&l->sh->snap, &l->snap);
     l->t += l->s->period;

@@ -27,7 +27,7 @@ struct loop_counters {
     int64_t loop_page_faults;   /* page faults taken by the loop thread since it started */
     int64_t phase_locks;        /* times the loop's wake-up was locked to the card's samples */
     int64_t sender_failed;      /* 1: no sender thread, the loop sent PENDULUM_FORCE itself */
-    int64_t forces_dropped;     /* commands the sender thread was too far behind to take */
+    int64_t forces_superseded;  /* commands replaced by a newer one before the sender sent them */
     int64_t sample_waits;       /* in phase: periods that waited for a late sample */
 };
 

@@ -521,7 +521,7 @@ int status_write_summary(struct status *st, const char *path, int exit_status)
     summary_int(&j, "loop_allocations", n->loop_allocations);
     summary_int(&j, "loop_page_faults", n->loop_page_faults);
     summary_int(&j, "phase_locks", n->phase_locks);
-    summary_int(&j, "forces_dropped", n->forces_dropped);
+    summary_int(&j, "forces_superseded", n->forces_superseded);
     summary_int(&j, "sample_waits", n->sample_waits);
     summary_int(&j, "sender_failed", n->sender_failed);
     /* What mlockall holds resident: the loop's needs, not every thread's arena and stack. */

@@ -28,7 +28,9 @@ def test_bench_latency_reports(tmp_path):
     s2f = d["sample_to_force_us"]
     # A swing-up and balance: one answered sample a period, most of the run.
     assert s2f["n"] > 0.5 * DURATION / 0.005, d
-    assert d["sample_age_us"]["n"] == s2f["n"], d
+    # One latency per age, but for a command replaced by a newer one before the
+    # sender (stalled) took it.
+    assert 0 <= d["sample_age_us"]["n"] - s2f["n"] <= d["forces_superseded"], d
     assert f["cyclictest_us"] and f["cyclictest_us"]["cycles"] > 0.5 * DURATION / 0.005, f
     # The loop locked onto the card's samples (50 samples that fit its prediction).
     assert d["phase_locks"] >= 1 and abs(d["card_period"] - 0.001) < 1e-5, d
