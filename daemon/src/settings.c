@@ -30,7 +30,9 @@ static const struct cfg_key keys[] = {
      * the one just latched; taken modulo the card's period. */
     CFG_D(S, phase_offset, "loop", "phase_offset", "0.0001", 0, 0.005, "s",
           "wake-up this long after a sample's expected arrival (with phase_lock)"),
-    CFG_B(S, publish_thread, "loop", "publish_thread", "true",
+    /* Off: on this 2-core host the hand-over saved about 4 us of the loop's compute and cost
+     * p99 sample-to-force 0.4 ms -> 1.7-2.3 ms (tools/bench-latency, side by side). */
+    CFG_B(S, publish_thread, "loop", "publish_thread", "false",
           "real time: PENDULUM_FORCE sent by a thread of its own at the loop's priority "
           "(false: by the loop)"),
 

@@ -20,7 +20,7 @@ DURATION = 10.0
 def test_bench_latency_reports(tmp_path):
     f = bench_latency.one_run(tl.build_dir(), str(tmp_path), DURATION, [],
                               bench_latency.SIM_PRIORITY)
-    bench_latency.print_run("in phase, sender thread", f)
+    bench_latency.print_run("in phase", f)
     with open(os.path.join(tl.build_dir(), "latency-figures.json"), "w") as fh:
         json.dump(f, fh, indent=1)
     assert f["ok"], f
