@@ -101,6 +101,27 @@ TEST_F(Q8, UnwrapTakesTheShortestWay)
     EXPECT_EQ(q8_unwrap_step(&u, 24, 12), 12);
 }
 
+// A difference of exactly half the range is ambiguous; the counter is a two's complement
+// register, so the half-range reading means the most negative count, as the card reads it
+// signed. Steps just inside the half range keep their sign either way.
+TEST_F(Q8, UnwrapHalfRangeIsTheSignedCounterValue)
+{
+    for (int bits : {16, 24, 32}) {
+        const int64_t half = int64_t(1) << (bits - 1);
+        q8_unwrap u;
+        q8_unwrap_reset(&u);
+        EXPECT_EQ(q8_unwrap_step(&u, bits, q8_wrap_counts(bits, half)), -half) << bits;
+        q8_unwrap_reset(&u);
+        EXPECT_EQ(q8_unwrap_step(&u, bits, q8_wrap_counts(bits, half - 1)), half - 1) << bits;
+        EXPECT_EQ(q8_unwrap_step(&u, bits, q8_wrap_counts(bits, 2 * half - 2)), 2 * half - 2)
+            << bits;
+        q8_unwrap_reset(&u);
+        EXPECT_EQ(q8_unwrap_step(&u, bits, q8_wrap_counts(bits, -half + 1)), -half + 1) << bits;
+        // From there a step of exactly half the range goes down again.
+        EXPECT_EQ(q8_unwrap_step(&u, bits, q8_wrap_counts(bits, 1)), -half + 1 - half) << bits;
+    }
+}
+
 TEST_F(Q8, DecodeIsTheInverseOfQuantisation)
 {
     for (double q1 : {-0.55, -0.1, 0.0, 0.0001, 0.3, 0.55}) {

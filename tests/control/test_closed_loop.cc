@@ -356,6 +356,39 @@ TEST(ClosedLoop, BalanceReferenceAndOutputs)
     EXPECT_GT(out.u, 0.0);
 }
 
+// Case 4's anti-windup: the integral of the cart error stops while the force is at its limit
+// and runs (by Tc times the error, after each period) while it is not.
+TEST(ClosedLoop, Case4IntegratorHoldsAtTheForceLimit)
+{
+    ctl_config c = nominal_config();
+    c.mpc_case = MPC_CASE_INTEGRATOR;
+    model_params p;
+    model_params_default(&p);
+    std::vector<unsigned char> mem(ctl_memsize(&c));
+    ctl *k = nullptr;
+    ASSERT_EQ(ctl_create(&c, &p, mem.data(), &k), nullptr);
+    // Far enough off upright that the feedback asks for more than force_max.
+    const double far[4] = {0.02, 2.0 * M_PI + 0.5, 0.0, 3.0};
+    ctl_start_balance(k, far, 0.0);
+    ctl_output out;
+    double t = 0.0;
+    for (int i = 0; i < 5; i++, t += c.Tc) {
+        ASSERT_EQ(ctl_step(k, t, far, &out), MPC_OK);
+        ASSERT_EQ(std::fabs(out.u), c.force_max) << "not at the limit: the test needs it";
+        EXPECT_EQ(out.dx[4], 0.0) << "integrated at the force limit, period " << i;
+    }
+    // Near upright, off centre: not saturated, so the integral grows by Tc dx[0] a period.
+    const double near[4] = {0.01, 2.0 * M_PI, 0.0, 0.0};
+    ASSERT_EQ(ctl_step(k, t, near, &out), MPC_OK);
+    ASSERT_LT(std::fabs(out.u), c.force_max);
+    const double before = out.dx[4];
+    const double dx0 = out.dx[0];
+    t += c.Tc;
+    ASSERT_EQ(ctl_step(k, t, near, &out), MPC_OK);
+    EXPECT_NEAR(out.dx[4], before + c.Tc * dx0, 1e-15);
+    EXPECT_GT(std::fabs(out.dx[4]), 0.0);
+}
+
 TEST(ClosedLoop, HeapHookIsLive)
 {
     // Otherwise the zero counts of the loop above would prove nothing.
