@@ -34,13 +34,7 @@ def run(tmp_path, name="nominal", duration=None):
 def assert_balanced(f, name):
     """Up and balanced, with the figures of tests/claims.json under "lockstep/NAME/..." (the
     README's table of figures is made from the same file)."""
-    assert f["swingup_time"] is not None, f
-    assert f["upright_at_end"], f
-    claims.check(f"lockstep/{name}/swingup_time", f["swingup_time"])
-    claims.check(f"lockstep/{name}/rms_angle", f["rms_angle_last"])
-    claims.check(f"lockstep/{name}/rms_cart", f["rms_cart_last"])
-    if f"lockstep/{name}/rms_force" in claims.figures():
-        claims.check(f"lockstep/{name}/rms_force", f["rms_force_last"])
+    claims.check_run(f"lockstep/{name}", f)
     assert f["mode"] == "STOPPED" and f["msgs_malformed"] == 0, f
     assert hil.allocations_ok(f), f
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import pendulum_testlib as tl
 import pendulum_hil as hil
+import claims
 from scenarios import DURATION, SCENARIOS
 PRIORITY = 50
 PERIOD_US = 5000
@@ -67,8 +68,7 @@ def test_realtime_run_beside_cyclictest(tmp_path):
         json.dump(report, fh, indent=1)
 
     assert "SCHED_FIFO" not in out or "refused" not in out, out[-2000:]
-    assert f["swingup_time"] is not None and f["swingup_time"] < 8.0, f
-    assert f["upright_at_end"] and f["rms_angle_last"] < 0.02 and f["rms_cart_last"] < 0.05, f
+    claims.check_run("realtime/nominal", f, wall_clock=True)
     # Measured, not assumed: the loop thread neither allocates nor faults after start.
     assert hil.allocations_ok(f), f
     if os.environ.get("PENDULUM_SANITIZE") != "ON":
@@ -116,8 +116,7 @@ def test_realtime_scenarios(tmp_path, name):
         f = r.figures()
         print(name, json.dumps(f))
         assert ok and rc["pendulumd"] == 0, r.daemon.output()[-2000:]
-    assert f["swingup_time"] is not None and f["swingup_time"] < 8.0, f
-    assert f["upright_at_end"] and f["rms_angle_last"] < 0.02 and f["rms_cart_last"] < 0.05, f
+    claims.check_run(f"realtime/{name}", f, wall_clock=True)
     assert hil.allocations_ok(f), f
     if name.startswith("push"):
         assert f["swingups"] >= 2, f

@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pendulum_testlib as tl
+import claims
 import demo_deploy
 import latency
 import two_hosts
@@ -81,10 +82,10 @@ def across_the_veth(tmp_path, lockstep):
     return f, a
 
 
-def assert_balanced(f):
-    # The lockstep tier's limits (tests/daemon/test_lockstep.py).
-    assert f["swingup_time"] is not None and f["swingup_time"] < 8.0, f
-    assert f["upright_at_end"] and f["rms_angle_last"] < 0.02 and f["rms_cart_last"] < 0.05, f
+def assert_balanced(f, lockstep):
+    # Across the veth the run is the one on loopback: the same claims (tests/claims.json).
+    claims.check_run("lockstep/nominal" if lockstep else "realtime/nominal", f,
+                     wall_clock=not lockstep)
     assert f["msgs_malformed"] == 0, f
 
 
@@ -98,7 +99,7 @@ def report(name, v, l):
 def test_lockstep_across_the_veth_is_the_loopback_run(tmp_path):
     loop, a_loop = run(tmp_path / "loopback", None, lockstep=True)
     veth, a_veth = across_the_veth(tmp_path / "veth", lockstep=True)
-    assert_balanced(veth)
+    assert_balanced(veth, lockstep=True)
     for k in ("t", "q1", "q2", "force"):
         assert np.array_equal(a_veth[k], a_loop[k]), k
     v, l = veth["latency"], loop["latency"]
@@ -114,7 +115,7 @@ def test_realtime_across_the_veth_balances(tmp_path):
     veth, _ = across_the_veth(tmp_path / "veth", lockstep=False)
     v, l = veth["latency"], loop["latency"]
     report("real time", v, l)
-    assert_balanced(veth)
+    assert_balanced(veth, lockstep=False)
     # Upright at the end is the check; a host stall of 10 ms and more (this machine under load:
     # "no Q8 sample for 10 ms", on loopback alike) may have cost a second swing-up.
     assert veth["faults"] == 0, veth
