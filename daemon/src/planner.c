@@ -67,9 +67,13 @@ struct planner *planner_init(const struct ctl_config *cc, const struct ctl *k, d
         snprintf(msg, msglen, "planner: %s", why);
         goto out_free;
     }
-    if (sem_init(&p->work, 0, 0) != 0 || sem_init(&p->done, 0, 0) != 0) {
+    if (sem_init(&p->work, 0, 0) != 0) {
         snprintf(msg, msglen, "planner: sem_init: %s", strerror(errno));
         goto out_free;
+    }
+    if (sem_init(&p->done, 0, 0) != 0) {
+        snprintf(msg, msglen, "planner: sem_init: %s", strerror(errno));
+        goto out_work;
     }
     /* Normal priority whoever creates it: planning must never hold up the loop. */
     pthread_attr_t attr;
@@ -80,11 +84,15 @@ struct planner *planner_init(const struct ctl_config *cc, const struct ctl *k, d
     pthread_attr_destroy(&attr);
     if (rc != 0) {
         snprintf(msg, msglen, "planner: cannot start its thread: %s", strerror(rc));
-        goto out_free;
+        goto out_done;
     }
     p->started = 1;
     return p;
 
+out_done:
+    sem_destroy(&p->done);
+out_work:
+    sem_destroy(&p->work);
 out_free:
     free(p->mem);
     free(p);
