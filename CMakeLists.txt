@@ -49,6 +49,8 @@ include(${LCM_USE_FILE})
 # so the daemon can be installed and run as a service on its own; it needs GLib at link time.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(GLIB REQUIRED IMPORTED_TARGET glib-2.0)
+# HMAC-SHA256 of the optional message authentication (common/src/auth.c).
+pkg_check_modules(NETTLE REQUIRED IMPORTED_TARGET nettle)
 if(NOT TARGET GLib2::glib)
   add_library(GLib2::glib ALIAS PkgConfig::GLIB)
 endif()

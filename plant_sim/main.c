@@ -13,7 +13,9 @@
 #include <stdio.h>
 #include <string.h>
 
+#include "pendulum/auth.h"
 #include "pendulum/bus.h"
+#include "pendulum/commander.h"
 #include "pendulum/opts.h"
 #include "pendulum/os.h"
 #include "pendulum/quantile.h"
@@ -48,6 +50,7 @@ struct counters {
     int64_t force_timeouts; /* times the held force ran out */
     int64_t queue_overflow; /* delayed samples dropped because the queue was full */
     int64_t send_errors;    /* Q8 or truth messages the socket refused (counted, not retried) */
+    int64_t forged;         /* authentication on: force commands without a valid MAC */
 };
 
 /* Wake-up lateness of the real-time loop against its step deadlines: the simulator's own
@@ -89,6 +92,11 @@ struct sim {
     const char *summary_path;
 
     struct dcan dc; /* drive.source = can: the emulated CiA 402 drive (drive_can.c) */
+
+    /* One commander: the controller followed, the others counted; the card's own source. */
+    struct cmdr_follow commander;
+    int64_t source_id, source_start;
+    struct auth_key key;
 };
 
 static struct sim sim; /* large (queues): static, allocated once before the loop */
@@ -115,13 +123,17 @@ static void print_counters(FILE *f, const struct sim *s)
                  " samples_lost=%" PRId64 " republished=%" PRId64 " force_timeouts=%" PRId64
                  " queue_overflow=%" PRId64 " endstop_hits=%" PRId64 " dac_saturated=%" PRId64
                  " amp_saturated=%" PRId64 " late_mean_us=%.0f late_p99_us=%.0f"
-                 " late_max_us=%.0f send_errors=%" PRId64 "\n",
+                 " late_max_us=%.0f send_errors=%" PRId64 " commander=%016" PRIx64
+                 " commands_foreign=%" PRId64 " foreign_source=%016" PRIx64
+                 " commands_forged=%" PRId64 " commands_replayed=%" PRId64 "\n",
             s->pl.t, s->n.commands, s->n.malformed, s->n.foreign, s->n.non_finite, s->n.clamped,
             s->n.stale, s->n.overruns, s->n.slips, s->n.samples, s->n.samples_lost,
             s->n.republished, s->n.force_timeouts, s->n.queue_overflow, s->pl.count.endstop_hits,
             s->pl.count.dac_saturated, s->pl.count.amp_saturated,
             qnt_hist_mean(&s->late), qnt_hist_quantile(&s->late, 0.99),
-            s->late.n ? s->late.max : 0.0, s->n.send_errors);
+            s->late.n ? s->late.max : 0.0, s->n.send_errors, (uint64_t)s->commander.id,
+            s->commander.foreign, (uint64_t)s->commander.foreign_id, s->n.forged,
+            s->commander.replayed);
     fflush(f);
 }
 
@@ -159,6 +171,16 @@ static void on_force(const lcm_recv_buf_t *rbuf, const char *channel, void *user
     }
     if ((uint32_t)n != rbuf->data_size) {
         s->n.malformed++;
+        return;
+    }
+    if (!auth_verify(&s->key, rbuf->data, rbuf->data_size)) {
+        s->n.forged++;
+        return;
+    }
+    /* One commander: the others' commands are counted (commander.foreign, .replayed), never
+     * applied, and do not answer a lockstep sample. */
+    if (cmdr_follow_check(&s->commander, m.source_id, m.source_start, m.seq, os_mono_ns()) !=
+        CMDR_OURS) {
         return;
     }
     if (!isfinite(m.force)) {
@@ -258,7 +280,14 @@ static void make_sample(struct sim *s, const struct plant_reading *r, int64_t se
 static void publish_sample(struct sim *s, pendulum_q8_sample_t *m)
 {
     m->utime = os_wall_us();
-    if (pendulum_q8_sample_t_publish(s->lcm, CH_Q8, m) != 0) {
+    m->source_id = s->source_id;
+    m->source_start = s->source_start;
+    uint8_t buf[160];
+    const int len = pendulum_q8_sample_t_encode(buf, 0, sizeof buf, m);
+    if (len > 0) {
+        auth_sign(&s->key, buf, (size_t)len);
+    }
+    if (len <= 0 || lcm_publish(s->lcm, CH_Q8, buf, (unsigned)len) != 0) {
         s->n.send_errors++;
     }
 }
@@ -511,6 +540,24 @@ static const struct opts_alias aliases[] = {
     {"seed", "sim.seed=%s"},
 };
 
+/* The commander to follow and the shared key, at configuration time: --check-config refuses
+ * what the start would. @return 0, or -1 with @p e. */
+static int bus_setup(struct sim *s, struct cfg_error *e)
+{
+    int64_t fixed = 0;
+    if (s->cfg.commander[0] && cmdr_parse_id(s->cfg.commander, &fixed) != 0) {
+        return cfg_fail(&s->cfgt, "bus", "commander", e,
+                        "'%s' is not a source id (1 to 16 hex digits, not 0)", s->cfg.commander);
+    }
+    char msg[512];
+    if (auth_key_load(&s->key, s->cfg.key_file, msg, sizeof msg) != 0) {
+        return cfg_fail(&s->cfgt, "auth", "key_file", e, "%s", msg);
+    }
+    /* With a key, counters must advance: a replayed command is counted and ignored. */
+    cmdr_follow_init(&s->commander, fixed, s->cfg.bus_quiet, s->key.on);
+    return 0;
+}
+
 /* @return -1 to go on, else the exit status. */
 static int configure(struct sim *s, int argc, char **argv, int *check_only)
 {
@@ -539,7 +586,7 @@ static int configure(struct sim *s, int argc, char **argv, int *check_only)
             return CFG_EXIT_CONFIG;
         }
     }
-    if (sim_config_check(&s->cfgt, &s->cfg, &e) != 0) {
+    if (sim_config_check(&s->cfgt, &s->cfg, &e) != 0 || bus_setup(s, &e) != 0) {
         cfg_error_print(stderr, PROG, &e);
         return CFG_EXIT_CONFIG;
     }
@@ -575,6 +622,13 @@ static int write_summary(const struct sim *s, int status)
         {"truth_sent", s->truth_sent},     {"endstop_hits", s->pl.count.endstop_hits},
         {"dac_saturated", s->pl.count.dac_saturated},
         {"amp_saturated", s->pl.count.amp_saturated},
+        /* One commander: the source followed (0: none yet), commands of other sources, times
+         * another was taken up after a quiet bus; with authentication, the refused ones. */
+        {"commander_id", s->commander.id},
+        {"commands_foreign", s->commander.foreign},
+        {"commander_switches", s->commander.switches},
+        {"commands_forged", n->forged},
+        {"commands_replayed", s->commander.replayed},
     };
     for (size_t i = 0; i < sizeof c / sizeof c[0]; i++) {
         summary_int(&j, c[i].key, c[i].v);
@@ -606,6 +660,12 @@ int main(int argc, char **argv)
         cfg_write(stdout, &s->cfgt);
         return 0;
     }
+    /* The card's source for this power-on: a random id and the start. */
+    if (cmdr_new_id(&s->source_id) != 0) {
+        fprintf(stderr, PROG ": getrandom: %s\n", strerror(errno));
+        return 1;
+    }
+    s->source_start = os_wall_us();
     qnt_hist_init(&s->late, s->late_bins, LATE_BINS, LATE_BIN_US);
     s->lcm = lcm_create(s->cfg.lcm_url[0] ? s->cfg.lcm_url : NULL);
     if (!s->lcm) {

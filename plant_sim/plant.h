@@ -42,6 +42,9 @@ enum sim_pend_zero { SIM_PEND_ZERO_HANGING = 0, SIM_PEND_ZERO_START = 1 };
 /** Everything pendulum-sim can be told, SI units; see sim_config_keys for the file keys. */
 struct sim_config {
     char lcm_url[256];
+    char commander[24];       /* [bus] the one source to follow (hex id), "": the first heard */
+    double bus_quiet;         /* s without the followed source before another is taken up */
+    char key_file[256];       /* [auth] the shared key's file or credential name, "": off */
 
     int mode;                 /* enum sim_mode */
     double step;              /* integration step, s */

@@ -25,21 +25,23 @@ int msg_strings_fit(const void *buf, int len, int offset, int n, int tail)
 /* The numbers are the generated encoder's (tests/lcm/test_codec.cc compares): the fingerprint
  * 8, then the fields in the order of the .lcm file. */
 const struct msg_layout msg_layouts[MSG_TYPE_COUNT] = {
-    /* utime, seq, t_card, enc_cart, enc_pend, lockstep, flags */
-    [MSG_Q8_SAMPLE] = {"q8_sample_t", 8 + 8 + 8 + 8 + 4 + 4 + 1 + 4, 0, {0, 0}, 0},
-    /* utime, seq, sample_seq, force, mode, enable */
-    [MSG_FORCE_CMD] = {"force_cmd_t", 8 + 8 + 8 + 8 + 8 + 1 + 1, 0, {0, 0}, 0},
+    /* utime, seq, t_card, enc_cart, enc_pend, lockstep, flags, source_id, source_start, mac */
+    [MSG_Q8_SAMPLE] = {"q8_sample_t", 8 + 8 + 8 + 8 + 4 + 4 + 1 + 4 + 8 + 8 + 32, 0, {0, 0}, 0},
+    /* utime, seq, sample_seq, force, mode, enable, source_id, source_start, mac */
+    [MSG_FORCE_CMD] = {"force_cmd_t", 8 + 8 + 8 + 8 + 8 + 1 + 1 + 8 + 8 + 32, 0, {0, 0}, 0},
     /* utime, seq, mode | mode_name, reason | fault_code, 4 + 1 + 4 + 1 + 4 + 5 + 3 doubles with
      * n_gain, khat, ..., mpc_case, input_weight, T_pred, horizon, period, 8 timing doubles,
-     * 12 int64 counters */
+     * 12 int64 counters, source_id, source_start, commander, other_source_id,
+     * other_source_start, three int64 counters */
     [MSG_CTRL_STATUS] = {"ctrl_status_t", 8 + 8 + 8 + 1, 2, {15, 127},
                          4 + 8 + 32 + 8 + 32 + 8 + 32 + 1 + 40 + 8 + 8 + 8 + 1 + 8 + 8 + 2 + 8 +
-                             64 + 96},
+                             64 + 96 + 8 + 8 + 1 + 8 + 8 + 24},
     /* utime, seq, statusword, controlword, state | state_name | op_mode, torque_target,
      * torque_actual, force_actual, error_code, four int64 counters, bus_state, link_fault,
-     * emcy_code, four int64 (error frames, EMCYs, sample, recoveries) */
+     * emcy_code, four int64 (error frames, EMCYs, sample, recoveries), four int64 (commander,
+     * foreign, forged, replayed commands) */
     [MSG_DRIVE_STATUS] = {"drive_status_t", 8 + 8 + 8 + 2 + 2 + 1, 1, {31, 0},
-                          1 + 2 + 2 + 8 + 2 + 32 + 1 + 1 + 2 + 32},
+                          1 + 2 + 2 + 8 + 2 + 32 + 1 + 1 + 2 + 32 + 32},
     /* utime, seq, t, x[4], force, force_cmd, energy, flags */
     [MSG_PLANT_TRUTH] = {"plant_truth_t", 8 + 8 + 8 + 8 + 32 + 8 + 8 + 8 + 4, 0, {0, 0}, 0},
 };

@@ -24,6 +24,7 @@
 #include <unistd.h>
 
 #include "bridge.h"
+#include "pendulum/commander.h"
 #include "pendulum/os.h"
 #include "pendulum_drive_status_t.h"
 #include "pendulum_force_cmd_t.h"
@@ -45,6 +46,9 @@ struct canbridge {
     int warned_no_can;
     int64_t next_link_check_ns, next_pub_ns, next_wd_ns, wd_period_ns;
     int64_t seq, forces_bad;
+    /* One commander: the controller followed, the others' commands counted and ignored. */
+    struct cmdr_follow commander;
+    int64_t forces_forged;
     enum bridge_phase last_phase;
     enum bridge_fault last_fault;
 };
@@ -199,7 +203,17 @@ static void on_force(const lcm_recv_buf_t *rbuf, const char *channel, void *user
         cb->forces_bad++;
         return;
     }
-    bridge_command(&cb->b, m.force, m.enable, m.sample_seq, os_mono_ns());
+    if (!auth_verify(&cb->s->key, rbuf->data, rbuf->data_size)) {
+        cb->forces_forged++;
+        return;
+    }
+    const int64_t now = os_mono_ns();
+    if (cmdr_follow_check(&cb->commander, m.source_id, m.source_start, m.seq, now) != CMDR_OURS) {
+        /* Not even a SYNC: another source's command does not reach the CAN bus at all. The
+         * count goes out with the next periodic PENDULUM_DRIVE. */
+        return;
+    }
+    bridge_command(&cb->b, m.force, m.enable, m.sample_seq, now);
 }
 
 static void publish(struct canbridge *cb)
@@ -231,7 +245,11 @@ static void publish(struct canbridge *cb)
     m.emcy_count = b->emcy_count;
     m.sample_seq = b->sample_seq;
     m.recoveries = b->recoveries;
-    uint8_t buf[512];
+    m.commander_id = cb->commander.id;
+    m.commands_foreign = cb->commander.foreign;
+    m.commands_forged = cb->forces_forged;
+    m.commands_replayed = cb->commander.replayed;
+    uint8_t buf[640];
     int len = pendulum_drive_status_t_encode(buf, 0, sizeof buf, &m);
     if (len > 0)
         lcm_publish(cb->lcm, "PENDULUM_DRIVE", buf, (unsigned)len);
@@ -377,6 +395,7 @@ int main(int argc, char **argv)
         return 1;
     }
     lcm_subscribe(cb.lcm, "PENDULUM_FORCE", on_force, &cb);
+    cmdr_follow_init(&cb.commander, settings.commander_id, settings.bus_quiet, settings.key.on);
     const int64_t now = os_mono_ns();
     bridge_init(&cb.b, &settings.b, now);
     cb.wd_period_ns = os_watchdog_ns() / 2;

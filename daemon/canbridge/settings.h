@@ -5,6 +5,7 @@
 #include <stdio.h>
 
 #include "bridge.h"
+#include "pendulum/auth.h"
 #include "pendulum/config.h"
 
 struct canbridge_settings {
@@ -14,6 +15,11 @@ struct canbridge_settings {
     int priority;              /* SCHED_FIFO priority, 0: normal scheduling */
     int lock_memory;
     char lcm_url[256];
+    char commander[24];        /* [bus] the one source to follow (hex id), "": the first heard */
+    int64_t commander_id;      /* ... parsed, 0: none */
+    double bus_quiet;          /* s without the followed source before another is taken up */
+    char key_file[256];        /* [auth] the shared key's file or credential name, "": off */
+    struct auth_key key;       /* loaded by canbridge_settings_load */
 };
 
 /** Defaults, then @p config_path (may be NULL), then each of @p sets, then the checks across

@@ -10,7 +10,9 @@
 #include <unistd.h>
 
 #include "pendulum/alloc_count.h"
+#include "pendulum/auth.h"
 #include "pendulum/bus.h"
+#include "pendulum/commander.h"
 #include "pendulum/estimator.h"
 #include "pendulum/os.h"
 #include "pendulum/q8.h"
@@ -67,9 +69,34 @@ struct loop {
     struct ctl_output out;       /* the last solve */
     int last_control;            /* the last period solved on the active reference */
     enum mpc_status last_status; /* ... with this status */
+
+    /* One commander: the others on PENDULUM_FORCE; with authentication, the card followed. */
+    struct cmdr_rivals rivals;
+    struct cmdr_follow card;
     struct rusage ru0;
     int64_t alloc0;
 };
+
+/* With authentication on, a sample counts only with the card's MAC and a counter that advances
+ * (a card powered up again is a new source, started later). Off: every sample is trusted. */
+static int sample_trusted(struct loop *l, const lcm_recv_buf_t *rbuf,
+                          const pendulum_q8_sample_t *m)
+{
+    const struct auth_key *k = &l->s->key;
+    if (!k->on) {
+        return 1;
+    }
+    if (!auth_verify(k, rbuf->data, rbuf->data_size)) {
+        l->snap.cmdr.msgs_forged++;
+        return 0;
+    }
+    if (cmdr_follow_check(&l->card, m->source_id, m->source_start, m->seq, os_mono_ns()) !=
+        CMDR_OURS) {
+        l->snap.cmdr.msgs_replayed++;
+        return 0;
+    }
+    return 1;
+}
 
 static void on_q8(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
 {
@@ -78,6 +105,9 @@ static void on_q8(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
     (void)channel;
     if (pendulum_q8_sample_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) < 0) {
         l->snap.n.msgs_malformed++;
+        return;
+    }
+    if (!sample_trusted(l, rbuf, &m)) {
         return;
     }
     if (l->sample_seq_seen >= 0 && m.seq <= l->sample_seq_seen) {
@@ -110,8 +140,9 @@ static void on_q8(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
     l->snap.n.samples_received++;
 }
 
-/* Messages on the channels we publish ourselves, or that others send us by mistake, are
- * only decoded to count the malformed ones. */
+/* PENDULUM_FORCE carries our own commands back, and those of any other controller on the
+ * bus: its source id and start say which (sense() decides who commands); the malformed are
+ * counted. With authentication on, a force without a valid MAC is a forgery, not a rival. */
 static void on_force_echo(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
 {
     struct loop *l = user;
@@ -119,6 +150,14 @@ static void on_force_echo(const lcm_recv_buf_t *rbuf, const char *channel, void 
     (void)channel;
     if (pendulum_force_cmd_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) < 0) {
         l->snap.n.msgs_malformed++;
+        return;
+    }
+    if (!auth_verify(&l->s->key, rbuf->data, rbuf->data_size)) {
+        l->snap.cmdr.msgs_forged++;
+        return;
+    }
+    if (cmdr_rivals_heard(&l->rivals, m.source_id, m.source_start, os_mono_ns())) {
+        l->snap.cmdr.forces_foreign = l->rivals.foreign;
     }
 }
 
@@ -134,6 +173,16 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
     l->sh = sh;
     l->sample_seq_seen = -1;
     l->force_seq = 0;
+    /* Who this daemon is on PENDULUM_FORCE: a random id and its start, for its whole life. */
+    int64_t id;
+    if (cmdr_new_id(&id) != 0) {
+        snprintf(msg, msglen, "getrandom: no source id");
+        goto fail;
+    }
+    l->snap.cmdr.source_id = id;
+    l->snap.cmdr.source_start = os_wall_us();
+    cmdr_rivals_init(&l->rivals, id, l->snap.cmdr.source_start, s->commander_timeout);
+    cmdr_follow_init(&l->card, 0, s->commander_timeout, 1);
     settings_sup_config(s, &l->supc);
     sup_init(&l->supc, &l->sup);
 
@@ -191,11 +240,14 @@ static void publish_force(struct loop *l, double force, int enable)
         .force = enable ? force : 0.0,
         .mode = (int8_t)l->sup.mode,
         .enable = (int8_t)enable,
+        .source_id = l->snap.cmdr.source_id,
+        .source_start = l->snap.cmdr.source_start,
     };
     /* Encoded on the stack: the generated _publish() would malloc a buffer. */
-    uint8_t buf[128];
+    uint8_t buf[160];
     int len = pendulum_force_cmd_t_encode(buf, 0, sizeof buf, &m);
     if (len > 0) {
+        auth_sign(&l->s->key, buf, (size_t)len);
         lcm_publish(l->lcm, "PENDULUM_FORCE", buf, (unsigned)len);
     }
     l->u_prev = m.force;
@@ -237,7 +289,13 @@ static void sense(struct loop *l, struct sup_input *in)
     in->drive_code = atomic_load_explicit(&sh->drive_code, memory_order_relaxed);
     const long long seen = atomic_load_explicit(&sh->drive_seen_ns, memory_order_relaxed);
     in->drive_age = seen ? (double)(os_mono_ns() - seen) * 1e-9 : INFINITY;
-    in->second_commander = atomic_load_explicit(&sh->second_commander, memory_order_relaxed);
+    /* Another controller that started earlier commands this bus: this one refuses. */
+    const enum cmdr_role role = cmdr_rivals_role(&l->rivals, os_mono_ns());
+    l->snap.cmdr.role = role;
+    l->snap.cmdr.other_id = l->rivals.other_id;
+    l->snap.cmdr.other_start = l->rivals.other_start;
+    in->second_commander = atomic_load_explicit(&sh->second_commander, memory_order_relaxed) ||
+                           role == CMDR_YIELDS;
     in->command = (enum sup_command)command_pop(&sh->commands);
 }
 

@@ -75,6 +75,12 @@ static const struct cfg_key keys[] = {
 
     CFG_D(S, status_rate, "status", "rate", "10", 0.1, 200, "Hz", "PENDULUM_CTRL publication rate"),
     CFG_S(S, lcm_url, "lcm", "url", "", "LCM URL (empty: $LCM_DEFAULT_URL or liblcm's default)"),
+    CFG_D(S, commander_timeout, "bus", "commander_timeout", "0.5", 0.01, 60, "s",
+          "another controller on PENDULUM_FORCE unheard this long is gone; while it is heard "
+          "and started earlier, this one does not command (SAFE, FAULT_COMMANDER)"),
+    CFG_S(S, key_file, "auth", "key_file", "",
+          "shared key of HMAC-SHA256 over samples and force commands (16 to 4096 bytes; a "
+          "name without '/' is a systemd credential in $CREDENTIALS_DIRECTORY); empty: off"),
 
     MODEL_CFG_KEYS(S, model, "model"),
 
@@ -183,7 +189,7 @@ static int fail_ref(const struct cfg *c, const char *field, struct cfg_error *e,
  * in loop_init, the URL in lcm_create), checked here so that --check-config refuses whatever
  * the start would refuse.
  */
-static int settings_check_start(const struct daemon_settings *s, const struct cfg *c,
+static int settings_check_start(struct daemon_settings *s, const struct cfg *c,
                                 struct cfg_error *e)
 {
     const char *field = NULL;
@@ -201,6 +207,11 @@ static int settings_check_start(const struct daemon_settings *s, const struct cf
     }
     if (cfg_lcm_url_fail(c, s->lcm_url, e) != 0) {
         return -1;
+    }
+    /* Read at start, before privileges are dropped or the credential directory goes. */
+    char msg[512];
+    if (auth_key_load(&s->key, s->key_file, msg, sizeof msg) != 0) {
+        return cfg_fail(c, "auth", "key_file", e, "%s", msg);
     }
     return 0;
 }

@@ -7,6 +7,7 @@
 
 #include <stdio.h>
 
+#include "pendulum/auth.h"
 #include "pendulum/config.h"
 #include "pendulum/controller.h"
 #include "pendulum/estimator.h"
@@ -58,6 +59,11 @@ struct daemon_settings {
     double status_rate;        /* Hz */
     /* [lcm] */
     char lcm_url[256];
+    /* [bus] */
+    double commander_timeout;  /* s: another controller unheard this long is gone */
+    /* [auth] */
+    char key_file[256];        /* the shared key's file or credential name, "": off */
+    struct auth_key key;       /* loaded by settings_load */
     /* the library's structures, filled from the keys above and their own sections */
     struct model_params model;
     struct ref_config ref;

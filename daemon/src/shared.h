@@ -27,6 +27,16 @@ struct loop_counters {
     int64_t loop_page_faults;   /* page faults taken by the loop thread since it started */
 };
 
+/* One commander (README.md): who this daemon is on PENDULUM_FORCE, who else is heard there, and
+ * what authentication refused. */
+struct loop_commander {
+    int64_t source_id, source_start;
+    int role;                   /* enum cmdr_role (ctrl_status_t.COMMANDER_*) */
+    int64_t other_id, other_start;  /* the other controller last kept, 0: none heard */
+    int64_t forces_foreign;
+    int64_t msgs_forged, msgs_replayed;
+};
+
 struct loop_snapshot {
     int mode;
     int fault_code;
@@ -37,6 +47,7 @@ struct loop_snapshot {
     struct ctl_output out;
     int have_output;
     struct loop_counters n;
+    struct loop_commander cmdr;
 };
 
 struct snapshot_lock {

@@ -7,6 +7,7 @@
 #include <sys/eventfd.h>
 #include <unistd.h>
 
+#include "pendulum/commander.h"
 #include "pendulum/msg_guard.h"
 #include "pendulum/os.h"
 #include "pendulum/summary.h"
@@ -18,10 +19,11 @@
 /* Where drive_status_t's one string (state_name) starts in the encoded message: fingerprint 8,
  * utime 8, seq 8, statusword 2, controlword 2, state 1; and the fixed fields after it: op_mode 1,
  * torque_target 2, torque_actual 2, force_actual 8, error_code 2, four int64 counters 32,
- * bus_state 1, link_fault 1, emcy_code 2, four int64 (error frames, EMCYs, sample, recoveries) 32.
+ * bus_state 1, link_fault 1, emcy_code 2, four int64 (error frames, EMCYs, sample, recoveries) 32,
+ * four int64 (commander, foreign, forged, replayed commands) 32.
  * tests/lcm/test_codec.cc checks both against the generated encoder. */
 #define DRIVE_STRING_OFFSET 29
-#define DRIVE_STRING_TAIL 83
+#define DRIVE_STRING_TAIL 115
 /* Operator commands liblcm may queue before the status thread takes them. */
 #define OPERATOR_QUEUE 1000
 
@@ -110,6 +112,7 @@ static void publish_events(struct status *st)
 int status_init(struct status *st, const struct daemon_settings *s, struct loop_shared *sh)
 {
     memset(st, 0, sizeof *st);
+    st->told_role = -1;
     st->s = s;
     st->sh = sh;
     qnt_hist_init(&st->lat_run, st->lat_bins, STATUS_HIST_BINS, 1.0);
@@ -301,7 +304,39 @@ static void publish_ctrl(struct status *st, int whole_run)
     m.retries_left = snap.n.retries_left;
     m.loop_allocations = snap.n.loop_allocations;
     m.loop_page_faults = snap.n.loop_page_faults;
+    m.source_id = snap.cmdr.source_id;
+    m.source_start = snap.cmdr.source_start;
+    m.commander = (int8_t)snap.cmdr.role;
+    m.other_source_id = snap.cmdr.other_id;
+    m.other_source_start = snap.cmdr.other_start;
+    m.forces_foreign = snap.cmdr.forces_foreign;
+    m.msgs_forged = snap.cmdr.msgs_forged;
+    m.msgs_replayed = snap.cmdr.msgs_replayed;
     pendulum_ctrl_status_t_publish(st->lcm, "PENDULUM_CTRL", &m);
+}
+
+/* A change of who commands goes into the journal once, with both sources. */
+static void log_commander(struct status *st)
+{
+    const struct loop_commander *c = &st->snap.cmdr;
+    if (c->role == st->told_role && (c->role == CMDR_ALONE || c->other_id == st->told_other)) {
+        return;
+    }
+    char self[17], other[17];
+    cmdr_format_id(c->source_id, self);
+    cmdr_format_id(c->other_id, other);
+    if (c->role == CMDR_ALONE) {
+        fprintf(stderr, "pendulumd: source %s: alone on PENDULUM_FORCE%s\n", self,
+                st->told_role >= 0 ? " again (the other controller is gone)" : "");
+    } else {
+        fprintf(stderr, "pendulumd: source %s (started %lld us): another controller on "
+                "PENDULUM_FORCE, source %s (started %lld us): %s\n", self,
+                (long long)c->source_start, other, (long long)c->other_start,
+                c->role == CMDR_YIELDS ? "it started earlier, this one does not command"
+                                       : "it started later, this one goes on commanding");
+    }
+    st->told_role = c->role;
+    st->told_other = c->other_id;
 }
 
 /*
@@ -335,6 +370,7 @@ void status_run(struct status *st, const volatile sig_atomic_t *stop)
             last_published = periods;
         }
         publish_ctrl(st, 0);
+        log_commander(st);
         /* Ready once the loop runs its periods (with or without a plant: a service must not
          * fail to start because the rig is off); STATUS= says what it is doing. */
         if (!told_ready && atomic_load(&sh->ready)) {
@@ -433,6 +469,12 @@ int status_write_summary(struct status *st, const char *path, int exit_status)
     summary_int(&j, "retries_left", n->retries_left);
     summary_int(&j, "loop_allocations", n->loop_allocations);
     summary_int(&j, "loop_page_faults", n->loop_page_faults);
+    summary_int(&j, "source_id", snap.cmdr.source_id);
+    summary_int(&j, "commander", snap.cmdr.role);
+    summary_int(&j, "other_source_id", snap.cmdr.other_id);
+    summary_int(&j, "forces_foreign", snap.cmdr.forces_foreign);
+    summary_int(&j, "msgs_forged", snap.cmdr.msgs_forged);
+    summary_int(&j, "msgs_replayed", snap.cmdr.msgs_replayed);
     /* What mlockall holds resident: the loop's needs, not every thread's arena and stack. */
     summary_int(&j, "vm_locked_kb", os_locked_kb());
     /* Periods missing from the timing figures (the status thread fell 20 s behind). */

@@ -28,6 +28,8 @@ struct status {
     struct loop_snapshot snap;   /* the loop's, read once per pass */
     int64_t event_seq;
     long events_lost_told;       /* events.lost already reported on PENDULUM_EVENT */
+    int told_role;               /* the commander role and other source last logged */
+    int64_t told_other;
 };
 
 int status_init(struct status *st, const struct daemon_settings *s, struct loop_shared *sh);

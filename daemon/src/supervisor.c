@@ -25,6 +25,8 @@ enum {
 #define HOMING_KP 30.0
 #define HOMING_KD 25.0
 
+#define SECOND_COMMANDER "another controller, started earlier, commands this bus"
+
 /* One call's context, so that each transition is a short function of it. */
 struct sup_ctx {
     const struct sup_config *cfg;
@@ -332,8 +334,7 @@ static int cut(struct sup_ctx *c, int valid)
         set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_DRIVE, "no drive status for %.0f ms",
                  fmin(in->drive_age, 1e6) * 1e3);
     } else if (in->second_commander) {
-        set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_COMMANDER,
-                 "another controller publishes forces on this bus");
+        set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_COMMANDER, "%s", SECOND_COMMANDER);
     } else {
         return 0;
     }
@@ -404,6 +405,10 @@ static void step(struct sup_ctx *c)
     const int valid = state_valid(cfg, x);
     const int at_rest = valid && fabs(x[2]) < cfg->rest_rate && fabs(x[3]) < cfg->rest_rate;
     st->rest_time = at_rest ? st->rest_time + cfg->period : 0.0;
+    if (st->mode == WAITING && in->second_commander) {
+        /* Said at once, not at the first swing-up: this one will not command. */
+        set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_COMMANDER, "%s", SECOND_COMMANDER);
+    }
     if (st->mode == WAITING) {
         in_waiting(c);
     } else if (st->mode == SAFE) {

@@ -174,6 +174,7 @@ class Drives:
 
 def command(lc, seq, force, sample_seq=None):
     m = force_cmd_t()
+    m.mac = bytes(32)
     m.utime = int(time.time() * 1e6)
     m.seq = seq
     m.sample_seq = seq if sample_seq is None else sample_seq

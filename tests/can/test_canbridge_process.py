@@ -95,6 +95,7 @@ def test_absent_link_is_reported_down_and_the_force_cut():
     try:
         col.run(1.0)
         cmd = force_cmd_t()
+        cmd.mac = bytes(32)  # unsigned: the generated default encodes 32 bytes short
         cmd.force, cmd.enable, cmd.sample_seq = 10.0, 1, 5
         lc.publish("PENDULUM_FORCE", cmd.encode())
         col.run(0.5)

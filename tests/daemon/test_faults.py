@@ -81,17 +81,25 @@ def garbage(rng, valid):
     return bytes(b)
 
 
+def unsigned(m):
+    """The message with its MAC field as an unsigned sender has it (32 zero bytes): the
+    generated default is empty and would encode 32 bytes short."""
+    m.mac = bytes(32)
+    return m
+
+
 def test_garbage_on_every_channel_is_counted_and_survived(tmp_path):
     rng = random.Random(7)
-    valid = {"PENDULUM_Q8": q8_sample_t().encode(), "PENDULUM_FORCE": force_cmd_t().encode(),
+    valid = {"PENDULUM_Q8": unsigned(q8_sample_t()).encode(),
+             "PENDULUM_FORCE": unsigned(force_cmd_t()).encode(),
              "PENDULUM_TRUTH": plant_truth_t().encode(), "PENDULUM_CTRL": ctrl_status_t().encode(),
              "PENDULUM_DRIVE": drive_status_t().encode(),
              "PENDULUM_OPERATOR": operator_cmd_t().encode()}
     # Foreign: a well-formed message of another type on each channel.
-    foreign = {"PENDULUM_Q8": force_cmd_t().encode(), "PENDULUM_FORCE": q8_sample_t().encode(),
-               "PENDULUM_DRIVE": q8_sample_t().encode(), "PENDULUM_TRUTH": q8_sample_t().encode(),
-               "PENDULUM_CTRL": q8_sample_t().encode(),
-               "PENDULUM_OPERATOR": q8_sample_t().encode()}
+    q8 = unsigned(q8_sample_t()).encode()
+    foreign = {"PENDULUM_Q8": unsigned(force_cmd_t()).encode(), "PENDULUM_FORCE": q8,
+               "PENDULUM_DRIVE": q8, "PENDULUM_TRUTH": q8, "PENDULUM_CTRL": q8,
+               "PENDULUM_OPERATOR": q8}
     with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
         r.start()
         assert r.wait_until(lambda: balanced_since(r.rec, 1.0), 30)

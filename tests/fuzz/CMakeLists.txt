@@ -38,7 +38,8 @@ if(PENDULUM_CLANG AND NOT PENDULUM_SANITIZE)
         "-I$<JOIN:$<TARGET_PROPERTY:lcm-static,INTERFACE_INCLUDE_DIRECTORIES>,;-I>"
         ${_srcs} $<TARGET_FILE:pendulum_lcmtypes> $<TARGET_FILE:pendulum_plant>
         $<TARGET_FILE:pendulum_control> $<TARGET_FILE:pendulum_common>
-        $<TARGET_FILE:lcm-static> ${GLIB_LINK_LIBRARIES} -lstdc++ -lm -lpthread -o ${_exe}
+        $<TARGET_FILE:lcm-static> ${GLIB_LINK_LIBRARIES} ${NETTLE_LINK_LIBRARIES} -lstdc++ -lm
+        -lpthread -o ${_exe}
       DEPENDS ${_srcs} ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_targets.h pendulum_lcmtypes
         pendulum_plant pendulum_control pendulum_common
       COMMAND_EXPAND_LISTS

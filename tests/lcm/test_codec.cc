@@ -93,7 +93,7 @@ void expect_robust(const std::vector<uint8_t> &good, StringLayout sl = {0, 0, 0}
 
 TEST(Codec, Q8SampleRoundTrip)
 {
-    pendulum_q8_sample_t m = {123456789, 42, 0.042, 16777215, -5, 1, 6};
+    pendulum_q8_sample_t m = {123456789, 42, 0.042, 16777215, -5, 1, 6, 77, 88, {9}};
     auto buf = encode(m);
     pendulum_q8_sample_t d;
     ASSERT_EQ(Codec<pendulum_q8_sample_t>::decode(buf.data(), (int)buf.size(), &d), (int)buf.size());
@@ -109,7 +109,7 @@ TEST(Codec, Q8SampleRoundTrip)
 
 TEST(Codec, ForceCmdRoundTrip)
 {
-    pendulum_force_cmd_t m = {1, 2, 3, -39.75, PENDULUM_CTRL_STATUS_T_MODE_BALANCE, 1};
+    pendulum_force_cmd_t m = {1, 2, 3, -39.75, PENDULUM_CTRL_STATUS_T_MODE_BALANCE, 1, 7, 8, {9}};
     auto buf = encode(m);
     pendulum_force_cmd_t d;
     ASSERT_EQ(Codec<pendulum_force_cmd_t>::decode(buf.data(), (int)buf.size(), &d), (int)buf.size());
@@ -190,10 +190,10 @@ TEST(Codec, DriveStatusRoundTrip)
     EXPECT_EQ(d.torque_actual, -1000);
     EXPECT_EQ(d.error_code, (int16_t)0x2310);
     Codec<pendulum_drive_status_t>::cleanup(&d);
-    // The daemon's layout of drive_status_t (daemon/src/status.c): the string at 29, 83 bytes
+    // The daemon's layout of drive_status_t (daemon/src/status.c): the string at 29, 115 bytes
     // after it. The encoded size proves both.
-    const StringLayout sl = {29, 1, 83};
-    EXPECT_EQ((int)buf.size(), 29 + 4 + (int)std::strlen(name) + 1 + 83);
+    const StringLayout sl = {29, 1, 115};
+    EXPECT_EQ((int)buf.size(), 29 + 4 + (int)std::strlen(name) + 1 + 115);
     EXPECT_TRUE(msg_strings_fit(buf.data(), (int)buf.size(), sl.offset, sl.n, sl.tail));
     for (int32_t bad : {0, -1, 0x7fffffff, (int32_t)0x90000000, 7}) {
         std::vector<uint8_t> b = buf;
@@ -210,7 +210,7 @@ TEST(Codec, DriveStatusRoundTrip)
 // A message of one type on another type's channel is foreign: its fingerprint differs.
 TEST(Codec, ForeignTypeRejected)
 {
-    pendulum_force_cmd_t fc = {1, 2, 3, 4.0, 1, 1};
+    pendulum_force_cmd_t fc = {1, 2, 3, 4.0, 1, 1, 7, 8, {9}};
     auto buf = encode(fc);
     pendulum_q8_sample_t q8;
     EXPECT_LT(Codec<pendulum_q8_sample_t>::decode(buf.data(), (int)buf.size(), &q8), 0);

@@ -68,6 +68,7 @@ def counters(args):
 
 def make_cmd(seq, sample_seq, force, enable=1):
     c = force_cmd_t()
+    c.mac = bytes(32)  # the unsigned MAC: the generated default encodes 32 bytes short
     c.utime = int(time.time() * 1e6)
     c.seq = seq
     c.sample_seq = sample_seq

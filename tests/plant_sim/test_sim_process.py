@@ -181,6 +181,7 @@ def test_bad_messages_are_counted_and_survived():
     bus = sl.Bus()
     good = sl.make_cmd(1, -1, 5.0).encode()
     q8 = q8_sample_t()
+    q8.mac = bytes(32)
     cmd = [sl.sim_binary(), "--set", "drive.force_timeout=1"] + sl.summary_args()
     with tl.Proc(cmd) as p:
         bus.spin(0.2)

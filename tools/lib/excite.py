@@ -86,6 +86,7 @@ def main():
         dt = 0.0 if st["t_prev"] is None else m.t_card - st["t_prev"]
         st["t_prev"] = m.t_card
         f = force_cmd_t()
+        f.mac = bytes(32)  # unsigned: the generated default encodes 32 bytes short
         f.utime = int(time.time() * 1e6)
         f.seq = st["seq_out"]
         st["seq_out"] += 1

@@ -18,6 +18,7 @@ PENDULUM_APT_PACKAGES=(
   dpkg-dev file                          # cpack -G DEB: dpkg-shlibdeps for Depends, file for ELF
   help2man                               # the man pages, made from each program's --help
   lintian                                # the package's check (tests/deploy/test_package.py)
+  nettle-dev                             # HMAC-SHA256 of the optional message authentication
 )
 
 source "$PENDULUM_ROOT/tools/lib/guest/setup.sh"  # the guest kernel for SocketCAN (tools/guest)
