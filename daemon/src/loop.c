@@ -90,6 +90,12 @@ static int sample_trusted(struct loop *l, const lcm_recv_buf_t *rbuf,
         l->snap.cmdr.msgs_forged++;
         return 0;
     }
+    const struct cmdr_follow *c = &l->card;
+    if (c->have && m->source_id == c->id && m->source_start == c->start && m->seq == c->last_seq) {
+        /* The newest sample again: lockstep re-sends the sample it waits on (on_q8 answers it
+         * once more); a copy of it changes nothing. */
+        return 1;
+    }
     if (cmdr_follow_check(&l->card, m->source_id, m->source_start, m->seq, os_mono_ns()) !=
         CMDR_OURS) {
         l->snap.cmdr.msgs_replayed++;
@@ -183,6 +189,8 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
     l->snap.cmdr.source_start = os_wall_us();
     cmdr_rivals_init(&l->rivals, id, l->snap.cmdr.source_start, s->commander_timeout);
     cmdr_follow_init(&l->card, 0, s->commander_timeout, 1);
+    /* The status side may publish before the first period: with who we are, already. */
+    snapshot_write(&sh->snap, &l->snap);
     settings_sup_config(s, &l->supc);
     sup_init(&l->supc, &l->sup);
 

@@ -19,3 +19,6 @@ pendulum_add_gtest(daemon_config_boundaries
   LIBS pendulum_control pendulum_common LABELS unit)
 target_include_directories(daemon_config_boundaries PRIVATE ${CMAKE_SOURCE_DIR}/daemon/src
   ${CMAKE_SOURCE_DIR}/tests/lib)
+# One commander: foreign force commands, a second daemon, forged and replayed messages with a
+# key (lockstep, with another process on the bus).
+pendulum_add_pytest(daemon_commander FILE tests/daemon/test_commander.py LABELS sim TIMEOUT 300)
