@@ -116,3 +116,44 @@ def test_absent_link_is_reported_down_and_the_force_cut():
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
     # The command was taken (its sample is what the next RPDO would carry) and sent nowhere.
     assert drive[-1].sample_seq == 5
+
+
+def source_cmd(source_id, start, seq, sample_seq, force=10.0):
+    m = force_cmd_t()
+    m.force, m.enable, m.seq, m.sample_seq = force, 1, seq, sample_seq
+    m.source_id, m.source_start, m.mac = source_id, start, bytes(32)
+    return m.encode()
+
+
+@pytest.mark.parametrize("configured", [False, True])
+def test_one_commander_is_followed_and_the_others_counted(configured):
+    """The bridge follows the first controller heard (or the configured bus.commander): another
+    source's commands do not reach the drive (the RPDO's sample stays the commander's) and are
+    counted on PENDULUM_DRIVE."""
+    lc = tl.lcm_instance()
+    drive = []
+    col = tl.Collector(lc, {"PENDULUM_DRIVE": (drive_status_t, drive)})
+    a, b = 0x1111, 0x2222
+    sets = ["--set", "can.interface=nocan7", "--set", "bridge.priority=0"]
+    if configured:
+        sets += ["--set", "bus.commander=%x" % b]
+    p = tl.Proc([tl.binary("pendulum-canbridge"), "--config", INI, *sets])
+    try:
+        col.run(0.5)
+        lc.publish("PENDULUM_FORCE", source_cmd(a, 100, 0, 5))
+        col.run(0.1)
+        for i in range(20):
+            lc.publish("PENDULUM_FORCE", source_cmd(b, 200, i, 9, force=40.0))
+        col.run(0.3)
+        assert p.alive()
+    finally:
+        rc = p.stop()
+        col.close()
+    assert rc == 0
+    m = drive[-1]
+    if configured:
+        # Only b is the commander: a's one command is the foreign one.
+        assert (m.commander_id, m.sample_seq, m.commands_foreign) == (b, 9, 1), m.__dict__
+    else:
+        assert (m.commander_id, m.sample_seq, m.commands_foreign) == (a, 5, 20), m.__dict__
+    assert m.commands_forged == 0 and m.commands_replayed == 0

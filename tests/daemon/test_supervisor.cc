@@ -136,6 +136,11 @@ std::vector<Row> rows()
             EXPECT_DOUBLE_EQ(o.plan_due, 10.01);
             EXPECT_EQ(o.from_mode, WAITING);
         });
+    add("waiting: a second commander that started earlier: SAFE at once, no plan", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.rest_time = 0.5; in = hanging(); in.second_commander = 1; },
+        {SUP_ACT_ZERO, SAFE, F_CMDR, 0, 0, 1, "another controller, started earlier"},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.plan_request, 0); EXPECT_EQ(o.swingup_started, 0); EXPECT_EQ(o.fault_entered, 1); });
+    add("waiting: a second commander, no plant yet: nothing to say yet", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); in = hanging(); in.have_plant = 0; in.second_commander = 1; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr});
     add("waiting: at rest, planner still busy: request waits", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.rest_time = 0.5; in = hanging(); in.plan = SUP_PLAN_PENDING; },
         {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 1, "planning"},
         [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, 1); });
