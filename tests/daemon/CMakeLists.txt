@@ -22,3 +22,6 @@ target_include_directories(daemon_config_boundaries PRIVATE ${CMAKE_SOURCE_DIR}/
 # One commander: foreign force commands, a second daemon, forged and replayed messages with a
 # key (lockstep, with another process on the bus).
 pendulum_add_pytest(daemon_commander FILE tests/daemon/test_commander.py LABELS sim TIMEOUT 300)
+# Issue 10's foreign-force attack as measured: real time, 200 commands/s (about 25 s).
+pendulum_add_pytest(daemon_commander_realtime FILE tests/daemon/test_commander_realtime.py
+  LABELS system TIMEOUT 180 SERIAL)
