@@ -97,6 +97,7 @@ struct sim {
     struct cmdr_follow commander;
     int64_t source_id, source_start;
     struct auth_key key;
+    int64_t told_switches; /* the commander last named in the log (its switch count), -1 none */
 };
 
 static struct sim sim; /* large (queues): static, allocated once before the loop */
@@ -179,8 +180,21 @@ static void on_force(const lcm_recv_buf_t *rbuf, const char *channel, void *user
     }
     /* One commander: the others' commands are counted (commander.foreign, .replayed), never
      * applied, and do not answer a lockstep sample. */
-    if (cmdr_follow_check(&s->commander, m.source_id, m.source_start, m.seq, os_mono_ns()) !=
-        CMDR_OURS) {
+    const enum cmdr_verdict v =
+        cmdr_follow_check(&s->commander, m.source_id, m.source_start, m.seq, os_mono_ns());
+    if (v == CMDR_OURS && s->commander.switches != s->told_switches) {
+        /* Once per commander taken up: who moves the plant is in the log. */
+        fprintf(stderr, PROG ": following the commands of source %016" PRIx64 "\n",
+                (uint64_t)s->commander.id);
+        s->told_switches = s->commander.switches;
+    }
+    if (v == CMDR_FOREIGN && s->commander.foreign == 1) {
+        /* The first of another source's commands; the rest are counted (--summary, SIGUSR1). */
+        fprintf(stderr, PROG ": ignoring the commands of source %016" PRIx64
+                        ", not the commander %016" PRIx64 "\n",
+                (uint64_t)m.source_id, (uint64_t)s->commander.id);
+    }
+    if (v != CMDR_OURS) {
         return;
     }
     if (!isfinite(m.force)) {
@@ -555,6 +569,7 @@ static int bus_setup(struct sim *s, struct cfg_error *e)
     }
     /* With a key, counters must advance: a replayed command is counted and ignored. */
     cmdr_follow_init(&s->commander, fixed, s->cfg.bus_quiet, s->key.on);
+    s->told_switches = -1;
     return 0;
 }
 
@@ -680,8 +695,9 @@ int main(int argc, char **argv)
         return 1;
     }
     /* liblcm drops silently beyond its queue (30 by default): a deeper one lets a burst of
-     * bad messages reach on_force, where it is counted. */
-    lcm_subscription_set_queue_capacity(fsub, 1024);
+     * bad messages, or another source's commands, reach on_force, where they are counted,
+     * across a stall of this process of a second at 10k messages a second. */
+    lcm_subscription_set_queue_capacity(fsub, 16384);
     os_handle_stop_signals(&stop_flag);
     signal(SIGUSR1, on_usr1);
 

@@ -594,7 +594,12 @@ int loop_run(struct loop *l)
         return -1;
     }
     lcm_subscribe(l->lcm, "PENDULUM_Q8", on_q8, l);
-    lcm_subscribe(l->lcm, "PENDULUM_FORCE", on_force_echo, l);
+    lcm_subscription_t *force = lcm_subscribe(l->lcm, "PENDULUM_FORCE", on_force_echo, l);
+    if (force) {
+        /* liblcm drops silently beyond its queue (30): another controller's commands, or a
+         * flood of forged ones, must reach on_force_echo to be counted. */
+        lcm_subscription_set_queue_capacity(force, 16384);
+    }
 
     if (l->s->lockstep) {
         run_lockstep(l);

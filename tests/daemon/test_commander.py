@@ -102,7 +102,7 @@ def modes_between(r, source_id, t0, t1):
 def test_foreign_forces_are_counted_and_ignored(tmp_path):
     with balancing(tmp_path) as r:
         me = daemon_id(r)
-        atk = Attacker("forces", "--answer", "--force", "40")
+        atk = Attacker("forces", "--answer", "--rate", "100000", "--force", "40")
         t0, t1, sent = attack(r, {"forces": atk})
         sent = sent["forces"]
         up = max_angle(r, t0, t1)
@@ -185,9 +185,10 @@ def test_with_a_key_forged_and_replayed_messages_are_counted_and_ignored(tmp_pat
         for a in attackers.values():
             a.wait_recorded()
         attackers.update({
-            "forces, no MAC": Attacker("forces", "--answer", "--force", "40"),
-            "forces, another key": Attacker("forces", "--answer", "--force", "-40",
-                                            "--key", str(wrong)),
+            "forces, no MAC": Attacker("forces", "--answer", "--rate", "100000", "--force",
+                                       "40"),
+            "forces, another key": Attacker("forces", "--answer", "--rate", "100000", "--force",
+                                            "-40", "--key", str(wrong)),
             "samples forged": Attacker("forge-samples"),
         })
         t0, t1, sent = attack(r, attackers)

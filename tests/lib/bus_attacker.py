@@ -4,7 +4,8 @@ JSON line when it stops (SIGTERM, SIGINT or --seconds).
 
   forces          force_cmd_t of its own source (a random id, started now), --force N at --rate
                   Hz, each for the newest sample it has seen (so that a lockstep simulator would
-                  take it as the answer); --answer: one at once for every sample instead
+                  take it as the answer); --answer: one at once for each sample instead, at most
+                  --rate a second
   replay-forces   records the first --record PENDULUM_FORCE datagrams as they were, then sends
                   them again at --rate Hz, unchanged (a valid MAC, an old counter)
   replay-samples  the same with PENDULUM_Q8
@@ -46,7 +47,7 @@ def main():
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
-    st = {"sent": 0, "seq": 0, "newest": None, "recorded": [], "mode": a.mode}
+    st = {"sent": 0, "seq": 0, "newest": None, "recorded": [], "mode": a.mode, "next_answer": 0.0}
     source_id = random.getrandbits(63) or 1
     start = int(time.time() * 1e6)
     st["source_id"] = source_id
@@ -86,7 +87,9 @@ def main():
         st["newest"] = m
         if a.mode == "replay-samples":
             record(data)
-        if a.mode == "forces" and a.answer:
+        if a.mode == "forces" and a.answer and time.monotonic() >= st["next_answer"]:
+            # At most --rate answers a second: a flood a receiver can still count whole.
+            st["next_answer"] = time.monotonic() + 1.0 / a.rate
             send_force(m.seq)
 
     def on_force(ch, data):
