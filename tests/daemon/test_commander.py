@@ -106,8 +106,8 @@ def test_foreign_forces_are_counted_and_ignored(tmp_path):
         t0, t1, sent = attack(r, {"forces": atk})
         sent = sent["forces"]
         up = max_angle(r, t0, t1)
+        rc = r.stop()  # and the whole record: stop() drains the bus
         during = [c for c in ctrl_of(r, me) if t0 <= c.t_sample <= t1]
-        rc = r.stop()
         sim, d = r.summaries()["pendulum-sim"], r.summaries()["pendulumd"]
         print("foreign forces: %d sent, simulator counted %d, daemon counted %d; max |angle| "
               "%.4f rad over %.2f s of attack" % (sent, sim["commands_foreign"],
@@ -145,14 +145,13 @@ def test_a_second_daemon_detects_the_first_and_refuses(tmp_path):
             r.rec.pump(ATTACK_WALL_S)
             t1 = r.sim_time()
             up = max_angle(r, t0, t1)
-            a = ctrl_of(r, first)[-1]
-            # Still refusing at the end, and it never commanded a force.
-            b = others()[-1]
-            forces_b = [m.force for _, m in r.rec.force if m.source_id == b.source_id]
         finally:
             rc_b = second.stop()
-        r.rec.pump(0.3)
-        rc = r.stop()
+        rc = r.stop()  # and the whole record: stop() drains the bus
+        # While both ran: the first led, the second refused and never commanded a force.
+        a = [c for c in ctrl_of(r, first) if t0 <= c.t_sample <= t1][-1]
+        b = [c for c in others() if c.t_sample <= t1][-1]
+        forces_b = [m.force for _, m in r.rec.force if m.source_id == b.source_id]
         sim = r.summaries()["pendulum-sim"]
         print("two daemons: the second %s (%r, commander %d), the first %s (commander %d); "
               "max |angle| %.4f rad over %.2f s; the simulator ignored %d commands of the second"
@@ -193,7 +192,6 @@ def test_with_a_key_forged_and_replayed_messages_are_counted_and_ignored(tmp_pat
         })
         t0, t1, sent = attack(r, attackers)
         up = max_angle(r, t0, t1)
-        last = ctrl_of(r, me)[-1]
         # The daemon's commands as they went out carry the key's MAC (Python's hmac, not
         # Nettle's, computes it here).
         import hashlib
@@ -224,5 +222,6 @@ def test_with_a_key_forged_and_replayed_messages_are_counted_and_ignored(tmp_pat
         assert COUNTED * sent["samples replayed"] <= d["msgs_replayed"] <= \
             sent["samples replayed"], d
         assert d["forces_foreign"] == 0 and d["commander"] == ctrl_status_t.COMMANDER_ALONE, d
-        assert last.msgs_forged > 0 and last.msgs_replayed > 0
+        # ... and PENDULUM_CTRL said so (the whole record: stop() drained the bus).
+        assert any(c.msgs_forged > 0 and c.msgs_replayed > 0 for c in ctrl_of(r, me))
         assert modes_between(r, me, t0, t1) == {ctrl_status_t.MODE_BALANCE}
