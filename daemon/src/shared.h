@@ -31,6 +31,16 @@ struct loop_counters {
     int64_t sample_waits;       /* in phase: periods that waited for a late sample */
 };
 
+/* One commander (README.md): who this daemon is on PENDULUM_FORCE, who else is heard there, and
+ * what authentication refused. */
+struct loop_commander {
+    int64_t source_id, source_start;
+    int role;                   /* enum cmdr_role (ctrl_status_t.COMMANDER_*) */
+    int64_t other_id, other_start;  /* the other controller last kept, 0: none heard */
+    int64_t forces_foreign;
+    int64_t msgs_forged, msgs_replayed;
+};
+
 struct loop_snapshot {
     int mode;
     int fault_code;
@@ -43,6 +53,7 @@ struct loop_snapshot {
     int phase_locked;           /* the deadlines follow the card's samples (else free-running) */
     double card_period;         /* the card's sample period on this host's clock, s (0: unknown) */
     struct loop_counters n;
+    struct loop_commander cmdr;
 };
 
 struct snapshot_lock {
