@@ -23,3 +23,7 @@ if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64)$" AND CMAKE_CXX_COMPILER_ID M
   target_compile_definitions(pendulum_control PRIVATE PENDULUM_MPC_AVX2=1)
   set_source_files_properties(src/mpc_structured_avx2.cpp PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
 endif()
+
+# The structured solver passes GCC vectors between inline functions of its own translation
+# unit, where the ABI note GCC prints for the portable build (no AVX) concerns no caller.
+set_property(SOURCE src/mpc_structured.cpp src/mpc_structured_avx2.cpp APPEND PROPERTY COMPILE_OPTIONS -Wno-psabi)

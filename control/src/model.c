@@ -88,6 +88,9 @@ void model_jacobians(const struct model_params *p, const double x[MODEL_NX], dou
     const double n2 = M * r2 - mlc * r1;
     const double q1dd = n1 / det;
     const double q2dd = n2 / det;
+    /* The Jacobians multiply by 1 / det: one division instead of eight (the Euler form below
+     * makes the same products, so that the two stay equal bit for bit). */
+    const double inv = 1.0 / det;
 
     if (xdot) {
         xdot[0] = q1d;
@@ -113,18 +116,18 @@ void model_jacobians(const struct model_params *p, const double x[MODEL_NX], dou
         }
         A[0 * 4 + 2] = 1.0;
         A[1 * 4 + 3] = 1.0;
-        A[2 * 4 + 1] = (dn1 * det - n1 * ddet) / (det * det);
-        A[2 * 4 + 2] = J * dr1_dq1d / det;
-        A[2 * 4 + 3] = (J * dr1_dq2d - mlc * dr2_dq2d) / det;
-        A[3 * 4 + 1] = (dn2 * det - n2 * ddet) / (det * det);
-        A[3 * 4 + 2] = -mlc * dr1_dq1d / det;
-        A[3 * 4 + 3] = (M * dr2_dq2d - mlc * dr1_dq2d) / det;
+        A[2 * 4 + 1] = (dn1 * det - n1 * ddet) * (inv * inv);
+        A[2 * 4 + 2] = J * dr1_dq1d * inv;
+        A[2 * 4 + 3] = (J * dr1_dq2d - mlc * dr2_dq2d) * inv;
+        A[3 * 4 + 1] = (dn2 * det - n2 * ddet) * (inv * inv);
+        A[3 * 4 + 2] = -mlc * dr1_dq1d * inv;
+        A[3 * 4 + 3] = (M * dr2_dq2d - mlc * dr1_dq2d) * inv;
     }
     if (B) {
         B[0] = 0.0;
         B[1] = 0.0;
-        B[2] = J / det;
-        B[3] = -mlc / det;
+        B[2] = J * inv;
+        B[3] = -mlc * inv;
     }
 }
 
@@ -211,6 +214,7 @@ void model_jacobians_euler(const struct model_params *p, const double x[MODEL_NX
     const double r2 = ml * p->g * s - p->c * q2d;
     const double n1 = J * r1 - mlc * r2;
     const double n2 = M * r2 - mlc * r1;
+    const double inv = 1.0 / det;
 
     const double dmlc = -ml * s;
     const double ddet = 2.0 * ml * ml * c * s;
@@ -231,15 +235,15 @@ void model_jacobians_euler(const struct model_params *p, const double x[MODEL_NX
     Ad[6] = 0.0;
     Ad[7] = T;
     Ad[8] = 0.0;
-    Ad[9] = T * ((dn1 * det - n1 * ddet) / (det * det));
-    Ad[10] = 1.0 + T * (J * dr1_dq1d / det);
-    Ad[11] = T * ((J * dr1_dq2d - mlc * dr2_dq2d) / det);
+    Ad[9] = T * ((dn1 * det - n1 * ddet) * (inv * inv));
+    Ad[10] = 1.0 + T * (J * dr1_dq1d * inv);
+    Ad[11] = T * ((J * dr1_dq2d - mlc * dr2_dq2d) * inv);
     Ad[12] = 0.0;
-    Ad[13] = T * ((dn2 * det - n2 * ddet) / (det * det));
-    Ad[14] = T * (-mlc * dr1_dq1d / det);
-    Ad[15] = 1.0 + T * ((M * dr2_dq2d - mlc * dr1_dq2d) / det);
+    Ad[13] = T * ((dn2 * det - n2 * ddet) * (inv * inv));
+    Ad[14] = T * (-mlc * dr1_dq1d * inv);
+    Ad[15] = 1.0 + T * ((M * dr2_dq2d - mlc * dr1_dq2d) * inv);
     Bd[0] = 0.0;
     Bd[1] = 0.0;
-    Bd[2] = T * (J / det);
-    Bd[3] = T * (-mlc / det);
+    Bd[2] = T * (J * inv);
+    Bd[3] = T * (-mlc * inv);
 }

@@ -164,6 +164,11 @@ static bool all_finite(const double *v, size_t n)
     return sum == 0.0;
 }
 
+static bool inputs_finite(const double *A, const double *B, int N)
+{
+    return all_finite(A, 16 * static_cast<size_t>(N)) && all_finite(B, 4 * static_cast<size_t>(N));
+}
+
 enum mpc_status mpc_solve(struct mpc *m, const struct mpc_settings *s, const double *A,
                           const double *B, const double *dx0, double *khat, double *dU,
                           double *dx_N)
@@ -195,8 +200,9 @@ enum mpc_status mpc_solve(struct mpc *m, const struct mpc_settings *s, const dou
             }
         }
     }
-    if (!all_finite(A, 16 * static_cast<size_t>(N)) || !all_finite(B, 4 * static_cast<size_t>(N)) ||
-        !all_finite(dx0, static_cast<size_t>(nx))) {
+    /* The structured back end checks A and B in its backward pass, which reads them anyway. */
+    const bool dense = m->solver == MPC_SOLVER_DENSE;
+    if ((dense && !inputs_finite(A, B, N)) || !all_finite(dx0, static_cast<size_t>(nx))) {
         return MPC_ERR_NONFINITE;
     }
 
@@ -226,7 +232,8 @@ enum mpc_status mpc_solve(struct mpc *m, const struct mpc_settings *s, const dou
 #endif
     }
     if (st != MPC_OK) {
-        return st;
+        /* A NaN in A or B may stop the backward pass early, as a pivot that fails its test. */
+        return !dense && !inputs_finite(A, B, N) ? MPC_ERR_NONFINITE : st;
     }
     if (!all_finite(khat, static_cast<size_t>(nx)) ||
         (p.trajectory && (!all_finite(u, static_cast<size_t>(N)) || !all_finite(xn, static_cast<size_t>(nx))))) {

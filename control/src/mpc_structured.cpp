@@ -195,6 +195,7 @@ template <int NX> struct stage_cols {
     double T;
     C at[NX];
     C bc;
+    col4 raw; /* the sum of A_k's rows and B_k: finite if and only if all of them are (or overflow) */
     inline __attribute__((always_inline)) stage_cols(const mpc_problem *p, int k)
         : A4(p->A + 16 * k), B4(p->B + 4 * k), T(p->T)
     {
@@ -204,6 +205,7 @@ template <int NX> struct stage_cols {
                 at[i] = col_load<4>(A4 + 4 * i);
             }
             bc = col_load<4>(B4);
+            raw = ((at[0] + at[1]) + (at[2] + at[3])) + bc;
         } else {
             const col4 zero = {0.0, 0.0, 0.0, 0.0};
 #pragma GCC unroll 4
@@ -215,6 +217,7 @@ template <int NX> struct stage_cols {
             at[4].hi = col4{1.0, 0.0, 0.0, 0.0};
             bc.lo = col_load<4>(B4);
             bc.hi = col4{T * B4[0], 0.0, 0.0, 0.0};
+            raw = ((at[0].lo + at[1].lo) + (at[2].lo + at[3].lo)) + bc.lo;
         }
     }
     /* out = S A_k, column by column. */
@@ -264,6 +267,7 @@ mpc_status backward(mpc *m, const mpc_problem *p, Mat<NX> &Fout, Mat<NX> &Gout)
     double *gains = m->work;
     const stage_cache<NX> cache(m);
     C W[NX], P[NX], F[NX], G[NX];
+    col4 seen = {0.0, 0.0, 0.0, 0.0};
     #pragma GCC unroll 5
     for (int j = 0; j < NX; j++) {
         W[j] = C{};
@@ -275,6 +279,7 @@ mpc_status backward(mpc *m, const mpc_problem *p, Mat<NX> &Fout, Mat<NX> &Gout)
     }
     for (int k = m->N - 1; k >= 0; k--) {
         const stage_cols<NX> st(p, k);
+        seen += st.raw;
         C PA[NX], FA[NX];
         st.times_A(P, PA);
         if constexpr (CONSTRAINED) {

@@ -426,7 +426,8 @@ void ref_at(const struct ref_trajectory *r, double t, double x[MODEL_NX], double
     const double s = t / r->Tc;
     /* t = k Tc computed by the caller may land a hair below the grid point: that is still
      * sample k, whose force is held from there on. */
-    int k = (int)floor(s + 1e-9);
+    /* s > 0 here, so truncation is floor(), without the call baseline x86-64 makes of it. */
+    int k = (int)(s + 1e-9);
     if (k >= r->len - 1) {
         /* t == t_end within rounding: the last sample. */
         k = r->len - 1;
@@ -436,7 +437,8 @@ void ref_at(const struct ref_trajectory *r, double t, double x[MODEL_NX], double
         }
         return;
     }
-    const double f = fmax(s - k, 0.0);
+    const double d = s - k;
+    const double f = d > 0.0 ? d : 0.0;
     const double *a = r->x + (size_t)k * MODEL_NX;
     const double *b = a + MODEL_NX;
     for (int i = 0; i < MODEL_NX; i++) {
