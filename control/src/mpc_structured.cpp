@@ -165,6 +165,12 @@ template <int NX> inline __attribute__((always_inline)) void col_store(double *v
 
 inline void col_set(col4 &c, int i, double v) { c[i] = v; }
 inline void col_set(col5 &c, int i, double v) { c.set(i, v); }
+template <typename C> C widen(const col4 &v, double t);
+/* (v, t) */
+template <> inline __attribute__((always_inline)) col5 widen<col5>(const col4 &v, double t)
+{
+    return {v, col4{t, 0.0, 0.0, 0.0}};
+}
 
 /* sum_l C[l] s[l] over 4 terms, added pairwise so that the chain through C is two deep. */
 template <typename C> inline __attribute__((always_inline)) C combine4(const C *c, const double *s)
@@ -207,17 +213,16 @@ template <int NX> struct stage_cols {
             bc = col_load<4>(B4);
             raw = ((at[0] + at[1]) + (at[2] + at[3])) + bc;
         } else {
-            const col4 zero = {0.0, 0.0, 0.0, 0.0};
+            col4 r4[4];
 #pragma GCC unroll 4
             for (int i = 0; i < 4; i++) {
-                at[i].lo = col_load<4>(A4 + 4 * i);
-                at[i].hi = zero;
+                r4[i] = col_load<4>(A4 + 4 * i);
+                at[i] = widen<C>(r4[i], 0.0);
             }
-            at[4].lo = T * at[0].lo;
-            at[4].hi = col4{1.0, 0.0, 0.0, 0.0};
-            bc.lo = col_load<4>(B4);
-            bc.hi = col4{T * B4[0], 0.0, 0.0, 0.0};
-            raw = ((at[0].lo + at[1].lo) + (at[2].lo + at[3].lo)) + bc.lo;
+            at[4] = widen<C>(T * r4[0], 1.0);
+            const col4 b4 = col_load<4>(B4);
+            bc = widen<C>(b4, T * B4[0]);
+            raw = ((r4[0] + r4[1]) + (r4[2] + r4[3])) + b4;
         }
     }
     /* out = S A_k, column by column. */
@@ -251,14 +256,20 @@ template <int NX> struct stage_cols {
     }
 };
 
+/* The sum of the lanes, added pairwise. */
+inline __attribute__((always_inline)) double hsum(const col4 &v) { return (v[0] + v[1]) + (v[2] + v[3]); }
+inline __attribute__((always_inline)) double hsum(const col5 &v) { return hsum(v.lo) + v.hi[0]; }
+
 /*
- * The backward pass, column by column. A stage is
- *   PA = P A, FA = F A, PB = P B, FB = F B, r = lambda + B^T P B, k = (A^T P B)^T / r,
- *   h = F B / r, P <- W + A^T (P A) - (A^T P B) k,   F <- F A - (F B) k,   G += (F B) h^T,
- * which is the recursion of the file comment with the rank-one updates moved after the
- * products with A: the products no longer wait for the division by r, so a stage's chain of
- * dependent operations is two products deep instead of four. The products whose right
- * operand is A_k take its entries from memory; A^T (P A) takes the lanes of P A.
+ * The backward pass, column by column. With X = W + A^T P A and g = A^T P B of the stage
+ * after, P = X - g g^T / r', and a stage is
+ *   r = lambda + B^T X B - (B^T g)^2 / r',   PA = P A, FA = F A, PB = P B, FB = F B,
+ *   k = (A^T P B)^T / r, h = F B / r, X <- W + A^T (P A), g <- A^T P B,
+ *   F <- F A - (F B) k,   G += (F B) h^T,
+ * which is the recursion of the file comment with the rank-one update of P deferred to the
+ * next stage: r waits for r' and for X, never for the P made from r', so the divisions of two
+ * stages overlap with the products between them. The products whose right operand is A_k
+ * take its entries from memory; A^T (P A) takes the lanes of P A.
  */
 template <int NX, bool CONSTRAINED>
 mpc_status backward(mpc *m, const mpc_problem *p, Mat<NX> &Fout, Mat<NX> &Gout)
@@ -266,13 +277,15 @@ mpc_status backward(mpc *m, const mpc_problem *p, Mat<NX> &Fout, Mat<NX> &Gout)
     typedef col<NX> C;
     double *gains = m->work;
     const stage_cache<NX> cache(m);
-    C W[NX], P[NX], F[NX], G[NX];
+    C W[NX], X[NX], F[NX], G[NX];
+    C g = {};
+    double rinv_next = 0.0;
     col4 seen = {0.0, 0.0, 0.0, 0.0};
-    #pragma GCC unroll 5
+#pragma GCC unroll 5
     for (int j = 0; j < NX; j++) {
         W[j] = C{};
         col_set(W[j], j, p->w[j]);
-        P[j] = W[j];
+        X[j] = W[j];
         F[j] = C{};
         col_set(F[j], j, 1.0);
         G[j] = C{};
@@ -280,32 +293,30 @@ mpc_status backward(mpc *m, const mpc_problem *p, Mat<NX> &Fout, Mat<NX> &Gout)
     for (int k = m->N - 1; k >= 0; k--) {
         const stage_cols<NX> st(p, k);
         seen += st.raw;
+        C P[NX];
+#pragma GCC unroll 5
+        for (int j = 0; j < NX; j++) {
+            P[j] = X[j] - (g * g[j]) * rinv_next;
+        }
+        const C Xb = st.times_B(X);
+        const double gb = hsum(st.bc * g);
+        const double r = (p->lambda + hsum(st.bc * Xb)) - gb * (gb * rinv_next);
+        double pmax = P[0][0];
+#pragma GCC unroll 5
+        for (int i = 1; i < NX; i++) {
+            pmax = P[i][i] > pmax ? P[i][i] : pmax;
+        }
+        /* r is a sum of non-negative terms; relative to them it must not vanish. */
+        if (!(r > MPC_PIVOT_REL * (p->lambda + hsum(st.bc * st.bc) * pmax))) {
+            return MPC_ERR_SINGULAR;
+        }
+        const double rinv = 1.0 / r;
         C PA[NX], FA[NX];
         st.times_A(P, PA);
         if constexpr (CONSTRAINED) {
             st.times_A(F, FA);
         }
-        const C PB = st.times_B(P);
-        const C AtPB = combine_lanes<NX>(st.at, PB);
-        const C bPB = st.bc * PB;
-        double r = p->lambda;
-        double pmax = P[0][0];
-#pragma GCC unroll 5
-        for (int i = 0; i < NX; i++) {
-            r += bPB[i];
-            pmax = P[i][i] > pmax ? P[i][i] : pmax;
-        }
-        const C bsq = st.bc * st.bc;
-        double bb = 0.0;
-#pragma GCC unroll 5
-        for (int i = 0; i < NX; i++) {
-            bb += bsq[i];
-        }
-        /* r is a sum of non-negative terms; relative to them it must not vanish. */
-        if (!(r > MPC_PIVOT_REL * (p->lambda + bb * pmax))) {
-            return MPC_ERR_SINGULAR;
-        }
-        const double rinv = 1.0 / r;
+        const C AtPB = combine_lanes<NX>(st.at, st.times_B(P));
         const C kv = rinv * AtPB;
         col_store<NX>(gains + 2 * NX * k, kv);
 #pragma GCC unroll 5
@@ -317,19 +328,26 @@ mpc_status backward(mpc *m, const mpc_problem *p, Mat<NX> &Fout, Mat<NX> &Gout)
             const C FB = st.times_B(F);
             const C h = rinv * FB;
             col_store<NX>(gains + 2 * NX * k + NX, h);
-    #pragma GCC unroll 5
+#pragma GCC unroll 5
             for (int j = 0; j < NX; j++) {
                 G[j] += FB * h[j];
                 F[j] = FA[j] - FB * kv[j];
             }
         }
-        if (k > 0) {
-            /* P_0 is never used: the cost of dx0 is fixed. */
-    #pragma GCC unroll 5
-            for (int j = 0; j < NX; j++) {
-                P[j] = (combine_lanes<NX>(st.at, PA[j]) - AtPB * kv[j]) + W[j];
-            }
+        /* P_0 is never used: the cost of dx0 is fixed. */
+#pragma GCC unroll 5
+        for (int j = 0; j < NX; j++) {
+            X[j] = combine_lanes<NX>(st.at, PA[j]) + W[j];
         }
+        g = AtPB;
+        rinv_next = rinv;
+    }
+    /* mpc_solve() leaves the check of A and B to this pass, which reads them anyway; x - x is
+     * zero exactly for a finite x. An overflowing sum of finite inputs is reported too: their
+     * products overflow as well. */
+    const col4 z = seen - seen;
+    if (!(z[0] == 0.0 && z[1] == 0.0 && z[2] == 0.0 && z[3] == 0.0)) {
+        return MPC_ERR_NONFINITE;
     }
     if constexpr (CONSTRAINED) {
 #pragma GCC unroll 5
