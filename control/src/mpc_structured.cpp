@@ -19,7 +19,11 @@
 #include <cmath>
 #include <cstring>
 
-#ifdef MPC_STRUCTURED_AVX2
+#if defined(MPC_STRUCTURED_AVX512)
+/* The AVX-512 build (mpc_structured_avx512.cpp), with a namespace of its own like AVX2's. */
+#define Eigen pendulum_eigen_avx512
+#define MPC_STRUCTURED_SOLVE mpc_structured_solve_avx512
+#elif defined(MPC_STRUCTURED_AVX2)
 /* The AVX2 build (mpc_structured_avx2.cpp): Eigen's inline templates get a namespace of their
  * own there, so that the linker cannot take one of their AVX2 copies for the portable code. */
 #define Eigen pendulum_eigen_avx2
@@ -462,7 +466,7 @@ mpc_status solve(mpc *m, const mpc_problem *p, double *khat, double *dU, double 
 
 } // namespace
 
-#ifndef MPC_STRUCTURED_AVX2
+#if !defined(MPC_STRUCTURED_AVX2) && !defined(MPC_STRUCTURED_AVX512)
 size_t mpc_structured_work(int N, int nx)
 {
     return mpc_round8(2 * static_cast<size_t>(nx) * static_cast<size_t>(N)) +
