@@ -94,28 +94,33 @@ template <int NX> bool cholesky(Mat<NX> &M)
 /* Overwrites the columns of @p X with (C C^T)^-1 X for the factor C left by cholesky(). */
 template <int NX, typename Derived> void cholesky_solve(const Mat<NX> &C, Eigen::MatrixBase<Derived> &X)
 {
+    /* NX divisions instead of two per entry of X. */
+    double dinv[NX];
+    for (int i = 0; i < NX; i++) {
+        dinv[i] = 1.0 / C(i, i);
+    }
     for (int c = 0; c < X.cols(); c++) {
         for (int i = 0; i < NX; i++) {
             double v = X(i, c);
             for (int k = 0; k < i; k++) {
                 v -= C(i, k) * X(k, c);
             }
-            X(i, c) = v / C(i, i);
+            X(i, c) = v * dinv[i];
         }
         for (int i = NX - 1; i >= 0; i--) {
             double v = X(i, c);
             for (int k = i + 1; k < NX; k++) {
                 v -= C(k, i) * X(k, c);
             }
-            X(i, c) = v / C(i, i);
+            X(i, c) = v * dinv[i];
         }
     }
 }
 
 /*
- * Columns of the backward pass as GCC vectors: 4 doubles for the pendulum, 8 (5 used, the rest
- * kept zero) with the integrator. The compiler maps them onto the target's registers (two SSE2
- * registers or one AVX2 register for 4 doubles), so the portable and the AVX2 build share this.
+ * Columns of the backward pass as GCC vectors of 4 doubles, and 4 + 4 (5 used, the rest kept
+ * zero) with the integrator. The compiler maps them onto the target's registers (two SSE2
+ * registers or one AVX register for 4 doubles), so that all builds share this source.
  */
 typedef double col4 __attribute__((vector_size(32)));
 
