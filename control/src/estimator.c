@@ -92,6 +92,14 @@ void est_reset(struct est *e, const double x[MODEL_NX])
     e->noise_var[1] = e->cfg.meas_std_q2 * e->cfg.meas_std_q2;
 }
 
+void est_shift_cart(struct est *e, double dq1)
+{
+    e->x[0] += dq1;
+    e->prev_q[0] += dq1;
+    e->meas_hist[0][0] += dq1;
+    e->meas_hist[1][0] += dq1;
+}
+
 /* C = A B for 4x4 row-major. */
 static void est_mul(const double *A, const double *B, double *C)
 {

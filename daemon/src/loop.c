@@ -51,6 +51,7 @@ struct loop {
     /* Encoder zeroing and unwrapping. */
     struct q8_unwrap uw_cart, uw_pend;
     int zeroed;
+    double cart_offset;          /* m: q1 = the counter's position + this (the supervisor's zero) */
 
     /* The supervisor: its configuration and state (modes, reasons, timers, retries). */
     struct sup_config supc;
@@ -211,7 +212,8 @@ static void drain(struct loop *l)
 static void decode_sample(struct loop *l, double *q1, double *q2)
 {
     const struct q8_config *q8 = &l->s->q8;
-    *q1 = q8_cart_position(q8, q8_unwrap_step(&l->uw_cart, q8->counter_bits, l->sample.enc_cart));
+    *q1 = q8_cart_position(q8, q8_unwrap_step(&l->uw_cart, q8->counter_bits, l->sample.enc_cart)) +
+          l->cart_offset;
     *q2 = q8_pend_angle(q8, q8_unwrap_step(&l->uw_pend, q8->counter_bits, l->sample.enc_pend));
 }
 
@@ -364,6 +366,14 @@ static void act(struct loop *l, const struct sup_input *in, const struct sup_out
     } else if (in->plan == SUP_PLAN_READY || in->plan == SUP_PLAN_FAILED) {
         planner_discard(l->planner);
     }
+    if (out->set_cart_zero) {
+        /* Homing found the cart's zero: the estimate moves with it, the samples from now on. */
+        est_shift_cart(&l->est, out->cart_offset - l->cart_offset);
+        l->cart_offset = out->cart_offset;
+    }
+    if (out->start_balance) {
+        ctl_start_balance(l->ctl, in->x, l->t);
+    }
     if (out->plan_request) {
         double xp[4];
         predict_for_plan(l, out->plan_x, out->plan_due - l->t, xp);
@@ -376,7 +386,7 @@ static void act(struct loop *l, const struct sup_input *in, const struct sup_out
     case SUP_ACT_ZERO:
         publish_force(l, 0.0, 0);
         return;
-    case SUP_ACT_HOME:
+    case SUP_ACT_MOVE:
         publish_force(l, out->force, 1);
         return;
     case SUP_ACT_CONTROL:

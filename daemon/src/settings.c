@@ -11,6 +11,8 @@ typedef struct daemon_settings S;
 static const char *const rt_names[] = {"off", "preferred", "required", NULL};
 static const char *const solver_names[] = {"dense", "structured", NULL};
 static const char *const est_names[] = {"kalman", "differentiator", NULL};
+/* enum sup_homing's order. */
+static const char *const homing_names[] = {"off", "left", "right", "offset", NULL};
 
 /* Defaults are the paper's (Table 2, Tc 5 ms, T 40 ms, N 30) where it gives them; NULL
  * defaults keep the library's own (the swing-up gains live with the reference). */
@@ -49,18 +51,20 @@ static const struct cfg_key keys[] = {
           "no fresh Q8 sample for this long: zero force, wait for the plant"),
     CFG_D(S, resume_window, "supervisor", "resume_window", "0.1", 0, 10, "s",
           "samples back within this long after a gap: control carries on along the reference"),
+    CFG_D(S, start_delay, "supervisor", "start_delay", "0.05", 0, 10, "s",
+          "samples this long before motion starts, from wherever the rod is (the estimate's rates "
+          "settle)"),
     CFG_D(S, settle_time, "supervisor", "settle_time", "0.5", 0, 60, "s",
-          "at rest this long before the first swing-up; a cause of SAFE gone this long before a new one"),
-    CFG_D(S, rest_rate, "supervisor", "rest_rate", "0.3", 0, 100, "rad/s",
-          "rates below this count as at rest (m/s for the cart)"),
+          "a cause of SAFE gone this long before a recovery (a catch or a swing-up from where "
+          "the rod is)"),
     CFG_D(S, fall_angle, "supervisor", "fall_angle", "0.6", 0.05, 3.1, "rad",
           "|rod angle| beyond this while balancing: fallen, swing up again"),
     CFG_D(S, track_error_max, "supervisor", "track_error_max", "1.0", 0.05, 6.3, "rad",
           "rod angle error beyond this during swing-up: new reference from where it is"),
     CFG_I(S, max_retries, "supervisor", "max_retries", "5", 0, 1000000, "",
           "automatic recoveries from SAFE before FAULT (an operator FAULT_RESET clears it)"),
-    CFG_D(S, homing_force, "supervisor", "homing_force", "6", 0, 40, "N",
-          "force limit of the slow move that brings a cart left near a track end back (0: none)"),
+    CFG_D(S, recentre_force, "supervisor", "recentre_force", "6", 0, 40, "N",
+          "force limit of SAFE's slow re-centring of a cart left near a track end (0: none)"),
     CFG_D(S, max_rate, "supervisor", "max_rate", "60", 1, 1000, "rad/s",
           "a rod rate beyond this is impossible: bad state"),
     CFG_D(S, drive_timeout, "supervisor", "drive_timeout", "0", 0, 10, "s",
@@ -72,6 +76,24 @@ static const struct cfg_key keys[] = {
           "no usable swing-up plan this long after it was asked for: SAFE"),
     CFG_B(S, arm_at_start, "supervisor", "arm_at_start", "true",
           "armed from the start; false: no motion until an operator ARM (tools/ctl arm)"),
+
+    /* Off by default: the card's zero is the cart's place at power-on, and the simulator, the
+     * demo and the tests power on with the cart centred (as the paper's rig is started); a rig
+     * whose cart may stand anywhere at power-on sets left or right. */
+    CFG_E(S, homing_mode, "homing", "mode", "off", homing_names,
+          "power-on homing before the first swing-up: off (powered on centred), left or right "
+          "(a slow move to that end stop, found by the cart stalling), offset (the cart stood at "
+          "homing.offset at power-on)"),
+    CFG_D(S, homing_stop, "homing", "stop", "0.55", 0.05, 10, "m",
+          "track centre to each end stop (left and right)"),
+    CFG_D(S, homing_offset, "homing", "offset", "0", -10, 10, "m",
+          "mode offset: where the cart stood at power-on"),
+    CFG_D(S, homing_force, "homing", "force", "10", 0.1, 1000, "N",
+          "force limit of the homing move"),
+    CFG_D(S, homing_speed, "homing", "speed", "0.2", 0.01, 2, "m/s",
+          "speed of the homing move (twice this cuts it)"),
+    CFG_D(S, homing_timeout, "homing", "timeout", "10", 0.1, 600, "s",
+          "no end stop (or not back at the centre) this long: SAFE"),
 
     CFG_D(S, status_rate, "status", "rate", "10", 0.1, 200, "Hz", "PENDULUM_CTRL publication rate"),
     CFG_S(S, lcm_url, "lcm", "url", "", "LCM URL (empty: $LCM_DEFAULT_URL or liblcm's default)"),
@@ -205,6 +227,42 @@ static int settings_check_start(const struct daemon_settings *s, const struct cf
     return 0;
 }
 
+/* The homing move must be able to find the stop and come back: checked only for the modes that
+ * use each key. */
+static int settings_check_homing(const struct daemon_settings *s, const struct cfg *c,
+                                 struct cfg_error *e)
+{
+    const int seek = s->homing_mode == SUP_HOMING_LEFT || s->homing_mode == SUP_HOMING_RIGHT;
+    if (s->homing_mode == SUP_HOMING_OFF) {
+        return 0;
+    }
+    if (seek && !(s->homing_stop > s->track_limit)) {
+        return cfg_fail(c, "homing", "stop", e,
+                        "%g m is inside limits.track_limit (%g m): the end stops lie beyond it",
+                        s->homing_stop, s->track_limit);
+    }
+    if (s->homing_mode == SUP_HOMING_OFFSET && !(fabs(s->homing_offset) < s->track_limit)) {
+        return cfg_fail(c, "homing", "offset", e,
+                        "%g m is beyond limits.track_limit (%g m)", s->homing_offset,
+                        s->track_limit);
+    }
+    if (!(s->homing_force <= s->force_max)) {
+        return cfg_fail(c, "homing", "force", e, "%g N is above limits.force_max (%g N)",
+                        s->homing_force, s->force_max);
+    }
+    if (!(s->homing_force > s->model.fc)) {
+        return cfg_fail(c, "homing", "force", e,
+                        "%g N does not overcome the cart's Coulomb friction model.fc (%g N)",
+                        s->homing_force, s->model.fc);
+    }
+    if (seek && !(s->homing_speed * s->homing_timeout > 2.0 * s->homing_stop)) {
+        return cfg_fail(c, "homing", "timeout", e,
+                        "%g s at homing.speed %g m/s is shorter than the track (2 x homing.stop "
+                        "= %g m)", s->homing_timeout, s->homing_speed, 2.0 * s->homing_stop);
+    }
+    return 0;
+}
+
 int settings_load(struct daemon_settings *s, struct cfg *c, const char *config_path,
                   char *const *sets, int nsets, struct cfg_error *e)
 {
@@ -250,6 +308,9 @@ int settings_load(struct daemon_settings *s, struct cfg *c, const char *config_p
     const char *why = model_params_check_key(&s->model, &key);
     if (why) {
         return cfg_fail(c, "model", key, e, "%s", why);
+    }
+    if (settings_check_homing(s, c, e) != 0) {
+        return -1;
     }
     if (q8_config_check_cfg(c, &s->q8, e) != 0) {
         return -1;
@@ -309,18 +370,25 @@ void settings_sup_config(const struct daemon_settings *s, struct sup_config *sc)
     sc->period = s->period;
     sc->stale_timeout = s->stale_timeout;
     sc->resume_window = s->resume_window;
+    sc->start_delay = s->start_delay;
     sc->settle_time = s->settle_time;
-    sc->rest_rate = s->rest_rate;
+    sc->omega = sqrt(s->model.m1 * s->model.ls * s->model.g / model_pivot_inertia(&s->model));
     sc->fall_angle = s->fall_angle;
     sc->track_error_max = s->track_error_max;
     sc->max_retries = s->max_retries;
-    sc->homing_force = s->homing_force;
+    sc->recentre_force = s->recentre_force;
     sc->max_rate = s->max_rate;
     sc->track_limit = s->track_limit;
     sc->drive_timeout = s->drive_timeout;
     sc->plan_lead = s->plan_lead;
     sc->plan_timeout = s->plan_timeout;
     sc->arm_at_start = s->arm_at_start;
+    sc->homing = (enum sup_homing)s->homing_mode;
+    sc->homing_stop = s->homing_stop;
+    sc->homing_offset = s->homing_offset;
+    sc->homing_force = s->homing_force;
+    sc->homing_speed = s->homing_speed;
+    sc->homing_timeout = s->homing_timeout;
 }
 
 void settings_print_help(FILE *f)

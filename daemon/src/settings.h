@@ -43,17 +43,24 @@ struct daemon_settings {
     /* [supervisor] */
     double stale_timeout;      /* s without a fresh sample: zero force, waiting */
     double resume_window;      /* s: a gap in the samples shorter than this resumes control */
-    double settle_time;        /* s at rest before a (new) swing-up starts */
-    double rest_rate;          /* rad/s and m/s below which the plant counts as at rest */
+    double start_delay;        /* s of samples before motion starts (the estimate settles) */
+    double settle_time;        /* s: a cause of SAFE gone this long before a recovery */
     double fall_angle;         /* rad: |wrap(q2)| beyond this while balancing = fallen */
     double track_error_max;    /* rad: swing-up angle error beyond this = new reference */
     int max_retries;           /* automatic recoveries from SAFE before FAULT */
-    double homing_force;       /* N: the most a SAFE cart is pushed back to the centre with */
+    double recentre_force;     /* N: the most a SAFE cart is pushed back to the centre with */
     double max_rate;           /* rad/s: a rod rate beyond this is impossible = bad state */
     double drive_timeout;      /* s without drive status: SAFE; 0: no drive configured */
     double plan_lead;          /* s: a swing-up is planned for the state this far ahead */
     double plan_timeout;       /* s without a usable plan after asking: SAFE */
     int arm_at_start;          /* armed from the start (else an operator ARM) */
+    /* [homing] */
+    int homing_mode;           /* enum sup_homing */
+    double homing_stop;        /* m: track centre to each end stop */
+    double homing_offset;      /* m: mode offset: the cart's position at power-on */
+    double homing_force;       /* N: the homing move's force limit */
+    double homing_speed;       /* m/s */
+    double homing_timeout;     /* s each phase of the move may take */
     /* [status] */
     double status_rate;        /* Hz */
     /* [lcm] */

@@ -25,8 +25,10 @@
 /* Operator commands liblcm may queue before the status thread takes them. */
 #define OPERATOR_QUEUE 1000
 
+/* Indexed by ctrl_status_t.MODE_*. */
 static const char *const mode_names[] = {"WAITING", "SWINGUP", "BALANCE", "SAFE", "FAULT",
-                                         "STOPPED"};
+                                         "STOPPED", "HOMING"};
+#define N_MODES ((int)(sizeof mode_names / sizeof mode_names[0]))
 
 static void on_drive(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
 {
@@ -75,7 +77,7 @@ static void on_operator(const lcm_recv_buf_t *rbuf, const char *channel, void *u
 
 static const char *mode_name(int m)
 {
-    return mode_names[m >= 0 && m <= 5 ? m : 0];
+    return mode_names[m >= 0 && m < N_MODES ? m : 0];
 }
 
 /* Every event the loop made, on PENDULUM_EVENT and in the journal, as soon as it is seen. */
@@ -260,7 +262,7 @@ static void publish_ctrl(struct status *st, int whole_run)
     m.utime = os_wall_us();
     m.seq = st->seq++;
     m.mode = (int8_t)snap.mode;
-    m.mode_name = (char *)mode_names[snap.mode >= 0 && snap.mode <= 5 ? snap.mode : 0];
+    m.mode_name = (char *)mode_names[snap.mode >= 0 && snap.mode < N_MODES ? snap.mode : 0];
     m.reason = snap.reason;
     m.fault_code = snap.fault_code;
     m.t_ref = snap.out.t_ref;
@@ -410,7 +412,7 @@ int status_write_summary(struct status *st, const char *path, int exit_status)
     if (summary_open(&j, path, "pendulumd") != 0) {
         return -1;
     }
-    const int m = snap.mode >= 0 && snap.mode <= 5 ? snap.mode : 0;
+    const int m = snap.mode >= 0 && snap.mode < N_MODES ? snap.mode : 0;
     summary_object(&j, "pendulumd");
     summary_str(&j, "timing", st->s->lockstep ? "lockstep" : "realtime");
     summary_int(&j, "exit_status", exit_status);

@@ -14,6 +14,7 @@ enum {
     SAFE = PENDULUM_CTRL_STATUS_T_MODE_SAFE,
     FAULT = PENDULUM_CTRL_STATUS_T_MODE_FAULT,
     STOPPED = PENDULUM_CTRL_STATUS_T_MODE_STOPPED,
+    HOMING = PENDULUM_CTRL_STATUS_T_MODE_HOMING,
 };
 
 /* The cart must come this far inside the track limit before SAFE counts it as centred: so that
@@ -21,9 +22,42 @@ enum {
 #define CENTRED_MARGIN 0.05
 /* Any cart speed beyond this is an impossible estimate, m/s. */
 #define MAX_CART_SPEED 50.0
-/* The homing move: a slow PD towards the centre (about 1 s), at most homing_force. */
-#define HOMING_KP 30.0
-#define HOMING_KD 25.0
+/* SAFE's re-centring move: a slow PD towards the centre (about 1 s), at most recentre_force. */
+#define RECENTRE_KP 30.0
+#define RECENTRE_KD 25.0
+
+/*
+ * The balance region. Inside it the upright LTI controller catches the rod at once:
+ * - |wrap(q2)| <= 0.3 rad: the linearisation it is designed on holds (sin 0.3 is 1.5 % below
+ *   0.3, cos 0.3 = 0.96).
+ * - |wrap(q2) + q2dot / omega| <= 0.3: z = q2 + q2dot / omega is the upright rod's unstable
+ *   mode, dz/dt = omega z - m1 ls a / (J omega) for a cart acceleration a, so the force can turn
+ *   it while |z| < a_max / g, about 0.9 with 40 N on the 4.36 kg cart (less the friction). A
+ *   third of that leaves room for the friction, the feedback's share of the force and the
+ *   estimate's error; a rod at 0.3 rad falling at 1.3 rad/s is outside, one rising as fast is in.
+ * - |q1| <= 0.3 m and |q1dot| <= 0.5 m/s: the catch moves the cart up to about 0.1 m (from the
+ *   region's edges, measured in lockstep), which must stay inside the 0.47 m track limit.
+ */
+#define CATCH_ANGLE 0.3
+#define CATCH_MODE 0.3
+#define CATCH_CART 0.3
+#define CATCH_CART_SPEED 0.5
+
+/*
+ * The homing move: a velocity loop at homing_speed, at most homing_force. The stop is found when
+ * the cart, having travelled STALL_TRAVEL towards it, has stood (below STALL_SPEED of the
+ * homing speed) for STALL_TIME: so that the first instant of a move from rest is not a stall.
+ * The way back is the same loop towards the centre, its speed falling off within RETURN_NEAR
+ * of it; CENTRE_TOL and CENTRE_SPEED say it has arrived.
+ */
+#define HOMING_KV 40.0          /* N per m/s: about 0.1 s to speed with the 4.36 kg cart */
+#define HOMING_OVERSPEED 2.0    /* times homing_speed: the move is cut */
+#define STALL_TRAVEL 0.01       /* m */
+#define STALL_SPEED 0.3         /* times homing_speed */
+#define STALL_TIME 0.1          /* s: 20 periods; the estimate settles at the stop in 5 */
+#define RETURN_NEAR 0.1         /* m */
+#define CENTRE_TOL 0.005        /* m */
+#define CENTRE_SPEED 0.02       /* m/s */
 
 /* One call's context, so that each transition is a short function of it. */
 struct sup_ctx {
@@ -50,10 +84,28 @@ const char *sup_action_name(enum sup_action a)
 {
     switch (a) {
     case SUP_ACT_ZERO: return "zero";
-    case SUP_ACT_HOME: return "home";
+    case SUP_ACT_MOVE: return "move";
     case SUP_ACT_CONTROL: return "control";
     }
     return "unknown";
+}
+
+const char *sup_homing_name(enum sup_homing h)
+{
+    switch (h) {
+    case SUP_HOMING_OFF: return "off";
+    case SUP_HOMING_LEFT: return "left";
+    case SUP_HOMING_RIGHT: return "right";
+    case SUP_HOMING_OFFSET: return "offset";
+    }
+    return "unknown";
+}
+
+int sup_in_balance_region(const struct sup_config *cfg, const double x[MODEL_NX])
+{
+    const double q2 = model_wrap_angle(x[1]);
+    return fabs(q2) <= CATCH_ANGLE && fabs(q2 + x[3] / cfg->omega) <= CATCH_MODE &&
+           fabs(x[0]) <= CATCH_CART && fabs(x[2]) <= CATCH_CART_SPEED;
 }
 
 static void set_reason(struct sup_state *st, const char *fmt, va_list ap)
@@ -77,10 +129,10 @@ static void set_mode(struct sup_ctx *c, int mode, int fault_code, const char *fm
     va_start(ap, fmt);
     set_reason(st, fmt, ap);
     va_end(ap);
-    st->rest_time = 0.0;
+    st->wait_time = 0.0;
     st->clear_time = 0.0;
     st->safe_time = 0.0;
-    st->homing = 0;
+    st->recentring = 0;
     st->planning = 0;
 }
 
@@ -108,6 +160,11 @@ static int moving_mode(int mode)
     return mode == SWINGUP || mode == BALANCE;
 }
 
+static double clamp(double v, double lim)
+{
+    return fmax(-lim, fmin(lim, v));
+}
+
 /* A request goes out only while the planner is free; otherwise at a later period. */
 static void post_plan(struct sup_ctx *c)
 {
@@ -132,18 +189,68 @@ static void request_plan(struct sup_ctx *c)
     post_plan(c);
 }
 
+/* The loop's cart position is the counter's plus @p offset from the next period on. */
+static void set_cart_zero(struct sup_ctx *c, double offset)
+{
+    c->st->cart_offset = offset;
+    c->out->set_cart_zero = 1;
+    c->out->cart_offset = offset;
+}
+
+/* The homing move begins: a seek towards the configured end stop; with a known offset the zero
+ * is set at once and the cart only returns to the centre. The move runs from the next period,
+ * in the coordinates the zero gives. */
+static void start_homing(struct sup_ctx *c)
+{
+    const struct sup_config *cfg = c->cfg;
+    struct sup_state *st = c->st;
+    if (cfg->homing == SUP_HOMING_OFFSET) {
+        set_mode(c, HOMING, 0, "homing: the cart stood at %.3f m at power-on: to the centre",
+                 cfg->homing_offset);
+        set_cart_zero(c, cfg->homing_offset);
+        st->homed = 1;
+        st->home_phase = SUP_HOME_RETURN;
+    } else {
+        set_mode(c, HOMING, 0, "homing: a slow move to the %s end stop",
+                 sup_homing_name(cfg->homing));
+        st->home_phase = SUP_HOME_SEEK;
+    }
+    st->home_time = 0.0;
+    st->home_start = c->in->x[0];
+    st->home_moved = 0;
+    st->stall_time = 0.0;
+}
+
+/* Motion from wherever the plant is: the homing first while the cart's zero is unknown; then a
+ * catch inside the balance region, else a swing-up planned from the state as it is (the energy
+ * law needs no rest). */
+static void start_motion(struct sup_ctx *c)
+{
+    struct sup_state *st = c->st;
+    const double *x = c->in->x;
+    if (!st->homed) {
+        start_homing(c);
+    } else if (sup_in_balance_region(c->cfg, x)) {
+        set_mode(c, BALANCE, 0, "caught in the balance region at %.3f rad, %.2f rad/s",
+                 model_wrap_angle(x[1]), x[3]);
+        c->out->start_balance = 1;
+    } else {
+        request_plan(c);
+    }
+}
+
 /* An operator stops the motion: the rod may be swinging when it is allowed again. */
 static void interrupt(struct sup_ctx *c)
 {
     struct sup_state *st = c->st;
     st->interrupted = st->interrupted || st->resume_mode || moving_mode(st->mode) ||
-                      st->mode == SAFE;
+                      st->mode == SAFE || st->mode == HOMING;
     st->resume_mode = 0;
 }
 
-/* Motion allowed again. Stopped from rest, WAITING waits for rest as at start; stopped while it
- * moved, the rod may swing for minutes: SAFE's recovery from wherever it is, on the operator's
- * account rather than the automatic retries'. */
+/* Motion allowed again. Stopped from WAITING, it goes on as at start; stopped while it moved,
+ * the rod may swing for minutes: SAFE's recovery from wherever it is, on the operator's account
+ * rather than the automatic retries'. */
 static void go_on(struct sup_ctx *c, const char *why)
 {
     struct sup_state *st = c->st;
@@ -217,8 +324,9 @@ static int on_stale(struct sup_ctx *c)
         const int was_planning = st->mode == SWINGUP && st->planning;
         set_mode(c, WAITING, PENDULUM_CTRL_STATUS_T_FAULT_STALE_SAMPLES,
                  "no Q8 sample for %.0f ms", age * 1e3);
-        if (was == SWINGUP || was == BALANCE || was == SAFE) {
-            st->resume_mode = was;
+        /* A homing move is not resumed: SAFE's recovery starts it again where the cart is. */
+        if (was == SWINGUP || was == BALANCE || was == SAFE || was == HOMING) {
+            st->resume_mode = was == HOMING ? SAFE : was;
             st->resume_planning = was_planning;
             st->outage_start = c->in->t;
         }
@@ -258,23 +366,29 @@ static int drive_stale(const struct sup_ctx *c)
     return c->cfg->drive_timeout > 0.0 && !(c->in->drive_age <= c->cfg->drive_timeout);
 }
 
-static void in_waiting(struct sup_ctx *c)
+#define NOT_ARMED "not armed: ARM to start"
+
+/* After start_delay of samples (the estimate's rates settle from zero), motion starts from
+ * wherever the plant is, armed. */
+static void in_waiting(struct sup_ctx *c, int valid)
 {
     struct sup_state *st = c->st;
-    if (st->rest_time < c->cfg->settle_time) {
+    st->wait_time += c->cfg->period;
+    if (st->wait_time < c->cfg->start_delay - 1e-9 || !valid) {
         return;
     }
     if (st->armed) {
-        request_plan(c);
-    } else if (strcmp(st->reason, "at rest, not armed: ARM to swing up") != 0) {
-        say(c, "at rest, not armed: ARM to swing up");
+        start_motion(c);
+    } else if (strcmp(st->reason, NOT_ARMED) != 0) {
+        say(c, "%s", NOT_ARMED);
     }
 }
 
-/* Recover once the cause has been gone for settle_time: a new swing-up from wherever the rod is
- * (a lightly damped rod would take minutes to come to rest). A cart left near an end of the
- * track does not come back by itself: after settle_time of zero force it is homed, slowly and
- * with a small force. Nothing moves while disarmed. */
+/* Recover once the cause has been gone for settle_time: a catch or a new swing-up from wherever
+ * the rod is (a lightly damped rod would take minutes to come to rest), or the homing again while
+ * the cart's zero is unknown. A cart left near an end of the track does not come back by itself:
+ * after settle_time of zero force it is re-centred, slowly and with a small force. Nothing moves
+ * while disarmed. */
 static void in_safe(struct sup_ctx *c, int valid)
 {
     const struct sup_config *cfg = c->cfg;
@@ -282,21 +396,21 @@ static void in_safe(struct sup_ctx *c, int valid)
     const double *x = c->in->x;
     const int cause_gone = valid && !c->in->drive_fault && !drive_stale(c) &&
                            !c->in->second_commander;
-    const int centred = fabs(x[0]) < cfg->track_limit - CENTRED_MARGIN;
+    /* Without a known zero the position means nothing: the homing finds the centre. */
+    const int centred = !st->homed || fabs(x[0]) < cfg->track_limit - CENTRED_MARGIN;
     st->safe_time += cfg->period;
     st->clear_time = cause_gone && centred ? st->clear_time + cfg->period : 0.0;
     if (!st->armed) {
         return;
     }
     if (cause_gone && !centred && st->safe_time >= cfg->settle_time) {
-        if (!st->homing) {
-            st->homing = 1;
-            say(c, "homing the cart from %.3f m", x[0]);
+        if (!st->recentring) {
+            st->recentring = 1;
+            say(c, "re-centring the cart from %.3f m", x[0]);
         }
-        if (cfg->homing_force > 0.0) {
-            c->out->action = SUP_ACT_HOME;
-            c->out->force = fmax(-cfg->homing_force,
-                                 fmin(cfg->homing_force, -HOMING_KP * x[0] - HOMING_KD * x[2]));
+        if (cfg->recentre_force > 0.0) {
+            c->out->action = SUP_ACT_MOVE;
+            c->out->force = clamp(-RECENTRE_KP * x[0] - RECENTRE_KD * x[2], cfg->recentre_force);
         }
         return;
     }
@@ -306,23 +420,24 @@ static void in_safe(struct sup_ctx *c, int valid)
                      "automatic retries used up: FAULT_RESET to try again");
         } else {
             st->retries_left--;
-            request_plan(c);
+            start_motion(c);
         }
     } else if (st->clear_time >= cfg->settle_time && st->operator_retry) {
         st->operator_retry = 0;
-        request_plan(c);
+        start_motion(c);
     }
 }
 
-/* Conditions that cut the force at once while moving. @return 1 if one did. */
-static int cut(struct sup_ctx *c, int valid)
+/* Conditions that cut the force at once while moving; the track limit only once the cart's zero
+ * is known and no homing move runs (that has limits of its own). @return 1 if one did. */
+static int cut(struct sup_ctx *c, int valid, int track)
 {
     const struct sup_config *cfg = c->cfg;
     const struct sup_input *in = c->in;
     if (!valid) {
         set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_BAD_STATE,
                  "impossible state estimate (NaN, infinite or too fast)");
-    } else if (fabs(in->x[0]) > cfg->track_limit) {
+    } else if (track && fabs(in->x[0]) > cfg->track_limit) {
         set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_TRACK_LIMIT,
                  "cart at %.3f m, beyond the track limit %.3f m", in->x[0], cfg->track_limit);
     } else if (in->drive_fault) {
@@ -338,6 +453,69 @@ static int cut(struct sup_ctx *c, int valid)
         return 0;
     }
     return 1;
+}
+
+/*
+ * The homing move, within its own limits in place of the track limit's: the force, twice the
+ * speed, the time of each phase. The seek ends where the cart stalls: it is at the end stop
+ * there, homing_stop from the centre, and the zero is set so; then back to the centre (the
+ * coordinates change from the next period: this one's position is shifted here).
+ */
+static void in_homing(struct sup_ctx *c, int valid)
+{
+    const struct sup_config *cfg = c->cfg;
+    struct sup_state *st = c->st;
+    const double v = c->in->x[2];
+    double q1 = c->in->x[0];
+    if (cut(c, valid, 0)) {
+        return;
+    }
+    st->home_time += cfg->period;
+    if (fabs(v) > HOMING_OVERSPEED * cfg->homing_speed) {
+        set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_HOMING,
+                 "homing: the cart at %.2f m/s, over twice homing.speed", v);
+        return;
+    }
+    if (st->home_time > cfg->homing_timeout + 1e-9) {
+        if (st->home_phase == SUP_HOME_SEEK) {
+            set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_HOMING,
+                     "homing: no end stop within %.1f s (the cart moved %.3f m)",
+                     cfg->homing_timeout, q1 - st->home_start);
+        } else {
+            set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_HOMING,
+                     "homing: not back at the centre within %.1f s (at %.3f m)",
+                     cfg->homing_timeout, q1);
+        }
+        return;
+    }
+    double target = 0.0;
+    if (st->home_phase == SUP_HOME_SEEK) {
+        const double dir = cfg->homing == SUP_HOMING_LEFT ? -1.0 : 1.0;
+        st->home_moved = st->home_moved || dir * (q1 - st->home_start) >= STALL_TRAVEL;
+        const int standing = st->home_moved && fabs(v) < STALL_SPEED * cfg->homing_speed;
+        st->stall_time = standing ? st->stall_time + cfg->period : 0.0;
+        if (st->stall_time < STALL_TIME - 1e-9) {
+            target = dir * cfg->homing_speed;
+        } else {
+            const double offset = dir * cfg->homing_stop - (q1 - st->cart_offset);
+            q1 += offset - st->cart_offset;
+            set_cart_zero(c, offset);
+            st->homed = 1;
+            st->home_phase = SUP_HOME_RETURN;
+            st->home_time = 0.0;
+            say(c, "homing: the %s end stop found, the cart's zero set: to the centre",
+                sup_homing_name(cfg->homing));
+        }
+    }
+    if (st->home_phase == SUP_HOME_RETURN) {
+        if (fabs(q1) < CENTRE_TOL && fabs(v) < CENTRE_SPEED) {
+            set_mode(c, WAITING, 0, "homed: the card's zero is at %.3f m", st->cart_offset);
+            return;
+        }
+        target = clamp(-q1 / RETURN_NEAR * cfg->homing_speed, cfg->homing_speed);
+    }
+    c->out->action = SUP_ACT_MOVE;
+    c->out->force = clamp(HOMING_KV * (target - v), cfg->homing_force);
 }
 
 /* While a plan is asked for: zero force, adopt it when it is ready. @return 1 when adopted. */
@@ -388,6 +566,11 @@ static void step(struct sup_ctx *c)
     on_command(c);
     if (in->plant_restarted) {
         st->resume_mode = 0;
+        /* The card counts from where the cart stands again: its zero is to be found again. */
+        st->homed = cfg->homing == SUP_HOMING_OFF;
+        if (st->cart_offset != 0.0) {
+            set_cart_zero(c, 0.0);
+        }
         if (st->mode != FAULT && st->mode != STOPPED) {
             set_mode(c, WAITING, 0, "the plant restarted: zeroing again");
         }
@@ -402,14 +585,17 @@ static void step(struct sup_ctx *c)
 
     const double *x = in->x;
     const int valid = state_valid(cfg, x);
-    const int at_rest = valid && fabs(x[2]) < cfg->rest_rate && fabs(x[3]) < cfg->rest_rate;
-    st->rest_time = at_rest ? st->rest_time + cfg->period : 0.0;
+    if (st->mode == HOMING) {
+        in_homing(c, valid);
+        return;
+    }
     if (st->mode == WAITING) {
-        in_waiting(c);
+        in_waiting(c, valid);
     } else if (st->mode == SAFE) {
         in_safe(c, valid);
     }
-    if (!moving_mode(st->mode) || cut(c, valid)) {
+    /* A homing started here moves from the next period, in the coordinates its zero gives. */
+    if (!moving_mode(st->mode) || cut(c, valid, 1)) {
         return;
     }
     if (st->planning) {
@@ -442,6 +628,7 @@ void sup_init(const struct sup_config *cfg, struct sup_state *st)
     st->mode = WAITING;
     st->armed = cfg->arm_at_start != 0;
     st->retries_left = cfg->max_retries;
+    st->homed = cfg->homing == SUP_HOMING_OFF;
     snprintf(st->reason, sizeof st->reason, "waiting for the first Q8 sample");
 }
 

@@ -12,6 +12,11 @@
  * periods of it. in->t is the loop's time (s), used only for the resume window and the plan
  * deadline, so that a gap in the loop's calls (a stall) counts as the time it lasted.
  *
+ * Where motion starts (WAITING after start_delay, armed; and SAFE's recovery): first the homing
+ * (MODE_HOMING) while the cart's zero is not known; then, inside the balance region
+ * (sup_in_balance_region), BALANCE at once; elsewhere a swing-up planned from the state as it
+ * is, at rest or swinging: the energy law does not need rest, so nothing waits for it.
+ *
  * What the inputs of the previous period's action mean: the loop solves the predictive control
  * after sup_step, so a failed solve and the end of the swing-up reference reach the supervisor
  * in the next period (the failed solve has already given zero force, by ctl_step's contract).
@@ -28,8 +33,8 @@
 /** Operator commands (operator_cmd_t.CMD_* carries the same numbers). */
 enum sup_command {
     SUP_CMD_NONE = 0,
-    SUP_CMD_ARM = 1,          /* motion allowed: swing up once at rest, or (after a DISARM
-                                 that cut a motion) SAFE's recovery from where the rod is */
+    SUP_CMD_ARM = 1,          /* motion allowed: home, catch or swing up from where the rod
+                                 is, or (after a DISARM that cut a motion) SAFE's recovery */
     SUP_CMD_DISARM = 2,       /* zero force, WAITING, nothing starts until ARM */
     SUP_CMD_STOP = 3,         /* zero force, STOPPED until START */
     SUP_CMD_FAULT_RESET = 4,  /* FAULT -> SAFE with the retries restored */
@@ -50,28 +55,54 @@ enum sup_plan {
 /** What the loop does with the force this period. */
 enum sup_action {
     SUP_ACT_ZERO = 0,         /* zero force, drive disabled */
-    SUP_ACT_HOME,             /* out->force, the slow re-centring move in SAFE */
+    SUP_ACT_MOVE,             /* out->force: a slow move, no control (the homing move in
+                                 HOMING, the re-centring move in SAFE) */
     SUP_ACT_CONTROL,          /* solve the predictive control and send its force */
 };
 
 const char *sup_action_name(enum sup_action a);
 
+/** Power-on homing (homing.mode): where the cart's zero comes from. */
+enum sup_homing {
+    SUP_HOMING_OFF = 0,       /* the card's zero is the centre: powered on with the cart there */
+    SUP_HOMING_LEFT,          /* a slow move to the left end stop (at -stop), found by the stall */
+    SUP_HOMING_RIGHT,         /* ... to the right end stop (at +stop) */
+    SUP_HOMING_OFFSET,        /* the cart stood at homing.offset at power-on: no search */
+};
+
+const char *sup_homing_name(enum sup_homing h);
+
+/** The homing move's phases (sup_state.home_phase). */
+enum sup_home_phase {
+    SUP_HOME_SEEK = 0,        /* towards the end stop until the cart stalls */
+    SUP_HOME_RETURN,          /* zero set: back to the centre */
+};
+
 struct sup_config {
     double period;            /* Tc, s: one sup_step */
     double stale_timeout;     /* s without a sample: WAITING (the loop passes age 0 in lockstep) */
     double resume_window;     /* s: a shorter gap resumes along the same reference */
-    double settle_time;       /* s at rest before a swing-up; a cause of SAFE gone this long */
-    double rest_rate;         /* rad/s (m/s) below which the plant is at rest */
+    double start_delay;       /* s of samples in WAITING before motion starts: the estimate's
+                                 rates settle from the zero they start at */
+    double settle_time;       /* s: a cause of SAFE gone this long before a recovery */
+    double omega;             /* rad/s, sqrt(m1 g ls / J) of the model: the upright rod's
+                                 unstable rate, for the balance region */
     double fall_angle;        /* rad: |wrap(q2)| beyond this in BALANCE = fallen */
     double track_error_max;   /* rad: swing-up angle error beyond this = plan again */
     int max_retries;          /* recoveries from SAFE before FAULT */
-    double homing_force;      /* N, 0: no homing */
+    double recentre_force;    /* N: SAFE's re-centring move, 0: none */
     double max_rate;          /* rad/s: a faster rod is an impossible estimate */
     double track_limit;       /* m: |q1| beyond this cuts the force */
     double drive_timeout;     /* s without drive status: SAFE; 0: no drive configured */
     double plan_lead;         /* s: a plan is for the state this far ahead (doubled when late) */
     double plan_timeout;      /* s after the first request without a usable plan: SAFE */
     int arm_at_start;         /* armed from the start */
+    enum sup_homing homing;   /* power-on homing */
+    double homing_stop;       /* m from the track centre to each end stop */
+    double homing_offset;     /* m: SUP_HOMING_OFFSET: the cart's position at power-on */
+    double homing_force;      /* N: the homing move's force limit */
+    double homing_speed;      /* m/s: its speed; twice this cuts it */
+    double homing_timeout;    /* s each phase may take before SAFE */
 };
 
 struct sup_state {
@@ -82,10 +113,17 @@ struct sup_state {
     int retries_left;
     int operator_retry;       /* an operator grants the next recovery beside the retries */
     int interrupted;          /* DISARM or STOP cut a motion: going on starts from SAFE */
-    double rest_time;         /* s the plant has been at rest */
+    double wait_time;         /* s of samples in WAITING */
     double clear_time;        /* s the cause of SAFE has been gone */
     double safe_time;         /* s in SAFE */
-    int homing;               /* SAFE: the re-centring move is on */
+    int recentring;           /* SAFE: the re-centring move is on */
+    int homed;                /* the cart's zero is known (homing done, or homing off) */
+    double cart_offset;       /* m: the loop's cart position = counter position + this */
+    enum sup_home_phase home_phase;
+    double home_time;         /* s in this phase */
+    double home_start;        /* m: the cart where the seek began */
+    int home_moved;           /* the seek has travelled far enough for a stall to count */
+    double stall_time;        /* s the seeking cart has stood */
     int resume_mode;          /* mode before a gap in the samples began, 0 none */
     int resume_planning;      /* ... and it was planning a swing-up */
     double outage_start;      /* loop time the gap began, s */
@@ -117,7 +155,11 @@ struct sup_input {
 
 struct sup_output {
     enum sup_action action;
-    double force;             /* N, with SUP_ACT_HOME */
+    double force;             /* N, with SUP_ACT_MOVE */
+    int set_cart_zero;        /* the cart's zero moved: q1 = counter position + cart_offset
+                                 from now on (the estimate shifts with it) */
+    double cart_offset;       /* m, with set_cart_zero */
+    int start_balance;        /* caught in the balance region: the upright reference from now */
     int plan_request;         /* post a swing-up plan from plan_x now, to start at plan_due */
     double plan_x[MODEL_NX];  /* the estimate now: the loop predicts it to plan_due */
     double plan_due;          /* loop time the plan is for, s */
@@ -134,6 +176,12 @@ void sup_init(const struct sup_config *cfg, struct sup_state *st);
 /** One period: updates @p st and fills @p out completely. */
 void sup_step(const struct sup_config *cfg, struct sup_state *st, const struct sup_input *in,
               struct sup_output *out);
+
+/**
+ * The balance region: the states from which BALANCE catches the rod without a swing-up
+ * (limits and their reasons in supervisor.c). @p x: the estimate, angle unwrapped or not.
+ */
+int sup_in_balance_region(const struct sup_config *cfg, const double x[MODEL_NX]);
 
 /** The loop's final STOPPED ("stopped by signal"), with its event. */
 void sup_stop(struct sup_state *st, const char *reason, struct sup_output *out);

@@ -39,12 +39,13 @@ sup_config supervisor_config(const ctl_config &cc)
     c.period = cc.Tc;
     c.stale_timeout = 0.009;
     c.resume_window = 0.1;
+    c.start_delay = 0.05;
     c.settle_time = 0.5;
-    c.rest_rate = 0.3;
+    c.omega = 4.346;  // sqrt(m1 g ls / J) of Table 2
     c.fall_angle = 0.6;
     c.track_error_max = 1.0;
     c.max_retries = 5;
-    c.homing_force = 6.0;
+    c.recentre_force = 6.0;
     c.max_rate = 60.0;
     c.track_limit = 0.47;
     c.plan_lead = kPlanLead;
@@ -163,7 +164,10 @@ Result run(const ctl_config &cc, const model_params &plant, double seconds, cons
         }
         last_control = 0;
         u = 0.0;
-        if (so.action == SUP_ACT_HOME) {
+        if (so.start_balance) {
+            ctl_start_balance(k, xh, t);
+        }
+        if (so.action == SUP_ACT_MOVE) {
             u = so.force;
         } else if (so.action == SUP_ACT_CONTROL) {
             last_status = ctl_step(k, t, xh, &out);
@@ -305,7 +309,7 @@ TEST(ClosedLoop, FallAndSwingUpAgain)
         const Result r = run(nominal_config(), p, 30.0, name, d);
         EXPECT_GE(r.restarts, 1);
         // The -6 rad/s fall takes the cart past the track limit on the way up again: SAFE, the
-        // homing move and a swing-up after it, as in the daemon.
+        // re-centring move and a swing-up after it, as in the daemon.
         expect_balanced(r, "kick", true);
     }
 }

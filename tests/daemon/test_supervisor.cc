@@ -23,6 +23,7 @@ const int BALANCE = PENDULUM_CTRL_STATUS_T_MODE_BALANCE;
 const int SAFE = PENDULUM_CTRL_STATUS_T_MODE_SAFE;
 const int FAULT = PENDULUM_CTRL_STATUS_T_MODE_FAULT;
 const int STOPPED = PENDULUM_CTRL_STATUS_T_MODE_STOPPED;
+const int HOMING = PENDULUM_CTRL_STATUS_T_MODE_HOMING;
 const int F_STALE = PENDULUM_CTRL_STATUS_T_FAULT_STALE_SAMPLES;
 const int F_STATE = PENDULUM_CTRL_STATUS_T_FAULT_BAD_STATE;
 const int F_TRACK = PENDULUM_CTRL_STATUS_T_FAULT_TRACK_LIMIT;
@@ -30,6 +31,7 @@ const int F_DRIVE = PENDULUM_CTRL_STATUS_T_FAULT_DRIVE;
 const int F_SOLVER = PENDULUM_CTRL_STATUS_T_FAULT_SOLVER;
 const int F_REF = PENDULUM_CTRL_STATUS_T_FAULT_REFERENCE;
 const int F_CMDR = PENDULUM_CTRL_STATUS_T_FAULT_COMMANDER;
+const int F_HOMING = PENDULUM_CTRL_STATUS_T_FAULT_HOMING;
 
 // The daemon's defaults (daemon/pendulumd.ini), with a drive configured where a row says so.
 sup_config defaults()
@@ -38,18 +40,25 @@ sup_config defaults()
     c.period = 0.005;
     c.stale_timeout = 0.009;
     c.resume_window = 0.1;
+    c.start_delay = 0.05;
     c.settle_time = 0.5;
-    c.rest_rate = 0.3;
+    c.omega = 4.346;  // sqrt(m1 g ls / J) of Table 2
     c.fall_angle = 0.6;
     c.track_error_max = 1.0;
     c.max_retries = 5;
-    c.homing_force = 6.0;
+    c.recentre_force = 6.0;
     c.max_rate = 60.0;
     c.track_limit = 0.47;
     c.drive_timeout = 0.0;
     c.plan_lead = 0.01;
     c.plan_timeout = 0.5;
     c.arm_at_start = 1;
+    c.homing = SUP_HOMING_OFF;
+    c.homing_stop = 0.55;
+    c.homing_offset = 0.0;
+    c.homing_force = 10.0;
+    c.homing_speed = 0.2;
+    c.homing_timeout = 10.0;
     return c;
 }
 
@@ -77,6 +86,30 @@ sup_input hanging()
     in.x[1] = M_PI;
     in.last_control = 0;
     return in;
+}
+
+// Near upright, after start_delay in WAITING.
+sup_input near_upright(double q2, double q2dot)
+{
+    sup_input in = balancing();
+    in.x[1] = q2;
+    in.x[3] = q2dot;
+    in.last_control = 0;
+    return in;
+}
+
+// Homing to the left configured, the cart's zero not found yet.
+void homing_left(sup_config &c) { c.homing = SUP_HOMING_LEFT; }
+
+sup_state homing_seek(const sup_config &c, double start)
+{
+    sup_state s;
+    sup_init(&c, &s);
+    s.mode = HOMING;
+    s.reason[0] = 0;
+    s.home_phase = SUP_HOME_SEEK;
+    s.home_start = start;
+    return s;
 }
 
 sup_state in_mode(const sup_config &c, int mode)
@@ -121,13 +154,10 @@ std::vector<Row> rows()
     // --- WAITING
     add("waiting: no plant yet", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); in = hanging(); in.have_plant = 0; },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr});
-    add("waiting: at rest, not long enough", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.rest_time = 0.2; in = hanging(); },
+    add("waiting: samples for less than start_delay: waits", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.04; in = hanging(); },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr},
-        [](const S &s, const sup_output &) { EXPECT_NEAR(s.rest_time, 0.205, 1e-12); });
-    add("waiting: moving resets the rest time", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.rest_time = 0.4; in = hanging(); in.x[3] = 1.0; },
-        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr},
-        [](const S &s, const sup_output &) { EXPECT_EQ(s.rest_time, 0.0); });
-    add("waiting: at rest long enough, armed: plan a swing-up", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.rest_time = 0.5; in = hanging(); },
+        [](const S &s, const sup_output &) { EXPECT_NEAR(s.wait_time, 0.045, 1e-12); });
+    add("waiting: start_delay over, armed: plan a swing-up", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.045; in = hanging(); },
         {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"},
         [](const S &s, const sup_output &o) {
             EXPECT_EQ(s.planning, 2);
@@ -136,23 +166,145 @@ std::vector<Row> rows()
             EXPECT_DOUBLE_EQ(o.plan_due, 10.01);
             EXPECT_EQ(o.from_mode, WAITING);
         });
-    add("waiting: at rest, planner still busy: request waits", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.rest_time = 0.5; in = hanging(); in.plan = SUP_PLAN_PENDING; },
+    add("waiting: rod swinging fast: a swing-up from here, no rest wait", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = hanging(); in.x[1] = 2.5; in.x[3] = 3.0; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.plan_x[3], 3.0); EXPECT_EQ(o.start_balance, 0); });
+    add("waiting: start_delay over, planner still busy: request waits", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.5; in = hanging(); in.plan = SUP_PLAN_PENDING; },
         {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 1, "planning"},
         [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, 1); });
-    add("waiting: at rest, not armed: no motion", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); s.rest_time = 0.5; in = hanging(); },
-        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "at rest, not armed"});
-    add("waiting: not armed, said so already: no event", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); s.rest_time = 0.5; std::strcpy(s.reason, "at rest, not armed: ARM to swing up"); in = hanging(); },
+    add("waiting: not armed: no motion", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); s.wait_time = 0.5; in = hanging(); },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "not armed: ARM to start"});
+    add("waiting: not armed, said so already: no event", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); s.wait_time = 0.5; std::strcpy(s.reason, "not armed: ARM to start"); in = hanging(); },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr});
     add("waiting: ARM", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); in = hanging(); in.command = SUP_CMD_ARM; },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "armed by the operator"},
         [](const S &s, const sup_output &) { EXPECT_EQ(s.armed, 1); });
-    add("waiting: ARM at rest: plans at once", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); s.rest_time = 1.0; in = hanging(); in.command = SUP_CMD_ARM; },
+    add("waiting: ARM after start_delay: plans at once", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); s.wait_time = 1.0; in = hanging(); in.command = SUP_CMD_ARM; },
         {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"});
     add("waiting: START when not stopped changes nothing", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); in = hanging(); in.command = SUP_CMD_START; },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr});
     add("waiting: stale samples, already waiting", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); in = hanging(); in.sample_age = 0.5; },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr},
         [](const S &s, const sup_output &) { EXPECT_EQ(s.resume_mode, 0); });
+
+    // --- catch from any state: the balance region (supervisor.c)
+    add("waiting: 0.05 rad off upright at rest: BALANCE at once, no swing-up", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(0.05, 0.0); },
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "caught in the balance region at 0.050 rad"},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.start_balance, 1); EXPECT_EQ(o.swingup_started, 0); });
+    add("waiting: upright from the other side of 2 pi: BALANCE", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(2 * M_PI - 0.1, 0.0); },
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "caught"},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.start_balance, 1); });
+    add("waiting: 0.31 rad at rest: outside, a swing-up", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(0.31, 0.0); },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.start_balance, 0); });
+    add("waiting: 0.2 rad falling at 0.5 rad/s: unstable mode 0.315, outside", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(0.2, 0.5); },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"});
+    add("waiting: 0.2 rad rising at 0.5 rad/s: mode 0.085, caught", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(0.2, -0.5); },
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "caught"});
+    add("waiting: -0.25 rad rising at 2 rad/s: mode 0.21, caught", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(-0.25, 2.0); },
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "caught"});
+    add("waiting: upright, cart at 0.31 m: outside", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(0.0, 0.0); in.x[0] = 0.31; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"});
+    add("waiting: upright, cart at 0.6 m/s: outside", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(0.0, 0.0); in.x[2] = -0.6; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"});
+    add("waiting: near upright, start_delay not over: waits", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.02; in = near_upright(0.05, 0.0); },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.start_balance, 0); });
+    add("safe: recovery inside the balance region: BALANCE, a retry used", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.clear_time = 0.5; in = near_upright(-0.1, 0.3); },
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "caught"},
+        [](const S &s, const sup_output &o) { EXPECT_EQ(o.start_balance, 1); EXPECT_EQ(s.retries_left, 4); });
+    add("waiting: not armed, upright: no motion", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); s.wait_time = 0.5; in = near_upright(0.0, 0.0); },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "not armed"},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.start_balance, 0); });
+    add("waiting: an impossible estimate: no start", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.5; in = near_upright(0.0, 0.0); in.x[3] = NAN; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr});
+
+    // --- power-on homing
+    add("waiting, homing left, zero unknown: HOMING, the move from the next period", [](C &c, S &s, I &in) { homing_left(c); s = in_mode(c, WAITING); s.wait_time = 0.05; in = hanging(); in.x[0] = 0.2; },
+        {SUP_ACT_ZERO, HOMING, 0, 0, 0, 1, "homing: a slow move to the left end stop"},
+        [](const S &s, const sup_output &o) { EXPECT_EQ(s.home_start, 0.2); EXPECT_EQ(s.homed, 0); EXPECT_EQ(o.set_cart_zero, 0); EXPECT_EQ(o.swingup_started, 0); });
+    add("waiting, homing left, upright: homes first, no catch", [](C &c, S &s, I &in) { homing_left(c); s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(0.0, 0.0); },
+        {SUP_ACT_ZERO, HOMING, 0, 0, 0, 1, "homing"},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.start_balance, 0); });
+    add("waiting, homing offset: the zero set at once, HOMING to the centre", [](C &c, S &s, I &in) { c.homing = SUP_HOMING_OFFSET; c.homing_offset = -0.3; s = in_mode(c, WAITING); s.wait_time = 0.05; in = hanging(); },
+        {SUP_ACT_ZERO, HOMING, 0, 0, 0, 1, "homing: the cart stood at -0.300 m"},
+        [](const S &s, const sup_output &o) {
+            EXPECT_EQ(o.set_cart_zero, 1);
+            EXPECT_EQ(o.cart_offset, -0.3);
+            EXPECT_EQ(s.homed, 1);
+            EXPECT_EQ(s.home_phase, SUP_HOME_RETURN);
+        });
+    add("waiting, homing left, not armed: no move", [](C &c, S &s, I &in) { homing_left(c); c.arm_at_start = 0; s = in_mode(c, WAITING); s.wait_time = 0.5; in = hanging(); },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "not armed"});
+    add("homing left: seek at the homing speed, from rest the force", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); in = hanging(); },
+        {SUP_ACT_MOVE, HOMING, 0, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &o) { EXPECT_NEAR(o.force, -8.0, 1e-12); EXPECT_NEAR(s.home_time, 0.005, 1e-12); });
+    add("homing right: seek to the right", [](C &c, S &s, I &in) { c.homing = SUP_HOMING_RIGHT; s = homing_seek(c, 0.0); in = hanging(); in.x[2] = 0.15; },
+        {SUP_ACT_MOVE, HOMING, 0, 0, 0, 0, nullptr},
+        [](const S &, const sup_output &o) { EXPECT_NEAR(o.force, 40.0 * 0.05, 1e-12); });
+    add("homing: the force is homing.force at most", [](C &c, S &s, I &in) { homing_left(c); c.homing_force = 5.0; s = homing_seek(c, 0.0); in = hanging(); },
+        {SUP_ACT_MOVE, HOMING, 0, 0, 0, 0, nullptr},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.force, -5.0); });
+    add("homing: beyond the track limit is no cut", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); in = hanging(); in.x[0] = -0.6; in.x[2] = -0.16; },
+        {SUP_ACT_MOVE, HOMING, 0, 0, 0, 0, nullptr});
+    add("homing: standing before it has moved 10 mm is no stall", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); s.stall_time = 0.2; in = hanging(); in.x[0] = -0.009; },
+        {SUP_ACT_MOVE, HOMING, 0, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &o) { EXPECT_EQ(s.stall_time, 0.0); EXPECT_EQ(o.set_cart_zero, 0); });
+    add("homing: moving at speed is no stall", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); s.home_moved = 1; s.stall_time = 0.095; in = hanging(); in.x[0] = -0.3; in.x[2] = -0.16; },
+        {SUP_ACT_MOVE, HOMING, 0, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.stall_time, 0.0); });
+    add("homing: stood 0.1 s after moving: the stop, the zero set, back to the centre", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.1); s.stall_time = 0.095; in = hanging(); in.x[0] = -0.45; in.x[2] = -0.01; },
+        {SUP_ACT_MOVE, HOMING, 0, 0, 0, 1, "homing: the left end stop found"},
+        [](const S &s, const sup_output &o) {
+            EXPECT_EQ(o.set_cart_zero, 1);
+            EXPECT_NEAR(o.cart_offset, -0.10, 1e-12);  // the counter's -0.45 is the stop's -0.55
+            EXPECT_EQ(s.homed, 1);
+            EXPECT_EQ(s.home_phase, SUP_HOME_RETURN);
+            EXPECT_EQ(s.home_time, 0.0);
+            EXPECT_NEAR(o.force, 40.0 * (0.2 + 0.01), 1e-12);  // towards the centre at speed
+        });
+    add("homing right: the stop found with a zero already moved", [](C &c, S &s, I &in) { c.homing = SUP_HOMING_RIGHT; s = homing_seek(c, 0.0); s.cart_offset = 0.05; s.home_moved = 1; s.stall_time = 0.1; in = hanging(); in.x[0] = 0.35; },
+        {SUP_ACT_MOVE, HOMING, 0, 0, 0, 1, "homing: the right end stop found"},
+        [](const S &, const sup_output &o) { EXPECT_NEAR(o.cart_offset, 0.55 - 0.30, 1e-12); EXPECT_NEAR(o.force, -8.0, 1e-12); });
+    add("homing: returning, the speed falls off near the centre", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); s.homed = 1; s.home_phase = SUP_HOME_RETURN; in = hanging(); in.x[0] = -0.05; in.x[2] = 0.1; },
+        {SUP_ACT_MOVE, HOMING, 0, 0, 0, 0, nullptr},
+        [](const S &, const sup_output &o) { EXPECT_NEAR(o.force, 0.0, 1e-12); });
+    add("homing: back at the centre: WAITING, homed", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); s.homed = 1; s.cart_offset = -0.1; s.home_phase = SUP_HOME_RETURN; in = hanging(); in.x[0] = 0.004; in.x[2] = 0.01; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "homed: the card's zero is at -0.100 m"},
+        [](const S &s, const sup_output &o) { EXPECT_EQ(s.homed, 1); EXPECT_EQ(o.set_cart_zero, 0); EXPECT_EQ(s.wait_time, 0.0); });
+    add("homing: no stop within the timeout: SAFE with the reason", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); s.home_time = 10.0; in = hanging(); in.x[0] = -1.5; in.x[2] = -0.16; },
+        {SUP_ACT_ZERO, SAFE, F_HOMING, 0, 0, 1, "homing: no end stop within 10.0 s (the cart moved -1.500 m)"},
+        [](const S &s, const sup_output &o) { EXPECT_EQ(o.fault_entered, 1); EXPECT_EQ(s.homed, 0); });
+    add("homing: at the timeout still seeks", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); s.home_time = 9.995; in = hanging(); },
+        {SUP_ACT_MOVE, HOMING, 0, 0, 0, 0, nullptr});
+    add("homing: not back at the centre in time: SAFE", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); s.homed = 1; s.home_phase = SUP_HOME_RETURN; s.home_time = 10.0; in = hanging(); in.x[0] = -0.2; },
+        {SUP_ACT_ZERO, SAFE, F_HOMING, 0, 0, 1, "homing: not back at the centre within 10.0 s"});
+    add("homing: faster than twice the homing speed: SAFE", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); in = hanging(); in.x[2] = -0.41; },
+        {SUP_ACT_ZERO, SAFE, F_HOMING, 0, 0, 1, "homing: the cart at -0.41 m/s"});
+    add("homing: a drive fault: SAFE", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); in = hanging(); in.drive_fault = 1; },
+        {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 1, "the drive reports a fault"});
+    add("homing: an impossible estimate: SAFE", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); in = hanging(); in.x[0] = INFINITY; },
+        {SUP_ACT_ZERO, SAFE, F_STATE, 0, 0, 1, "impossible state"});
+    add("homing: stale samples: WAITING, resumed as SAFE", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); in = hanging(); in.sample_age = 0.02; },
+        {SUP_ACT_ZERO, WAITING, F_STALE, 0, 0, 1, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.resume_mode, SAFE); });
+    add("homing: DISARM: zero, WAITING, the motion was cut", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); in = hanging(); in.command = SUP_CMD_DISARM; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "disarmed"},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.interrupted, 1); });
+    add("safe, zero unknown: the recovery is the homing, a retry", [](C &c, S &s, I &in) { homing_left(c); s = in_mode(c, SAFE); s.clear_time = 0.495; in = hanging(); in.x[0] = 0.6; },
+        {SUP_ACT_ZERO, HOMING, 0, 0, 0, 1, "homing: a slow move"},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.retries_left, 4); });
+    add("safe, zero unknown: no re-centring from a meaningless position", [](C &c, S &s, I &in) { homing_left(c); s = in_mode(c, SAFE); s.safe_time = 1.0; s.clear_time = 0.2; in = hanging(); in.x[0] = 0.6; },
+        {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.recentring, 0); });
+    add("safe, homed: a cart near the end is re-centred", [](C &c, S &s, I &in) { homing_left(c); s = in_mode(c, SAFE); s.homed = 1; s.safe_time = 1.0; in = hanging(); in.x[0] = 0.45; },
+        {SUP_ACT_MOVE, SAFE, 0, 0, 0, 1, "re-centring"});
+    add("balance, homed: the plant restarted: the zero forgotten", [](C &c, S &s, I &in) { homing_left(c); s = in_mode(c, BALANCE); s.homed = 1; s.cart_offset = -0.1; in = hanging(); in.plant_restarted = 1; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "the plant restarted"},
+        [](const S &s, const sup_output &o) { EXPECT_EQ(s.homed, 0); EXPECT_EQ(o.set_cart_zero, 1); EXPECT_EQ(o.cart_offset, 0.0); });
+    add("balance, homing off: the plant restarted: still homed", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = hanging(); in.plant_restarted = 1; },
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "the plant restarted"},
+        [](const S &s, const sup_output &o) { EXPECT_EQ(s.homed, 1); EXPECT_EQ(o.set_cart_zero, 0); });
 
     // --- gaps in the samples
     add("balance: stale samples: waiting, resume remembered", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.sample_age = 0.010; },
@@ -277,20 +429,20 @@ std::vector<Row> rows()
     add("safe: retries used up: FAULT", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.fault_code = F_TRACK; s.retries_left = 0; s.clear_time = 0.5; in = hanging(); },
         {SUP_ACT_ZERO, FAULT, F_TRACK, 0, 0, 1, "automatic retries used up"},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.fault_entered, 1); });
-    add("safe: cart near the end after settle_time: homing", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.safe_time = 0.5; in = hanging(); in.x[0] = 0.45; },
-        {SUP_ACT_HOME, SAFE, 0, 0, 0, 1, "homing the cart from 0.450 m"},
+    add("safe: cart near the end after settle_time: re-centring", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.safe_time = 0.5; in = hanging(); in.x[0] = 0.45; },
+        {SUP_ACT_MOVE, SAFE, 0, 0, 0, 1, "re-centring the cart from 0.450 m"},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.force, -6.0); });
-    add("safe: homing near the centre is the slow PD", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.homing = 1; s.safe_time = 1.0; in = hanging(); in.x[0] = -0.43; in.x[2] = 0.0; },
-        {SUP_ACT_HOME, SAFE, 0, 0, 0, 0, nullptr},
+    add("safe: re-centring near the centre is the slow PD", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.recentring = 1; s.safe_time = 1.0; in = hanging(); in.x[0] = -0.43; in.x[2] = 0.0; },
+        {SUP_ACT_MOVE, SAFE, 0, 0, 0, 0, nullptr},
         [](const S &, const sup_output &o) { EXPECT_NEAR(o.force, 6.0, 1e-12); });
-    add("safe: homing, small error: PD force", [](C &c, S &s, I &in) { c.track_limit = 0.1; s = in_mode(c, SAFE); s.homing = 1; s.safe_time = 1.0; in = hanging(); in.x[0] = 0.06; in.x[2] = -0.02; },
-        {SUP_ACT_HOME, SAFE, 0, 0, 0, 0, nullptr},
+    add("safe: re-centring, small error: PD force", [](C &c, S &s, I &in) { c.track_limit = 0.1; s = in_mode(c, SAFE); s.recentring = 1; s.safe_time = 1.0; in = hanging(); in.x[0] = 0.06; in.x[2] = -0.02; },
+        {SUP_ACT_MOVE, SAFE, 0, 0, 0, 0, nullptr},
         [](const S &, const sup_output &o) { EXPECT_NEAR(o.force, -30.0 * 0.06 + 25.0 * 0.02, 1e-12); });
-    add("safe: cart near the end, homing_force 0: zero", [](C &c, S &s, I &in) { c.homing_force = 0.0; s = in_mode(c, SAFE); s.safe_time = 0.5; in = hanging(); in.x[0] = 0.45; },
-        {SUP_ACT_ZERO, SAFE, 0, 0, 0, 1, "homing the cart"});
+    add("safe: cart near the end, recentre_force 0: zero", [](C &c, S &s, I &in) { c.recentre_force = 0.0; s = in_mode(c, SAFE); s.safe_time = 0.5; in = hanging(); in.x[0] = 0.45; },
+        {SUP_ACT_ZERO, SAFE, 0, 0, 0, 1, "re-centring the cart"});
     add("safe: cart near the end, not settled yet: zero", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.safe_time = 0.4; in = hanging(); in.x[0] = 0.45; },
         {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
-    add("safe: disarmed: no homing, no recovery", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.armed = 0; s.safe_time = 1.0; s.clear_time = 1.0; in = hanging(); in.x[0] = 0.45; },
+    add("safe: disarmed: no re-centring, no recovery", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.armed = 0; s.safe_time = 1.0; s.clear_time = 1.0; in = hanging(); in.x[0] = 0.45; },
         {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
     add("safe: drive silent blocks the recovery", [](C &c, S &s, I &in) { c.drive_timeout = 0.05; s = in_mode(c, SAFE); s.clear_time = 1.0; in = hanging(); in.drive_age = 1.0; },
         {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
@@ -298,7 +450,7 @@ std::vector<Row> rows()
         {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
 
     // --- FAULT, STOPPED and the operator
-    add("fault: at rest: stays, zero", [](C &c, S &s, I &in) { s = in_mode(c, FAULT); s.rest_time = 5.0; in = hanging(); },
+    add("fault: quiet for long: stays, zero", [](C &c, S &s, I &in) { s = in_mode(c, FAULT); s.clear_time = 5.0; in = hanging(); },
         {SUP_ACT_ZERO, FAULT, 0, 0, 0, 0, nullptr});
     add("fault: plant restarted: stays", [](C &c, S &s, I &in) { s = in_mode(c, FAULT); in = hanging(); in.plant_restarted = 1; },
         {SUP_ACT_ZERO, FAULT, 0, 0, 0, 0, nullptr});
@@ -339,7 +491,7 @@ std::vector<Row> rows()
         [](const S &s, const sup_output &) { EXPECT_EQ(s.armed, 0); });
     add("balance: STOP: zero, stopped", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.command = SUP_CMD_STOP; },
         {SUP_ACT_ZERO, STOPPED, 0, 0, 0, 1, "stopped by the operator"});
-    add("stopped: at rest: stays", [](C &c, S &s, I &in) { s = in_mode(c, STOPPED); s.rest_time = 9.0; in = hanging(); },
+    add("stopped: quiet for long: stays", [](C &c, S &s, I &in) { s = in_mode(c, STOPPED); s.wait_time = 9.0; in = hanging(); },
         {SUP_ACT_ZERO, STOPPED, 0, 0, 0, 0, nullptr});
     add("stopped: stale samples: stays", [](C &c, S &s, I &in) { s = in_mode(c, STOPPED); in = hanging(); in.sample_age = 1.0; },
         {SUP_ACT_ZERO, STOPPED, 0, 0, 0, 0, nullptr});
@@ -374,7 +526,7 @@ TEST(Supervisor, EveryTransition)
         EXPECT_EQ(o.plan_request, row.e.plan_request);
         EXPECT_EQ(o.adopt_plan, row.e.adopt);
         EXPECT_EQ(o.event, row.e.event) << s.reason;
-        if (o.action != SUP_ACT_HOME) {
+        if (o.action != SUP_ACT_MOVE) {
             EXPECT_EQ(o.force, 0.0);
         }
         if (row.e.reason) {
@@ -384,7 +536,7 @@ TEST(Supervisor, EveryTransition)
         checked++;
     }
     std::printf("supervisor: %d transitions checked\n", checked);
-    EXPECT_GE(checked, 60);
+    EXPECT_GE(checked, 110);
 }
 
 // Whole sequences through the real function, period by period.

@@ -16,7 +16,8 @@ from pendulum import ctrl_status_t, force_cmd_t, plant_truth_t  # noqa: E402
 from pendulum_bus import MODES  # noqa: E402  (ctrl_status_t.MODE_*)
 
 MODE_COLOURS = {"WAITING": "#bbbbbb", "SWINGUP": "#f0a030", "BALANCE": "#40a040",
-                "SAFE": "#d04040", "FAULT": "#800000", "STOPPED": "#404040"}
+                "SAFE": "#d04040", "FAULT": "#800000", "STOPPED": "#404040",
+                "HOMING": "#4070d0"}
 
 
 def wrap(a):

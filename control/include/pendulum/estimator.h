@@ -71,6 +71,12 @@ const char *est_init(struct est *e, const struct est_config *c, const struct mod
 void est_reset(struct est *e, const double x[MODEL_NX]);
 
 /**
+ * The cart coordinate's zero moved by @p dq1 (m; the daemon's homing): every cart position the
+ * filter holds moves with it; rates, covariance and learned noise are unchanged.
+ */
+void est_shift_cart(struct est *e, double dq1);
+
+/**
  * One period: predict over Tc with the force @p u_prev applied during the last period, then
  * correct with the measured positions. Writes the estimate to @p xhat. Does not allocate.
  */
