@@ -13,6 +13,7 @@ pendulum_add_pytest(daemon_replan_timing FILE tests/daemon/test_replan_timing.py
 pendulum_add_pytest(daemon_operator FILE tests/daemon/test_operator.py LABELS sim TIMEOUT 300)
 pendulum_add_pytest(daemon_replan_realtime FILE tests/daemon/test_replan_realtime.py LABELS system TIMEOUT 120 SERIAL)
 pendulum_add_pytest(daemon_quality FILE tests/daemon/test_quality.py LABELS sim TIMEOUT 900)
+pendulum_add_pytest(daemon_start_states FILE tests/daemon/test_start_states.py LABELS sim TIMEOUT 600)
 # The key table's bounds, generated from the table (tests/lib/config_boundaries.hpp).
 pendulum_add_gtest(daemon_config_boundaries
   SOURCES test_config_boundaries.cc ${CMAKE_SOURCE_DIR}/daemon/src/settings.c
