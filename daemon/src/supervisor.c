@@ -35,8 +35,10 @@ enum {
  *   it while |z| < a_max / g, about 0.9 with 40 N on the 4.36 kg cart (less the friction). A
  *   third of that leaves room for the friction, the feedback's share of the force and the
  *   estimate's error; a rod at 0.3 rad falling at 1.3 rad/s is outside, one rising as fast is in.
- * - |q1| <= 0.3 m and |q1dot| <= 0.5 m/s: the catch moves the cart up to about 0.1 m (from the
- *   region's edges, measured in lockstep), which must stay inside the 0.47 m track limit.
+ * - |q1| <= 0.3 m and |q1dot| <= 0.5 m/s: 0.17 m is left to the 0.47 m track limit for the
+ *   catch's own travel (0.07 m from 0.05 rad at rest, in lockstep).
+ * Measured at its edge in lockstep: a rod started at rest at -0.28 rad, or at 0.05 rad rising
+ * away at 1 rad/s, has fallen outside by the end of start_delay and is swung up instead.
  */
 #define CATCH_ANGLE 0.3
 #define CATCH_MODE 0.3

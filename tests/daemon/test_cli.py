@@ -16,7 +16,7 @@ def test_help_lists_every_section():
     r = run("--help")
     assert r.returncode == 0
     for section in ("[loop]", "[mpc]", "[limits]", "[supervisor]", "[model]", "[reference]",
-                    "[estimator]", "[q8]", "[lcm]"):
+                    "[estimator]", "[q8]", "[lcm]", "[homing]"):
         assert section in r.stdout, section
 
 
@@ -43,6 +43,17 @@ def test_example_config_is_valid_and_complete():
     ("[mdoel]\nm1 = 0.3\n", 2, "[mdoel]: unknown section"),
     ("[model]\nm1 = 0\n", 2, "model.m1: 0 kg is outside"),
     ("[limits]\nforce_max 40\n", 2, "not a 'key = value' line"),
+    # Power-on homing: each check names the line that set the key (defaults otherwise).
+    ("[homing]\nmode = sideways\n", 2, "homing.mode: 'sideways' is not one of: off, left, right, offset"),
+    ("[homing]\nmode = left\nstop = 0.4\n", 3, "homing.stop: 0.4 m is inside limits.track_limit (0.47 m)"),
+    ("[homing]\nmode = right\nspeed = 0.05\ntimeout = 20\n", 4,
+     "homing.timeout: 20 s at homing.speed 0.05 m/s is shorter than the track"),
+    ("[model]\nfc = 3\n[homing]\nmode = left\nforce = 2\n", 5,
+     "homing.force: 2 N does not overcome the cart's Coulomb friction model.fc (3 N)"),
+    ("[homing]\nforce = 50\nmode = left\n", 2, "homing.force: 50 N is above limits.force_max (40 N)"),
+    ("[homing]\nmode = offset\noffset = -0.5\n", 3, "homing.offset: -0.5 m is beyond limits.track_limit"),
+    ("[homing]\nspeed = 0\n", 2, "homing.speed: 0 m/s is outside"),
+    ("[supervisor]\nhoming_force = 6\n", 2, "supervisor.homing_force: unknown key"),
 ])
 def test_config_errors_stop_the_start(tmp_path, text, line, reason):
     p = tmp_path / "bad.ini"

@@ -62,7 +62,7 @@ def test_push_knocks_it_over_and_it_swings_up_again(tmp_path):
     assert f["swingups"] >= 2, f
     if f["endstop_hits"]:
         # Left at the end of the track with zero force, the cart was brought back to the centre.
-        assert any(r.startswith("homing the cart") for r in f["reasons"]), f["reasons"]
+        assert any(r.startswith("re-centring the cart") for r in f["reasons"]), f["reasons"]
     assert_balanced(f, "push")
 
 

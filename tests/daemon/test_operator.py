@@ -70,7 +70,7 @@ def start(tmp_path, duration, sim_sets=(), ctl_sets=()):
 def test_no_motion_until_armed_then_disarm_stop_start(tmp_path):
     r, ev = start(tmp_path, 600.0, ctl_sets=["supervisor.arm_at_start=false"])
     with r:
-        e = ev.wait(lambda e: e.reason.startswith("at rest, not armed"), what="'not armed'")
+        e = ev.wait(lambda e: e.reason.startswith("not armed"), what="'not armed'")
         r.rec.pump(0.5)
         assert r.sim_time() > e.t + 0.2
         f = truth_forces(r, 0.0, r.sim_time())
@@ -80,7 +80,7 @@ def test_no_motion_until_armed_then_disarm_stop_start(tmp_path):
         print(ctl("arm"))
         ev.to("BALANCE")
         arm = [e for e in ev.all if e.command == operator_cmd_t.CMD_ARM]
-        # At rest for settle_time already: the swing-up is planned in the period of the ARM.
+        # Past supervisor.start_delay already: the swing-up is planned in the period of the ARM.
         assert arm and arm[0].to_mode == MODE["SWINGUP"], [e.__dict__ for e in arm]
 
         print(ctl("disarm"))

@@ -79,8 +79,8 @@ def assert_balanced_centred(f, a):
 
 
 # Balanced within 1 s: from then on the rod stays this close to upright, rad. Measured 0.0105
-# (the catch from 0.05 rad overshoots to about 0.01 and settles by 1.5 s) and 0.019 with the rod
-# noise (its own 0.0074 rad rms): about 2x.
+# (the catch brings the rod from 0.05 rad to within 0.011 by 1 s, 0.002 by 2 s) and 0.019 with
+# the rod noise (its own 0.0074 rad rms): about 2x.
 @pytest.mark.parametrize("sets,label,limit", [
     ([], "0.05 rad at rest", 0.02),
     (PEND_NOISE, "0.05 rad at rest, rod noise 0.01", 0.04)])
