@@ -37,8 +37,10 @@ enum {
  *   estimate's error; a rod at 0.3 rad falling at 1.3 rad/s is outside, one rising as fast is in.
  * - |q1| <= 0.3 m and |q1dot| <= 0.5 m/s: 0.17 m is left to the 0.47 m track limit for the
  *   catch's own travel (0.07 m from 0.05 rad at rest, in lockstep).
- * Measured at its edge in lockstep: a rod started at rest at -0.28 rad, or at 0.05 rad rising
- * away at 1 rad/s, has fallen outside by the end of start_delay and is swung up instead.
+ * Measured at its edge in lockstep: a rod started at rest at -0.28 rad has fallen outside by
+ * the end of start_delay and is swung up instead (up in 1.6 s); one started at 0.05 rad falling
+ * at 1 rad/s is outside too, and its swing-up plan, from near upright, fails once (SAFE, then
+ * caught after settle_time).
  */
 #define CATCH_ANGLE 0.3
 #define CATCH_MODE 0.3
