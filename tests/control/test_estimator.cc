@@ -360,3 +360,47 @@ TEST(Estimator, MeasurementNoiseIsOneCountOfTheConfiguredEncoders)
     EXPECT_DOUBLE_EQ(c.meas_std_q1 * c.meas_std_q1, 1e-12 / 12.0);
     EXPECT_DOUBLE_EQ(c.meas_std_q2, 2.0 * M_PI / 8192.0 / std::sqrt(12.0));
 }
+
+// The daemon's homing moves the cart's zero while the filter runs (est_shift_cart): from then on
+// the filter fed the shifted positions must be the unshifted one moved by the same amount, with
+// the same rates (the model does not depend on where the cart is), for either kind.
+TEST(Estimator, ShiftOfTheCartZeroMovesTheEstimateOnly)
+{
+    for (est_kind kind : {EST_KALMAN, EST_DIFFERENTIATOR}) {
+        est_config c;
+        est_config_default(&c, default_q8());
+        c.kind = kind;
+        model_params p;
+        model_params_default(&p);
+        est a, b;
+        ASSERT_EQ(est_init(&a, &c, &p), nullptr);
+        ASSERT_EQ(est_init(&b, &c, &p), nullptr);
+        double x[4] = {0.0, M_PI - 0.3, 0.0, 0.0};
+        est_reset(&a, x);
+        est_reset(&b, x);
+        const double shift = -0.4321;
+        double worst = 0.0;
+        for (int k = 0; k < 400; k++) {
+            const double u = 8.0 * std::sin(0.02 * k);
+            for (int i = 0; i < 5; i++) {
+                model_rk4_step(&p, x, u, c.Tc / 5);
+            }
+            if (k == 200) {
+                est_shift_cart(&b, shift);
+            }
+            const double q1 = quantise(x[0], kCart), q2 = quantise(x[1], kRod);
+            double xa[4], xb[4];
+            est_update(&a, q1, q2, u, xa);
+            est_update(&b, k >= 200 ? q1 + shift : q1, q2, u, xb);
+            if (k >= 200) {
+                worst = std::max(worst, std::fabs(xb[0] - shift - xa[0]));
+                for (int j = 1; j < 4; j++) {
+                    worst = std::max(worst, std::fabs(xb[j] - xa[j]));
+                }
+            }
+        }
+        std::printf("kind %d: largest difference after the shift %.3g\n", (int)kind, worst);
+        // Rounding only: positions of 0.4 m carry about 1e-16 relative error per operation.
+        EXPECT_LT(worst, 1e-9);
+    }
+}
