@@ -622,3 +622,49 @@ TEST(Supervisor, FaultAndReset)
     EXPECT_EQ(m.s.mode, SWINGUP);
     EXPECT_EQ(m.o.plan_request, 1);
 }
+
+// Power-on homing through the real function against a toy cart (4.36 kg, 10 kg/s of viscous
+// friction, an inelastic stop at -0.55 m), its counter zeroed where it stood at power-on: the
+// move finds the stop, the zero becomes the real one, the cart comes back to the centre and a
+// swing-up is asked for, all within the move's limits.
+TEST(Supervisor, HomingFindsTheRealZero)
+{
+    for (double x0 : {-0.4, 0.0, 0.4}) {
+        SCOPED_TRACE(x0);
+        Sim m;
+        m.c.homing = SUP_HOMING_LEFT;
+        sup_init(&m.c, &m.s);
+        double q = x0, v = 0.0, offset = 0.0, max_force = 0.0, max_speed = 0.0;
+        int plan_at = -1;
+        for (int i = 0; i < 4000 && plan_at < 0; i++) {
+            m.in.x[0] = (q - x0) + offset;  // the counter counts from x0
+            m.in.x[2] = v;
+            m.step();
+            if (m.o.set_cart_zero) {
+                offset = m.o.cart_offset;
+            }
+            if (m.o.plan_request) {
+                plan_at = i;
+            }
+            const double u = m.o.action == SUP_ACT_MOVE ? m.o.force : 0.0;
+            max_force = std::fmax(max_force, std::fabs(u));
+            for (int k = 0; k < 5; k++) {
+                v += (u - 10.0 * v) / 4.36 * 0.001;
+                q += v * 0.001;
+                if (q < -0.55) {
+                    q = -0.55;
+                    v = 0.0;
+                }
+            }
+            max_speed = std::fmax(max_speed, std::fabs(v));
+        }
+        ASSERT_GE(plan_at, 0) << m.s.reason;
+        EXPECT_EQ((std::vector<int>{WAITING, HOMING, WAITING, SWINGUP}), m.modes);
+        EXPECT_NEAR(offset, x0, 1e-9);  // the loop's position is the real one
+        EXPECT_LT(std::fabs(q), 0.005);
+        EXPECT_LE(max_force, m.c.homing_force);
+        EXPECT_LT(max_speed, m.c.homing_speed);
+        std::printf("homing from %+.1f m: a swing-up asked for after %.2f s\n", x0,
+                    plan_at * m.c.period);
+    }
+}
