@@ -51,9 +51,10 @@ def one_run(tmp_path, sim_sets):
     # events, so that the same test measures a daemon that planned in its loop.)
     windows = sorted((c.periods, c.swingups, c.compute_max_us, c.mode) for c in r.rec.ctrl
                      if c.periods > 0)
+    # The first plan is asked for start_delay (50 ms) into the run: it may be in the first window.
     held = []
-    for k in range(1, len(windows)):
-        if windows[k][1] > windows[k - 1][1]:
+    for k in range(len(windows)):
+        if windows[k][1] > (windows[k - 1][1] if k else 0):
             held.append(max(w[2] for w in windows[k:k + 2]))
     # The yardstick: the other windows of a swing-up (the gain along a moving reference costs
     # more than along the upright one).
