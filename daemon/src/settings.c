@@ -389,6 +389,8 @@ void settings_sup_config(const struct daemon_settings *s, struct sup_config *sc)
     sc->homing_force = s->homing_force;
     sc->homing_speed = s->homing_speed;
     sc->homing_timeout = s->homing_timeout;
+    sc->cart_fr = s->model.fr;
+    sc->cart_fc = s->model.fc;
 }
 
 void settings_print_help(FILE *f)

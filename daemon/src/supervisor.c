@@ -52,7 +52,9 @@ enum {
  * the cart, having travelled STALL_TRAVEL towards it, has stood (below STALL_SPEED of the
  * homing speed) for STALL_TIME: so that the first instant of a move from rest is not a stall.
  * The way back is the same loop towards the centre, its speed falling off within RETURN_NEAR
- * of it; CENTRE_TOL and CENTRE_SPEED say it has arrived.
+ * of it; CENTRE_TOL and CENTRE_SPEED say it has arrived. The model's cart friction is fed
+ * forward: without it the loop runs at 80 % of the speed (fr = 10 kg/s), and 3 N of Coulomb
+ * friction would hold the cart 40 mm short of the centre.
  */
 #define HOMING_KV 40.0          /* N per m/s: about 0.1 s to speed with the 4.36 kg cart */
 #define HOMING_OVERSPEED 2.0    /* times homing_speed: the move is cut */
@@ -62,6 +64,7 @@ enum {
 #define RETURN_NEAR 0.1         /* m */
 #define CENTRE_TOL 0.005        /* m */
 #define CENTRE_SPEED 0.02       /* m/s */
+#define FF_SPEED 0.01           /* m/s over which the Coulomb feedforward turns (tanh) */
 
 /* One call's context, so that each transition is a short function of it. */
 struct sup_ctx {
@@ -518,8 +521,9 @@ static void in_homing(struct sup_ctx *c, int valid)
         }
         target = clamp(-q1 / RETURN_NEAR * cfg->homing_speed, cfg->homing_speed);
     }
+    const double ff = cfg->cart_fr * target + cfg->cart_fc * tanh(target / FF_SPEED);
     c->out->action = SUP_ACT_MOVE;
-    c->out->force = clamp(HOMING_KV * (target - v), cfg->homing_force);
+    c->out->force = clamp(HOMING_KV * (target - v) + ff, cfg->homing_force);
 }
 
 /* While a plan is asked for: zero force, adopt it when it is ready. @return 1 when adopted. */

@@ -103,6 +103,8 @@ struct sup_config {
     double homing_force;      /* N: the homing move's force limit */
     double homing_speed;      /* m/s: its speed; twice this cuts it */
     double homing_timeout;    /* s each phase may take before SAFE */
+    double cart_fr;           /* kg/s, the model's cart viscous friction (fr) ... */
+    double cart_fc;           /* N, ... and Coulomb friction (fc): the homing move's feedforward */
 };
 
 struct sup_state {

@@ -114,13 +114,20 @@ def test_a_swinging_rod_is_swung_up_without_a_rest_wait(tmp_path, x0, label):
     assert f["upright_at_end"], f
 
 
-@pytest.mark.parametrize("x0,side,sets", [(-0.4, "left", []), (0.4, "left", []),
-                                          (0.4, "right", []), (-0.4, "left", PEND_NOISE)])
-def test_homing_at_power_on_then_up_and_centred(tmp_path, x0, side, sets):
-    label = "homing %s from %+.1f m%s" % (side, x0, " (rod noise)" if sets else "")
+FRICTION_3N = (["plant.fc=3"], ["model.fc=3"])
+
+
+@pytest.mark.parametrize("x0,side,sets,extra", [
+    (-0.4, "left", ([], []), ""), (0.4, "left", ([], []), ""), (0.4, "right", ([], []), ""),
+    (-0.4, "left", (PEND_NOISE, []), " (rod noise)"),
+    # The homing move feeds the model's friction forward: it keeps its speed and gets back to
+    # the centre through 3 N of stick-slip.
+    (0.4, "left", FRICTION_3N, " (3 N stick-slip)")])
+def test_homing_at_power_on_then_up_and_centred(tmp_path, x0, side, sets, extra):
+    label = "homing %s from %+.1f m%s" % (side, x0, extra)
     # The card's zero is where the cart stood at power-on, x0 off the centre: without homing
     # the track limits would be x0 off too.
-    f, a, ch = run(tmp_path, ["sim.x0_q1=%g" % x0] + sets, ["homing.mode=%s" % side],
+    f, a, ch = run(tmp_path, ["sim.x0_q1=%g" % x0] + sets[0], ["homing.mode=%s" % side] + sets[1],
                    duration=30.0, label=label)
     modes = [m for _, m in ch]
     assert modes[:4] == [M["WAITING"], M["HOMING"], M["WAITING"], M["SWINGUP"]], ch
@@ -148,8 +155,8 @@ def test_homing_at_power_on_then_up_and_centred(tmp_path, x0, side, sets):
 
 
 def test_homing_that_finds_no_stop_in_time_ends_in_safe(tmp_path):
-    # End stops 1.55 m out, where the daemon is told 0.55: at 0.16 m/s (the velocity loop's 80 %
-    # of homing.speed against the cart's viscous friction) 6 s cover about 1 m.
+    # End stops 1.55 m out, where the daemon is told 0.55: at homing.speed (0.2 m/s) 6 s cover
+    # 1.2 m.
     f, a, ch = run(tmp_path, ["track.half_length=1.5"], ["homing.mode=left", "homing.timeout=6"],
                    duration=7.0, label="homing, no stop within 6 s")
     # SAFE with the reason; after settle_time (0.5 s) its recovery is the homing again.

@@ -59,6 +59,8 @@ sup_config defaults()
     c.homing_force = 10.0;
     c.homing_speed = 0.2;
     c.homing_timeout = 10.0;
+    c.cart_fr = 10.0;
+    c.cart_fc = 0.0;
     return c;
 }
 
@@ -238,10 +240,13 @@ std::vector<Row> rows()
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "not armed"});
     add("homing left: seek at the homing speed, from rest the force", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); in = hanging(); },
         {SUP_ACT_MOVE, HOMING, 0, 0, 0, 0, nullptr},
-        [](const S &s, const sup_output &o) { EXPECT_NEAR(o.force, -8.0, 1e-12); EXPECT_NEAR(s.home_time, 0.005, 1e-12); });
+        [](const S &s, const sup_output &o) { EXPECT_NEAR(o.force, -40.0 * 0.2 - 10.0 * 0.2, 1e-12); EXPECT_NEAR(s.home_time, 0.005, 1e-12); });
+    add("homing: the model's Coulomb friction is fed forward", [](C &c, S &s, I &in) { homing_left(c); c.cart_fc = 3.0; s = homing_seek(c, 0.0); in = hanging(); in.x[2] = -0.2; },
+        {SUP_ACT_MOVE, HOMING, 0, 0, 0, 0, nullptr},
+        [](const S &, const sup_output &o) { EXPECT_NEAR(o.force, -2.0 - 3.0 * std::tanh(20.0), 1e-12); });
     add("homing right: seek to the right", [](C &c, S &s, I &in) { c.homing = SUP_HOMING_RIGHT; s = homing_seek(c, 0.0); in = hanging(); in.x[2] = 0.15; },
         {SUP_ACT_MOVE, HOMING, 0, 0, 0, 0, nullptr},
-        [](const S &, const sup_output &o) { EXPECT_NEAR(o.force, 40.0 * 0.05, 1e-12); });
+        [](const S &, const sup_output &o) { EXPECT_NEAR(o.force, 40.0 * 0.05 + 10.0 * 0.2, 1e-12); });
     add("homing: the force is homing.force at most", [](C &c, S &s, I &in) { homing_left(c); c.homing_force = 5.0; s = homing_seek(c, 0.0); in = hanging(); },
         {SUP_ACT_MOVE, HOMING, 0, 0, 0, 0, nullptr},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.force, -5.0); });
@@ -261,14 +266,14 @@ std::vector<Row> rows()
             EXPECT_EQ(s.homed, 1);
             EXPECT_EQ(s.home_phase, SUP_HOME_RETURN);
             EXPECT_EQ(s.home_time, 0.0);
-            EXPECT_NEAR(o.force, 40.0 * (0.2 + 0.01), 1e-12);  // towards the centre at speed
+            EXPECT_NEAR(o.force, 10.0, 1e-12);  // towards the centre at speed: the limit
         });
     add("homing right: the stop found with a zero already moved", [](C &c, S &s, I &in) { c.homing = SUP_HOMING_RIGHT; s = homing_seek(c, 0.0); s.cart_offset = 0.05; s.home_moved = 1; s.stall_time = 0.1; in = hanging(); in.x[0] = 0.35; },
         {SUP_ACT_MOVE, HOMING, 0, 0, 0, 1, "homing: the right end stop found"},
-        [](const S &, const sup_output &o) { EXPECT_NEAR(o.cart_offset, 0.55 - 0.30, 1e-12); EXPECT_NEAR(o.force, -8.0, 1e-12); });
+        [](const S &, const sup_output &o) { EXPECT_NEAR(o.cart_offset, 0.55 - 0.30, 1e-12); EXPECT_NEAR(o.force, -10.0, 1e-12); });
     add("homing: returning, the speed falls off near the centre", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); s.homed = 1; s.home_phase = SUP_HOME_RETURN; in = hanging(); in.x[0] = -0.05; in.x[2] = 0.1; },
         {SUP_ACT_MOVE, HOMING, 0, 0, 0, 0, nullptr},
-        [](const S &, const sup_output &o) { EXPECT_NEAR(o.force, 0.0, 1e-12); });
+        [](const S &, const sup_output &o) { EXPECT_NEAR(o.force, 10.0 * 0.1, 1e-12); });  // the friction only
     add("homing: back at the centre: WAITING, homed", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); s.homed = 1; s.cart_offset = -0.1; s.home_phase = SUP_HOME_RETURN; in = hanging(); in.x[0] = 0.004; in.x[2] = 0.01; },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "homed: the card's zero is at -0.100 m"},
         [](const S &s, const sup_output &o) { EXPECT_EQ(s.homed, 1); EXPECT_EQ(o.set_cart_zero, 0); EXPECT_EQ(s.wait_time, 0.0); });
@@ -663,7 +668,7 @@ TEST(Supervisor, HomingFindsTheRealZero)
         EXPECT_NEAR(offset, x0, 1e-9);  // the loop's position is the real one
         EXPECT_LT(std::fabs(q), 0.005);
         EXPECT_LE(max_force, m.c.homing_force);
-        EXPECT_LT(max_speed, m.c.homing_speed);
+        EXPECT_LT(max_speed, 1.01 * m.c.homing_speed);
         std::printf("homing from %+.1f m: a swing-up asked for after %.2f s\n", x0,
                     plan_at * m.c.period);
     }
