@@ -148,11 +148,17 @@ enum sup_plan planner_poll(struct planner *p, double t, enum ref_status *status,
     if (s == PLAN_WORKING && p->live && p->lockstep && t >= p->t_due - half) {
         const int64_t t0 = os_mono_ns();
         take_done(p, 1);
-        /* The worker stores DONE right after its post: a few instructions, bounded anyway. */
-        for (long spin = 0; spin < 100000000L; spin++) {
+        /* The worker stores DONE right after its post: a few instructions. But the post wakes
+         * this SCHED_FIFO thread, which can take the worker's CPU from it, and on a loaded host
+         * the other CPU may be busy: a pure spin then starves the worker until it gives up and
+         * the plan is LATE (not deterministic). So it sleeps between looks, up to a second. */
+        for (int look = 0; look < 20000; look++) {
             s = atomic_load_explicit(&p->state, memory_order_acquire);
             if (s != PLAN_WORKING) {
                 break;
+            }
+            if (look >= 100) {
+                os_sleep_until(os_mono_ns() + 50000);
             }
         }
         *waited_ns = os_mono_ns() - t0;
