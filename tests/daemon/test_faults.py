@@ -148,10 +148,17 @@ def test_drive_fault_cuts_the_force_and_recovers(tmp_path):
         r.stop()
 
 
+def caught(ctrl):
+    """The supervisor caught the rod in its balance region (a start without a swing-up)."""
+    return any(c.reason.startswith("caught in the balance region") for c in ctrl)
+
+
 def test_long_gap_in_the_samples_starts_again_from_where_the_rod_is(tmp_path):
     # 0.3 s without samples while balancing (the plant runs on): longer than resume_window, so
     # the daemon does not carry on along the old reference, nor wait for a rest that a lightly
-    # damped rod reaches only after minutes: SAFE, then a new swing-up from where the rod is.
+    # damped rod reaches only after minutes: SAFE, then a new start from where the rod is (a
+    # balanced rod falls slowly: after the gap and settle_time it may still be in the balance
+    # region and be caught, else it is swung up again).
     with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0,
                     sim_sets=["loss.burst_start=8", "loss.burst_duration=0.3"]) as r:
         r.start()
@@ -160,7 +167,7 @@ def test_long_gap_in_the_samples_starts_again_from_where_the_rod_is(tmp_path):
         assert r.wait_until(lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"], 2), r.rec.mode_history()
         back = [c for c in r.rec.ctrl if "starting again from here" in c.reason]
         assert back and back[0].mode == MODE["SAFE"], r.rec.mode_history()
-        assert r.rec.ctrl[-1].swingups >= 2, r.rec.mode_history()
+        assert r.rec.ctrl[-1].swingups >= 2 or caught(r.rec.ctrl), r.rec.mode_history()
         r.stop()
 
 
@@ -177,7 +184,8 @@ def test_insane_encoder_counts_make_safe_then_recover(tmp_path):
         assert all(m.force == 0.0 and m.enable == 0 for m in safe)
         assert any("impossible state estimate" in c.reason for c in r.rec.ctrl)
         f = r.figures()
-        assert f["upright_at_end"] and f["swingups"] >= 2 and r.daemon.returncode == 0, f
+        assert f["upright_at_end"] and r.daemon.returncode == 0, f
+        assert f["swingups"] >= 2 or caught(r.rec.ctrl), f
         assert [m.mode for _, m in r.rec.force][-3] == MODE["BALANCE"]
 
 
