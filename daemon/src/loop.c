@@ -108,6 +108,7 @@ struct loop {
     /* Encoder zeroing and unwrapping. */
     struct q8_unwrap uw_cart, uw_pend;
     int zeroed;
+    double cart_offset;          /* m: q1 = the counter's position + this (the supervisor's zero) */
 
     /* The supervisor: its configuration and state (modes, reasons, timers, retries). */
     struct sup_config supc;
@@ -525,7 +526,8 @@ static void decode_sample(struct loop *l, double *q1, double *q2)
 {
     const int64_t t0 = os_mono_ns();
     const struct q8_config *q8 = &l->s->q8;
-    *q1 = q8_cart_position(q8, q8_unwrap_step(&l->uw_cart, q8->counter_bits, l->sample.enc_cart));
+    *q1 = q8_cart_position(q8, q8_unwrap_step(&l->uw_cart, q8->counter_bits, l->sample.enc_cart)) +
+          l->cart_offset;
     *q2 = q8_pend_angle(q8, q8_unwrap_step(&l->uw_pend, q8->counter_bits, l->sample.enc_pend));
     l->tm.part_ns[LOOP_PART_DECODE] += (int32_t)(os_mono_ns() - t0);
 }
@@ -705,6 +707,14 @@ static void act(struct loop *l, const struct sup_input *in, const struct sup_out
     } else if (in->plan == SUP_PLAN_READY || in->plan == SUP_PLAN_FAILED) {
         planner_discard(l->planner);
     }
+    if (out->set_cart_zero) {
+        /* Homing found the cart's zero: the estimate moves with it, the samples from now on. */
+        est_shift_cart(&l->est, out->cart_offset - l->cart_offset);
+        l->cart_offset = out->cart_offset;
+    }
+    if (out->start_balance) {
+        ctl_start_balance(l->ctl, in->x, l->t);
+    }
     if (out->plan_request) {
         double xp[4];
         predict_for_plan(l, out->plan_x, out->plan_due - l->t, xp);
@@ -717,7 +727,7 @@ static void act(struct loop *l, const struct sup_input *in, const struct sup_out
     case SUP_ACT_ZERO:
         publish_force(l, 0.0, 0);
         return;
-    case SUP_ACT_HOME:
+    case SUP_ACT_MOVE:
         publish_force(l, out->force, 1);
         return;
     case SUP_ACT_CONTROL:
