@@ -395,7 +395,7 @@ static void flush(struct dcan *d)
     d->ntx = 0;
 }
 
-int dcan_service(struct dcan *d, int64_t now_ns, uint32_t *last_sync_seq)
+int dcan_service(struct dcan *d, int64_t now_ns, uint32_t want_seq, int *want_seen)
 {
     int syncs = 0;
     for (int i = 0; i < 64 && d->fd >= 0; i++) {
@@ -408,8 +408,8 @@ int dcan_service(struct dcan *d, int64_t now_ns, uint32_t *last_sync_seq)
         memcpy(f.data, cf.data, cf.len);
         if (dcan_frame(d, &f, now_ns)) {
             syncs++;
-            if (last_sync_seq)
-                *last_sync_seq = d->applied_seq;
+            if (want_seen && d->applied_seq == want_seq)
+                *want_seen = 1;
         }
         flush(d);  /* the TPDO right after its SYNC */
     }

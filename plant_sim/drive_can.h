@@ -84,9 +84,11 @@ double dcan_force(const struct dcan *d);
 
 /** Opens and binds a CAN_RAW socket on @p ifname. @return 0, or -1 with the reason in @p msg. */
 int dcan_open(struct dcan *d, const char *ifname, char *msg, size_t msglen);
-/** Reads what is waiting (non-blocking), runs dcan_tick, sends tx[]. @return the number of
- *  SYNCs acted on; @p last_sync_seq (may be NULL) the sample sequence applied at the last. */
-int dcan_service(struct dcan *d, int64_t now_ns, uint32_t *last_sync_seq);
+/** Reads what is waiting (non-blocking; at most 64 frames), runs dcan_tick, sends tx[].
+ *  @return the number of SYNCs acted on. @p want_seen (may be NULL) is set to 1 when any of
+ *  them applied the sample sequence @p want_seq (several SYNCs may come in one call: the
+ *  awaited one need not be the last), else left as it was. */
+int dcan_service(struct dcan *d, int64_t now_ns, uint32_t want_seq, int *want_seen);
 void dcan_close(struct dcan *d);
 
 #ifdef __cplusplus

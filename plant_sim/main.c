@@ -89,6 +89,7 @@ struct sim {
     const char *summary_path;
 
     struct dcan dc; /* drive.source = can: the emulated CiA 402 drive (drive_can.c) */
+    int can_answered; /* lockstep: a SYNC applied the awaited sample (reset per sample) */
 };
 
 static struct sim sim; /* large (queues): static, allocated once before the loop */
@@ -208,18 +209,19 @@ static void apply_command(struct sim *s, int64_t now_ns)
 static void drive_input(struct sim *s, int64_t now_ns)
 {
     if (s->cfg.drive == SIM_DRIVE_CAN) {
-        dcan_service(&s->dc, now_ns, NULL);
+        dcan_service(&s->dc, now_ns, 0, NULL);
         plant_drive_force(&s->pl, dcan_step(&s->dc, s->cfg.step));
         return;
     }
     apply_command(s, now_ns);
 }
 
-/* Lockstep over CAN: the SYNC that applies the awaited sample's torque has come. */
+/* Lockstep over CAN: the SYNC that applies the awaited sample's torque has come (in this
+ * batch of frames or an earlier one since the sample was sent). */
 static int can_answered(struct sim *s)
 {
-    uint32_t seq = 0;
-    return dcan_service(&s->dc, os_mono_ns(), &seq) > 0 && seq == (uint32_t)s->awaited_seq;
+    dcan_service(&s->dc, os_mono_ns(), (uint32_t)s->awaited_seq, &s->can_answered);
+    return s->can_answered;
 }
 
 /* ---- bus output ---- */
@@ -445,6 +447,7 @@ static int run_lockstep(struct sim *s)
         }
         make_sample(s, &r, s->seq_q8++, &m);
         s->awaited_seq = m.seq;
+        s->can_answered = 0;
         if (lost) {
             /* The controller never sees this sample: the card keeps its last output. */
             s->n.samples_lost++;

@@ -4,8 +4,14 @@
 // torque limit, current-loop lag and SDO server.
 #include <gtest/gtest.h>
 
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <cmath>
+#include <cstring>
 #include <vector>
+
+#include <linux/can.h>
 
 extern "C" {
 #include "bridge.h"
@@ -212,6 +218,78 @@ TEST(DriveEmulator, NoProcessDataBeforeNmtStart)
     EXPECT_EQ(d.sm.state, CIA402_SWITCH_ON_DISABLED);
     dcan_tick(&d, 1000 * MS);
     EXPECT_EQ(d.watchdog_trips, 0);  // never armed
+}
+
+// dcan_service's socket loop, on a datagram socket pair that carries struct can_frame as a CAN_RAW
+// socket does: several SYNCs in one call (a guest that stalled the emulator), the awaited one not
+// the last.
+class Service : public ::testing::Test {
+protected:
+    void SetUp() override
+    {
+        ASSERT_EQ(socketpair(AF_UNIX, SOCK_SEQPACKET | SOCK_NONBLOCK, 0, sv), 0);
+        dcan_config c;
+        dcan_config_default(&c);
+        dcan_init(&d, &c, 0);
+        d.fd = sv[0];
+        co_frame f;
+        co_nmt_encode(&f, CO_NMT_START, 1);
+        send(f);
+        dcan_service(&d, 0, 0, nullptr);
+        drain();
+    }
+    void TearDown() override
+    {
+        dcan_close(&d);
+        close(sv[1]);
+    }
+    void send(const co_frame &f)
+    {
+        can_frame cf;
+        std::memset(&cf, 0, sizeof cf);
+        cf.can_id = f.id;
+        cf.len = f.len;
+        std::memcpy(cf.data, f.data, f.len);
+        ASSERT_EQ(write(sv[1], &cf, sizeof cf), (ssize_t)sizeof cf);
+    }
+    void cycle(uint32_t seq)
+    {
+        co_frame f;
+        co_rpdo1 p = {0x06, 0, seq};
+        co_rpdo1_encode(&f, 1, &p);
+        send(f);
+        co_sync_encode(&f, (uint8_t)(seq % 240 + 1));
+        send(f);
+    }
+    // The TPDOs the emulator sent back, by the sample sequence each echoes.
+    std::vector<int> drain()
+    {
+        std::vector<int> echoes;
+        can_frame cf;
+        while (read(sv[1], &cf, sizeof cf) == (ssize_t)sizeof cf)
+            if (cf.can_id == 0x181) echoes.push_back(cf.data[7]);
+        return echoes;
+    }
+    int sv[2] = {-1, -1};
+    dcan d;
+};
+
+TEST_F(Service, EverySyncOfABatchIsSeenNotOnlyTheLast)
+{
+    cycle(41);
+    cycle(42);
+    cycle(43);
+    int seen = 0;
+    EXPECT_EQ(dcan_service(&d, MS, 42, &seen), 3);
+    EXPECT_EQ(seen, 1);  // the second of three
+    EXPECT_EQ(d.applied_seq, 43u);
+    EXPECT_EQ(drain(), (std::vector<int>{41, 42, 43}));  // each SYNC answered by its TPDO
+    cycle(44);
+    EXPECT_EQ(dcan_service(&d, 2 * MS, 45, &seen), 1);
+    EXPECT_EQ(seen, 1);  // left as it was: the caller resets it per awaited sample
+    seen = 0;
+    EXPECT_EQ(dcan_service(&d, 3 * MS, 45, &seen), 0);
+    EXPECT_EQ(seen, 0);
 }
 
 }  // namespace
