@@ -15,12 +15,7 @@ pendulum_add_pytest(test_canbridge_process FILE tests/can/test_canbridge_process
 pendulum_add_gtest(test_can_link SOURCES test_link.cc
   LIBS pendulum_canbridge_core pendulum_plant LABELS unit)
 
-# The link on a real bus in a guest kernel: one boot for every check (a few minutes). Not in the
-# default run yet: on today's main three of its six checks fail (SYNCs answered, the watchdog's
-# reaction after the bridge is killed, recovery after bus-off), where the branch that built the
-# link passed five of six; the cause is not found. Run it with
-#   cmake -DPENDULUM_CAN_GUEST_TEST=ON build && tools/test -R test_can_guest
-option(PENDULUM_CAN_GUEST_TEST "Register the CAN guest-kernel test (test_can_guest)" OFF)
-if(PENDULUM_CAN_GUEST_TEST)
-  pendulum_add_pytest(test_can_guest FILE tests/can/test_can_system.py LABELS system TIMEOUT 1000 SERIAL)
-endif()
+# The link on a real bus in a guest kernel: one boot for every check (about 90 s), alone on the
+# machine (SERIAL) since its real-time checks share the guest's one CPU. A guest that does not
+# boot fails it (tools/guest exits 125), never a skip.
+pendulum_add_pytest(test_can_guest FILE tests/can/test_can_system.py LABELS system TIMEOUT 300 SERIAL)

@@ -33,7 +33,7 @@ import pytest
 import lcm
 import pendulum_testlib as tl
 import pendulum_hil as hil
-from pendulum import drive_status_t, force_cmd_t, plant_truth_t
+from pendulum import ctrl_event_t, ctrl_status_t, drive_status_t, force_cmd_t, plant_truth_t
 
 IFACE = "vcan0"
 DBC = os.path.join(tl.source_dir(), "daemon", "can", "pendulum.dbc")
@@ -104,6 +104,8 @@ def sim_proc(logdir, *sets, lockstep=False, duration=0):
             "--set", "sim.mode=" + ("lockstep" if lockstep else "realtime"),
             "--set", "sim.duration=%g" % duration]
     if not lockstep:
+        # The drive's firmware: SCHED_FIFO, below the bridge (45), above the test's Python.
+        args += ["--set", "sim.rt_priority=40"]
         # No daemon here: the Q8 and truth streams (1 kHz each by default) only load the one
         # CPU of the guest, where every system call is slow; at 200 Hz the emulator keeps up.
         args += ["--set", "sim.sample_period=0.005"]
@@ -453,6 +455,118 @@ def test_full_loop_lockstep_swings_up_and_balances(logdir):
     FIGURES["lockstep"] = {k: f.get(k) for k in ("swingup_time", "rms_angle_last", "rms_cart_last")}
     assert f["swingup_time"] is not None and f["swingup_time"] < 8.0, f
     assert f["upright_at_end"] and f["rms_angle_last"] < 0.02, f
+
+
+def nice_threads(n):
+    """Every thread of this process (liblcm's receive threads too) at nice n; Linux keeps the
+    nice value per thread, and processes started before keep their own."""
+    for tid in os.listdir("/proc/self/task"):
+        os.setpriority(os.PRIO_PROCESS, int(tid), n)
+
+
+def drive_gaps(rec):
+    """The longest gaps between PENDULUM_DRIVE messages as received, ms, for a failure's text."""
+    t = np.array([m.utime for m in rec.drive]) * 1e-3
+    return sorted(np.diff(t))[-3:] if len(t) > 1 else []
+
+
+def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
+    """Simulator, bridge and daemon on the wall clock: swing-up and balance over CAN; bus-off
+    and then the bridge killed mid-run: each seen by the daemon (SAFE on the drive's FAULT, and
+    on PENDULUM_DRIVE gone stale), the force cut, and the rod up again after each.
+
+    The guest is one process on a shared host, where other programs' SCHED_FIFO work freezes
+    it now and then for 50-260 ms (the daemon reports the samples as stale and resumes or
+    starts again): the test waits for the loop to balance steadily, as long as 30 s, before
+    each fault, and allows the retries such freezes cost."""
+    # The daemon watches PENDULUM_DRIVE (published every 20 ms): 0.25 s without one is SAFE.
+    # Its status side, of normal priority, reads it behind every other message of the bus; in
+    # the guest it was seen 110 ms late while the test's recorder saw gaps of at most 65 ms.
+    # The simulator, the drive's firmware here, under SCHED_FIFO below the bridge (45) and the
+    # daemon (50), above the test's Python, which shares the guest's one CPU.
+    # The Q8 card at 500 Hz, not 1 kHz: each message costs every process on the guest's one
+    # CPU a few slow system calls (at 200 Hz, the control rate, a sample 1 ms late is older
+    # than the daemon's 9 ms staleness limit). The drive's RPDO watchdog at 100 ms, not 20:
+    # a host freeze of the whole guest is, on the emulator's clock, the bridge gone.
+    ctl = ["supervisor.drive_timeout=0.25", "supervisor.max_retries=30"]
+    sims = ["drive.source=can", "sim.rt_priority=40", "sim.sample_period=0.002"]
+    bsets = ["bridge.sdo_retries=50", "drive.watchdog_ms=100"]
+    b = bridge_proc(logdir, *bsets)
+    b2 = None
+    with hil.HilRun(tl.build_dir(), logdir, lockstep=False, duration=90.0, sim_sets=sims,
+                    ctl_sets=ctl) as r:
+        try:
+            r.start()
+            # This test's Python (the recorder) below the programs it watches, whose threads of
+            # normal priority (the daemon's status side reads PENDULUM_DRIVE) share the CPU.
+            nice_threads(10)
+            rec = r.rec
+            # Every change of mode as the daemon makes it (the 10 Hz status can miss a SAFE).
+            events = []
+            r.lc.subscribe("PENDULUM_EVENT", lambda c, d: events.append(ctrl_event_t.decode(d)))
+            BAL, SAFE = hil.MODES["BALANCE"], hil.MODES["SAFE"]
+
+            def steady(hold):
+                """The rod within 0.1 rad of upright for `hold` s of plant time (the truth) and
+                the daemon balancing (a short gap in the samples, resumed, does not count)."""
+                seen = {"i": len(rec.truth), "since": None}
+
+                def cond():
+                    tr = rec.truth
+                    for m in tr[seen["i"]:]:
+                        if abs(float(hil.wrap(m.x[1]))) >= 0.1:
+                            seen["since"] = None
+                        elif seen["since"] is None:
+                            seen["since"] = m.t
+                    seen["i"] = len(tr)
+                    return (seen["since"] is not None and tr[-1].t - seen["since"] >= hold and
+                            rec.ctrl and rec.ctrl[-1].mode in (BAL, hil.MODES["WAITING"]))
+                return r.wait_until(cond, 30)
+
+            def drive_cut(n):
+                return lambda: any(e.to_mode == SAFE and e.fault_code & ctrl_status_t.FAULT_DRIVE
+                                   for e in events[n:])
+
+            why = lambda: (rec.mode_history(), drive_gaps(rec))
+            # Balanced for 4 s: the figures of the real-time loop over CAN.
+            assert steady(4.0), why()
+            f_rt = hil.figures(rec, last=3.5)
+            assert f_rt["max_angle_last"] < 0.1, (f_rt, why())
+            FIGURES["realtime"] = {"swingup_time": f_rt["swingup_time"],
+                                   "rms_angle_balanced_3.5s": f_rt["rms_angle_last"],
+                                   "rms_cart_balanced_3.5s": f_rt["rms_cart_last"]}
+            # Bus-off: the bridge reports FAULT, the daemon goes SAFE on it, then recovers.
+            n = len(events)
+            err_frame(0x40)
+            assert r.wait_until(drive_cut(n), 2), why()
+            assert any(m.link_fault == drive_status_t.LINK_BUS_OFF for m in rec.drive)
+            assert steady(1.0), why()
+            # The bridge killed: the emulator's watchdog stops the drive, PENDULUM_DRIVE stops
+            # and the daemon goes SAFE on its age; a new bridge brings it all back.
+            n = len(events)
+            b.kill()
+            assert r.wait_until(drive_cut(n), 2), why()
+            assert any("no drive status" in e.reason for e in events[n:]), why()
+            t_kill = r.sim_time()
+            assert r.wait_sim_time(t_kill + 0.2, 2)
+            # 100 ms of watchdog after the last RPDO: zero force at the cart from then on.
+            assert all(abs(m.force) < 1e-6 for m in rec.truth if m.t > t_kill + 0.1), \
+                "the force was not cut at the drive"
+            b2 = bridge_proc(logdir, *bsets)
+            assert steady(2.0), why()
+            rc = r.stop()
+            d = r.summaries().get("pendulumd", {})
+        finally:
+            nice_threads(0)
+            brc = b2.stop() if b2 else None
+            b.stop()
+        print(rec.mode_history())
+        assert rc == {"pendulumd": 0, "pendulum-sim": 0} and brc == 0, (rc, brc)
+        # One swing-up at the start and one after each cut at least; never FAULT.
+        assert d["swingups"] >= 3 and d["mode_name"] == "STOPPED", d
+        FIGURES["realtime"].update({"swingups": d["swingups"], "overruns": d["overruns"],
+                                    "periods": d["periods"], "samples_stale": d["samples_stale"],
+                                    "latency_us": d["latency_us"], "compute_us": d["compute_us"]})
 
 
 # ---- faults ----

@@ -17,11 +17,14 @@ def test_drive_link_in_a_guest_kernel():
     if os.path.exists(out):
         os.remove(out)
     # cwd: the build folder, inside the repository, which the guest mounts writable.
-    r = subprocess.run([GUEST, "run", "--timeout", "800", "--", sys.executable, "-m", "pytest",
+    # The guest's own limit (240 s) below ctest's (300 s), so that a hung guest is reported as
+    # such; a run takes about 90 s.
+    r = subprocess.run([GUEST, "run", "--timeout", "240", "--", sys.executable, "-m", "pytest",
                         "-v", "-s", "-p", "no:cacheprovider", "--basetemp",
                         os.path.join(tl.build_dir(), "can-guest-tmp"), script],
-                       capture_output=True, text=True, timeout=900, cwd=tl.build_dir())
+                       capture_output=True, text=True, timeout=280, cwd=tl.build_dir())
     print(r.stdout[-20000:] + r.stderr[-5000:])
+    assert r.returncode != 125, "the guest kernel failed (did not boot, panicked or timed out)"
     assert r.returncode == 0, "guest run exited %d" % r.returncode
     with open(out) as f:
         print(json.dumps(json.load(f), indent=1))
