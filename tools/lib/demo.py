@@ -8,6 +8,7 @@ import signal
 import sys
 import time
 
+import demo_can
 import demo_deploy
 import pendulum_bus as bus
 import pendulum_hil as hil
@@ -74,6 +75,10 @@ def main():
                    metavar="S.K=V", help="a pendulumd setting (repeatable)")
     p.add_argument("--sim-set", dest="sim_sets", action="append", default=[],
                    metavar="S.K=V", help="a pendulum-sim setting (repeatable)")
+    p.add_argument("--drive", choices=("can", "lcm"), default="lcm",
+                   help="the force's way to the cart: can (pendulum-canbridge and the simulator's "
+                        "CiA 402 drive on vcan0; tools/demo runs it in a guest kernel where the "
+                        "host has no SocketCAN) or lcm (the Q8's analog output)")
     demo_deploy.add_options(p)
     p.add_argument("--build", required=True)
     p.add_argument("--out", help="run folder (default: RUNS/<date-time>)")
@@ -91,11 +96,23 @@ def main():
         a.ctl_sets = sc.ctl_sets + a.ctl_sets
         return demo_deploy.paper(a)
 
+    if a.drive == "can" and a.two_hosts:
+        p.error("--drive can with --two-hosts is not built yet: use --drive lcm")
     # One host: loopback multicast here; --two-hosts: the simulator behind a veth pair as well.
     plant = demo_deploy.setup_network(a)
     os.makedirs(out, exist_ok=True)
     log = os.path.join(out, "run.lcmlog")
     mode = "lockstep" if a.lockstep else "real time"
+    bridge = None
+    if a.drive == "can":
+        sets = demo_can.sim_sets(a.lockstep)
+        a.sim_sets = sets + a.sim_sets
+        a.ctl_sets = demo_can.ctl_sets(a.lockstep) + a.ctl_sets
+        print("[demo] drive link: " + demo_can.describe(), flush=True)
+        bridge = demo_can.start_bridge(a.build, out, a.lockstep)
+    else:
+        print("[demo] drive link: LCM (PENDULUM_FORCE read by the simulator as the Q8's analog "
+              "output; --drive can for the CAN link)", flush=True)
     if plant is None:
         run = hil.HilRun.scenario(a.build, out, sc, lockstep=a.lockstep, duration=a.duration,
                                   sim_sets=a.sim_sets, ctl_sets=a.ctl_sets, log_path=log)
@@ -106,16 +123,21 @@ def main():
                                    sim_sets=sc.sim_sets + a.sim_sets,
                                    ctl_sets=sc.ctl_sets + a.ctl_sets, log_path=log)
     with run as r:
+        where = demo_deploy.where(plant) if a.drive == "lcm" else "with the drive link on CAN"
         print(f"[demo] {r.duration:g} s, {mode}, scenario {a.scenario}: pendulum-sim and "
-              f"pendulumd {demo_deploy.where(plant)}, recording {os.path.relpath(log)}",
-              flush=True)
+              f"pendulumd {where}, recording {os.path.relpath(log)}", flush=True)
         t_wall = time.monotonic()
         ok = r.run(progress=hil.progress_line, wall_timeout=r.duration + 60)
         t_wall = time.monotonic() - t_wall
         rc = r.stop()
+        if bridge is not None:
+            rc["pendulum-canbridge"] = bridge.stop()
         counts = dict(r.rec.counts)
         r.rec.close()
         s = run_summary(r, rc, t_wall, ok, counts)
+        s["run"]["drive"] = a.drive
+        if bridge is not None:
+            s["run"]["drive_link"] = demo_can.drive_figures(r.rec)
     if plant is not None:
         plant.close()
     path = os.path.join(out, "summary.json")
@@ -125,6 +147,8 @@ def main():
 
     print(f"[demo] {s['run']['sim_seconds']:.1f} simulated seconds in {t_wall:.1f} s of wall time")
     print_figures(s)
+    if bridge is not None:
+        demo_can.print_figures(s["run"]["drive_link"])
     # The sample-to-force latency from the log (PENDULUM_Q8 utime to the PENDULUM_FORCE that
     # answers it), into the same summary.
     s["run"]["sample_to_force_us"] = demo_deploy.report_latency(log)
@@ -141,6 +165,7 @@ def main():
     print(f"[demo] log {os.path.relpath(log)}  plot {os.path.relpath(png) if png else '-'}  "
           f"summary {os.path.relpath(path)}")
     good = ok and rc.get("pendulumd") == 0 and s["run"].get("upright_at_end")
+    good = good and rc.get("pendulum-canbridge", 0) == 0
     print("[demo] " + ("balanced at the end: OK" if good else "NOT balanced at the end"))
     if not s["run"]["log_complete"]:
         print("[demo] the log is missing messages the simulator sent")

@@ -137,5 +137,8 @@ UNIT
 fi
 
 guest_net_setup 2>"$err" || guest_fail "the network set-up (lo, vcan0) failed"
+# The project's LCM URL asks for 8 MiB socket buffers; the guest kernel allows 416 KiB, and a
+# recorder in Python that falls behind for a moment would lose messages.
+echo 8388608 >/proc/sys/net/core/rmem_max || guest_fail "raising net.core.rmem_max failed"
 guest_run_command
 "$guest_helper" poweroff
