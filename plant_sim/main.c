@@ -13,7 +13,7 @@
 #include <stdio.h>
 #include <string.h>
 
-#include "pendulum/bus.h"
+#include "pendulum/lcm_rx.h"
 #include "pendulum/opts.h"
 #include "pendulum/os.h"
 #include "pendulum/quantile.h"
@@ -31,7 +31,8 @@
 #define CH_TRUTH "PENDULUM_TRUTH"
 #define QUEUE_LEN 8192 /* delayed samples in flight; 0.5 s at 1 kHz needs 500 */
 #define HIST_LEN 4096  /* encoder history for the lockstep delay, steps */
-#define DRAIN_MAX 256  /* messages handled per step at most, so a flood cannot stall the loop */
+/* A drain reads the socket until it is empty; this guards a step against a faster sender. */
+#define DRAIN_LIMIT_NS 500000
 
 struct counters {
     int64_t commands;       /* force commands accepted */
@@ -64,7 +65,8 @@ struct sim {
     struct sim_config cfg;
     struct cfg cfgt;
     struct plant pl;
-    lcm_t *lcm;
+    lcm_t *lcm;             /* publishing only */
+    struct lcm_rx rx;       /* PENDULUM_FORCE, bounded and preallocated (lcm_rx.h) */
     int64_t seq_q8;
     int64_t seq_truth;
 
@@ -106,6 +108,8 @@ static void late_add(struct qnt_hist *l, int64_t late_ns)
     qnt_hist_add(l, late_ns > 0 ? (double)late_ns * 1e-3 : 0.0);
 }
 
+static int64_t malformed_total(const struct sim *s);
+
 static void print_counters(FILE *f, const struct sim *s)
 {
     fprintf(f,
@@ -116,7 +120,7 @@ static void print_counters(FILE *f, const struct sim *s)
                  " queue_overflow=%" PRId64 " endstop_hits=%" PRId64 " dac_saturated=%" PRId64
                  " amp_saturated=%" PRId64 " late_mean_us=%.0f late_p99_us=%.0f"
                  " late_max_us=%.0f send_errors=%" PRId64 "\n",
-            s->pl.t, s->n.commands, s->n.malformed, s->n.foreign, s->n.non_finite, s->n.clamped,
+            s->pl.t, s->n.commands, malformed_total(s), s->n.foreign, s->n.non_finite, s->n.clamped,
             s->n.stale, s->n.overruns, s->n.slips, s->n.samples, s->n.samples_lost,
             s->n.republished, s->n.force_timeouts, s->n.queue_overflow, s->pl.count.endstop_hits,
             s->pl.count.dac_saturated, s->pl.count.amp_saturated,
@@ -180,7 +184,14 @@ static void on_force(const lcm_recv_buf_t *rbuf, const char *channel, void *user
 /* Handles what is waiting on the LCM socket now, without blocking. */
 static void drain_lcm(struct sim *s)
 {
-    bus_drain(s->lcm, DRAIN_MAX);
+    lcm_rx_drain(&s->rx, os_mono_ns() + DRAIN_LIMIT_NS);
+}
+
+/* Undecodable: the handler's count and what the receive path refused by size. */
+static int64_t malformed_total(const struct sim *s)
+{
+    const struct lcm_rx_counters *r = lcm_rx_counters(&s->rx);
+    return s->n.malformed + r->oversized + r->malformed;
 }
 
 /* The fresh command through the card, or zero once the held one is too old (real time). */
@@ -374,7 +385,7 @@ static int await_command(struct sim *s, pendulum_q8_sample_t *m)
     const int64_t give_up_ns = (int64_t)llround(s->cfg.lockstep_give_up * 1e9);
     const int64_t start = os_mono_ns();
     int64_t sent = start;
-    struct pollfd pfd[2] = {{.fd = lcm_get_fileno(s->lcm), .events = POLLIN},
+    struct pollfd pfd[2] = {{.fd = lcm_rx_fd(&s->rx), .events = POLLIN},
                             {.fd = s->dc.fd, .events = POLLIN}};
 
     while (!stop_flag) {
@@ -565,7 +576,7 @@ static int write_summary(const struct sim *s, int status)
         const char *key;
         int64_t v;
     } c[] = {
-        {"commands", n->commands},         {"malformed", n->malformed},
+        {"commands", n->commands},         {"malformed", malformed_total(s)},
         {"foreign", n->foreign},           {"non_finite", n->non_finite},
         {"clamped", n->clamped},           {"stale", n->stale},
         {"overruns", n->overruns},         {"slips", n->slips},
@@ -575,6 +586,12 @@ static int write_summary(const struct sim *s, int status)
         {"truth_sent", s->truth_sent},     {"endstop_hits", s->pl.count.endstop_hits},
         {"dac_saturated", s->pl.count.dac_saturated},
         {"amp_saturated", s->pl.count.amp_saturated},
+        {"rx_datagrams", lcm_rx_counters(&s->rx)->datagrams},
+        {"rx_oversized", lcm_rx_counters(&s->rx)->oversized},
+        {"rx_not_lcm", lcm_rx_counters(&s->rx)->not_lcm},
+        {"rx_foreign_channel", lcm_rx_counters(&s->rx)->foreign},
+        {"rx_kernel_drops", lcm_rx_counters(&s->rx)->kernel_drops},
+        {"rx_drains_cut", lcm_rx_counters(&s->rx)->drains_cut},
     };
     for (size_t i = 0; i < sizeof c / sizeof c[0]; i++) {
         summary_int(&j, c[i].key, c[i].v);
@@ -613,19 +630,19 @@ int main(int argc, char **argv)
                 s->cfg.lcm_url[0] ? s->cfg.lcm_url : "default");
         return 1;
     }
-    lcm_subscription_t *fsub = lcm_subscribe(s->lcm, CH_FORCE, on_force, s);
-    if (!fsub) {
-        fprintf(stderr, PROG ": cannot subscribe to " CH_FORCE "\n");
+    const char *why = lcm_rx_open(&s->rx, s->cfg.lcm_url);
+    if (why) {
+        fprintf(stderr, PROG ": cannot receive " CH_FORCE ": %s\n", why);
         lcm_destroy(s->lcm);
         return 1;
     }
-    /* liblcm drops silently beyond its queue (30 by default): a deeper one lets a burst of
-     * bad messages reach on_force, where it is counted. */
-    lcm_subscription_set_queue_capacity(fsub, 1024);
+    /* Bounded by the type's size only: on_force tells another type from damage itself, and
+     * force_cmd_t has no string for the decoder to allocate. */
+    lcm_rx_subscribe_unchecked(&s->rx, CH_FORCE, MSG_FORCE_CMD, on_force, s);
     os_handle_stop_signals(&stop_flag);
     signal(SIGUSR1, on_usr1);
 
-    /* After lcm_create, so that LCM's reader thread keeps normal scheduling. */
+    /* LCM receives in this thread (lcm_rx.h): liblcm starts no reader thread here. */
     if (s->cfg.mode == SIM_REALTIME && s->cfg.rt_priority > 0) {
         char msg[256];
         if (os_set_realtime(s->cfg.rt_priority, msg, sizeof msg) != 0) {
@@ -641,6 +658,7 @@ int main(int argc, char **argv)
         char msg[256];
         if (dcan_open(&s->dc, s->cfg.can_interface, msg, sizeof msg) != 0) {
             fprintf(stderr, PROG ": drive.source = can: %s\n", msg);
+            lcm_rx_close(&s->rx);
             lcm_destroy(s->lcm);
             return 1;
         }
@@ -658,7 +676,7 @@ int main(int argc, char **argv)
     os_notify("STOPPING=1");
     print_counters(stderr, s);
     dcan_close(&s->dc);
-    lcm_unsubscribe(s->lcm, fsub);
+    lcm_rx_close(&s->rx);
     lcm_destroy(s->lcm);
     if (s->summary_path && write_summary(s, status) != 0) {
         fprintf(stderr, PROG ": cannot write the summary %s: %s\n", s->summary_path,

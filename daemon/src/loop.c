@@ -10,21 +10,19 @@
 #include <unistd.h>
 
 #include "pendulum/alloc_count.h"
-#include "pendulum/bus.h"
 #include "pendulum/estimator.h"
+#include "pendulum/lcm_rx.h"
 #include "pendulum/os.h"
 #include "pendulum/q8.h"
+#include "plausible.h"
 #include "planner.h"
 #include "supervisor.h"
 #include "pendulum_force_cmd_t.h"
 #include "pendulum_q8_sample_t.h"
 
-/* At most this many queued LCM messages are handled in one period: bounded work. */
-#define DRAIN_MAX 64
-/* A sequence number that goes back is a card powered up again only if it starts near zero;
- * otherwise it is a datagram overtaken on the way. */
-#define RESTART_SEQ_MAX 1000
-#define RESTART_CARD_TIME 1.0
+/* A drain reads the socket until it is empty (lcm_rx.h); this only guards against a sender
+ * faster than the drain, so that a flood cannot take the period. */
+#define DRAIN_LIMIT_NS 1000000
 /* After a gap the estimate is carried across at most this many periods of the plant's time
  * (0.2 s at 200 Hz): bounded work in the period that follows. */
 #define GAP_PREDICT_MAX 40
@@ -34,7 +32,8 @@
 struct loop {
     const struct daemon_settings *s;
     struct loop_shared *sh;
-    lcm_t *lcm;
+    lcm_t *lcm;                  /* publishing only: it opens no receive socket, no thread */
+    struct lcm_rx rx;            /* PENDULUM_Q8, PENDULUM_FORCE: bounded, preallocated */
     struct ctl *ctl;
     void *ctl_mem;
     struct est est;
@@ -45,8 +44,11 @@ struct loop {
     int64_t sample_seq_seen;     /* newest seq handled; -1 none */
     int fresh;                   /* a new sample arrived since the last period */
     int64_t last_sample_us;      /* wall-clock arrival of the newest sample (liblcm's stamp) */
-    int plant_restarted;         /* the sample sequence went backwards */
+    int plant_restarted;         /* the card's story started again from zero (plausible.h) */
     int have_plant;
+    int64_t unconfirmed_seq;     /* lockstep: a sample held by the plausibility check */
+    struct plaus_config plc;
+    struct plaus_state pls;
 
     /* Encoder zeroing and unwrapping. */
     struct q8_unwrap uw_cart, uw_pend;
@@ -80,24 +82,39 @@ static void on_q8(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
         l->snap.n.msgs_malformed++;
         return;
     }
-    if (l->sample_seq_seen >= 0 && m.seq <= l->sample_seq_seen) {
-        if (m.seq == l->sample_seq_seen) {
-            /* Lockstep re-sends a sample it is still waiting on: answer it again, unless the
-             * first copy is still to be handled in this same drain. */
-            if (l->s->lockstep && !l->fresh) {
-                l->fresh = 2;
-            }
-            return;
+    int64_t lost = 0;
+    switch (plaus_check(&l->plc, &l->pls, m.seq, m.t_card, &lost)) {
+    case PLAUS_OK:
+        l->snap.n.samples_lost += lost;
+        break;
+    case PLAUS_REPEAT:
+        /* Lockstep re-sends a sample it is still waiting on: answer it again, unless the
+         * first copy is still to be handled in this same drain. */
+        if (l->s->lockstep && !l->fresh) {
+            l->fresh = 2;
         }
-        if (m.seq > RESTART_SEQ_MAX && m.t_card > RESTART_CARD_TIME) {
-            /* Overtaken on the way (a late datagram): older than what we have, dropped. */
-            l->snap.n.samples_reordered++;
-            return;
+        return;
+    case PLAUS_LATE:
+        /* Overtaken on the way (a late datagram): older than what we have, dropped. */
+        l->snap.n.samples_reordered++;
+        return;
+    case PLAUS_BAD:
+    case PLAUS_UNCONFIRMED:
+    case PLAUS_VERDICT_COUNT:
+        /* Not (yet) the card's story: a forgery, or the first samples of a restarted card. */
+        l->snap.n.samples_implausible++;
+        if (l->s->lockstep && !l->fresh) {
+            l->unconfirmed_seq = m.seq;
+            l->fresh = 3;
         }
-        /* The sequence started again near zero: the card was powered up again. */
+        return;
+    case PLAUS_RESTART:
+        /* The card's story started again near zero, confirmed: it was powered up again. */
         l->plant_restarted = 1;
-    } else if (l->sample_seq_seen >= 0 && m.seq > l->sample_seq_seen + 1) {
-        l->snap.n.samples_lost += m.seq - l->sample_seq_seen - 1;
+        break;
+    case PLAUS_JUMP:
+        /* Another story, confirmed (after an outage): taken as it is. */
+        break;
     }
     l->sample = m;
     l->sample_seq_seen = m.seq;
@@ -134,6 +151,9 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
     l->sh = sh;
     l->sample_seq_seen = -1;
     l->force_seq = 0;
+    l->rx.fd = -1;
+    plaus_config_default(&l->plc);
+    plaus_init(&l->pls);
     settings_sup_config(s, &l->supc);
     sup_init(&l->supc, &l->sup);
 
@@ -175,6 +195,7 @@ void loop_finalise(struct loop *l)
         return;
     }
     planner_finalise(l->planner);
+    lcm_rx_close(&l->rx);
     if (l->lcm) {
         lcm_destroy(l->lcm);
     }
@@ -182,12 +203,12 @@ void loop_finalise(struct loop *l)
     free(l);
 }
 
-static void publish_force(struct loop *l, double force, int enable)
+static void publish_force_for(struct loop *l, int64_t sample_seq, double force, int enable)
 {
     pendulum_force_cmd_t m = {
         .utime = os_wall_us(),
         .seq = l->force_seq++,
-        .sample_seq = l->sample_seq_seen,
+        .sample_seq = sample_seq,
         .force = enable ? force : 0.0,
         .mode = (int8_t)l->sup.mode,
         .enable = (int8_t)enable,
@@ -201,10 +222,16 @@ static void publish_force(struct loop *l, double force, int enable)
     l->u_prev = m.force;
 }
 
-/* Handles what LCM has queued, without waiting. */
+static void publish_force(struct loop *l, double force, int enable)
+{
+    publish_force_for(l, l->sample_seq_seen, force, enable);
+}
+
+/* Handles every datagram the socket holds, without waiting; the newest sample is among them. */
 static void drain(struct loop *l)
 {
-    bus_drain(l->lcm, DRAIN_MAX);
+    lcm_rx_drain(&l->rx, os_mono_ns() + DRAIN_LIMIT_NS);
+    l->snap.n.rx = *lcm_rx_counters(&l->rx);
 }
 
 /* The newest sample's counters in SI, through the unwrapping of the 24-bit counters. */
@@ -485,7 +512,7 @@ static void run_realtime(struct loop *l)
 
 static void run_lockstep(struct loop *l)
 {
-    const int fd = lcm_get_fileno(l->lcm);
+    const int fd = lcm_rx_fd(&l->rx);
     start_counting(l);
     while (!atomic_load_explicit(&l->sh->stop, memory_order_relaxed)) {
         struct pollfd p = {.fd = fd, .events = POLLIN};
@@ -499,7 +526,16 @@ static void run_lockstep(struct loop *l)
         /* One message a pass, no drain: each sample gets a period of its own, so that the
          * answers are a function of the samples alone and not of how many arrived together
          * (a simulator waits for each answer; a log player does not). */
-        lcm_handle(l->lcm);
+        lcm_rx_handle_one(&l->rx);
+        l->snap.n.rx = *lcm_rx_counters(&l->rx);
+        if (l->fresh == 3) {
+            /* A sample the plausibility check holds: zero force, so that a simulator waiting
+             * on it goes on (a restarted one confirms its story with the samples that follow);
+             * no period is run on it. */
+            publish_force_for(l, l->unconfirmed_seq, 0.0, 0);
+            l->fresh = 0;
+            continue;
+        }
         if (l->fresh == 2) {
             /* The simulator repeated a sample it waits on: send the same answer again. */
             publish_force(l, l->u_prev, l->u_prev != 0.0);
@@ -523,12 +559,14 @@ static void run_lockstep(struct loop *l)
 int loop_run(struct loop *l)
 {
     l->lcm = lcm_create(l->s->lcm_url[0] ? l->s->lcm_url : NULL);
-    if (!l->lcm) {
+    const char *why = l->lcm ? lcm_rx_open(&l->rx, l->s->lcm_url) : "lcm_create failed";
+    if (why) {
+        snprintf(l->sh->rx_error, sizeof l->sh->rx_error, "%s", why);
         atomic_store(&l->sh->exited, 1);
         return -1;
     }
-    lcm_subscribe(l->lcm, "PENDULUM_Q8", on_q8, l);
-    lcm_subscribe(l->lcm, "PENDULUM_FORCE", on_force_echo, l);
+    lcm_rx_subscribe(&l->rx, "PENDULUM_Q8", MSG_Q8_SAMPLE, on_q8, l);
+    lcm_rx_subscribe(&l->rx, "PENDULUM_FORCE", MSG_FORCE_CMD, on_force_echo, l);
 
     if (l->s->lockstep) {
         run_lockstep(l);

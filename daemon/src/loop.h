@@ -21,9 +21,10 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
                        size_t msglen);
 
 /**
- * Runs until loop_shared.stop: the body of the real-time thread. Creates its LCM instance first,
- * so that liblcm's receive thread inherits this thread's real-time priority (the samples it
- * delivers are what the loop waits for). @return 0, or -1 when LCM could not start.
+ * Runs until loop_shared.stop: the body of the real-time thread. Opens its LCM first: a
+ * receive socket of its own (lcm_rx.h: PENDULUM_Q8, PENDULUM_FORCE, read by this thread each
+ * period until empty), liblcm for publishing. Samples pass the plausibility check (plausible.h)
+ * before they count. @return 0, or -1 when LCM could not start (loop_shared.rx_error says why).
  */
 int loop_run(struct loop *l);
 

@@ -91,8 +91,8 @@ struct rt_arg {
 };
 
 /*
- * The loop thread switches itself to SCHED_FIFO before loop_run creates the LCM instance, so
- * that liblcm's receive thread inherits the priority: it delivers the samples the loop uses.
+ * The loop thread switches itself to SCHED_FIFO, then loop_run opens its LCM: its own receive
+ * socket, read by this thread (lcm_rx.h), and liblcm for publishing only.
  */
 static void *rt_thread(void *p)
 {
@@ -171,8 +171,8 @@ int main(int argc, char **argv)
         fprintf(stderr, "pendulumd: %s\n", msg);
         goto out;
     }
-    /* Memory is locked before the status side opens LCM, so that liblcm's receive thread is
-     * created under os_lock_memory's small default stack rather than locking 8 MB of its own. */
+    /* Memory is locked before the status side opens LCM. Neither side lets liblcm receive
+     * (lcm_rx.h): no receive thread of liblcm's, and nothing it would allocate, gets locked. */
     if (rt.lock && os_lock_memory(STACK_PREFAULT, msg, sizeof msg) != 0 &&
         rt_refused(&rt, msg, "running on without locked memory") != 0) {
         goto out_loop;
@@ -205,7 +205,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "pendulumd: stopped, last force sent was zero\n");
         rc = 0;
     } else if (arg.rc != -2) {
-        fprintf(stderr, "pendulumd: the loop could not open LCM\n");
+        fprintf(stderr, "pendulumd: the loop could not open LCM: %s\n", shared.rx_error);
     }
     if (o.summary && status_write_summary(&status, o.summary, rc) != 0) {
         fprintf(stderr, "pendulumd: cannot write the summary %s: %s\n", o.summary, strerror(errno));

@@ -11,6 +11,7 @@
 #include <string.h>
 
 #include "pendulum/controller.h"
+#include "pendulum/lcm_rx.h"
 
 struct loop_counters {
     int64_t periods;
@@ -19,12 +20,14 @@ struct loop_counters {
     int64_t samples_stale;
     int64_t samples_lost;
     int64_t samples_reordered;
+    int64_t samples_implausible; /* dropped by the plausibility check (plausible.h) */
     int64_t msgs_malformed;
     int64_t swingups;
     int64_t faults;
     int64_t retries_left;
     int64_t loop_allocations;   /* heap allocations made by the loop thread since it started */
     int64_t loop_page_faults;   /* page faults taken by the loop thread since it started */
+    struct lcm_rx_counters rx;  /* the loop's receive socket (lcm_rx.h) */
 };
 
 struct loop_snapshot {
@@ -205,6 +208,7 @@ struct loop_shared {
     atomic_long commands_malformed; /* PENDULUM_OPERATOR messages not understood */
     struct snapshot_lock snap;
     struct timing_ring timing;
+    char rx_error[128];         /* why the loop could not open LCM (read after the join) */
 };
 
 #endif

@@ -22,8 +22,8 @@
  * tests/lcm/test_codec.cc checks both against the generated encoder. */
 #define DRIVE_STRING_OFFSET 29
 #define DRIVE_STRING_TAIL 83
-/* Operator commands liblcm may queue before the status thread takes them. */
-#define OPERATOR_QUEUE 1000
+/* A drain of the status socket hands the thread back after this long, to publish events. */
+#define STATUS_DRAIN_NS 20000000
 
 static const char *const mode_names[] = {"WAITING", "SWINGUP", "BALANCE", "SAFE", "FAULT",
                                          "STOPPED"};
@@ -78,6 +78,16 @@ static const char *mode_name(int m)
     return mode_names[m >= 0 && m <= 5 ? m : 0];
 }
 
+/* Every message on a channel the daemon takes that it dropped: the handlers' own counts and
+ * what either receive socket refused (oversized, or failing msg_check). */
+static int64_t malformed_total(const struct status *st, const struct loop_snapshot *snap)
+{
+    const struct lcm_rx_counters *r = lcm_rx_counters(&st->rx);
+    return snap->n.msgs_malformed + snap->n.rx.malformed + snap->n.rx.oversized + r->malformed +
+           r->oversized + atomic_load(&st->sh->drive_malformed) +
+           atomic_load(&st->sh->commands_malformed);
+}
+
 /* Every event the loop made, on PENDULUM_EVENT and in the journal, as soon as it is seen. */
 static void publish_events(struct status *st)
 {
@@ -115,24 +125,24 @@ int status_init(struct status *st, const struct daemon_settings *s, struct loop_
     qnt_hist_init(&st->lat_run, st->lat_bins, STATUS_HIST_BINS, 1.0);
     qnt_hist_init(&st->comp_run, st->comp_bins, STATUS_HIST_BINS, 1.0);
     sh->event_fd = eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
+    st->rx.fd = -1;
     st->lcm = lcm_create(s->lcm_url[0] ? s->lcm_url : NULL);
-    if (!st->lcm) {
+    const char *why = st->lcm ? lcm_rx_open(&st->rx, s->lcm_url) : "lcm_create failed";
+    if (why) {
+        fprintf(stderr, "pendulumd: %s\n", why);
         status_finalise(st);
         return -1;
     }
-    lcm_subscribe(st->lcm, "PENDULUM_DRIVE", on_drive, st);
-    /* liblcm keeps 30 messages a subscription and drops the rest uncounted: a burst of
-     * garbage must be counted, and a command never lost. */
-    lcm_subscription_t *op = lcm_subscribe(st->lcm, "PENDULUM_OPERATOR", on_operator, st);
-    if (op) {
-        lcm_subscription_set_queue_capacity(op, OPERATOR_QUEUE);
-    }
+    /* Its own socket, read until empty: a burst of garbage is counted, a command never lost
+     * in a queue (liblcm keeps 30 a subscription and drops the rest uncounted). */
+    lcm_rx_subscribe(&st->rx, "PENDULUM_DRIVE", MSG_DRIVE_STATUS, on_drive, st);
+    lcm_rx_subscribe(&st->rx, "PENDULUM_OPERATOR", MSG_OPERATOR_CMD, on_operator, st);
     return 0;
 }
 
 void status_wait_until(struct status *st, int64_t deadline_ns)
 {
-    struct pollfd p[2] = {{.fd = lcm_get_fileno(st->lcm), .events = POLLIN},
+    struct pollfd p[2] = {{.fd = lcm_rx_fd(&st->rx), .events = POLLIN},
                           {.fd = st->sh->event_fd, .events = POLLIN}};
     const nfds_t n = st->sh->event_fd >= 0 ? 2 : 1;
     for (;;) {
@@ -144,7 +154,7 @@ void status_wait_until(struct status *st, int64_t deadline_ns)
             continue;
         }
         if (p[0].revents & POLLIN) {
-            lcm_handle(st->lcm);
+            lcm_rx_drain(&st->rx, os_mono_ns() + STATUS_DRAIN_NS);
         }
         if (n > 1 && (p[1].revents & POLLIN)) {
             uint64_t count;
@@ -157,6 +167,7 @@ void status_wait_until(struct status *st, int64_t deadline_ns)
 
 void status_finalise(struct status *st)
 {
+    lcm_rx_close(&st->rx);
     if (st->lcm) {
         publish_events(st);
         lcm_destroy(st->lcm);
@@ -294,8 +305,7 @@ static void publish_ctrl(struct status *st, int whole_run)
     m.samples_stale = snap.n.samples_stale;
     m.samples_lost = snap.n.samples_lost;
     m.samples_reordered = snap.n.samples_reordered;
-    m.msgs_malformed = snap.n.msgs_malformed + atomic_load(&st->sh->drive_malformed) +
-                       atomic_load(&st->sh->commands_malformed);
+    m.msgs_malformed = malformed_total(st, &snap);
     m.swingups = snap.n.swingups;
     m.faults = snap.n.faults;
     m.retries_left = snap.n.retries_left;
@@ -368,8 +378,7 @@ void status_print_summary(struct status *st, FILE *f)
             (long long)snap.n.periods, (long long)snap.n.overruns,
             (long long)snap.n.samples_received, (long long)snap.n.samples_lost,
             (long long)snap.n.samples_stale,
-            (long long)(snap.n.msgs_malformed + atomic_load(&st->sh->drive_malformed) +
-                       atomic_load(&st->sh->commands_malformed)),
+            (long long)malformed_total(st, &snap),
             (long long)snap.n.swingups, (long long)snap.n.faults);
     if (l->n) {
         fprintf(f, "pendulumd: wake-up latency us: min %.0f mean %.1f p99 %.0f max %.0f\n",
@@ -402,6 +411,23 @@ static void summary_timing(struct summary *j, const char *key, const struct qnt_
     summary_end(j);
 }
 
+/* A receive socket's counters (lcm_rx.h), under their own names. */
+static void summary_rx(struct summary *j, const char *name, const struct lcm_rx_counters *r)
+{
+    summary_object(j, name);
+    summary_int(j, "datagrams", r->datagrams);
+    summary_int(j, "delivered", r->delivered);
+    summary_int(j, "not_lcm", r->not_lcm);
+    summary_int(j, "foreign", r->foreign);
+    summary_int(j, "oversized", r->oversized);
+    summary_int(j, "malformed", r->malformed);
+    summary_int(j, "fragments_bad", r->fragments_bad);
+    summary_int(j, "reassemblies_lost", r->reassemblies_lost);
+    summary_int(j, "kernel_drops", r->kernel_drops);
+    summary_int(j, "drains_cut", r->drains_cut);
+    summary_end(j);
+}
+
 int status_write_summary(struct status *st, const char *path, int exit_status)
 {
     read_snapshot(st);
@@ -426,8 +452,8 @@ int status_write_summary(struct status *st, const char *path, int exit_status)
     summary_int(&j, "samples_stale", n->samples_stale);
     summary_int(&j, "samples_lost", n->samples_lost);
     summary_int(&j, "samples_reordered", n->samples_reordered);
-    summary_int(&j, "msgs_malformed", n->msgs_malformed + atomic_load(&st->sh->drive_malformed) +
-                                          atomic_load(&st->sh->commands_malformed));
+    summary_int(&j, "msgs_malformed", malformed_total(st, &snap));
+    summary_int(&j, "samples_implausible", n->samples_implausible);
     summary_int(&j, "swingups", n->swingups);
     summary_int(&j, "faults", n->faults);
     summary_int(&j, "retries_left", n->retries_left);
@@ -437,6 +463,8 @@ int status_write_summary(struct status *st, const char *path, int exit_status)
     summary_int(&j, "vm_locked_kb", os_locked_kb());
     /* Periods missing from the timing figures (the status thread fell 20 s behind). */
     summary_int(&j, "untimed_periods", atomic_load(&st->sh->timing.dropped));
+    summary_rx(&j, "rx_loop", &n->rx);
+    summary_rx(&j, "rx_status", lcm_rx_counters(&st->rx));
     summary_timing(&j, "latency_us", &st->lat_run);
     summary_timing(&j, "compute_us", &st->comp_run);
     summary_end(&j);

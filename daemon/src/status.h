@@ -10,6 +10,7 @@
 #include <signal.h>
 #include <stdio.h>
 
+#include "pendulum/lcm_rx.h"
 #include "pendulum/quantile.h"
 #include "settings.h"
 #include "shared.h"
@@ -21,7 +22,8 @@
 struct status {
     const struct daemon_settings *s;
     struct loop_shared *sh;
-    lcm_t *lcm;                  /* its own instance: never contends with the loop's */
+    lcm_t *lcm;                  /* its own instance, publishing only */
+    struct lcm_rx rx;            /* PENDULUM_DRIVE, PENDULUM_OPERATOR (lcm_rx.h) */
     int64_t seq;
     struct qnt_hist lat_run, comp_run;   /* us; latency in real time only */
     int64_t lat_bins[STATUS_HIST_BINS], comp_bins[STATUS_HIST_BINS];

@@ -6,7 +6,11 @@ pendulum_add_pytest(daemon_lockstep FILE tests/daemon/test_lockstep.py LABELS si
 pendulum_add_pytest(daemon_realtime FILE tests/daemon/test_realtime.py LABELS system TIMEOUT 600 SERIAL)
 pendulum_add_pytest(daemon_faults FILE tests/daemon/test_faults.py LABELS system TIMEOUT 400 SERIAL)
 pendulum_add_pytest(daemon_notify FILE tests/daemon/test_notify.py LABELS system TIMEOUT 120 SERIAL)
+# A bus that lies (issue 10): oversized fragments, a junk flood, forged samples; timing figures.
+pendulum_add_pytest(daemon_bus_attacks FILE tests/daemon/test_bus_attacks.py LABELS system TIMEOUT 400 SERIAL)
 pendulum_add_gtest(daemon_supervisor SOURCES test_supervisor.cc LIBS pendulumd_supervisor
+  LABELS unit TIMEOUT 30)
+pendulum_add_gtest(daemon_plausible SOURCES test_plausible.cc LIBS pendulumd_supervisor
   LABELS unit TIMEOUT 30)
 # A timing figure: alone on the two cores, although lockstep.
 pendulum_add_pytest(daemon_replan_timing FILE tests/daemon/test_replan_timing.py LABELS sim TIMEOUT 600 SERIAL)

@@ -9,6 +9,7 @@
 #include "pendulum_ctrl_status_t.h"
 #include "pendulum_drive_status_t.h"
 #include "pendulum_force_cmd_t.h"
+#include "pendulum_operator_cmd_t.h"
 #include "pendulum_plant_truth_t.h"
 #include "pendulum_q8_sample_t.h"
 #include "plant.h"
@@ -117,6 +118,8 @@ static int64_t fingerprint(enum msg_type t)
         return __pendulum_drive_status_t_get_hash();
     case MSG_PLANT_TRUTH:
         return __pendulum_plant_truth_t_get_hash();
+    case MSG_OPERATOR_CMD:
+        return __pendulum_operator_cmd_t_get_hash();
     case MSG_TYPE_COUNT:
         break;
     }
@@ -136,6 +139,8 @@ static int decode(enum msg_type t, const void *buf, int len, int naive)
         DECODE(pendulum_drive_status_t, buf, len);
     case MSG_PLANT_TRUTH:
         DECODE(pendulum_plant_truth_t, buf, len);
+    case MSG_OPERATOR_CMD:
+        DECODE(pendulum_operator_cmd_t, buf, len);
     case MSG_TYPE_COUNT:
         break;
     }

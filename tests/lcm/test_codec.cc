@@ -12,6 +12,7 @@ extern "C" {
 #include "pendulum_ctrl_status_t.h"
 #include "pendulum_drive_status_t.h"
 #include "pendulum_force_cmd_t.h"
+#include "pendulum_operator_cmd_t.h"
 #include "pendulum_plant_truth_t.h"
 #include "pendulum_q8_sample_t.h"
 }
@@ -34,6 +35,7 @@ PENDULUM_CODEC(pendulum_force_cmd_t);
 PENDULUM_CODEC(pendulum_plant_truth_t);
 PENDULUM_CODEC(pendulum_ctrl_status_t);
 PENDULUM_CODEC(pendulum_drive_status_t);
+PENDULUM_CODEC(pendulum_operator_cmd_t);
 
 template <typename T>
 std::vector<uint8_t> encode(const T &m)
@@ -276,6 +278,7 @@ TEST(Codec, LayoutsAndMaxSizesMatchTheEncoder)
     expect_layout<pendulum_q8_sample_t>(MSG_Q8_SAMPLE, none);
     expect_layout<pendulum_force_cmd_t>(MSG_FORCE_CMD, none);
     expect_layout<pendulum_plant_truth_t>(MSG_PLANT_TRUTH, none);
+    expect_layout<pendulum_operator_cmd_t>(MSG_OPERATOR_CMD, none);
     expect_layout<pendulum_ctrl_status_t>(MSG_CTRL_STATUS, [](pendulum_ctrl_status_t *m, char **s) {
         m->mode_name = s[0];
         m->reason = s[1];

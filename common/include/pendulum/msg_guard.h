@@ -28,6 +28,7 @@ enum msg_type {
     MSG_CTRL_STATUS,
     MSG_DRIVE_STATUS,
     MSG_PLANT_TRUTH,
+    MSG_OPERATOR_CMD,
     MSG_TYPE_COUNT,
 };
 

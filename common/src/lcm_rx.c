@@ -1,0 +1,457 @@
+#include "pendulum/lcm_rx.h"
+
+#include <arpa/inet.h>
+#include <errno.h>
+#include <netinet/in.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "pendulum/os.h"
+
+/* LCM's udpm wire format (lcm/udpm_util.h): every field big-endian.
+ * Short message: magic "LC02", msg_seqno, channel with its NUL, the message.
+ * Fragment: magic "LC03", msg_seqno, msg_size, fragment_offset, fragment_no (16 bits),
+ * fragments_in_msg (16 bits); fragment 0 then has the channel with its NUL; then the data. */
+#define MAGIC_SHORT 0x4c433032u
+#define MAGIC_LONG 0x4c433033u
+#define SHORT_HEADER 8
+#define LONG_HEADER 20
+#define DEFAULT_URL "udpm://239.255.76.67:7667?ttl=0"
+#define DEFAULT_RCVBUF (2 * 1024 * 1024)
+
+static uint32_t be32(const uint8_t *p)
+{
+    return (uint32_t)p[0] << 24 | (uint32_t)p[1] << 16 | (uint32_t)p[2] << 8 | (uint32_t)p[3];
+}
+
+static uint16_t be16(const uint8_t *p)
+{
+    return (uint16_t)((uint16_t)p[0] << 8 | p[1]);
+}
+
+/* udpm://ADDRESS:PORT?options: the group, the port and recv_buf_size (0: not given). */
+static const char *parse_url(const char *url, struct in_addr *group, uint16_t *port, int *rcvbuf)
+{
+    static const char prefix[] = "udpm://";
+    if (strncmp(url, prefix, sizeof prefix - 1) != 0) {
+        return "only udpm:// URLs can be received (the bounded receive path reads udpm)";
+    }
+    const char *host = url + sizeof prefix - 1;
+    const char *colon = strchr(host, ':');
+    const char *q = strchr(host, '?');
+    char addr[64];
+    size_t alen = (size_t)((colon && (!q || colon < q) ? colon : q ? q : host + strlen(host)) - host);
+    if (alen == 0 || alen >= sizeof addr) {
+        return "no multicast address in the URL";
+    }
+    memcpy(addr, host, alen);
+    addr[alen] = 0;
+    if (inet_pton(AF_INET, addr, group) != 1 || !IN_MULTICAST(ntohl(group->s_addr))) {
+        return "the URL's address is not an IPv4 multicast group";
+    }
+    *port = 7667;
+    if (colon && (!q || colon < q)) {
+        char *end;
+        long p = strtol(colon + 1, &end, 10);
+        if (end == colon + 1 || p < 1 || p > 65535 || (*end && *end != '?')) {
+            return "the URL's port is not in 1..65535";
+        }
+        *port = (uint16_t)p;
+    }
+    *rcvbuf = 0;
+    for (const char *opt = q ? q + 1 : NULL; opt && *opt;) {
+        const size_t n = strcspn(opt, "&,");
+        static const char key[] = "recv_buf_size=";
+        if (n > sizeof key - 1 && !strncmp(opt, key, sizeof key - 1)) {
+            long v = strtol(opt + sizeof key - 1, NULL, 0);
+            *rcvbuf = v > 0 && v < (1L << 30) ? (int)v : 0;
+        }
+        opt += n + (opt[n] ? 1 : 0);
+    }
+    return NULL;
+}
+
+const char *lcm_rx_open(struct lcm_rx *rx, const char *url)
+{
+    memset(rx, 0, sizeof *rx);
+    rx->fd = -1;
+    if (!url || !url[0]) {
+        url = getenv("LCM_DEFAULT_URL");
+    }
+    if (!url || !url[0]) {
+        url = DEFAULT_URL;
+    }
+    struct in_addr group;
+    uint16_t port;
+    int rcvbuf;
+    const char *why = parse_url(url, &group, &port, &rcvbuf);
+    if (why) {
+        return why;
+    }
+    const int fd = socket(AF_INET, SOCK_DGRAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
+    if (fd < 0) {
+        return "cannot open a UDP socket";
+    }
+    const int one = 1;
+    /* As liblcm's receive socket does: every LCM program on the host binds the same port. */
+    if (setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one) < 0 ||
+        setsockopt(fd, SOL_SOCKET, SO_REUSEPORT, &one, sizeof one) < 0) {
+        close(fd);
+        return "cannot set SO_REUSEADDR/SO_REUSEPORT";
+    }
+    /* A buffer that holds a flood's worth of periods; beyond rmem_max only with CAP_NET_ADMIN. */
+    const int want = rcvbuf ? rcvbuf : DEFAULT_RCVBUF;
+    if (setsockopt(fd, SOL_SOCKET, SO_RCVBUFFORCE, &want, sizeof want) < 0) {
+        (void)setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &want, sizeof want);
+    }
+    socklen_t sl = sizeof rx->rcvbuf;
+    (void)getsockopt(fd, SOL_SOCKET, SO_RCVBUF, &rx->rcvbuf, &sl);
+    /* The kernel's drop count and its receive time come with each datagram. */
+    (void)setsockopt(fd, SOL_SOCKET, SO_RXQ_OVFL, &one, sizeof one);
+    (void)setsockopt(fd, SOL_SOCKET, SO_TIMESTAMPNS, &one, sizeof one);
+    struct sockaddr_in a = {.sin_family = AF_INET, .sin_port = htons(port),
+                            .sin_addr.s_addr = htonl(INADDR_ANY)};
+    if (bind(fd, (struct sockaddr *)&a, sizeof a) < 0) {
+        close(fd);
+        return "cannot bind the LCM port";
+    }
+    struct ip_mreq mreq = {.imr_multiaddr = group, .imr_interface.s_addr = htonl(INADDR_ANY)};
+    if (setsockopt(fd, IPPROTO_IP, IP_ADD_MEMBERSHIP, &mreq, sizeof mreq) < 0) {
+        close(fd);
+        return "cannot join the LCM multicast group (is there a multicast route?)";
+    }
+    rx->fd = fd;
+    return NULL;
+}
+
+static int subscribe(struct lcm_rx *rx, const char *channel, enum msg_type type,
+                     lcm_rx_handler_t handler, void *user, int checked)
+{
+    const int max = msg_max_size(type);
+    if (rx->nsubs >= LCM_RX_SUBS_MAX || strlen(channel) > LCM_RX_CHANNEL_MAX || max <= 0 ||
+        max > LCM_RX_MSG_MAX || !handler) {
+        return -1;
+    }
+    struct lcm_rx_sub *s = &rx->subs[rx->nsubs++];
+    memset(s, 0, sizeof *s);
+    strcpy(s->channel, channel);
+    s->type = type;
+    s->max_size = max;
+    s->checked = checked;
+    s->handler = handler;
+    s->user = user;
+    return 0;
+}
+
+int lcm_rx_subscribe(struct lcm_rx *rx, const char *channel, enum msg_type type,
+                     lcm_rx_handler_t handler, void *user)
+{
+    return subscribe(rx, channel, type, handler, user, 1);
+}
+
+int lcm_rx_subscribe_unchecked(struct lcm_rx *rx, const char *channel, enum msg_type type,
+                               lcm_rx_handler_t handler, void *user)
+{
+    return subscribe(rx, channel, type, handler, user, 0);
+}
+
+int lcm_rx_fd(const struct lcm_rx *rx)
+{
+    return rx->fd;
+}
+
+const struct lcm_rx_counters *lcm_rx_counters(const struct lcm_rx *rx)
+{
+    return &rx->n;
+}
+
+int64_t lcm_rx_dropped(const struct lcm_rx *rx, const char *channel)
+{
+    for (int i = 0; i < rx->nsubs; i++) {
+        if (!strcmp(rx->subs[i].channel, channel)) {
+            return rx->subs[i].dropped;
+        }
+    }
+    return 0;
+}
+
+void lcm_rx_close(struct lcm_rx *rx)
+{
+    if (rx->fd >= 0) {
+        close(rx->fd);
+    }
+    rx->fd = -1;
+}
+
+/* The channel at @p p (at most @p n bytes left): its length, or -1 without a NUL in time. */
+static int channel_at(const uint8_t *p, int n)
+{
+    const int lim = n < LCM_RX_CHANNEL_MAX + 1 ? n : LCM_RX_CHANNEL_MAX + 1;
+    const uint8_t *z = memchr(p, 0, (size_t)(lim > 0 ? lim : 0));
+    return z ? (int)(z - p) : -1;
+}
+
+static int find_sub(const struct lcm_rx *rx, const uint8_t *channel)
+{
+    for (int i = 0; i < rx->nsubs; i++) {
+        if (!strcmp(rx->subs[i].channel, (const char *)channel)) {
+            return i;
+        }
+    }
+    return -1;
+}
+
+static int deliver(struct lcm_rx *rx, int sub, const uint8_t *data, int len, int64_t utime)
+{
+    struct lcm_rx_sub *s = &rx->subs[sub];
+    if (s->checked && !msg_check(s->type, data, len)) {
+        rx->n.malformed++;
+        s->dropped++;
+        return 0;
+    }
+    lcm_recv_buf_t rb = {.data = (void *)data, .data_size = (uint32_t)len, .recv_utime = utime,
+                         .lcm = NULL};
+    rx->n.delivered++;
+    s->handler(&rb, s->channel, s->user);
+    return 1;
+}
+
+static int oversized(struct lcm_rx *rx, int sub)
+{
+    rx->n.oversized++;
+    rx->subs[sub].dropped++;
+    return 0;
+}
+
+static struct lcm_rx_frag *frag_slot(struct lcm_rx *rx, uint32_t addr, uint16_t port,
+                                     uint32_t seqno, uint32_t size, uint16_t count)
+{
+    struct lcm_rx_frag *oldest = NULL;
+    for (int i = 0; i < LCM_RX_FRAG_SLOTS; i++) {
+        struct lcm_rx_frag *f = &rx->frag[i];
+        if (f->used && f->from_addr == addr && f->from_port == port && f->seqno == seqno) {
+            if (f->size == size && f->count == count) {
+                return f;
+            }
+            f->used = 0; /* the same number for another message: the old one is lost */
+            rx->n.reassemblies_lost++;
+        }
+        if (!f->used) {
+            if (!oldest || oldest->used) {
+                oldest = f;
+            }
+        } else if (!oldest || (oldest->used && f->age < oldest->age)) {
+            oldest = f;
+        }
+    }
+    if (oldest->used) {
+        rx->n.reassemblies_lost++;
+    }
+    oldest->used = 1;
+    oldest->from_addr = addr;
+    oldest->from_port = port;
+    oldest->seqno = seqno;
+    oldest->size = size;
+    oldest->count = count;
+    oldest->have = 0;
+    oldest->sub = -1;
+    oldest->age = ++rx->frag_clock;
+    return oldest;
+}
+
+/* The largest message any subscription takes: a fragment without its channel is bounded by it. */
+static uint32_t largest_bound(const struct lcm_rx *rx)
+{
+    int m = 0;
+    for (int i = 0; i < rx->nsubs; i++) {
+        m = rx->subs[i].max_size > m ? rx->subs[i].max_size : m;
+    }
+    return (uint32_t)m;
+}
+
+static int on_fragment(struct lcm_rx *rx, int i, int truncated)
+{
+    const uint8_t *b = rx->buf[i];
+    const int len = rx->len[i];
+    if (len < LONG_HEADER) {
+        rx->n.not_lcm++;
+        return 0;
+    }
+    const uint32_t seqno = be32(b + 4), size = be32(b + 8), offset = be32(b + 12);
+    const uint16_t no = be16(b + 16), count = be16(b + 18);
+    const uint8_t *data = b + LONG_HEADER;
+    int dlen = len - LONG_HEADER;
+    int sub = -1;
+    if (no == 0) {
+        const int clen = channel_at(data, dlen);
+        if (clen < 0) {
+            rx->n.not_lcm++;
+            return 0;
+        }
+        sub = find_sub(rx, data);
+        if (sub < 0) {
+            rx->n.foreign++;
+            return 0;
+        }
+        /* The claim is judged before anything is copied: 4 MB or 128 MB cost nothing here. */
+        if (size > (uint32_t)rx->subs[sub].max_size || truncated) {
+            return oversized(rx, sub);
+        }
+        data += clen + 1;
+        dlen -= clen + 1;
+    } else if (size > largest_bound(rx)) {
+        /* Not a message any subscription here could take (its channel came in fragment 0). */
+        rx->n.foreign++;
+        return 0;
+    }
+    if (count == 0 || count > 64 || no >= count || size == 0 || offset > size ||
+        (uint32_t)dlen > size - offset) {
+        rx->n.fragments_bad++;
+        return 0;
+    }
+    struct lcm_rx_frag *f =
+        frag_slot(rx, rx->from_addr[i], rx->from_port[i], seqno, size, count);
+    const uint64_t bit = 1ull << no;
+    if (f->have & bit) {
+        rx->n.fragments_bad++;
+        return 0;
+    }
+    memcpy(f->data + offset, data, (size_t)dlen);
+    f->have |= bit;
+    f->recv_utime = rx->stamp_us[i];
+    if (no == 0) {
+        f->sub = sub;
+    }
+    const uint64_t all = count == 64 ? ~0ull : (1ull << count) - 1;
+    if (f->have != all) {
+        return 0;
+    }
+    f->used = 0;
+    return deliver(rx, f->sub, f->data, (int)f->size, f->recv_utime);
+}
+
+/* One datagram of the batch: @return 1 when it completed a message that was delivered. */
+static int on_datagram(struct lcm_rx *rx, int i)
+{
+    const uint8_t *b = rx->buf[i];
+    const int len = rx->len[i];
+    const int truncated = (rx->flags[i] & MSG_TRUNC) || len >= LCM_RX_DGRAM_MAX;
+    rx->n.datagrams++;
+    if (len < SHORT_HEADER) {
+        rx->n.not_lcm++;
+        return 0;
+    }
+    const uint32_t magic = be32(b);
+    if (magic == MAGIC_LONG) {
+        return on_fragment(rx, i, truncated);
+    }
+    if (magic != MAGIC_SHORT) {
+        rx->n.not_lcm++;
+        return 0;
+    }
+    const int clen = channel_at(b + SHORT_HEADER, len - SHORT_HEADER);
+    if (clen < 0) {
+        rx->n.not_lcm++;
+        return 0;
+    }
+    const int sub = find_sub(rx, b + SHORT_HEADER);
+    if (sub < 0) {
+        rx->n.foreign++;
+        return 0;
+    }
+    const int off = SHORT_HEADER + clen + 1;
+    if (truncated || len - off > rx->subs[sub].max_size) {
+        return oversized(rx, sub);
+    }
+    return deliver(rx, sub, b + off, len - off, rx->stamp_us[i]);
+}
+
+/* Reads up to @p want datagrams into the batch, without waiting. @return how many. */
+static int refill(struct lcm_rx *rx, int want)
+{
+    struct mmsghdr h[LCM_RX_BATCH];
+    struct iovec iov[LCM_RX_BATCH];
+    struct sockaddr_in from[LCM_RX_BATCH];
+    memset(h, 0, sizeof h[0] * (size_t)want);
+    for (int i = 0; i < want; i++) {
+        iov[i].iov_base = rx->buf[i];
+        iov[i].iov_len = LCM_RX_DGRAM_MAX;
+        h[i].msg_hdr.msg_iov = &iov[i];
+        h[i].msg_hdr.msg_iovlen = 1;
+        h[i].msg_hdr.msg_name = &from[i];
+        h[i].msg_hdr.msg_namelen = sizeof from[i];
+        h[i].msg_hdr.msg_control = rx->ctl[i];
+        h[i].msg_hdr.msg_controllen = sizeof rx->ctl[i];
+    }
+    rx->next = rx->avail = 0;
+    const int n = rx->fd >= 0 ? recvmmsg(rx->fd, h, (unsigned)want, MSG_DONTWAIT, NULL) : -1;
+    if (n <= 0) {
+        return 0;
+    }
+    int64_t now_us = -1;
+    for (int i = 0; i < n; i++) {
+        rx->len[i] = (int)h[i].msg_len;
+        rx->flags[i] = h[i].msg_hdr.msg_flags;
+        rx->from_addr[i] = from[i].sin_addr.s_addr;
+        rx->from_port[i] = from[i].sin_port;
+        rx->stamp_us[i] = -1;
+        for (struct cmsghdr *c = CMSG_FIRSTHDR(&h[i].msg_hdr); c;
+             c = CMSG_NXTHDR(&h[i].msg_hdr, c)) {
+            if (c->cmsg_level != SOL_SOCKET) {
+                continue;
+            }
+            if (c->cmsg_type == SO_TIMESTAMPNS) {
+                struct timespec ts;
+                memcpy(&ts, CMSG_DATA(c), sizeof ts);
+                rx->stamp_us[i] = (int64_t)ts.tv_sec * 1000000 + ts.tv_nsec / 1000;
+            } else if (c->cmsg_type == SO_RXQ_OVFL) {
+                uint32_t drops;
+                memcpy(&drops, CMSG_DATA(c), sizeof drops);
+                /* The socket's running count: the newest is the total. */
+                if ((int64_t)drops > rx->n.kernel_drops) {
+                    rx->n.kernel_drops = drops;
+                }
+            }
+        }
+        if (rx->stamp_us[i] < 0) {
+            now_us = now_us < 0 ? os_wall_us() : now_us;
+            rx->stamp_us[i] = now_us;
+        }
+    }
+    rx->avail = n;
+    return n;
+}
+
+int lcm_rx_drain(struct lcm_rx *rx, int64_t limit_ns)
+{
+    int delivered = 0;
+    for (;;) {
+        const int n = refill(rx, LCM_RX_BATCH);
+        for (int i = 0; i < n; i++) {
+            delivered += on_datagram(rx, i);
+        }
+        rx->next = rx->avail = 0;
+        if (n < LCM_RX_BATCH) {
+            return delivered; /* the socket is empty */
+        }
+        if (limit_ns > 0 && os_mono_ns() >= limit_ns) {
+            rx->n.drains_cut++;
+            return delivered;
+        }
+    }
+}
+
+int lcm_rx_handle_one(struct lcm_rx *rx)
+{
+    /* One datagram at a time: nothing stays in the batch that poll() would not show. */
+    while (refill(rx, 1) == 1) {
+        rx->next = rx->avail = 0;
+        if (on_datagram(rx, 0)) {
+            return 1;
+        }
+    }
+    return 0;
+}
