@@ -1,6 +1,6 @@
 # Pieces the daemon and the simulator share beyond the mathematics: the INI configuration,
 # the operating-system layer (real-time scheduling, memory locking, clocks, sd_notify),
-# the Q8 encoder conventions, the command line, the bounded LCM drain, percentiles, the
+# the Q8 encoder conventions, the command line, the bounded LCM receive path, percentiles, the
 # machine-readable summary, and the CANopen and CiA 402 codecs of the drive link.
 file(GLOB PENDULUM_COMMON_SOURCES CONFIGURE_DEPENDS src/*.c)
 add_library(pendulum_common STATIC ${PENDULUM_COMMON_SOURCES})

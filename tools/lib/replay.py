@@ -27,8 +27,6 @@ import lcm_tools
 import pendulum_hil as hil
 
 CHANNEL_REGEX = "^PENDULUM_Q8$"
-# pendulumd's liblcm instances: the status side's and the loop's (daemon/src/status.c, loop.c).
-DAEMON_LCM_INSTANCES = 2
 
 
 def recorded(log):
@@ -61,7 +59,7 @@ def replay(log, build_dir, work_dir, speed=0.2, ctl_sets=(), url=hil.LCM_URL, ti
         raise ValueError(f"no PENDULUM_Q8 in {log}")
     os.makedirs(work_dir, exist_ok=True)
     lc = lcm.LCM(url)
-    got, status, self_tests = {}, [], []
+    got, status = {}, []
 
     def on_force(ch, data):
         m = force_cmd_t.decode(data)
@@ -70,8 +68,7 @@ def replay(log, build_dir, work_dir, speed=0.2, ctl_sets=(), url=hil.LCM_URL, ti
     def on_ctrl(ch, data):
         status.append(ctrl_status_t.decode(data))
 
-    subs = [lc.subscribe("PENDULUM_FORCE", on_force), lc.subscribe("PENDULUM_CTRL", on_ctrl),
-            lc.subscribe("LCM_SELF_TEST", lambda ch, data: self_tests.append(1))]
+    subs = [lc.subscribe("PENDULUM_FORCE", on_force), lc.subscribe("PENDULUM_CTRL", on_ctrl)]
     for s in subs:
         s.set_queue_capacity(200000)
     env = dict(os.environ, LCM_DEFAULT_URL=url)
@@ -81,13 +78,14 @@ def replay(log, build_dir, work_dir, speed=0.2, ctl_sets=(), url=hil.LCM_URL, ti
     daemon = hil.Process("pendulumd-replay", args, work_dir, env)
     player = None
     try:
-        # Ready once both of its LCM instances (status side, loop) have passed liblcm's self
-        # test, which each announces on LCM_SELF_TEST: the loop subscribes right after its own.
-        # Its first status comes earlier, from the status side alone: a sample sent then is lost.
+        # Ready once its first status is out: the status side publishes it after the loop
+        # thread has started, and the loop opens its receive socket (lcm_rx) first thing, in
+        # microseconds; the pause below covers that. (liblcm's LCM_SELF_TEST is gone: the
+        # daemon publishes through liblcm only, which then opens no receive side.)
         t_end = time.monotonic() + 10
-        while len(self_tests) < DAEMON_LCM_INSTANCES and time.monotonic() < t_end and daemon.alive():
+        while not status and time.monotonic() < t_end and daemon.alive():
             lc.handle_timeout(50)
-        if len(self_tests) < DAEMON_LCM_INSTANCES:
+        if not status:
             raise RuntimeError("the replay daemon did not start:\n" + daemon.output()[-2000:])
         t_end = time.monotonic() + 0.3
         while time.monotonic() < t_end:
