@@ -23,6 +23,8 @@
 /* A drain reads the socket until it is empty (lcm_rx.h); this only guards against a sender
  * faster than the drain, so that a flood cannot take the period. */
 #define DRAIN_LIMIT_NS 1000000
+/* Lockstep: the longest wait for the status side to publish a status period's snapshot. */
+#define STATUS_WAIT_NS 50000000
 /* After a gap the estimate is carried across at most this many periods of the plant's time
  * (0.2 s at 200 Hz): bounded work in the period that follows. */
 #define GAP_PREDICT_MAX 40
@@ -63,7 +65,8 @@ struct loop {
     double card_to_loop;         /* loop time minus card time at the zero, s */
     double u_prev;               /* force sent last period */
     int64_t force_seq;
-    int64_t plan_wait_ns;        /* lockstep: this period's wait for the planner */
+    int64_t plan_wait_ns;        /* lockstep: this period's wait for the planner and status */
+    int64_t status_every;        /* lockstep: loop periods per PENDULUM_CTRL */
 
     struct loop_snapshot snap;
     struct ctl_output out;       /* the last solve */
@@ -152,6 +155,7 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
     l->sample_seq_seen = -1;
     l->force_seq = 0;
     l->rx.fd = -1;
+    l->status_every = (int64_t)(1.0 / (s->status_rate * s->period) + 0.5);
     plaus_config_default(&l->plc);
     plaus_init(&l->pls);
     settings_sup_config(s, &l->supc);
@@ -335,6 +339,32 @@ static void estimate(struct loop *l, struct sup_input *in)
     in->t = l->t;
 }
 
+/* An eventfd write never blocks (EFD_NONBLOCK; its counter cannot fill at this rate). */
+static void wake_status(struct loop *l)
+{
+    if (l->sh->event_fd >= 0) {
+        const uint64_t one = 1;
+        ssize_t w = write(l->sh->event_fd, &one, sizeof one);
+        (void)w;
+    }
+}
+
+/* Lockstep runs as fast as the plant answers: at each status period of loop periods the
+ * status side is woken and the loop waits (at most STATUS_WAIT_NS, counted as pacing like the
+ * planner's wait) until it has published this snapshot, so that every status period gets its
+ * PENDULUM_CTRL however loaded the host is. */
+static void await_status(struct loop *l, int64_t slot)
+{
+    const int64_t t0 = os_mono_ns();
+    wake_status(l);
+    while (atomic_load_explicit(&l->sh->status_slot, memory_order_acquire) < slot &&
+           !atomic_load_explicit(&l->sh->stop, memory_order_relaxed) &&
+           os_mono_ns() - t0 < STATUS_WAIT_NS) {
+        os_sleep_until(os_mono_ns() + 20000);
+    }
+    l->plan_wait_ns += os_mono_ns() - t0;
+}
+
 static void push_event(struct loop *l, int from_mode, int command)
 {
     struct loop_event e = {
@@ -346,11 +376,8 @@ static void push_event(struct loop *l, int from_mode, int command)
         .command = command,
     };
     memcpy(e.reason, l->sup.reason, sizeof e.reason);
-    if (event_push(&l->sh->events, &e) == 0 && l->sh->event_fd >= 0) {
-        /* An eventfd write never blocks (EFD_NONBLOCK; its counter cannot fill at this rate). */
-        const uint64_t one = 1;
-        ssize_t w = write(l->sh->event_fd, &one, sizeof one);
-        (void)w;
+    if (event_push(&l->sh->events, &e) == 0) {
+        wake_status(l);
     }
 }
 
@@ -440,6 +467,9 @@ static void finish_period(struct loop *l)
         l->snap.n.loop_allocations = l->alloc0 < 0 ? -1 : alloc_count_get() - l->alloc0;
     }
     snapshot_write(&l->sh->snap, &l->snap);
+    if (l->s->lockstep && l->status_every > 0 && l->snap.n.periods % l->status_every == 0) {
+        await_status(l, l->snap.n.periods / l->status_every);
+    }
     l->t += l->s->period;
 }
 

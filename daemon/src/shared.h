@@ -208,6 +208,9 @@ struct loop_shared {
     atomic_long commands_malformed; /* PENDULUM_OPERATOR messages not understood */
     struct snapshot_lock snap;
     struct timing_ring timing;
+    /* Lockstep: the status period (loop periods / status_every) last published; the loop waits
+     * for it at each, so that PENDULUM_CTRL does not depend on how fast the run goes. */
+    atomic_llong status_slot;
     char rx_error[128];         /* why the loop could not open LCM (read after the join) */
 };
 

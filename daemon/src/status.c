@@ -161,6 +161,9 @@ void status_wait_until(struct status *st, int64_t deadline_ns)
             ssize_t r = read(st->sh->event_fd, &count, sizeof count);
             (void)r;
             publish_events(st);
+            if (st->s->lockstep) {
+                return; /* the loop's wake-up: a status period of loop periods has passed */
+            }
         }
     }
 }
@@ -339,12 +342,17 @@ void status_run(struct status *st, const volatile sig_atomic_t *stop)
         }
         if (s->lockstep) {
             const int64_t periods = st->snap.n.periods;
-            if (last_published >= 0 && periods - last_published < lockstep_every) {
+            /* Once per status period of loop periods (the loop wakes this thread at each). */
+            const int64_t slot = lockstep_every > 0 ? periods / lockstep_every : periods;
+            if (last_published >= 0 && slot == last_published) {
                 continue;
             }
-            last_published = periods;
+            last_published = slot;
         }
         publish_ctrl(st, 0);
+        if (s->lockstep) {
+            atomic_store_explicit(&sh->status_slot, last_published, memory_order_release);
+        }
         /* Ready once the loop runs its periods (with or without a plant: a service must not
          * fail to start because the rig is off); STATUS= says what it is doing. */
         if (!told_ready && atomic_load(&sh->ready)) {
