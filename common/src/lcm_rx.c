@@ -363,7 +363,9 @@ static int on_datagram(struct lcm_rx *rx, int i)
         return 0;
     }
     const int off = SHORT_HEADER + clen + 1;
-    if (truncated || len - off > rx->subs[sub].max_size) {
+    /* Unchecked: a whole datagram in the buffer costs nothing more; its handler judges it. */
+    const int bound = rx->subs[sub].checked ? rx->subs[sub].max_size : LCM_RX_MSG_MAX;
+    if (truncated || len - off > bound) {
         return oversized(rx, sub);
     }
     return deliver(rx, sub, b + off, len - off, rx->stamp_us[i]);

@@ -139,9 +139,10 @@ int lcm_rx_subscribe(struct lcm_rx *rx, const char *channel, enum msg_type type,
                      lcm_rx_handler_t handler, void *user);
 
 /**
- * As lcm_rx_subscribe, but only the size bound of @p type applies: the handler gets every
- * message of at most msg_max_size(type) bytes and judges it itself (for a type without strings,
- * whose generated decoder allocates nothing, when the handler tells a foreign type from damage).
+ * As lcm_rx_subscribe, but without msg_check(): the handler gets every short (unfragmented)
+ * message that fits the datagram buffer (LCM_RX_MSG_MAX), and judges it itself; fragments are
+ * still bounded by msg_max_size(type). For a type without strings, whose generated decoder
+ * allocates nothing, when the handler tells another type (longer, say) from damage.
  */
 int lcm_rx_subscribe_unchecked(struct lcm_rx *rx, const char *channel, enum msg_type type,
                                lcm_rx_handler_t handler, void *user);
