@@ -2,7 +2,8 @@
  * pendulum-canbridge: the controller's side of the drive link. PENDULUM_FORCE in (LCM), the
  * CANopen master of one CiA 402 drive on a SocketCAN interface, PENDULUM_DRIVE out.
  *
- * One thread under SCHED_FIFO polls the LCM socket, the CAN socket and its own deadlines; the
+ * One thread under SCHED_FIFO polls the LCM socket (its own bounded reader, lcm_rx.h; liblcm
+ * only publishes), the CAN socket and its own deadlines; the
  * logic lives in bridge.c, fed with what this file reads and sending what it queues. The
  * interface may be absent or down at start and go and come at any time: the bridge reports
  * BUS_DOWN, looks for it every 100 ms, and boots the drive again once it is back.
@@ -24,6 +25,7 @@
 #include <unistd.h>
 
 #include "bridge.h"
+#include "pendulum/lcm_rx.h"
 #include "pendulum/os.h"
 #include "pendulum_drive_status_t.h"
 #include "pendulum_force_cmd_t.h"
@@ -34,13 +36,16 @@
 #define LINK_POLL_NS 100000000LL
 #define RX_BURST 32
 #define STACK_PREFAULT (64 * 1024)
+/* A drain reads the LCM socket until it is empty; this guards the CAN side against a flood. */
+#define DRAIN_LIMIT_NS 1000000
 
 static volatile sig_atomic_t stop_signal;
 
 struct canbridge {
     const struct canbridge_settings *s;
     struct bridge b;
-    lcm_t *lcm;
+    lcm_t *lcm;                /* publishing only */
+    struct lcm_rx rx;          /* PENDULUM_FORCE */
     int fd;                    /* the CAN socket, -1 while the link is down */
     int warned_no_can;
     int64_t next_link_check_ns, next_pub_ns, next_wd_ns, wd_period_ns;
@@ -221,7 +226,7 @@ static void publish(struct canbridge *cb)
     m.error_code = (int16_t)b->error_code;
     m.frames_rx = b->frames_rx;
     m.frames_tx = b->frames_tx;
-    m.frames_bad = b->frames_bad + cb->forces_bad;
+    m.frames_bad = b->frames_bad + cb->forces_bad + lcm_rx_counters(&cb->rx)->oversized;
     const int64_t now = os_mono_ns();
     m.heartbeat_age_us = b->last_hb_ns < 0 ? -1 : (now - b->last_hb_ns) / 1000;
     m.bus_state = (int8_t)b->bus;
@@ -268,7 +273,7 @@ static int64_t min64(int64_t a, int64_t b) { return a < b ? a : b; }
 
 static void run(struct canbridge *cb)
 {
-    const int lcm_fd = lcm_get_fileno(cb->lcm);
+    const int lcm_fd = lcm_rx_fd(&cb->rx);
     while (!stop_signal) {
         int64_t now = os_mono_ns();
         check_link(cb, now);
@@ -292,7 +297,7 @@ static void run(struct canbridge *cb)
             continue;
         now = os_mono_ns();
         if (p[0].revents & POLLIN)
-            lcm_handle_timeout(cb->lcm, 0);
+            lcm_rx_drain(&cb->rx, now + DRAIN_LIMIT_NS);
         if (cb->fd >= 0 && (p[1].revents & (POLLIN | POLLERR)))
             read_can(cb, now);
         flush_tx(cb, now);
@@ -370,13 +375,19 @@ int main(int argc, char **argv)
     cb.s = &settings;
     cb.fd = -1;
     cb.last_phase = (enum bridge_phase)-1;
-    /* After SCHED_FIFO: liblcm's receive thread inherits it and delivers the commands. */
     cb.lcm = lcm_create(settings.lcm_url[0] ? settings.lcm_url : NULL);
     if (!cb.lcm) {
         fprintf(stderr, "pendulum-canbridge: cannot create LCM\n");
         return 1;
     }
-    lcm_subscribe(cb.lcm, "PENDULUM_FORCE", on_force, &cb);
+    const char *why = lcm_rx_open(&cb.rx, settings.lcm_url);
+    if (why) {
+        fprintf(stderr, "pendulum-canbridge: cannot receive PENDULUM_FORCE: %s\n", why);
+        lcm_destroy(cb.lcm);
+        return 1;
+    }
+    /* Size-bounded; on_force counts what does not decode (force_cmd_t has no string). */
+    lcm_rx_subscribe_unchecked(&cb.rx, "PENDULUM_FORCE", MSG_FORCE_CMD, on_force, &cb);
     const int64_t now = os_mono_ns();
     bridge_init(&cb.b, &settings.b, now);
     cb.wd_period_ns = os_watchdog_ns() / 2;
@@ -389,6 +400,7 @@ int main(int argc, char **argv)
     os_notify("STOPPING=1");
     say_goodbye(&cb);
     close_can(&cb);
+    lcm_rx_close(&cb.rx);
     lcm_destroy(cb.lcm);
     return 0;
 }
