@@ -254,3 +254,60 @@ def test_one_forged_sample_changes_nothing(tmp_path, kind):
         daemon = r.summaries()["pendulumd"]
     assert rc["pendulumd"] == 0
     assert daemon["samples_implausible"] >= 1
+
+
+def fragments(channel, payload, seqno, size):
+    """LCM's fragmented form ("LC03") of one message, cut into pieces of `size` bytes."""
+    import struct
+    pieces = [payload[i:i + size] for i in range(0, len(payload), size)]
+    out = []
+    for no, piece in enumerate(pieces):
+        hdr = struct.pack(">IIIIHH", 0x4C433033, seqno, len(payload), no * size, no, len(pieces))
+        out.append(hdr + (channel.encode() + b"\0" if no == 0 else b"") + piece)
+    return out
+
+
+def test_fragmented_commands_are_reassembled_within_the_bound(tmp_path):
+    """The receive path takes LCM's fragmented form too (no LCM sender fragments messages this
+    small, but the format allows it): an operator command in 3 fragments, in order and out of
+    order, is obeyed; one whose first fragment claims a byte more than operator_cmd_t can be is
+    dropped and counted."""
+    import socket
+    from pendulum import operator_cmd_t
+    host, port = "239.255.76.67", 7667
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)
+
+    def command(c, seqno, order):
+        m = operator_cmd_t()
+        m.utime = int(time.time() * 1e6)
+        m.seq = seqno
+        m.command = c
+        frags = fragments("PENDULUM_OPERATOR", m.encode(), seqno, 10)
+        for i in order:
+            s.sendto(frags[i], (host, port))
+
+    with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
+        r.rec.close()
+        r.rec = LightRecorder(r.lc)
+        r.start_daemon()
+        mode = lambda: r.rec.ctrl[-1].mode if r.rec.ctrl else None  # noqa: E731
+        command(operator_cmd_t.CMD_STOP, 1, [0, 1, 2])
+        assert r.rec.wait_until(lambda: mode() == MODE["STOPPED"], 3), hil.mode_name(mode())
+        command(operator_cmd_t.CMD_START, 2, [2, 0, 1])
+        assert r.rec.wait_until(lambda: mode() == MODE["WAITING"], 3), hil.mode_name(mode())
+        # A claim one byte too long: refused at its first fragment, before any copy.
+        import struct
+        m = operator_cmd_t()
+        m.command = operator_cmd_t.CMD_STOP
+        body = m.encode() + b"\0"
+        s.sendto(struct.pack(">IIIIHH", 0x4C433033, 3, len(body), 0, 0, 1) +
+                 b"PENDULUM_OPERATOR\0" + body, (host, port))
+        r.rec.pump(0.5)
+        assert mode() == MODE["WAITING"]
+        rc = r.stop()
+        d = r.summaries()["pendulumd"]
+    assert rc["pendulumd"] == 0
+    print("\nstatus rx:", d["rx_status"])
+    assert d["rx_status"]["oversized"] == 1 and d["rx_status"]["fragments_bad"] == 0
+    assert d["rx_status"]["delivered"] == 2
