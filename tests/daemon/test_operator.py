@@ -57,6 +57,12 @@ def truth_forces(run, t0, t1):
     return a["force"][sel]
 
 
+# Simulated seconds the plant may run at most: lockstep outpaces the wall clock many times
+# over (most of all while a command's tools/ctl starts up), and a simulator that reaches its
+# duration sends no more samples, so that the daemon runs no period to obey a command in.
+RUN_LIMIT = 3600.0
+
+
 def start(tmp_path, duration, sim_sets=(), ctl_sets=()):
     r = hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=True, duration=duration,
                    sim_sets=sim_sets, ctl_sets=list(ctl_sets))
@@ -68,7 +74,7 @@ def start(tmp_path, duration, sim_sets=(), ctl_sets=()):
 
 
 def test_no_motion_until_armed_then_disarm_stop_start(tmp_path):
-    r, ev = start(tmp_path, 600.0, ctl_sets=["supervisor.arm_at_start=false"])
+    r, ev = start(tmp_path, RUN_LIMIT, ctl_sets=["supervisor.arm_at_start=false"])
     with r:
         e = ev.wait(lambda e: e.reason.startswith("at rest, not armed"), what="'not armed'")
         r.rec.pump(0.5)
@@ -133,7 +139,7 @@ def test_fault_is_cleared_by_fault_reset(tmp_path):
     # No automatic retry: a push that knocks the rod over and throws the cart towards an end
     # (300 N for 50 ms; the controller catches 120 N) ends in FAULT, through a track-limit cut
     # or a cart too near the end for any swing-up reference.
-    r, ev = start(tmp_path, 600.0, ["push.time=8", "push.force=300", "push.duration=0.05"],
+    r, ev = start(tmp_path, RUN_LIMIT, ["push.time=8", "push.force=300", "push.duration=0.05"],
                   ["supervisor.max_retries=0"])
     with r:
         safe = ev.to("SAFE")
