@@ -14,23 +14,23 @@
 
 #include "pendulum/alloc_count.h"
 #include "pendulum/auth.h"
-#include "pendulum/bus.h"
 #include "pendulum/commander.h"
 #include "pendulum/estimator.h"
+#include "pendulum/lcm_rx.h"
 #include "pendulum/os.h"
 #include "pendulum/q8.h"
+#include "plausible.h"
 #include "planner.h"
 #include "supervisor.h"
 #include "pendulum_ctrl_status_t.h"
 #include "pendulum_force_cmd_t.h"
 #include "pendulum_q8_sample_t.h"
 
-/* At most this many queued LCM messages are handled in one period: bounded work. */
-#define DRAIN_MAX 64
-/* A sequence number that goes back is a card powered up again only if it starts near zero;
- * otherwise it is a datagram overtaken on the way. */
-#define RESTART_SEQ_MAX 1000
-#define RESTART_CARD_TIME 1.0
+/* A drain reads the socket until it is empty (lcm_rx.h); this only guards against a sender
+ * faster than the drain, so that a flood cannot take the period. */
+#define DRAIN_LIMIT_NS 1000000
+/* Lockstep: the longest wait for the status side to publish a status period's snapshot. */
+#define STATUS_WAIT_NS 50000000
 /* After a gap the estimate is carried across at most this many periods of the plant's time
  * (0.2 s at 200 Hz): bounded work in the period that follows. */
 #define GAP_PREDICT_MAX 40
@@ -89,7 +89,8 @@ struct sender {
 struct loop {
     const struct daemon_settings *s;
     struct loop_shared *sh;
-    lcm_t *lcm;
+    lcm_t *lcm;                  /* publishing only: it opens no receive socket, no thread */
+    struct lcm_rx rx;            /* PENDULUM_Q8, PENDULUM_FORCE: bounded, preallocated */
     struct ctl *ctl;
     void *ctl_mem;
     struct est est;
@@ -102,8 +103,11 @@ struct loop {
     int64_t sample_arrival_ns;   /* CLOCK_MONOTONIC arrival of the newest sample */
     int64_t mono_minus_wall_ns;  /* this drain's CLOCK_MONOTONIC minus the wall clock */
     struct phase_lock pll;       /* the card's sample clock, from the arrivals */
-    int plant_restarted;         /* the sample sequence went backwards */
+    int plant_restarted;         /* the card's story started again from zero (plausible.h) */
     int have_plant;
+    int64_t unconfirmed_seq;     /* lockstep: a sample held by the plausibility check */
+    struct plaus_config plc;
+    struct plaus_state pls;
 
     /* Encoder zeroing and unwrapping. */
     struct q8_unwrap uw_cart, uw_pend;
@@ -119,7 +123,8 @@ struct loop {
     double card_to_loop;         /* loop time minus card time at the zero, s */
     double u_prev;               /* force sent last period */
     int64_t force_seq;
-    int64_t plan_wait_ns;        /* lockstep: this period's wait for the planner */
+    int64_t plan_wait_ns;        /* lockstep: this period's wait for the planner and status */
+    int64_t status_every;        /* lockstep: loop periods per PENDULUM_CTRL */
     struct timing tm;            /* this period's figures, made as it runs */
     int64_t use_age_ns;          /* this period took a fresh sample this old; -1 none */
     int64_t answered_seq;        /* the newest sample a force has answered; -1 none */
@@ -265,24 +270,39 @@ static void on_q8(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
     if (!sample_trusted(l, rbuf, &m)) {
         return;
     }
-    if (l->sample_seq_seen >= 0 && m.seq <= l->sample_seq_seen) {
-        if (m.seq == l->sample_seq_seen) {
-            /* Lockstep re-sends a sample it is still waiting on: answer it again, unless the
-             * first copy is still to be handled in this same drain. */
-            if (l->s->lockstep && !l->fresh) {
-                l->fresh = 2;
-            }
-            return;
+    int64_t lost = 0;
+    switch (plaus_check(&l->plc, &l->pls, m.seq, m.t_card, &lost)) {
+    case PLAUS_OK:
+        l->snap.n.samples_lost += lost;
+        break;
+    case PLAUS_REPEAT:
+        /* Lockstep re-sends a sample it is still waiting on: answer it again, unless the
+         * first copy is still to be handled in this same drain. */
+        if (l->s->lockstep && !l->fresh) {
+            l->fresh = 2;
         }
-        if (m.seq > RESTART_SEQ_MAX && m.t_card > RESTART_CARD_TIME) {
-            /* Overtaken on the way (a late datagram): older than what we have, dropped. */
-            l->snap.n.samples_reordered++;
-            return;
+        return;
+    case PLAUS_LATE:
+        /* Overtaken on the way (a late datagram): older than what we have, dropped. */
+        l->snap.n.samples_reordered++;
+        return;
+    case PLAUS_BAD:
+    case PLAUS_UNCONFIRMED:
+    case PLAUS_VERDICT_COUNT:
+        /* Not (yet) the card's story: a forgery, or the first samples of a restarted card. */
+        l->snap.n.samples_implausible++;
+        if (l->s->lockstep && !l->fresh) {
+            l->unconfirmed_seq = m.seq;
+            l->fresh = 3;
         }
-        /* The sequence started again near zero: the card was powered up again. */
+        return;
+    case PLAUS_RESTART:
+        /* The card's story started again near zero, confirmed: it was powered up again. */
         l->plant_restarted = 1;
-    } else if (l->sample_seq_seen >= 0 && m.seq > l->sample_seq_seen + 1) {
-        l->snap.n.samples_lost += m.seq - l->sample_seq_seen - 1;
+        break;
+    case PLAUS_JUMP:
+        /* Another story, confirmed (after an outage): taken as it is. */
+        break;
     }
     l->sample = m;
     l->sample_seq_seen = m.seq;
@@ -337,6 +357,10 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
     l->pll.seq = -1;
     l->use_age_ns = -1;
     l->force_seq = 0;
+    l->rx.fd = -1;
+    l->status_every = (int64_t)(1.0 / (s->status_rate * s->period) + 0.5);
+    plaus_config_default(&l->plc);
+    plaus_init(&l->pls);
     /* Who this daemon is on PENDULUM_FORCE: a random id and its start, for its whole life. */
     int64_t id;
     if (cmdr_new_id(&id) != 0) {
@@ -390,6 +414,7 @@ void loop_finalise(struct loop *l)
         return;
     }
     planner_finalise(l->planner);
+    lcm_rx_close(&l->rx);
     if (l->lcm) {
         lcm_destroy(l->lcm);
     }
@@ -473,12 +498,12 @@ static void sender_stop(struct loop *l)
     q->started = 0;
 }
 
-static void publish_force(struct loop *l, double force, int enable)
+static void publish_force_for(struct loop *l, int64_t sample_seq, double force, int enable)
 {
     const int64_t t0 = os_mono_ns();
     struct sent_force f = {
         .m = {.seq = l->force_seq++,
-              .sample_seq = l->sample_seq_seen,
+              .sample_seq = sample_seq,
               .force = enable ? force : 0.0,
               .mode = (int8_t)l->sup.mode,
               .enable = (int8_t)enable,
@@ -510,13 +535,19 @@ static void publish_force(struct loop *l, double force, int enable)
     l->tm.part_ns[LOOP_PART_PUBLISH] += (int32_t)(os_mono_ns() - t0);
 }
 
-/* Handles what LCM has queued, without waiting. */
+static void publish_force(struct loop *l, double force, int enable)
+{
+    publish_force_for(l, l->sample_seq_seen, force, enable);
+}
+
+/* Handles every datagram the socket holds, without waiting; the newest sample is among them. */
 static void drain(struct loop *l)
 {
     const int64_t t0 = os_mono_ns();
     l->mono_minus_wall_ns = t0 - os_wall_us() * 1000;
     const int32_t decode0 = l->tm.part_ns[LOOP_PART_DECODE];
-    bus_drain(l->lcm, DRAIN_MAX);
+    lcm_rx_drain(&l->rx, t0 + DRAIN_LIMIT_NS);
+    l->snap.n.rx = *lcm_rx_counters(&l->rx);
     l->tm.part_ns[LOOP_PART_TAKE] +=
         (int32_t)(os_mono_ns() - t0) - (l->tm.part_ns[LOOP_PART_DECODE] - decode0);
 }
@@ -651,6 +682,32 @@ static void estimate_sample(struct loop *l, struct sup_input *in)
     in->t = l->t;
 }
 
+/* An eventfd write never blocks (EFD_NONBLOCK; its counter cannot fill at this rate). */
+static void wake_status(struct loop *l)
+{
+    if (l->sh->event_fd >= 0) {
+        const uint64_t one = 1;
+        ssize_t w = write(l->sh->event_fd, &one, sizeof one);
+        (void)w;
+    }
+}
+
+/* Lockstep runs as fast as the plant answers: at each status period of loop periods the
+ * status side is woken and the loop waits (at most STATUS_WAIT_NS, counted as pacing like the
+ * planner's wait) until it has published this snapshot, so that every status period gets its
+ * PENDULUM_CTRL however loaded the host is. */
+static void await_status(struct loop *l, int64_t slot)
+{
+    const int64_t t0 = os_mono_ns();
+    wake_status(l);
+    while (atomic_load_explicit(&l->sh->status_slot, memory_order_acquire) < slot &&
+           !atomic_load_explicit(&l->sh->stop, memory_order_relaxed) &&
+           os_mono_ns() - t0 < STATUS_WAIT_NS) {
+        os_sleep_until(os_mono_ns() + 20000);
+    }
+    l->plan_wait_ns += os_mono_ns() - t0;
+}
+
 static void push_event(struct loop *l, int from_mode, int command)
 {
     struct loop_event e = {
@@ -662,11 +719,8 @@ static void push_event(struct loop *l, int from_mode, int command)
         .command = command,
     };
     memcpy(e.reason, l->sup.reason, sizeof e.reason);
-    if (event_push(&l->sh->events, &e) == 0 && l->sh->event_fd >= 0) {
-        /* An eventfd write never blocks (EFD_NONBLOCK; its counter cannot fill at this rate). */
-        const uint64_t one = 1;
-        ssize_t w = write(l->sh->event_fd, &one, sizeof one);
-        (void)w;
+    if (event_push(&l->sh->events, &e) == 0) {
+        wake_status(l);
     }
 }
 
@@ -769,6 +823,9 @@ static void finish_period(struct loop *l)
             atomic_load_explicit(&l->send.superseded, memory_order_relaxed);
     }
     snapshot_write(&l->sh->snap, &l->snap);
+    if (l->s->lockstep && l->status_every > 0 && l->snap.n.periods % l->status_every == 0) {
+        await_status(l, l->snap.n.periods / l->status_every);
+    }
     l->t += l->s->period;
 }
 
@@ -822,7 +879,7 @@ static int64_t wait_due_sample(struct loop *l, int64_t deadline)
     while (l->pll.at < due - 0.5 * P && now < until) {
         const int64_t left = until - now;
         const struct timespec ts = {.tv_sec = 0, .tv_nsec = (long)left};
-        struct pollfd p = {.fd = lcm_get_fileno(l->lcm), .events = POLLIN};
+        struct pollfd p = {.fd = lcm_rx_fd(&l->rx), .events = POLLIN};
         if (ppoll(&p, 1, &ts, NULL) > 0) {
             drain(l);
         }
@@ -876,7 +933,7 @@ static void run_realtime(struct loop *l)
 
 static void run_lockstep(struct loop *l)
 {
-    const int fd = lcm_get_fileno(l->lcm);
+    const int fd = lcm_rx_fd(&l->rx);
     start_counting(l);
     while (!atomic_load_explicit(&l->sh->stop, memory_order_relaxed)) {
         struct pollfd p = {.fd = fd, .events = POLLIN};
@@ -891,9 +948,18 @@ static void run_lockstep(struct loop *l)
         /* One message a pass, no drain: each sample gets a period of its own, so that the
          * answers are a function of the samples alone and not of how many arrived together
          * (a simulator waits for each answer; a log player does not). */
-        lcm_handle(l->lcm);
+        lcm_rx_handle_one(&l->rx);
+        l->snap.n.rx = *lcm_rx_counters(&l->rx);
         l->tm.part_ns[LOOP_PART_TAKE] =
             clamp_ns(os_mono_ns() - wake) - l->tm.part_ns[LOOP_PART_DECODE];
+        if (l->fresh == 3) {
+            /* A sample the plausibility check holds: zero force, so that a simulator waiting
+             * on it goes on (a restarted one confirms its story with the samples that follow);
+             * no period is run on it. */
+            publish_force_for(l, l->unconfirmed_seq, 0.0, 0);
+            l->fresh = 0;
+            continue;
+        }
         if (l->fresh == 2) {
             /* The simulator repeated a sample it waits on: send the same answer again. */
             publish_force(l, l->u_prev, l->u_prev != 0.0);
@@ -917,17 +983,14 @@ static void run_lockstep(struct loop *l)
 int loop_run(struct loop *l)
 {
     l->lcm = lcm_create(l->s->lcm_url[0] ? l->s->lcm_url : NULL);
-    if (!l->lcm) {
+    const char *why = l->lcm ? lcm_rx_open(&l->rx, l->s->lcm_url) : "lcm_create failed";
+    if (why) {
+        snprintf(l->sh->rx_error, sizeof l->sh->rx_error, "%s", why);
         atomic_store(&l->sh->exited, 1);
         return -1;
     }
-    lcm_subscribe(l->lcm, "PENDULUM_Q8", on_q8, l);
-    lcm_subscription_t *force = lcm_subscribe(l->lcm, "PENDULUM_FORCE", on_force_echo, l);
-    if (force) {
-        /* liblcm drops silently beyond its queue (30): another controller's commands, or a
-         * flood of forged ones, must reach on_force_echo to be counted. */
-        lcm_subscription_set_queue_capacity(force, 16384);
-    }
+    lcm_rx_subscribe(&l->rx, "PENDULUM_Q8", MSG_Q8_SAMPLE, on_q8, l);
+    lcm_rx_subscribe(&l->rx, "PENDULUM_FORCE", MSG_FORCE_CMD, on_force_echo, l);
 
     if (l->s->lockstep) {
         run_lockstep(l);

@@ -11,6 +11,7 @@
 #include <string.h>
 
 #include "pendulum/controller.h"
+#include "pendulum/lcm_rx.h"
 
 struct loop_counters {
     int64_t periods;
@@ -19,6 +20,7 @@ struct loop_counters {
     int64_t samples_stale;
     int64_t samples_lost;
     int64_t samples_reordered;
+    int64_t samples_implausible; /* dropped by the plausibility check (plausible.h) */
     int64_t msgs_malformed;
     int64_t swingups;
     int64_t faults;
@@ -29,6 +31,7 @@ struct loop_counters {
     int64_t sender_failed;      /* 1: no sender thread, the loop sent PENDULUM_FORCE itself */
     int64_t forces_superseded;  /* commands replaced by a newer one before the sender sent them */
     int64_t sample_waits;       /* in phase: periods that waited for a late sample */
+    struct lcm_rx_counters rx;  /* the loop's receive socket (lcm_rx.h) */
 };
 
 /* One commander (README.md): who this daemon is on PENDULUM_FORCE, who else is heard there, and
@@ -274,6 +277,10 @@ struct loop_shared {
     struct snapshot_lock snap;
     struct timing_ring timing;
     struct latency_ring sample_to_force;
+    /* Lockstep: the status period (loop periods / status_every) last published; the loop waits
+     * for it at each, so that PENDULUM_CTRL does not depend on how fast the run goes. */
+    atomic_llong status_slot;
+    char rx_error[128];         /* why the loop could not open LCM (read after the join) */
 };
 
 #endif
