@@ -563,8 +563,9 @@ def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
             b.stop()
         print(rec.mode_history())
         assert rc == {"pendulumd": 0, "pendulum-sim": 0} and brc == 0, (rc, brc)
-        # One swing-up at the start and one after each cut at least; never FAULT.
-        assert d["swingups"] >= 3 and d["mode_name"] == "STOPPED", d
+        # Two cuts at least (bus-off, the bridge killed), each recovered from, by a catch where
+        # the rod was still in the balance region or else a swing-up; never FAULT.
+        assert d["faults"] >= 2 and d["swingups"] >= 1 and d["mode_name"] == "STOPPED", d
         FIGURES["realtime"].update({"swingups": d["swingups"], "overruns": d["overruns"],
                                     "periods": d["periods"], "samples_stale": d["samples_stale"],
                                     "latency_us": d["latency_us"], "compute_us": d["compute_us"]})
