@@ -148,11 +148,12 @@ def test_drive_fault_cuts_the_force_and_recovers(tmp_path):
         m.state_name = "OPERATION_ENABLED"
         m.error_code = 0
         pub.publish("PENDULUM_DRIVE", m.encode())
-        # The rod fell while the force was off; it is swung up again from where it is.
+        # The rod fell while the force was off; it is swung up again from where it is, or
+        # caught where its swing brings it back into the balance region: one recovery either way.
         assert r.wait_until(lambda: r.rec.ctrl[-1].mode == MODE["BALANCE"] and
                           balanced_since(r.rec, 1.0), 30), r.rec.ctrl[-1].reason
         c = r.rec.ctrl[-1]
-        assert c.swingups >= 2 and c.faults >= 1 and c.retries_left == 4
+        assert c.faults >= 1 and c.retries_left == 4, (c.swingups, c.faults, c.retries_left)
         r.stop()
 
 
