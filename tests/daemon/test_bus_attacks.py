@@ -224,7 +224,7 @@ FORGERIES = {
 
 @pytest.mark.parametrize("kind", list(FORGERIES))
 def test_one_forged_sample_changes_nothing(tmp_path, kind):
-    """One valid q8_sample_t, forged, counts all zero (the rod hanging, the cart centred).
+    """One valid q8_sample_t from the card's source, forged, counts all zero (the rod hanging, the cart centred).
     Before: +1,000,000 made every real sample after it 'out of order' (the rod falls); a
     replayed early one was taken for a plant restart (zero force, the rod falls); a NaN card
     time made the loop's time NaN for good."""
@@ -237,6 +237,11 @@ def test_one_forged_sample_changes_nothing(tmp_path, kind):
         m.utime = int(time.time() * 1e6)
         m.seq = seq
         m.t_card = t_card
+        # As the card signs it: its source id and power-on (the bus tells anyone), and the
+        # all-zero MAC of an unauthenticated bus. Without them it would be dropped as
+        # malformed (a short MAC) or as another source, before the plausibility check.
+        m.source_id, m.source_start = last.source_id, last.source_start
+        m.mac = bytes(32)
         t0 = time.monotonic()
         r.lc.publish("PENDULUM_Q8", m.encode())
         r.rec.pump(2.0)
@@ -253,6 +258,7 @@ def test_one_forged_sample_changes_nothing(tmp_path, kind):
         rc = r.stop()
         daemon = r.summaries()["pendulumd"]
     assert rc["pendulumd"] == 0
+    assert daemon["msgs_malformed"] == 0, daemon["msgs_malformed"]
     assert daemon["samples_implausible"] >= 1
 
 
