@@ -14,6 +14,7 @@
 #include <string.h>
 
 #include "pendulum/auth.h"
+#include "pendulum/bus_config.h"
 #include "pendulum/commander.h"
 #include "pendulum/lcm_rx.h"
 #include "pendulum/opts.h"
@@ -572,14 +573,10 @@ static const struct opts_alias aliases[] = {
  * what the start would. @return 0, or -1 with @p e. */
 static int bus_setup(struct sim *s, struct cfg_error *e)
 {
-    int64_t fixed = 0;
-    if (s->cfg.commander[0] && cmdr_parse_id(s->cfg.commander, &fixed) != 0) {
-        return cfg_fail(&s->cfgt, "bus", "commander", e,
-                        "'%s' is not a source id (1 to 16 hex digits, not 0)", s->cfg.commander);
-    }
-    char msg[512];
-    if (auth_key_load(&s->key, s->cfg.key_file, msg, sizeof msg) != 0) {
-        return cfg_fail(&s->cfgt, "auth", "key_file", e, "%s", msg);
+    int64_t fixed;
+    if (bus_cfg_commander_fail(&s->cfgt, s->cfg.commander, &fixed, e) != 0 ||
+        bus_cfg_key_fail(&s->cfgt, s->cfg.key_file, &s->key, e) != 0) {
+        return -1;
     }
     /* With a key, counters must advance: a replayed command is counted and ignored. */
     cmdr_follow_init(&s->commander, fixed, s->cfg.bus_quiet, s->key.on);

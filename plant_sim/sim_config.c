@@ -4,6 +4,7 @@
 #include <string.h>
 
 #include "plant.h"
+#include "pendulum/bus_config.h"
 #include "pendulum/model_config.h"
 
 #define S struct sim_config
@@ -20,14 +21,8 @@ static const char *const pend_zero_names[] = {"hanging", "start", NULL};
 static const struct cfg_key keys[] = {
     CFG_S(S, lcm_url, "lcm", "url", "",
           "LCM URL (empty: liblcm's default, which honours $LCM_DEFAULT_URL)"),
-    CFG_S(S, commander, "bus", "commander", "",
-          "the controller to take PENDULUM_FORCE from: its source id (16 hex digits, "
-          "ctrl_status_t.source_id); empty: the first heard after a quiet bus"),
-    CFG_D(S, bus_quiet, "bus", "quiet", "0.5", 0.01, 60, "s",
-          "the followed controller unheard this long: the next one heard is followed"),
-    CFG_S(S, key_file, "auth", "key_file", "",
-          "shared key of HMAC-SHA256 over samples and force commands (16 to 4096 bytes; a "
-          "name without '/' is a systemd credential in $CREDENTIALS_DIRECTORY); empty: off"),
+    BUS_CFG_FOLLOW_KEYS(S),
+    BUS_CFG_AUTH_KEY(S, "samples and force commands"),
 
     CFG_E(S, mode, "sim", "mode", "realtime", mode_names,
           "realtime: against the wall clock; lockstep: one control period per force command"),

@@ -3,7 +3,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "pendulum/commander.h"
+#include "pendulum/bus_config.h"
 #include <string.h>
 
 #define S struct canbridge_settings
@@ -53,14 +53,8 @@ static const struct cfg_key keys[] = {
     CFG_B(S, lock_memory, "bridge", "lock_memory", "true", "mlockall at start"),
 
     CFG_S(S, lcm_url, "lcm", "url", "", "LCM URL (empty: $LCM_DEFAULT_URL or liblcm's default)"),
-    CFG_S(S, commander, "bus", "commander", "",
-          "the controller to take PENDULUM_FORCE from: its source id (16 hex digits, "
-          "ctrl_status_t.source_id); empty: the first heard after a quiet bus"),
-    CFG_D(S, bus_quiet, "bus", "quiet", "0.5", 0.01, 60, "s",
-          "the followed controller unheard this long: the next one heard is followed"),
-    CFG_S(S, key_file, "auth", "key_file", "",
-          "shared key of HMAC-SHA256 over force commands (16 to 4096 bytes; a name without "
-          "'/' is a systemd credential in $CREDENTIALS_DIRECTORY); empty: off"),
+    BUS_CFG_FOLLOW_KEYS(S),
+    BUS_CFG_AUTH_KEY(S, "force commands"),
 };
 
 int canbridge_settings_load(struct canbridge_settings *s, struct cfg *c, const char *config_path,
@@ -87,13 +81,9 @@ int canbridge_settings_load(struct canbridge_settings *s, struct cfg *c, const c
         sec[n] = 0;
         return cfg_fail(c, sec, dot + 1, e, "%s", why);
     }
-    if (s->commander[0] && cmdr_parse_id(s->commander, &s->commander_id) != 0)
-        return cfg_fail(c, "bus", "commander", e,
-                        "'%s' is not a source id (1 to 16 hex digits, not 0)", s->commander);
-    char msg[512];
-    if (auth_key_load(&s->key, s->key_file, msg, sizeof msg) != 0)
-        return cfg_fail(c, "auth", "key_file", e, "%s", msg);
-    return 0;
+    if (bus_cfg_commander_fail(c, s->commander, &s->commander_id, e) != 0)
+        return -1;
+    return bus_cfg_key_fail(c, s->key_file, &s->key, e);
 }
 
 void canbridge_settings_help(FILE *f)

@@ -1,5 +1,6 @@
 #include "settings.h"
 
+#include "pendulum/bus_config.h"
 #include "pendulum/model_config.h"
 
 #include <math.h>
@@ -112,9 +113,7 @@ static const struct cfg_key keys[] = {
     CFG_D(S, commander_timeout, "bus", "commander_timeout", "0.5", 0.01, 60, "s",
           "another controller on PENDULUM_FORCE unheard this long is gone; while it is heard "
           "and started earlier, this one does not command (SAFE, FAULT_COMMANDER)"),
-    CFG_S(S, key_file, "auth", "key_file", "",
-          "shared key of HMAC-SHA256 over samples and force commands (16 to 4096 bytes; a "
-          "name without '/' is a systemd credential in $CREDENTIALS_DIRECTORY); empty: off"),
+    BUS_CFG_AUTH_KEY(S, "samples and force commands"),
 
     MODEL_CFG_KEYS(S, model, "model"),
 
@@ -243,11 +242,7 @@ static int settings_check_start(struct daemon_settings *s, const struct cfg *c,
         return -1;
     }
     /* Read at start, before privileges are dropped or the credential directory goes. */
-    char msg[512];
-    if (auth_key_load(&s->key, s->key_file, msg, sizeof msg) != 0) {
-        return cfg_fail(c, "auth", "key_file", e, "%s", msg);
-    }
-    return 0;
+    return bus_cfg_key_fail(c, s->key_file, &s->key, e);
 }
 
 /* The homing move must be able to find the stop and come back: checked only for the modes that
