@@ -435,7 +435,8 @@ static void send_force(lcm_t *lcm, const struct auth_key *key, struct loop_share
         lcm_publish(lcm, "PENDULUM_FORCE", buf, (unsigned)len);
     }
     if (f->measure) {
-        latency_push(&sh->sample_to_force, clamp_ns((f->m.utime - f->sample_utime) * 1000));
+        const int32_t s2f = clamp_ns((f->m.utime - f->sample_utime) * 1000);
+        latency_push(&sh->sample_to_force, &s2f);
     }
 }
 
@@ -592,7 +593,9 @@ static void sense(struct loop *l, struct sup_input *in)
     l->snap.cmdr.other_start = l->rivals.other_start;
     in->second_commander = atomic_load_explicit(&sh->second_commander, memory_order_relaxed) ||
                            role == CMDR_YIELDS;
-    in->command = (enum sup_command)command_pop(&sh->commands);
+    int command = 0;
+    command_pop(&sh->commands, &command);
+    in->command = (enum sup_command)command;
 }
 
 /* Counts to SI and the state estimate; the loop's time kept on the card's clock. */
@@ -920,7 +923,7 @@ static void run_realtime(struct loop *l)
         l->tm.latency_ns = clamp_ns(wake - deadline);
         /* The wait for a late sample is the loop's sleep, not its work. */
         l->tm.compute_ns = clamp_ns(end - wake - waited);
-        timing_push(&l->sh->timing, l->tm);
+        timing_push(&l->sh->timing, &l->tm);
         next = phase_align(l, next + Tc_ns, end);
         if (end > next) {
             /* Missed deadlines are counted, and the grid moves on rather than bursting. */
@@ -976,7 +979,7 @@ static void run_lockstep(struct loop *l)
         l->tm.latency_ns = 0;
         l->tm.compute_ns = clamp_ns(os_mono_ns() - wake - l->plan_wait_ns);
         l->plan_wait_ns = 0;
-        timing_push(&l->sh->timing, l->tm);
+        timing_push(&l->sh->timing, &l->tm);
     }
 }
 

@@ -86,6 +86,43 @@ static inline int snapshot_read(struct snapshot_lock *l, struct loop_snapshot *o
     return atomic_load_explicit(&l->seq, memory_order_relaxed) == v1;
 }
 
+/*
+ * One single-producer single-consumer ring of SIZE items of TYPE, lock-free: PREFIX_ring, with
+ * PREFIX_push (0, or -1 when full: the item is dropped and counted in `dropped`) and PREFIX_pop
+ * (1 with the oldest item, 0 when empty). head is written by the producer alone, tail by the
+ * consumer alone; the release/acquire pairs hand the item over with the index.
+ */
+#define SPSC_RING(prefix, type, size)                                                         \
+    struct prefix##_ring {                                                                    \
+        atomic_uint head;                                                                     \
+        atomic_uint tail;                                                                     \
+        atomic_long dropped;                                                                  \
+        type item[size];                                                                      \
+    };                                                                                        \
+    static inline int prefix##_push(struct prefix##_ring *r, const type *v)                   \
+    {                                                                                         \
+        unsigned h = atomic_load_explicit(&r->head, memory_order_relaxed);                    \
+        unsigned tl = atomic_load_explicit(&r->tail, memory_order_acquire);                   \
+        if (h - tl >= (size)) {                                                               \
+            atomic_fetch_add_explicit(&r->dropped, 1, memory_order_relaxed);                  \
+            return -1;                                                                        \
+        }                                                                                     \
+        r->item[h % (size)] = *v;                                                             \
+        atomic_store_explicit(&r->head, h + 1, memory_order_release);                         \
+        return 0;                                                                             \
+    }                                                                                         \
+    static inline int prefix##_pop(struct prefix##_ring *r, type *v)                          \
+    {                                                                                         \
+        unsigned tl = atomic_load_explicit(&r->tail, memory_order_relaxed);                   \
+        unsigned h = atomic_load_explicit(&r->head, memory_order_acquire);                    \
+        if (tl == h) {                                                                        \
+            return 0;                                                                         \
+        }                                                                                     \
+        *v = r->item[tl % (size)];                                                            \
+        atomic_store_explicit(&r->tail, tl + 1, memory_order_release);                        \
+        return 1;                                                                             \
+    }
+
 #define TIMING_RING 4096  /* 20 s of periods at 200 Hz: the status thread drains it at 10 Hz */
 
 /* Where a period's compute time goes, in the order of the work. What the parts do not cover
@@ -110,70 +147,12 @@ struct timing {
     int32_t part_ns[LOOP_PARTS];
 };
 
-struct timing_ring {
-    atomic_uint head;           /* written by the loop */
-    atomic_uint tail;           /* written by the status thread */
-    atomic_long dropped;
-    struct timing item[TIMING_RING];
-};
-
-static inline void timing_push(struct timing_ring *r, struct timing t)
-{
-    unsigned h = atomic_load_explicit(&r->head, memory_order_relaxed);
-    unsigned tl = atomic_load_explicit(&r->tail, memory_order_acquire);
-    if (h - tl >= TIMING_RING) {
-        atomic_fetch_add_explicit(&r->dropped, 1, memory_order_relaxed);
-        return;
-    }
-    r->item[h % TIMING_RING] = t;
-    atomic_store_explicit(&r->head, h + 1, memory_order_release);
-}
-
-static inline int timing_pop(struct timing_ring *r, struct timing *t)
-{
-    unsigned tl = atomic_load_explicit(&r->tail, memory_order_relaxed);
-    unsigned h = atomic_load_explicit(&r->head, memory_order_acquire);
-    if (tl == h) {
-        return 0;
-    }
-    *t = r->item[tl % TIMING_RING];
-    atomic_store_explicit(&r->tail, tl + 1, memory_order_release);
-    return 1;
-}
+SPSC_RING(timing, struct timing, TIMING_RING)
 
 /* The sample-to-force latency of each such sample, its utime to the utime of the
  * PENDULUM_FORCE that answers it (the wall clock both programs stamp), ns: pushed by whichever
  * thread sends the force (the loop, or its sender), taken by the status thread. */
-struct latency_ring {
-    atomic_uint head;
-    atomic_uint tail;
-    atomic_long dropped;
-    int32_t item[TIMING_RING];
-};
-
-static inline void latency_push(struct latency_ring *r, int32_t v)
-{
-    unsigned h = atomic_load_explicit(&r->head, memory_order_relaxed);
-    unsigned tl = atomic_load_explicit(&r->tail, memory_order_acquire);
-    if (h - tl >= TIMING_RING) {
-        atomic_fetch_add_explicit(&r->dropped, 1, memory_order_relaxed);
-        return;
-    }
-    r->item[h % TIMING_RING] = v;
-    atomic_store_explicit(&r->head, h + 1, memory_order_release);
-}
-
-static inline int latency_pop(struct latency_ring *r, int32_t *v)
-{
-    unsigned tl = atomic_load_explicit(&r->tail, memory_order_relaxed);
-    unsigned h = atomic_load_explicit(&r->head, memory_order_acquire);
-    if (tl == h) {
-        return 0;
-    }
-    *v = r->item[tl % TIMING_RING];
-    atomic_store_explicit(&r->tail, tl + 1, memory_order_release);
-    return 1;
-}
+SPSC_RING(latency, int32_t, TIMING_RING)
 
 /* One change of mode, fault code or reason (ctrl_event_t), loop to status thread. */
 struct loop_event {
@@ -185,75 +164,16 @@ struct loop_event {
     char reason[128];
 };
 
-/* Events come a few a second at most; 64 cover a status thread held up for seconds. */
+/* Events come a few a second at most; 64 cover a status thread held up for seconds. An event
+ * the loop cannot hand over (the ring full) is counted in events.dropped. */
 #define EVENT_RING 64
 
-struct event_ring {
-    atomic_uint head;           /* written by the loop */
-    atomic_uint tail;           /* written by the status thread */
-    atomic_long lost;           /* events the loop could not hand over: the ring was full */
-    struct loop_event item[EVENT_RING];
-};
-
-static inline int event_push(struct event_ring *r, const struct loop_event *e)
-{
-    unsigned h = atomic_load_explicit(&r->head, memory_order_relaxed);
-    unsigned tl = atomic_load_explicit(&r->tail, memory_order_acquire);
-    if (h - tl >= EVENT_RING) {
-        atomic_fetch_add_explicit(&r->lost, 1, memory_order_relaxed);
-        return -1;
-    }
-    r->item[h % EVENT_RING] = *e;
-    atomic_store_explicit(&r->head, h + 1, memory_order_release);
-    return 0;
-}
-
-static inline int event_pop(struct event_ring *r, struct loop_event *e)
-{
-    unsigned tl = atomic_load_explicit(&r->tail, memory_order_relaxed);
-    unsigned h = atomic_load_explicit(&r->head, memory_order_acquire);
-    if (tl == h) {
-        return 0;
-    }
-    *e = r->item[tl % EVENT_RING];
-    atomic_store_explicit(&r->tail, tl + 1, memory_order_release);
-    return 1;
-}
+SPSC_RING(event, struct loop_event, EVENT_RING)
 
 /* Operator commands (operator_cmd_t.CMD_*), status thread to loop, one taken per period. */
 #define COMMAND_RING 16
 
-struct command_ring {
-    atomic_uint head;           /* written by the status thread */
-    atomic_uint tail;           /* written by the loop */
-    int item[COMMAND_RING];
-};
-
-/** @return 0, or -1 when full (the command is dropped and counted by the caller). */
-static inline int command_push(struct command_ring *r, int c)
-{
-    unsigned h = atomic_load_explicit(&r->head, memory_order_relaxed);
-    unsigned tl = atomic_load_explicit(&r->tail, memory_order_acquire);
-    if (h - tl >= COMMAND_RING) {
-        return -1;
-    }
-    r->item[h % COMMAND_RING] = c;
-    atomic_store_explicit(&r->head, h + 1, memory_order_release);
-    return 0;
-}
-
-/** @return the oldest command, or 0 when none. */
-static inline int command_pop(struct command_ring *r)
-{
-    unsigned tl = atomic_load_explicit(&r->tail, memory_order_relaxed);
-    unsigned h = atomic_load_explicit(&r->head, memory_order_acquire);
-    if (tl == h) {
-        return 0;
-    }
-    int c = r->item[tl % COMMAND_RING];
-    atomic_store_explicit(&r->tail, tl + 1, memory_order_release);
-    return c;
-}
+SPSC_RING(command, int, COMMAND_RING)
 
 struct loop_shared {
     atomic_int stop;            /* set by the main thread: send zero and leave */

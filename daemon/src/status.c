@@ -75,7 +75,8 @@ static void on_operator(const lcm_recv_buf_t *rbuf, const char *channel, void *u
         atomic_fetch_add(&st->sh->commands_malformed, 1);
         return;
     }
-    if (command_push(&st->sh->commands, m.command) != 0) {
+    const int command = m.command;
+    if (command_push(&st->sh->commands, &command) != 0) {
         fprintf(stderr, "pendulumd: operator command %s dropped: the loop is not taking them\n",
                 sup_command_name((enum sup_command)m.command));
         return;
@@ -104,7 +105,7 @@ static void publish_events(struct status *st)
 {
     struct loop_event e;
     while (event_pop(&st->sh->events, &e)) {
-        const long lost = atomic_load(&st->sh->events.lost);
+        const long lost = atomic_load(&st->sh->events.dropped);
         pendulum_ctrl_event_t m = {
             .utime = os_wall_us(),
             .seq = st->event_seq++,
