@@ -280,14 +280,6 @@ static int read_snapshot(struct status *st)
 
 static void publish_ctrl(struct status *st, int whole_run);
 
-void status_publish(struct status *st)
-{
-    publish_events(st);
-    if (read_snapshot(st) == 0) {
-        publish_ctrl(st, 0);
-    }
-}
-
 void status_publish_final(struct status *st)
 {
     publish_events(st);

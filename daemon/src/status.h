@@ -51,9 +51,6 @@ int status_init(struct status *st, const struct daemon_settings *s, struct loop_
  */
 void status_wait_until(struct status *st, int64_t deadline_ns);
 
-/** Drains the timing ring and publishes one PENDULUM_CTRL from a fresh snapshot. */
-void status_publish(struct status *st);
-
 /**
  * The last PENDULUM_CTRL, once the loop has stopped: its timing fields hold the whole run's
  * figures (min, mean, p99, max) instead of the last window's, like the summary.
