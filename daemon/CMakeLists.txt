@@ -1,7 +1,7 @@
-# pendulumd, the controller daemon. The supervisor (and the samples' plausibility check) is a
-# library of its own: pure functions that the unit tests and the in-process closed loop use as
-# the daemon does.
-add_library(pendulumd_supervisor STATIC src/supervisor.c src/plausible.c)
+# pendulumd, the controller daemon. The supervisor (with the samples' plausibility check and the
+# phase lock on the card's samples) is a library of its own: pure functions that the unit tests
+# and the in-process closed loop use as the daemon does.
+add_library(pendulumd_supervisor STATIC src/supervisor.c src/plausible.c src/phase.c)
 target_include_directories(pendulumd_supervisor PUBLIC src)
 target_link_libraries(pendulumd_supervisor PUBLIC pendulum_control pendulum_lcmtypes)
 

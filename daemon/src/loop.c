@@ -19,6 +19,7 @@
 #include "pendulum/lcm_rx.h"
 #include "pendulum/os.h"
 #include "pendulum/q8.h"
+#include "phase.h"
 #include "plausible.h"
 #include "planner.h"
 #include "supervisor.h"
@@ -37,29 +38,8 @@
 /* Free-running, how much of a small error against the card's clock the loop's time takes up
  * per period (the sampling phase wanders across a card period and must add no jitter). */
 #define CARD_DRIFT_GAIN 0.01
-/* The phase lock on the card's samples: a proportional-integral filter of each arrival's
- * error against the prediction. At 1 kHz the phase follows in about 16 samples and the period
- * in about a second, slow enough that one late datagram moves the phase by a few us. */
-#define PHASE_KP (1.0 / 16.0)
-#define PHASE_KI (1.0 / 1024.0)
-/* Samples that fit before the deadlines follow the card; samples in a row off the prediction
- * by more than half a card period, or a gap of more samples than this, start again. */
-#define PHASE_FITS_MIN 50
-#define PHASE_MISSES_MAX 20
-#define PHASE_GAP_MAX 100
 /* The loop's period must be a whole number of the card's, to this fraction, for a phase. */
 #define PHASE_RATIO_TOL 0.01
-
-/* The card's sample clock as this host sees it: when the samples arrive (CLOCK_MONOTONIC),
- * filtered, so that the next arrival can be predicted. */
-struct phase_lock {
-    int64_t seq;                 /* the sample `at` stands for; -1 none */
-    double at;                   /* its arrival, as filtered, ns */
-    double t_card;               /* its card time, s */
-    double period;               /* the card's period on this host's clock, ns; 0 unknown */
-    int fits;                    /* samples that fitted since the lock started (up to the minimum) */
-    int misses;                  /* samples in a row more than half a period off the prediction */
-};
 
 struct sent_force {
     pendulum_force_cmd_t m;      /* utime is stamped by the sender, as it sends */
@@ -142,48 +122,6 @@ struct loop {
     int64_t alloc0;
 };
 
-/* One sample's arrival into the phase lock: a prediction error within half a card period is
- * filtered into the phase and the period; a run of misses or a gap starts the lock again. */
-static void phase_sample(struct phase_lock *p, int64_t seq, double t_card, int64_t arrival)
-{
-    const int64_t k = seq - p->seq;
-    if (p->seq < 0 || k <= 0 || k > PHASE_GAP_MAX) {
-        p->period = 0.0;
-        goto anchor;
-    }
-    if (p->period <= 0.0) {
-        /* The card's own clock gives the first period; the arrivals refine it. */
-        const double dt = (t_card - p->t_card) / (double)k;
-        p->period = dt > 0.0 && dt < 1.0 ? dt * 1e9 : 0.0;
-        goto anchor;
-    }
-    const double pred = p->at + (double)k * p->period;
-    const double err = (double)arrival - pred;
-    if (fabs(err) > 0.5 * p->period) {
-        /* A late datagram (or the card has moved): the prediction goes on; only a run of
-         * misses starts again. */
-        if (++p->misses > PHASE_MISSES_MAX) {
-            p->period = 0.0;
-            goto anchor;
-        }
-        p->at = pred;
-    } else {
-        p->misses = 0;
-        p->at = pred + PHASE_KP * err;
-        p->period += PHASE_KI * err / (double)k;
-        p->fits += p->fits < PHASE_FITS_MIN;
-    }
-    p->seq = seq;
-    p->t_card = t_card;
-    return;
-anchor:
-    p->seq = seq;
-    p->at = (double)arrival;
-    p->t_card = t_card;
-    p->fits = 0;
-    p->misses = 0;
-}
-
 /* The newest sample (l->sample) has arrived at @p arrival_ns (CLOCK_MONOTONIC): the one fact
  * about the receive path that the deadlines and the sample's age need. */
 static void loop_sample_arrived(struct loop *l, int64_t arrival_ns)
@@ -194,10 +132,10 @@ static void loop_sample_arrived(struct loop *l, int64_t arrival_ns)
 
 /* The deadlines may follow the card: locked, samples coming, and a whole number of card
  * periods in the loop's. */
-static int phase_usable(const struct loop *l, int64_t now)
+static int deadline_follows_card(const struct loop *l, int64_t now)
 {
     const struct phase_lock *p = &l->pll;
-    if (!l->s->phase_lock || p->period <= 0.0 || p->fits < PHASE_FITS_MIN ||
+    if (!l->s->phase_lock || !phase_locked(p) ||
         (double)(now - l->sample_arrival_ns) > l->s->stale_timeout * 1e9) {
         return 0;
     }
@@ -207,9 +145,9 @@ static int phase_usable(const struct loop *l, int64_t now)
 
 /* The deadline @p next moved onto the card's grid: the nearest time that is the phase offset
  * after a predicted arrival (a shift of at most half a card period). Free-running, as it is. */
-static int64_t phase_align(struct loop *l, int64_t next, int64_t now)
+static int64_t align_deadline(struct loop *l, int64_t next, int64_t now)
 {
-    const int locked = phase_usable(l, now);
+    const int locked = deadline_follows_card(l, now);
     if (locked && !l->snap.phase_locked) {
         l->snap.n.phase_locks++;
     }
@@ -218,14 +156,7 @@ static int64_t phase_align(struct loop *l, int64_t next, int64_t now)
     if (!locked) {
         return next;
     }
-    const double P = l->pll.period;
-    double d = fmod((double)next - (l->pll.at + l->s->phase_offset * 1e9), P);
-    if (d > 0.5 * P) {
-        d -= P;
-    } else if (d <= -0.5 * P) {
-        d += P;
-    }
-    return next - (int64_t)llround(d);
+    return phase_grid(&l->pll, next, l->s->phase_offset * 1e9);
 }
 
 /* With authentication on, a sample counts only with the card's MAC and a counter that advances
@@ -354,7 +285,7 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
     l->sh = sh;
     l->sample_seq_seen = -1;
     l->answered_seq = -1;
-    l->pll.seq = -1;
+    phase_init(&l->pll);
     l->use_age_ns = -1;
     l->force_seq = 0;
     l->rx.fd = -1;
@@ -924,7 +855,7 @@ static void run_realtime(struct loop *l)
         /* The wait for a late sample is the loop's sleep, not its work. */
         l->tm.compute_ns = clamp_ns(end - wake - waited);
         timing_push(&l->sh->timing, &l->tm);
-        next = phase_align(l, next + Tc_ns, end);
+        next = align_deadline(l, next + Tc_ns, end);
         if (end > next) {
             /* Missed deadlines are counted, and the grid moves on rather than bursting. */
             const int64_t missed = (end - next) / Tc_ns + 1;

@@ -12,6 +12,8 @@ pendulum_add_gtest(daemon_supervisor SOURCES test_supervisor.cc LIBS pendulumd_s
   LABELS unit TIMEOUT 30)
 pendulum_add_gtest(daemon_plausible SOURCES test_plausible.cc LIBS pendulumd_supervisor
   LABELS unit TIMEOUT 30)
+pendulum_add_gtest(daemon_phase SOURCES test_phase.cc LIBS pendulumd_supervisor
+  LABELS unit TIMEOUT 30)
 # A timing figure: alone on the two cores, although lockstep.
 pendulum_add_pytest(daemon_replan_timing FILE tests/daemon/test_replan_timing.py LABELS sim TIMEOUT 600 SERIAL)
 pendulum_add_pytest(daemon_operator FILE tests/daemon/test_operator.py LABELS sim TIMEOUT 300)
