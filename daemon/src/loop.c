@@ -239,9 +239,9 @@ static void on_q8(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
     l->sample_seq_seen = m.seq;
     l->fresh = 1;
     l->have_plant = 1;
-    /* Arrival as liblcm's receive thread stamped it (wall clock, turned into CLOCK_MONOTONIC
-     * with this drain's offset), not when this period got to it: the age of the plant's
-     * silence must not be short by up to a period. */
+    /* Arrival as the kernel stamped the datagram (SO_TIMESTAMPNS, lcm_rx.h: the wall clock,
+     * turned into CLOCK_MONOTONIC with this drain's offset), not when this period got to it:
+     * the age of the plant's silence must not be short by up to a period. */
     loop_sample_arrived(l, rbuf->recv_utime * 1000 + l->mono_minus_wall_ns);
     l->snap.n.samples_received++;
 }

@@ -128,7 +128,7 @@ static inline int snapshot_read(struct snapshot_lock *l, struct loop_snapshot *o
 /* Where a period's compute time goes, in the order of the work. What the parts do not cover
  * (the supervisor, the snapshot, the loop's bookkeeping) is the compute time minus their sum. */
 enum loop_part {
-    LOOP_PART_TAKE = 0,         /* taking the queued messages (liblcm), their decoding excluded */
+    LOOP_PART_TAKE = 0,         /* draining the socket (lcm_rx), the samples' decoding excluded */
     LOOP_PART_DECODE,           /* decoding PENDULUM_Q8, and the counts to SI */
     LOOP_PART_ESTIMATE,         /* the state estimate */
     LOOP_PART_REFERENCE,        /* the reference at the period's time (ctl_step) */
