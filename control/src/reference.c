@@ -294,9 +294,12 @@ static int ref_in_truncation_set(const struct ref_config *c, const double x[MODE
 
 static enum ref_status ref_generate_once(const struct ref_config *c,
                                         const struct model_params *p, const double x0[MODEL_NX],
-                                        double catch_angle, const double K[4],
+                                        double catch_angle, int rising_only, const double K[4],
                                         struct ref_trajectory *r)
 {
+    /* The upright rod's unstable mode is z = e + q2dot / omega (as in the daemon's balance
+     * region): small while the rod rises towards upright, large while it falls away. */
+    const double omega = sqrt(p->m1 * p->g * p->ls / model_pivot_inertia(p));
     double x[MODEL_NX];
     int catching = 0;
 
@@ -350,7 +353,8 @@ static enum ref_status ref_generate_once(const struct ref_config *c,
         }
         const double e = model_wrap_angle(x[1]);
         if (!catching && catch_angle > 0.0 && fabs(e) < catch_angle &&
-            fabs(model_energy(p, x)) < c->catch_energy) {
+            fabs(model_energy(p, x)) < c->catch_energy &&
+            (!rising_only || fabs(e + x[3] / omega) < catch_angle)) {
             /* Latched: once caught, energy control would only fight the LQR. */
             catching = 1;
         }
@@ -396,10 +400,19 @@ enum ref_status ref_generate(const struct ref_config *c, const struct model_para
     ref_lqr(p, c->Tc, K);
     /* A rod caught while it falls away from upright fast, or with the cart off-centre, can
      * drive the LQR off the track; a smaller catch region lets energy control take it round
-     * once more instead. A handful of 15 s simulations cost well under a millisecond. */
-    static const double scale[] = {1.0, 0.5, 0.25};
-    for (size_t i = 0; i < sizeof scale / sizeof scale[0]; i++) {
-        st = ref_generate_once(c, p, x0, scale[i] * c->catch_angle, K, r);
+     * once more instead. Near upright and falling away (0.1 rad at 1 rad/s), the first two
+     * catch it at once and lose the track, and the smallest is never reached: energy control
+     * brings the rod back to turn about 0.1 rad short of upright, again and again. Only then
+     * is the catch kept to a rod rising towards upright (its unstable mode small too), which
+     * lets it fall, go round once and be caught as it turns. A reference that plans without it
+     * is the same as before. Each 15 s simulation costs well under a millisecond. */
+    static const struct {
+        double scale;
+        int rising_only;
+    } tries[] = {{1.0, 0}, {0.5, 0}, {0.25, 0}, {1.0, 1}, {0.5, 1}, {0.25, 1}};
+    for (size_t i = 0; i < sizeof tries / sizeof tries[0]; i++) {
+        st = ref_generate_once(c, p, x0, tries[i].scale * c->catch_angle, tries[i].rising_only,
+                               K, r);
         if (st != REF_ERR_TRACK && st != REF_ERR_TIMEOUT) {
             break;
         }

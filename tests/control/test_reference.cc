@@ -119,6 +119,43 @@ TEST(Reference, FromOtherInitialStates)
     }
 }
 
+// Just outside the daemon's balance region, near upright and falling away: caught at once the rod
+// took the cart off the track, and energy control alone brought it back to turn about 0.1 rad
+// short of upright for the whole 15 s (before: "no feasible reference: timeout", SAFE once).
+TEST(Reference, NearUprightFallingAwayIsTakenRoundAndCaughtAsItTurns)
+{
+    model_params p;
+    model_params_default(&p);
+    ref_config c;
+    ref_config_default(&c);
+    const double starts[][4] = {
+        {0.0, 0.1, 0.0, 1.0}, {0.0, -0.1, 0.0, -1.0}, {0.2, 0.1, 0.3, 1.0}, {0.0, 0.12, 0.0, 0.9},
+    };
+    for (const auto &x0 : starts) {
+        Ref R(4000);
+        ASSERT_EQ(ref_generate(&c, &p, x0, &R.r), REF_OK)
+            << "from " << x0[0] << "," << x0[1] << "," << x0[2] << "," << x0[3] << ": "
+            << ref_status_name(R.r.status);
+        EXPECT_LT(R.r.t_end, 6.0);
+        expect_limits(c, R.r);
+        expect_exact_zoh(p, R.r);
+        expect_truncated_upright(c, R.r);
+    }
+    // A grid of starts within 0.8 rad of upright at up to 4 rad/s, the cart at rest at the
+    // centre: every one plans (before: 124 of 1089 did not).
+    int failed = 0, n = 0;
+    Ref R(4000);
+    for (int i = -16; i <= 16; i++) {
+        for (int j = -16; j <= 16; j++) {
+            const double x0[4] = {0.0, 0.05 * i, 0.0, 0.25 * j};
+            failed += ref_generate(&c, &p, x0, &R.r) != REF_OK;
+            n++;
+        }
+    }
+    std::printf("near upright: %d of %d starts without a reference\n", failed, n);
+    EXPECT_EQ(failed, 0);
+}
+
 TEST(Reference, ErrorStatuses)
 {
     model_params p;

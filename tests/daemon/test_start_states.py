@@ -103,6 +103,10 @@ def test_near_upright_is_caught_without_a_swing_up(tmp_path, sets, label, limit)
     # Fallen: outside the balance region, falling fast: swung up from the swing it is in.
     (["sim.x0_q2=0.8", "sim.x0_q2dot=2"], "falling from 0.8 rad at 2 rad/s"),
     (["sim.x0_q2=-1.5", "sim.x0_q2dot=-4"], "falling from -1.5 rad at -4 rad/s"),
+    # Just outside the balance region, falling away (before: "no feasible reference: timeout",
+    # SAFE once, then up from the swing after the settle time).
+    (["sim.x0_q2=0.1", "sim.x0_q2dot=1"], "0.1 rad, falling away at 1 rad/s"),
+    (["sim.x0_q2=-0.1", "sim.x0_q2dot=-1"], "-0.1 rad, falling away at -1 rad/s"),
 ])
 def test_a_swinging_rod_is_swung_up_without_a_rest_wait(tmp_path, x0, label):
     # Before (hanging, 3 rad/s): the swing-up began after 28.9 s of waiting for rest.
