@@ -15,9 +15,7 @@ DURATION = 10.0  # s: the swing-up, its switch to balancing, and balance
 SPEED = 0.2      # lcm-logplayer's pace against the recording's
 
 
-@pytest.fixture(scope="module")
-def recording(tmp_path_factory):
-    out = tmp_path_factory.mktemp("rec")
+def record(out):
     log = str(out / "run.lcmlog")
     logger = demo_deploy.start_logger(hil.LCM_URL, log)
     try:
@@ -29,6 +27,24 @@ def recording(tmp_path_factory):
     finally:
         demo_deploy.stop_logger(logger)
     assert f["swingups"] == 1 and f["upright_at_end"], f
+    return log
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    """A lockstep run as lcm-logger recorded it. The simulator waits for every answer, so each
+    sample has one on the bus; lcm-logger (liblcm's receive queue) may still drop a datagram
+    on a loaded host (under a spinning process beside the run: one answer of 2000 missing, or
+    10 samples), which says nothing of the daemon: such a recording is made again."""
+    for attempt in (1, 2, 3):
+        log = record(tmp_path_factory.mktemp("rec"))
+        answers, samples, _ = replay.recorded(log)
+        lost = max(samples) + 1 - len(samples) if samples else 0
+        if samples and lost == 0 and len(answers) == len(samples):
+            return log
+        print(f"recording {attempt}: lcm-logger lost {lost} samples and kept {len(answers)} "
+              f"answers of {len(samples)} (unanswered: {sorted(samples - set(answers))[:5]}); "
+              f"recording again")
     return log
 
 
