@@ -95,9 +95,17 @@ def start_balanced(tmp_path, q8=False):
     return r
 
 
-def flood(kind, channels, rate, seconds, claims=None):
-    args = [sys.executable, FLOOD, "--kind", kind, "--channel", ",".join(channels),
-            "--rate", str(rate), "--seconds", str(seconds)]
+def flood(kind, channels, rate, seconds, claims=None, fast=False):
+    """A flood from another process: the Python sender (tests/lib/lcm_flood.py), or with
+    `fast` its C twin for junk (pendulum-lcm-flood, sendmmsg), which reaches several times
+    the rate."""
+    if fast:
+        assert kind == "junk" and len(channels) == 1
+        args = [tl.binary("pendulum-lcm-flood"), "--channel", channels[0], "--rate", str(rate),
+                "--seconds", str(seconds)]
+    else:
+        args = [sys.executable, FLOOD, "--kind", kind, "--channel", ",".join(channels),
+                "--rate", str(rate), "--seconds", str(seconds)]
     if claims:
         args += ["--claim", ",".join(str(c) for c in claims)]
     return subprocess.Popen(args, stdout=subprocess.PIPE, text=True)
@@ -170,10 +178,10 @@ def test_oversized_fragments_cost_nothing(tmp_path):
     assert hil.allocations_ok(daemon)
 
 
-def junk_window(r, rate, seconds):
+def junk_window(r, rate, seconds, fast=False):
     c0 = counters(r.rec.ctrl[-1])
     t0 = time.monotonic()
-    _, sent = during(r, flood("junk", ["PENDULUM_Q8"], rate, seconds), r.daemon.pid)
+    _, sent = during(r, flood("junk", ["PENDULUM_Q8"], rate, seconds, fast=fast), r.daemon.pid)
     r.rec.pump(0.3)
     d = delta(c0, counters(r.rec.ctrl[-1]))
     lost = d["samples_lost"] / max(1, d["samples_received"] + d["samples_lost"])
@@ -186,7 +194,8 @@ def test_junk_flood_on_the_sample_channel(tmp_path):
     """Undecodable LCM messages on PENDULUM_Q8 at 20k a second for 10 s: at most 1 % of the
     real samples lost, at most 1 % overruns, the rod up. Before (liblcm's queue of 30, 64
     messages a period): 39 % of the samples lost at 10k a second. Then the rate is raised to
-    find where losses begin, up to what this host's sender reaches flat out (printed)."""
+    find where losses begin, up to what this host's C sender reaches flat out (printed; the
+    Python one reached about 95k a second)."""
     with start_balanced(tmp_path) as r:
         w = junk_window(r, JUNK_RATE, 10)
         print(f"\njunk at {w['reached']:.0f}/s: {100 * w['lost']:.2f} % samples lost, "
@@ -197,10 +206,10 @@ def test_junk_flood_on_the_sample_channel(tmp_path):
         assert w["angle"] < 0.05, w
         assert w["malformed"] >= 0.99 * w["sent"], w
         sweep = []
-        for rate in (50000, 100000, 0):
+        for rate in (50000, 100000, 200000, 0):
             if not r.rec.balanced_for(0.5):
                 break
-            sweep.append(junk_window(r, rate, 3))
+            sweep.append(junk_window(r, rate, 3, fast=True))
         for s in sweep:
             print(f"junk asked {s['asked'] or 'flat out'}, reached {s['reached']:.0f}/s: "
                   f"{100 * s['lost']:.2f} % lost, {s['overruns']} overruns of {s['periods']}, "
@@ -208,7 +217,14 @@ def test_junk_flood_on_the_sample_channel(tmp_path):
         assert r.daemon.alive()
         rc = r.stop()
         daemon = r.summaries()["pendulumd"]
+        sim = r.summaries()["pendulum-sim"]
     print("daemon rx:", daemon["rx_loop"])
+    # The simulator reads the same group (every socket on it gets each datagram): near the
+    # sender's ceiling it falls behind first (measured at 191k/s flat out: 1950 overruns of its
+    # 1 kHz loop, lateness up to 11 ms, the rod fell, while the daemon lost 5.8 % of the samples
+    # to its socket's overflow, and none at 185k/s).
+    print(f"simulator: {sim['overruns']} overruns, lateness max {sim['lateness_us']['max']:.0f} "
+          f"us, rx drains cut {sim['rx_drains_cut']}, kernel drops {sim['rx_kernel_drops']}")
     assert rc["pendulumd"] == 0
 
 
