@@ -186,6 +186,15 @@ int main(int argc, char **argv)
         fprintf(stderr, "pendulumd: cannot start the loop thread\n");
         goto out_status;
     }
+    /* The status side reads PENDULUM_DRIVE for the loop's drive check: on a loaded host, at
+     * normal priority, it was read up to 110 ms late (the CAN guest test). */
+    if (rt.fifo && settings.status_priority > 0 &&
+        os_set_realtime(settings.status_priority, msg, sizeof msg) != 0 &&
+        rt_refused(&rt, msg, "the status side runs on with normal scheduling") != 0) {
+        atomic_store(&shared.stop, 1);
+        pthread_join(th, NULL);
+        goto out_status;
+    }
     fprintf(stderr, "pendulumd: running: period %.1f ms, case %d, lambda %g, T %.0f ms, N %d, %s\n",
             settings.period * 1e3, settings.mpc_case, settings.lambda, settings.T * 1e3,
             settings.horizon, settings.lockstep ? "lockstep" : "real time");

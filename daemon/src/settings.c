@@ -109,6 +109,9 @@ static const struct cfg_key keys[] = {
           "no end stop (or not back at the centre) this long: SAFE"),
 
     CFG_D(S, status_rate, "status", "rate", "10", 0.1, 200, "Hz", "PENDULUM_CTRL publication rate"),
+    CFG_I(S, status_priority, "status", "priority", "0", 0, 98, "",
+          "SCHED_FIFO priority of the status side, below loop.priority (it reads PENDULUM_DRIVE "
+          "for the loop's drive check: a rig with a drive sets it); 0: normal scheduling"),
     CFG_S(S, lcm_url, "lcm", "url", "", "LCM URL (empty: $LCM_DEFAULT_URL or liblcm's default)"),
     CFG_D(S, commander_timeout, "bus", "commander_timeout", "0.5", 0.01, 60, "s",
           "another controller on PENDULUM_FORCE unheard this long is gone; while it is heard "
@@ -237,6 +240,12 @@ static int settings_check_start(struct daemon_settings *s, const struct cfg *c,
     }
     if (q8_config_check_cfg(c, &s->q8, e) != 0) {
         return -1;
+    }
+    /* The status side must never preempt the loop (its priority as os_set_realtime clamps it). */
+    const int loop_prio = s->priority < 1 ? 1 : s->priority > 99 ? 99 : s->priority;
+    if (s->status_priority > 0 && s->status_priority >= loop_prio) {
+        return cfg_fail(c, "status", "priority", e, "%d is not below loop.priority (%d)",
+                        s->status_priority, loop_prio);
     }
     if (cfg_lcm_url_fail(c, s->lcm_url, e) != 0) {
         return -1;

@@ -67,6 +67,7 @@ struct daemon_settings {
     double homing_timeout;     /* s each phase of the move may take */
     /* [status] */
     double status_rate;        /* Hz */
+    int status_priority;       /* SCHED_FIFO priority of the status side, 0: normal scheduling */
     /* [lcm] */
     char lcm_url[256];
     /* [bus] */

@@ -37,9 +37,10 @@ def sim_sets(lockstep):
 
 
 def ctl_sets(lockstep):
-    # The daemon cuts the force when PENDULUM_DRIVE (every 20 ms) is missing for 0.25 s; its
-    # status side of normal priority read it up to 110 ms late in the guest.
-    return [] if lockstep else ["supervisor.drive_timeout=0.25"]
+    # The daemon cuts the force when PENDULUM_DRIVE (every 20 ms) is missing for 0.1 s. Its
+    # status side reads it under SCHED_FIFO below the emulator (40): at normal priority it read
+    # it up to 110 ms late in the guest, and the timeout had to be 0.25 s.
+    return [] if lockstep else ["supervisor.drive_timeout=0.1", "status.priority=30"]
 
 
 def bridge_sets(lockstep):
