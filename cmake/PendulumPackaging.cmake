@@ -66,19 +66,26 @@ function(pendulum_install_config file)
   set_property(GLOBAL APPEND PROPERTY PENDULUM_CONFFILES "${PENDULUM_SYSCONFDIR}/${name}")
 endfunction()
 
-# pendulum_install_unit(FILE): a systemd unit with its ExecStart pointed at the installed
-# program (the source's says /usr/local/bin, for installing by hand). Rewritten at install time,
-# when the prefix is known: cpack installs with /usr, `cmake --install` with whatever it is given.
-function(pendulum_install_unit file)
+# pendulum_install_rewritten(FILE DESTINATION): a systemd unit, drop-in or example installed with
+# its paths pointed at the installed programs and documents (the source's say /usr/local/bin and
+# /usr/local/share/doc/pendulum, for installing by hand). Rewritten at install time, when the
+# prefix is known: cpack installs with /usr, `cmake --install` with whatever it is given.
+function(pendulum_install_rewritten file destination)
   get_filename_component(name ${file} NAME)
-  set(out ${CMAKE_BINARY_DIR}/packaging/systemd/${name})
+  string(MAKE_C_IDENTIFIER "${destination}" sub)
+  set(out ${CMAKE_BINARY_DIR}/packaging/${sub}/${name})
   install(CODE "
     file(READ \"${file}\" text)
     string(REPLACE \"/usr/local/bin/\" \"\${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_BINDIR}/\" text \"\${text}\")
     string(REPLACE \"/usr/local/share/doc/pendulum/\" \"\${CMAKE_INSTALL_PREFIX}/${PENDULUM_DOCDIR}/\"
            text \"\${text}\")
     file(WRITE \"${out}\" \"\${text}\")")
-  install(FILES ${out} DESTINATION ${PENDULUM_UNITDIR})
+  install(FILES ${out} DESTINATION ${destination})
+endfunction()
+
+# pendulum_install_unit(FILE): a systemd unit, its ExecStart the installed program.
+function(pendulum_install_unit file)
+  pendulum_install_rewritten(${file} ${PENDULUM_UNITDIR})
 endfunction()
 
 # Called at the end of the top CMakeLists, once every target exists.

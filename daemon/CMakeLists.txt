@@ -21,4 +21,7 @@ file(GLOB PENDULUM_NETWORKD_FILES CONFIGURE_DEPENDS
 install(FILES ${PENDULUM_NETWORKD_FILES} DESTINATION ${PENDULUM_NETWORKDIR})
 file(GLOB PENDULUM_SYSTEMD_EXAMPLES CONFIGURE_DEPENDS
   ${CMAKE_CURRENT_SOURCE_DIR}/systemd/*.example ${CMAKE_CURRENT_SOURCE_DIR}/systemd/*/*.example)
-install(FILES ${PENDULUM_SYSTEMD_EXAMPLES} DESTINATION ${PENDULUM_DOCDIR}/examples)
+# The two-host drop-in names the program in its ExecStart: the installed one.
+foreach(f ${PENDULUM_SYSTEMD_EXAMPLES})
+  pendulum_install_rewritten(${f} ${PENDULUM_DOCDIR}/examples)
+endforeach()

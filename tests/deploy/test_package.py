@@ -83,7 +83,12 @@ def test_units_and_network_files(root):
     # The unit starts the program the package installs, with the configuration it installs.
     m = re.search(r"^ExecStart=(\S+) --config (\S+)", unit, re.M)
     assert m and m.group(1) == "/usr/bin/pendulumd" and m.group(2) == CONFFILES[0], m
-    assert (root / "usr/share/doc/pendulum/examples/two-hosts.conf.example").is_file()
+    # The two-host drop-in replaces ExecStart: with the packaged program too, not the source's
+    # /usr/local/bin.
+    dropin = (root / "usr/share/doc/pendulum/examples/two-hosts.conf.example").read_text()
+    starts = re.findall(r"^ExecStart=(\S+)", dropin, re.M)
+    assert starts == ["/usr/bin/pendulumd"], starts
+    assert "/usr/local/" not in dropin
     assert (root / "usr/share/doc/pendulum/examples/pendulum-lcm-two-hosts.network.example").is_file()
 
 
