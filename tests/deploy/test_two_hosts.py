@@ -105,9 +105,12 @@ def test_lockstep_across_the_veth_is_the_loopback_run(tmp_path):
     v, l = veth["latency"], loop["latency"]
     report("lockstep", v, l)
     # In lockstep every sample is answered, at once: the latency is the transfer there and
-    # back plus the compute. Measured here: veth p50 77 us against loopback's 58 us (1.3x).
-    assert v["n"] == l["n"] > 0.99 * DURATION / 0.005, (v, l)
-    assert v["p50_us"] < 3 * l["p50_us"], (v, l)
+    # back plus the compute. Measured here: veth p50 77 us against loopback's 58 us, and 42
+    # against 12 (which core each side ran on moves loopback's): the veth adds tens of us.
+    # The pairs come from the test's recorder, which a lockstep run does not wait for: on a
+    # loaded host it lost 14 of 2800 (the truth above was whole and equal, so the runs were).
+    assert min(v["n"], l["n"]) > 0.99 * DURATION / 0.005, (v, l)
+    assert v["p50_us"] < l["p50_us"] + 150, (v, l)
 
 
 def test_realtime_across_the_veth_balances(tmp_path):
