@@ -23,6 +23,7 @@ import signal
 import socket
 import struct
 import subprocess
+import sys
 import threading
 import time
 
@@ -665,3 +666,32 @@ def test_error_frames_bus_off_and_link_down_up(logdir):
         assert b.stop() == 0
         assert sim.stop() == 0
         drives.close()
+
+
+def test_two_hosts_bridge_and_drive_on_the_two_sides_of_a_vxcan_pair(logdir):
+    """tools/demo --two-hosts --drive can as the demo runs it (lockstep, 12 s): the daemon and
+    the bridge on the controller side, the simulator with its drive on the plant side of the
+    veth, the CAN bus between the two a vxcan pair. A namespace of its own (unshare --net), as
+    the demo's: the two sides start from loopback alone. Up, balanced, the drive enabled."""
+    out = os.path.join(logdir, "two-hosts-can")
+    demo = os.path.join(tl.source_dir(), "tools", "lib", "demo.py")
+    r = subprocess.run(["unshare", "--net", "--", sys.executable, demo, "--build", tl.build_dir(),
+                        "--out", out, "--two-hosts", "--drive", "can", "--lockstep",
+                        "--duration", "12"],
+                       capture_output=True, text=True, timeout=200,
+                       env=dict(os.environ, MPLCONFIGDIR=os.path.join(logdir, "matplotlib")))
+    print(r.stdout[-3000:] + r.stderr[-3000:])
+    assert r.returncode == 0, r.returncode
+    assert "vxcan-ctl = vxcan-plant" in r.stdout and "on two hosts" in r.stdout, r.stdout[-3000:]
+    with open(os.path.join(out, "summary.json")) as f:
+        s = json.load(f)
+    run, d = s["run"], s["run"]["drive_link"]
+    FIGURES["two_hosts_lockstep"] = {"swingup_time": run["swingup_time"],
+                                     "rms_angle_last": run["rms_angle_last"],
+                                     "drive_messages": d["messages"],
+                                     "frames_tx": d["frames_tx"], "frames_rx": d["frames_rx"]}
+    assert run["drive"] == "can" and run["upright_at_end"], run
+    assert run["swingup_time"] is not None and run["swingup_time"] < 8.0, run
+    # The bridge heard the drive across the pair: its TPDOs came back, and it was enabled.
+    assert d["frames_rx"] > 1000 and d["frames_bad"] == 0, d
+    assert d["operation_enabled_share"] > 0.5, d

@@ -19,7 +19,9 @@ def test_drive_link_in_a_guest_kernel():
     # cwd: the build folder, inside the repository, which the guest mounts writable.
     # The guest's own limit (240 s) below ctest's (300 s), so that a hung guest is reported as
     # such; a run takes about 90 s.
-    r = subprocess.run([GUEST, "run", "--timeout", "240", "--", sys.executable, "-m", "pytest",
+    # --vxcan: the module of the two-host check's CAN bus.
+    r = subprocess.run([GUEST, "run", "--timeout", "240", "--vxcan", "--", sys.executable, "-m",
+                        "pytest",
                         "-v", "-s", "-p", "no:cacheprovider", "--basetemp",
                         os.path.join(tl.build_dir(), "can-guest-tmp"), script],
                        capture_output=True, text=True, timeout=280, cwd=tl.build_dir())

@@ -107,9 +107,8 @@ def main():
         a.ctl_sets = sc.ctl_sets + a.ctl_sets
         return demo_deploy.paper(a)
 
-    if a.drive == "can" and a.two_hosts:
-        p.error("--drive can with --two-hosts is not built yet: use --drive lcm")
-    # One host: loopback multicast here; --two-hosts: the simulator behind a veth pair as well.
+    # One host: loopback multicast here; --two-hosts: the simulator behind a veth pair as well
+    # (and with --drive can, the drive's CAN bus as a vxcan pair between the two sides).
     plant = demo_deploy.setup_network(a)
     os.makedirs(out, exist_ok=True)
     log = os.path.join(out, "run.lcmlog")
@@ -119,8 +118,15 @@ def main():
         sets = demo_can.sim_sets(a.lockstep)
         a.sim_sets = sets + a.sim_sets
         a.ctl_sets = demo_can.ctl_sets(a.lockstep) + a.ctl_sets
-        print("[demo] drive link: " + demo_can.describe(), flush=True)
-        bridge = demo_can.start_bridge(a.build, out, a.lockstep)
+        print("[demo] drive link: " + demo_can.describe(plant is not None), flush=True)
+        if plant is None:
+            bridge = demo_can.start_bridge(a.build, out, a.lockstep)
+        else:
+            import two_hosts
+            plant.add_can_link()
+            a.sim_sets = a.sim_sets + ["can.interface=" + two_hosts.PLANT_CAN]
+            bridge = demo_can.start_bridge(a.build, out, a.lockstep, two_hosts.CONTROLLER_CAN,
+                                           two_hosts.LCM_URL)
     else:
         print("[demo] drive link: LCM (PENDULUM_FORCE read by the simulator as the Q8's analog "
               "output; --drive can for the CAN link)", flush=True)
@@ -134,7 +140,9 @@ def main():
                                    sim_sets=sc.sim_sets + a.sim_sets,
                                    ctl_sets=sc.ctl_sets + a.ctl_sets, log_path=log)
     with run as r:
-        where = demo_deploy.where(plant) if a.drive == "lcm" else "with the drive link on CAN"
+        where = demo_deploy.where(plant)
+        if a.drive == "can":
+            where += ", the drive link on CAN"
         print(f"[demo] {r.duration:g} s, {mode}, scenario {a.scenario}: pendulum-sim and "
               f"pendulumd {where}, recording {os.path.relpath(log)}", flush=True)
         t_wall = time.monotonic()

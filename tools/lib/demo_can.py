@@ -17,11 +17,13 @@ def in_guest():
     return os.environ.get("PENDULUM_IN_GUEST") == "uml"
 
 
-def describe():
+def describe(two_hosts=False):
     where = {"uml": "in a user-mode-linux guest kernel (the host has no SocketCAN)",
-             "native": "on this host's own vcan0, in a private network namespace"}
-    return ("CAN (pendulum-canbridge -> vcan0 -> pendulum-sim --drive can, CiA 402 CST) " +
-            where.get(os.environ.get("PENDULUM_IN_GUEST"), "on this host's vcan0"))
+             "native": "on this host's own SocketCAN, in a private network namespace"}
+    bus = ("vxcan-ctl = vxcan-plant (a vxcan pair from the controller side to the plant side)"
+           if two_hosts else "vcan0")
+    return ("CAN (pendulum-canbridge -> %s -> pendulum-sim --drive can, CiA 402 CST) " % bus +
+            where.get(os.environ.get("PENDULUM_IN_GUEST"), "on this host's SocketCAN"))
 
 
 def sim_sets(lockstep):
@@ -56,12 +58,14 @@ def bridge_sets(lockstep):
     return s
 
 
-def start_bridge(build, out, lockstep):
+def start_bridge(build, out, lockstep, interface=None, url=None):
+    """The bridge on vcan0 (or @p interface) and LCM on loopback (or @p url)."""
     args = [os.path.join(build, "bin", "pendulum-canbridge"), "--config", os.path.normpath(INI)]
-    for x in bridge_sets(lockstep):
+    sets = bridge_sets(lockstep) + (["can.interface=" + interface] if interface else [])
+    for x in sets:
         args += ["--set", x]
     return hil.Process("pendulum-canbridge", args, out,
-                       dict(os.environ, LCM_DEFAULT_URL=hil.LCM_URL))
+                       dict(os.environ, LCM_DEFAULT_URL=url or hil.LCM_URL))
 
 
 def drive_figures(rec):

@@ -23,6 +23,11 @@ PLANT_ADDR = "10.167.76.2"
 PREFIX = 30
 CONTROLLER_IF = "pdl-ctl"
 PLANT_IF = "pdl-plant"
+# The drive's CAN bus between the two sides (--drive can): a vxcan pair, the bridge's end on the
+# controller side, the drive's (the simulator's emulator) on the plant side, as a CAN cable
+# between the two machines would be.
+CONTROLLER_CAN = "vxcan-ctl"
+PLANT_CAN = "vxcan-plant"
 
 
 def _netns_id(pid="self"):
@@ -81,13 +86,22 @@ class PlantHost:
             # replaces a loopback route for the same range.
             _ip("route", "replace", "239.0.0.0/8", "dev", dev, "src", addr, ns_pid=ns)
 
+    def add_can_link(self):
+        """The vxcan pair CONTROLLER_CAN (here) / PLANT_CAN (the plant side), both up. Needs the
+        vxcan module (tools/guest run --vxcan loads it in the guest)."""
+        _ip("link", "add", CONTROLLER_CAN, "type", "vxcan", "peer", "name", PLANT_CAN,
+            "netns", str(self.pid))
+        _ip("link", "set", CONTROLLER_CAN, "up")
+        _ip("link", "set", PLANT_CAN, "up", ns_pid=self.pid)
+
     def wrap(self, args):
         return ["nsenter", f"--net=/proc/{self.pid}/ns/net", "--"] + [str(a) for a in args]
 
     def close(self):
-        """Removes the veth (both ends) and the plant's namespace, and routes multicast on
-        loopback again, as for one host."""
+        """Removes the veth and the vxcan pair (both ends each) and the plant's namespace, and
+        routes multicast on loopback again, as for one host."""
         subprocess.run(["ip", "link", "del", CONTROLLER_IF], stderr=subprocess.DEVNULL)
+        subprocess.run(["ip", "link", "del", CONTROLLER_CAN], stderr=subprocess.DEVNULL)
         if self.holder.poll() is None:
             self.holder.kill()
         self.holder.wait()

@@ -53,7 +53,7 @@ case ${1:-} in
   --native)
     run=$2
     source "$run/job.sh"
-    if ((guest_vxcan)) && command -v modprobe >/dev/null; then modprobe -q vxcan; fi
+    if ((guest_vxcan)) && command -v modprobe >/dev/null; then modprobe -q vxcan; modprobe -q veth; fi
     guest_net_setup || { echo "guest: the network set-up failed" >&2; exit 125; }
     cd "$guest_cwd" || exit 125
     PENDULUM_IN_GUEST=native exec "${guest_cmd[@]}"
@@ -91,7 +91,8 @@ done
 m=$guest_modules
 mods=("$m/drivers/net/can/dev/can-dev.ko" "$m/net/can/can.ko" "$m/net/can/can-raw.ko"
       "$m/drivers/net/can/vcan.ko")
-((guest_vxcan)) && mods+=("$m/drivers/net/can/vxcan.ko")
+# --vxcan is for two sides joined by links: the vxcan pair's module and veth's.
+((guest_vxcan)) && mods+=("$m/drivers/net/can/vxcan.ko" "$m/drivers/net/veth.ko")
 ((guest_systemd)) && mods+=("$m/fs/overlayfs/overlay.ko")
 "$guest_helper" load "${mods[@]}" 2>"$err" || guest_fail "loading the kernel modules failed"
 
