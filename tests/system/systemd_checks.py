@@ -31,6 +31,19 @@ lc.subscribe("PENDULUM_FORCE", on).set_queue_capacity(10000)
 while True:
     lc.handle_timeout(100)
 """
+# PENDULUM_DRIVE as the bridge publishes it: [utime, state, frames_tx, frames_rx, link_fault].
+DRIVE_SUBSCRIBER = r"""
+import json, sys, lcm
+from pendulum import drive_status_t
+lc = lcm.LCM("udpm://239.255.76.67:7667?ttl=0")
+out = open(sys.argv[1], "w", buffering=1)
+def on(ch, data):
+    m = drive_status_t.decode(data)
+    out.write(json.dumps([m.utime, m.state, m.frames_tx, m.frames_rx, m.link_fault]) + "\n")
+lc.subscribe("PENDULUM_DRIVE", on).set_queue_capacity(10000)
+while True:
+    lc.handle_timeout(100)
+"""
 CAP_NAMES = {14: "CAP_IPC_LOCK", 23: "CAP_SYS_NICE"}
 # systemd's catalogue ids of "Stopping UNIT..." and "Stopped UNIT." (sd-messages.h).
 UNIT_STOPPING = "de5b426a63be47a7b6ac3eaac82e2f6f"
@@ -54,6 +67,15 @@ def wait_until(fn, timeout, step=0.1):
             return v
         time.sleep(step)
     return fn()
+
+
+def install_bridge():
+    """The CAN bridge as its unit's header says a user installs it."""
+    shutil.copy2(os.path.join(BUILD, "bin", "pendulum-canbridge"), "/usr/local/bin/")
+    shutil.copy(os.path.join(SRC, "daemon", "canbridge", "pendulum-canbridge.ini"),
+                "/etc/pendulum/pendulum-canbridge.ini")
+    shutil.copy(os.path.join(UNITS, "pendulum-canbridge.service"), "/etc/systemd/system/")
+    sh("systemctl", "daemon-reload")
 
 
 def install():
@@ -239,6 +261,71 @@ def run(out_dir, res):
     res["final_stop"] = stop(force_log, start_wall)
     sub.terminate()
     sub.wait()
+    res["bridge"] = bridge(out_dir, env)
+
+
+def journal_of(unit, since_wall):
+    return sh("journalctl", "-u", unit, "-o", "cat", "--no-pager",
+              "--since", f"@{since_wall:.3f}").stdout
+
+
+def bridge(out_dir, env):
+    """pendulum-canbridge.service beside the daemon's, the simulator's CiA 402 drive on vcan0
+    (networkd's): started (Type=notify), its user and scheduling, the drive booted and enabled
+    while the daemon commands, its watchdog fed, and a clean stop."""
+    r = {}
+    install_bridge()
+    sh("systemctl", "stop", "pendulum-sim")
+    sh("systemd-run", "--unit=pendulum-sim-can", "--quiet", os.path.join(BUILD, "bin", "pendulum-sim"),
+       "--drive", "can")
+    drive_log = os.path.join(out_dir, "drive.jsonl")
+    dsub = subprocess.Popen([sys.executable, "-c", DRIVE_SUBSCRIBER, drive_log], env=env)
+    try:
+        t0, wall0 = time.monotonic(), time.time()
+        rc = sh("systemctl", "start", "pendulum-canbridge", timeout=60).returncode
+        u = "pendulum-canbridge.service"
+        st = show("Type", "ActiveState", "SubState", "NRestarts", "MainPID", unit=u)
+        r["start"] = {"seconds": round(time.monotonic() - t0, 2), "rc": rc, **st}
+        pid = int(st.get("MainPID", "0"))
+        if st.get("SubState") != "running" or not pid:
+            r["journal"] = journal_of(u, wall0).splitlines()[-20:]
+            return r
+        time.sleep(0.5)
+        p = proc_status(pid)
+        p["unit_user"] = show("User", unit=u)["User"]
+        r["process"] = p
+        # The daemon commands the drive through it (its loop's forces become RPDOs).
+        sh("systemctl", "start", "pendulumd", timeout=60)
+        w0 = show("WatchdogTimestampMonotonic", unit=u)["WatchdogTimestampMonotonic"]
+
+        def enabled():
+            d = [json.loads(l) for l in open(drive_log) if l.endswith("\n")] \
+                if os.path.exists(drive_log) else []
+            on = [m for m in d if m[1] == 4 and m[4] == 0]  # OPERATION_ENABLED, LINK_OK
+            return (d, on) if len(on) >= 50 else None
+        got = wait_until(enabled, 30)
+        d, on = got if got else ([json.loads(l) for l in open(drive_log) if l.endswith("\n")]
+                                 if os.path.exists(drive_log) else [], [])
+        time.sleep(2)
+        s = show("WatchdogTimestampMonotonic", "SubState", "NRestarts", "MainPID", unit=u)
+        r["running"] = {"drive_messages": len(d), "enabled_messages": len(on),
+                        "frames_tx": d[-1][2] if d else 0, "frames_rx": d[-1][3] if d else 0,
+                        "watchdog_moved": s["WatchdogTimestampMonotonic"] != w0,
+                        "substate": s["SubState"], "nrestarts": int(s["NRestarts"]),
+                        "same_pid": int(s["MainPID"]) == pid}
+        sh("systemctl", "stop", "pendulumd", timeout=30)
+        stop_wall, t0 = time.time(), time.monotonic()
+        sh("systemctl", "stop", "pendulum-canbridge", timeout=30)
+        j = journal_of(u, stop_wall)
+        r["stop"] = {"seconds": round(time.monotonic() - t0, 2),
+                     **show("ActiveState", "Result", "ExecMainStatus", unit=u),
+                     "sigkill": "SIGKILL" in j or "timed out" in j}
+        r["journal"] = journal_of(u, wall0).splitlines()[-20:]
+    finally:
+        dsub.kill()
+        dsub.wait()
+        sh("systemctl", "stop", "pendulum-canbridge", "pendulum-sim-can")
+    return r
 
 
 def stop(force_log, since_wall):
@@ -291,7 +378,8 @@ def main():
         res["error"] = f"{type(e).__name__}: {e}"
     finally:
         # Whatever happened, nothing real-time may keep the guest's one CPU from powering off.
-        sh("systemctl", "stop", "pendulumd", "pendulum-sim")
+        sh("systemctl", "stop", "pendulumd", "pendulum-sim", "pendulum-canbridge",
+           "pendulum-sim-can")
         sub = res.pop("_sub", None)
         if sub is not None:
             sub.kill()

@@ -121,3 +121,38 @@ def test_stop_leaves_zero_force_last(res, which):
         # It pushed the cart in this run: the zero is the stop's, not only the plant's rest.
         # (A loaded host can make it wait or go SAFE, zero force, in the last second.)
         assert s["nonzero_before"] > 0, s
+
+
+def test_canbridge_unit_starts_as_a_dynamic_user_under_sched_fifo(res):
+    """pendulum-canbridge.service as shipped, in the same boot (Type=notify, its own dynamic
+    user, the two capabilities, SCHED_FIFO)."""
+    b = res["bridge"]
+    s = b["start"]
+    print("bridge:", json.dumps({k: v for k, v in b.items() if k != "journal"}))
+    assert s["rc"] == 0 and s["Type"] == "notify", (s, b.get("journal"))
+    assert (s["ActiveState"], s["SubState"]) == ("active", "running"), (s, b.get("journal"))
+    # It waits for networkd's vcan0 to be online: a CAN link without RequiredForOnline=carrier
+    # never is, and the start hung until the wait gave up (over 60 s).
+    assert s["seconds"] < 20, s
+    p = b["process"]
+    assert p["uid"] in DYNAMIC_UIDS and not p["in_etc_passwd"], p
+    assert p["unit_user"] == "pendulum-canbridge", p
+    for k in ("CapPrm", "CapEff", "CapBnd", "CapAmb"):
+        assert p["caps"][k] == ["CAP_IPC_LOCK", "CAP_SYS_NICE"], (k, p["caps"])
+    assert p["no_new_privs"] == "1" and p["sched_fifo_threads"], p
+
+
+def test_canbridge_enables_the_drive_for_the_daemon_and_is_fed(res):
+    """Through its firewall (LCM only) and AF_CAN on networkd's vcan0: PENDULUM_DRIVE out, the
+    drive (the simulator's emulator) booted and in OPERATION_ENABLED while the daemon's unit
+    commands it, the watchdog fed, no restart."""
+    r = res["bridge"]["running"]
+    assert r["enabled_messages"] >= 50 and r["frames_rx"] > 0, r
+    assert r["watchdog_moved"] and r["substate"] == "running", r
+    assert r["nrestarts"] == 0 and r["same_pid"], r
+
+
+def test_canbridge_stops_cleanly(res):
+    s = res["bridge"]["stop"]
+    assert s["Result"] == "success" and s["ExecMainStatus"] == "0" and not s["sigkill"], s
+    assert s["seconds"] < STOP_TIMEOUT_S, s
