@@ -59,6 +59,21 @@ void expect_truncated_upright(const ref_config &c, const ref_trajectory &r)
     EXPECT_LT(std::fabs(r.x_end[1] - xl[1]), M_PI);
 }
 
+// A reference from @p x0 that plans (REF_OK), ends within @p t_end_max, keeps the limits, is an
+// exact zero-order-hold trajectory and ends in the truncation set.
+void expect_plans(const model_params &p, const ref_config &c, const double (&x0)[4],
+                  double t_end_max)
+{
+    Ref R(4000);
+    ASSERT_EQ(ref_generate(&c, &p, x0, &R.r), REF_OK)
+        << "from " << x0[0] << "," << x0[1] << "," << x0[2] << "," << x0[3] << ": "
+        << ref_status_name(R.r.status);
+    EXPECT_LT(R.r.t_end, t_end_max);
+    expect_limits(c, R.r);
+    expect_exact_zoh(p, R.r);
+    expect_truncated_upright(c, R.r);
+}
+
 // The default reference from hanging at rest, on the default model.
 struct HangingRef {
     model_params p;
@@ -108,14 +123,7 @@ TEST(Reference, FromOtherInitialStates)
         {0.0, 4.0 * M_PI + 0.3, 0.0, 1.0},
     };
     for (const auto &x0 : starts) {
-        Ref R(4000);
-        ASSERT_EQ(ref_generate(&c, &p, x0, &R.r), REF_OK)
-            << "from " << x0[0] << "," << x0[1] << "," << x0[2] << "," << x0[3] << ": "
-            << ref_status_name(R.r.status);
-        EXPECT_LT(R.r.t_end, 8.0);
-        expect_limits(c, R.r);
-        expect_exact_zoh(p, R.r);
-        expect_truncated_upright(c, R.r);
+        expect_plans(p, c, x0, 8.0);
     }
 }
 
@@ -132,14 +140,7 @@ TEST(Reference, NearUprightFallingAwayIsTakenRoundAndCaughtAsItTurns)
         {0.0, 0.1, 0.0, 1.0}, {0.0, -0.1, 0.0, -1.0}, {0.2, 0.1, 0.3, 1.0}, {0.0, 0.12, 0.0, 0.9},
     };
     for (const auto &x0 : starts) {
-        Ref R(4000);
-        ASSERT_EQ(ref_generate(&c, &p, x0, &R.r), REF_OK)
-            << "from " << x0[0] << "," << x0[1] << "," << x0[2] << "," << x0[3] << ": "
-            << ref_status_name(R.r.status);
-        EXPECT_LT(R.r.t_end, 6.0);
-        expect_limits(c, R.r);
-        expect_exact_zoh(p, R.r);
-        expect_truncated_upright(c, R.r);
+        expect_plans(p, c, x0, 6.0);
     }
     // A grid of starts within 0.8 rad of upright at up to 4 rad/s, the cart at rest at the
     // centre: every one plans (before: 124 of 1089 did not).
