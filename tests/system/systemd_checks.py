@@ -19,31 +19,25 @@ SRC = os.environ.get("PENDULUM_SOURCE_DIR") or os.path.abspath(
     os.path.join(os.path.dirname(__file__), "..", ".."))
 BUILD = os.environ.get("PENDULUM_BUILD_DIR") or os.path.join(SRC, "build")
 UNITS = os.path.join(SRC, "daemon", "systemd")
+# One channel's messages, some fields of each, a JSON list a line:
+# python -c SUBSCRIBER CHANNEL TYPE FIELD,FIELD,... FILE
 SUBSCRIBER = r"""
 import json, sys, lcm
-from pendulum import force_cmd_t
+import pendulum
+channel, type_name, fields, path = sys.argv[1:5]
+T, fields = getattr(pendulum, type_name), fields.split(",")
 lc = lcm.LCM("udpm://239.255.76.67:7667?ttl=0")
-out = open(sys.argv[1], "w", buffering=1)
+out = open(path, "w", buffering=1)
 def on(ch, data):
-    m = force_cmd_t.decode(data)
-    out.write(json.dumps([m.utime, m.seq, m.force, m.enable, m.mode]) + "\n")
-lc.subscribe("PENDULUM_FORCE", on).set_queue_capacity(10000)
+    m = T.decode(data)
+    out.write(json.dumps([getattr(m, f) for f in fields]) + "\n")
+lc.subscribe(channel, on).set_queue_capacity(10000)
 while True:
     lc.handle_timeout(100)
 """
-# PENDULUM_DRIVE as the bridge publishes it: [utime, state, frames_tx, frames_rx, link_fault].
-DRIVE_SUBSCRIBER = r"""
-import json, sys, lcm
-from pendulum import drive_status_t
-lc = lcm.LCM("udpm://239.255.76.67:7667?ttl=0")
-out = open(sys.argv[1], "w", buffering=1)
-def on(ch, data):
-    m = drive_status_t.decode(data)
-    out.write(json.dumps([m.utime, m.state, m.frames_tx, m.frames_rx, m.link_fault]) + "\n")
-lc.subscribe("PENDULUM_DRIVE", on).set_queue_capacity(10000)
-while True:
-    lc.handle_timeout(100)
-"""
+# force_cmd_t as the daemon sends it; drive_status_t as the bridge publishes it.
+FORCE_FIELDS = ["PENDULUM_FORCE", "force_cmd_t", "utime,seq,force,enable,mode"]
+DRIVE_FIELDS = ["PENDULUM_DRIVE", "drive_status_t", "utime,state,frames_tx,frames_rx,link_fault"]
 CAP_NAMES = {14: "CAP_IPC_LOCK", 23: "CAP_SYS_NICE"}
 # systemd's catalogue ids of "Stopping UNIT..." and "Stopped UNIT." (sd-messages.h).
 UNIT_STOPPING = "de5b426a63be47a7b6ac3eaac82e2f6f"
@@ -197,7 +191,7 @@ def run(out_dir, res):
     # The recorder stays under normal scheduling (it hears the whole bus, 2200 datagrams a second:
     # above normal it would starve this script in the guest's one CPU); its socket buffer
     # (the default) loses datagrams only when the guest is starved.
-    sub = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, force_log], env=env)
+    sub = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, *FORCE_FIELDS, force_log], env=env)
     res["_sub"] = sub
 
     t0, start_wall = time.monotonic(), time.time()
@@ -279,7 +273,7 @@ def bridge(out_dir, env):
     sh("systemd-run", "--unit=pendulum-sim-can", "--quiet", os.path.join(BUILD, "bin", "pendulum-sim"),
        "--drive", "can")
     drive_log = os.path.join(out_dir, "drive.jsonl")
-    dsub = subprocess.Popen([sys.executable, "-c", DRIVE_SUBSCRIBER, drive_log], env=env)
+    dsub = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, *DRIVE_FIELDS, drive_log], env=env)
     try:
         t0, wall0 = time.monotonic(), time.time()
         rc = sh("systemctl", "start", "pendulum-canbridge", timeout=60).returncode
