@@ -58,3 +58,28 @@ def test_security_exposure(unit_dir):
     # A real-time service needs SCHED_FIFO and mlock; everything else is closed: keep it "OK"
     # or better (below 5.0 on systemd's 0-10 scale).
     assert float(m.group(1)) < 5.0, out
+
+
+@pytest.mark.skipif(not shutil.which("systemd-analyze"), reason="missing: systemd-analyze (package systemd)")
+@pytest.mark.parametrize("unit,dropin", [
+    ("pendulumd", "pendulumd.service.d/two-hosts.conf.example"),
+    ("pendulum-canbridge", "pendulum-canbridge.service.d/canbridge-two-hosts.conf.example")])
+def test_verify_with_the_two_host_dropin(tmp_path, unit, dropin):
+    """Each unit with its two-host drop-in installed beside it, as the README says: systemd
+    reads the drop-in (verify loads it from NAME.service.d/ next to the unit) and has nothing
+    to say against the pair; the drop-in's ExecStart, like the unit's, is the built program."""
+    def local(text):
+        return text.replace("/usr/local/bin/" + unit, tl.binary(unit))
+    (tmp_path / (unit + ".service")).write_text(local(open(os.path.join(UNITS, unit + ".service")).read()))
+    d = tmp_path / (unit + ".service.d")
+    d.mkdir()
+    (d / "two-hosts.conf").write_text(local(open(os.path.join(UNITS, dropin)).read()))
+    r = subprocess.run(["systemd-analyze", "verify", str(tmp_path / (unit + ".service"))],
+                       capture_output=True, text=True, timeout=60)
+    complaints = [l for l in (r.stdout + r.stderr).splitlines() if unit in l]
+    assert r.returncode == 0 and not complaints, r.stdout + r.stderr
+    # The drop-in was read: a broken one is refused (its ExecStart a program that is not there).
+    (d / "two-hosts.conf").write_text("[Service]\nExecStart=\nExecStart=/nonexistent/" + unit + "\n")
+    r = subprocess.run(["systemd-analyze", "verify", str(tmp_path / (unit + ".service"))],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0 or "/nonexistent/" in r.stdout + r.stderr, r.stdout + r.stderr

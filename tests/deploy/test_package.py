@@ -89,6 +89,10 @@ def test_units_and_network_files(root):
     starts = re.findall(r"^ExecStart=(\S+)", dropin, re.M)
     assert starts == ["/usr/bin/pendulumd"], starts
     assert "/usr/local/" not in dropin
+    # The bridge's, with the same key for the daemon's signed commands.
+    bdrop = (root / "usr/share/doc/pendulum/examples/canbridge-two-hosts.conf.example").read_text()
+    assert re.findall(r"^ExecStart=(\S+)", bdrop, re.M) == ["/usr/bin/pendulum-canbridge"], bdrop
+    assert "auth.key_file=pendulum-hmac" in bdrop and "LoadCredential=pendulum-hmac:" in bdrop
     assert (root / "usr/share/doc/pendulum/examples/pendulum-lcm-two-hosts.network.example").is_file()
 
 
