@@ -472,6 +472,37 @@ def drive_gaps(rec):
     return sorted(np.diff(t))[-3:] if len(t) > 1 else []
 
 
+# The bridge's scale (daemon/canbridge/pendulum-canbridge.ini): per mille of rated torque per N.
+PERMILLE_PER_N = 1e3 / (0.5 * 100.0)
+
+
+def bus_against_commands(rows, forces):
+    """candump rows of the daemon-driven loop, decoded through the DBC, against the daemon's
+    PENDULUM_FORCE: each RPDO carries the torque of the command for its sample (the bridge's
+    rounding), each SYNC comes right after an RPDO, each TPDO reports CST (mode 10)."""
+    db = cantools.database.load_file(DBC)
+    rows = [r for r in rows if not r[3]]
+    by_seq = {m.sample_seq: m for _, m in forces if m.sample_seq >= 0}
+    rpdo = matched = wrong = 0
+    for r in rows:
+        if r[1] != 0x201:
+            continue
+        rpdo += 1
+        d = db.decode_message(0x201, r[2], decode_choices=False)
+        m = by_seq.get(d["SampleSeq"])
+        if m is None:
+            continue  # a timer cycle, or a command the recorder did not keep
+        want = int(np.clip(np.round(m.force * PERMILLE_PER_N), -900, 900)) if m.enable else 0
+        matched += 1
+        wrong += abs(d["TargetTorque"] - want) > 1
+    syncs = [i for i, r in enumerate(rows) if r[1] == 0x080]
+    modes = {db.decode_message(0x181, r[2], decode_choices=False)["ModeDisplay"]
+             for r in rows if r[1] == 0x181}
+    return {"rpdo": rpdo, "matched": matched, "torque_wrong": wrong, "syncs": len(syncs),
+            "sync_after_rpdo": sum(i > 0 and rows[i - 1][1] == 0x201 for i in syncs),
+            "tpdo": sum(r[1] == 0x181 for r in rows), "tpdo_modes": sorted(modes)}
+
+
 def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
     """Simulator, bridge and daemon on the wall clock: swing-up and balance over CAN; bus-off
     and then the bridge killed mid-run: each seen by the daemon (SAFE on the drive's FAULT, and
@@ -538,6 +569,16 @@ def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
             FIGURES["realtime"] = {"swingup_time": f_rt["swingup_time"],
                                    "rms_angle_balanced_3.5s": f_rt["rms_angle_last"],
                                    "rms_cart_balanced_3.5s": f_rt["rms_cart_last"]}
+            # The bus while the daemon balances, 2 s of candump through the DBC.
+            dump = Candump(logdir)
+            rec.pump(2.0)
+            bus = bus_against_commands(dump.stop(), rec.force)
+            FIGURES["realtime_bus"] = bus
+            # An RPDO a control period; the test's recorder (Python, on the guest's one CPU)
+            # kept the commands of 325 of 499 in one run: at least 100 compared.
+            assert bus["rpdo"] > 0.8 * 2.0 / PERIOD and bus["matched"] >= 100, bus
+            assert bus["torque_wrong"] == 0 and bus["tpdo_modes"] == [10], bus
+            assert bus["sync_after_rpdo"] >= 0.95 * bus["syncs"] > 0, bus
             # Bus-off: the bridge reports FAULT, the daemon goes SAFE on it, then recovers.
             n = len(events)
             err_frame(0x40)
