@@ -191,12 +191,23 @@ def check_native_path():
             "uml_booted": "ready after" in r.stderr}
 
 
+def check_share():
+    """A --share folder below /tmp, where the guest mounts a fresh tmpfs: written through to the
+    host (the host side reads the file back)."""
+    d = os.environ["PENDULUM_TEST_SHARE"]
+    with open(os.path.join(d, "from-guest"), "w") as f:
+        f.write("written in the guest\n")
+    return {"dir": d, "tmp_is_tmpfs": any(l.split()[1:3] == ["/tmp", "tmpfs"]
+                                          for l in open("/proc/mounts"))}
+
+
 def main():
     out_path = sys.argv[1]
     results = {"in_guest": os.environ.get("PENDULUM_IN_GUEST", ""), "uname": os.uname().release}
     for name, fn in [("can_raw", check_can_raw), ("can_utils", check_can_utils),
                      ("realtime", check_realtime), ("lcm", check_lcm),
-                     ("sync_jitter", check_sync_jitter), ("native_path", check_native_path)]:
+                     ("sync_jitter", check_sync_jitter), ("native_path", check_native_path),
+                     ("share", check_share)]:
         try:
             results[name] = fn()
         except Exception as e:  # one broken check must not hide the others' figures

@@ -9,8 +9,10 @@ there without a guest, and the guest-only cases are skipped.
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 
 import pytest
@@ -34,15 +36,23 @@ def native():
 
 
 @pytest.fixture(scope="module")
-def checks():
+def share():
+    d = tempfile.mkdtemp(prefix="pendulum-guest-share-", dir="/tmp")
+    yield d
+    shutil.rmtree(d, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def checks(share):
     out = os.path.join(tl.build_dir(), "guest-checks.json")
     if os.path.exists(out):
         os.remove(out)
     script = os.path.join(tl.source_dir(), "tests", "system", "guest_checks.py")
     # cwd: the build folder, inside the repository, which the guest mounts writable.
-    # --vxcan: the module the native-path check's own --vxcan needs.
-    r, wall = guest_run(["--timeout", "150", "--vxcan", "--", sys.executable, script, out],
-                        timeout=200)
+    # --vxcan: the module the native-path check's own --vxcan needs. --share: a folder below
+    # /tmp, which the guest covers with a tmpfs of its own.
+    r, wall = guest_run(["--timeout", "150", "--vxcan", "--share", share, "--", sys.executable,
+                         script, out], timeout=200, env={"PENDULUM_TEST_SHARE": share})
     m = re.search(r"ready after ([0-9.]+) s", r.stderr)
     boot = f"boot: ready after {m.group(1) if m else '?'} s, {wall:.1f} s wall for the checks boot"
     assert os.path.exists(out), "the guest wrote no results: " + r.stderr[-2000:]
@@ -57,6 +67,15 @@ def test_exit_status_comes_out(checks):
     # guest_checks.py exits EXIT_ON_PURPOSE (3) after writing its results.
     assert checks["_returncode"] == 3
     assert checks["in_guest"] in ("uml", "native")
+
+
+def test_a_share_below_tmp_reaches_the_host(checks, share):
+    # Before, the guest's fresh tmpfs on /tmp hid the share: `tools/demo --out /tmp/run` over
+    # CAN wrote its run into the guest and the host's folder stayed empty.
+    c = checks["share"]
+    assert "error" not in c, c
+    with open(os.path.join(share, "from-guest")) as f:
+        assert f.read() == "written in the guest\n"
 
 
 def test_can_raw_from_python(checks):

@@ -87,6 +87,15 @@ mkdir -p /dev/shm /dev/pts && mount -t devpts devpts /dev/pts || guest_fail "mou
 for d in /tmp /run /var/tmp /dev/shm; do
   mount -t tmpfs -o mode=1777 tmpfs "$d" || guest_fail "mounting tmpfs on $d failed"
 done
+# A share (or the repository) below one of those is hidden by its fresh tmpfs: mounted again on
+# top, or `tools/demo --out /tmp/run` would write into the guest's tmpfs and lose the run.
+for d in "$guest_root" "${guest_shares[@]}"; do
+  case $d/ in
+    /tmp/*|/run/*|/var/tmp/*|/dev/shm/*)
+      mkdir -p "$d" && mount -t hostfs -o "$d" none "$d" \
+        || guest_fail "mounting $d writable (hostfs) over the fresh tmpfs failed" ;;
+  esac
+done
 
 m=$guest_modules
 mods=("$m/drivers/net/can/dev/can-dev.ko" "$m/net/can/can.ko" "$m/net/can/can-raw.ko"
