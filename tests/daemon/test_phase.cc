@@ -44,11 +44,13 @@ struct Card {
     double phase_error() const { return p.at - (sent(p.seq) + kTransit); }
 };
 
-TEST(Phase, LocksOnlyAfterEnoughSamplesFit)
+// The figures the tests hold the filter to are literal, as phase.h documents them: a test that
+// read PHASE_* would follow any change of them.
+TEST(Phase, LocksOnlyAfterFiftySamplesFit)
 {
     Card c;
     EXPECT_FALSE(phase_locked(&c.p));
-    c.run(PHASE_FITS_MIN);
+    c.run(50);
     EXPECT_FALSE(phase_locked(&c.p));   // the first sample anchors, the second gives the period
     c.run(2);
     EXPECT_TRUE(phase_locked(&c.p));
@@ -73,7 +75,9 @@ TEST(Phase, OneLateDatagramMovesThePhaseByAFewMicroseconds)
     const double before = c.p.at - c.sent(c.p.seq);
     c.next(400000.0);  // 0.4 ms late: within half a period, it is filtered in
     const double after = c.p.at - c.sent(c.p.seq);
-    EXPECT_LT(std::fabs(after - before), 400000.0 * PHASE_KP + 60000.0);
+    // A tenth of its lateness at most (1/16 of it, 25 us, and the jitter's share): a phase that
+    // followed each arrival would move the deadlines by the whole 0.4 ms.
+    EXPECT_LT(std::fabs(after - before), 40000.0);
     EXPECT_TRUE(phase_locked(&c.p));
     // A datagram later than half a period is no fit: the prediction goes on untouched.
     const double pred = c.p.at + c.p.period;
@@ -90,13 +94,17 @@ TEST(Phase, ARunOfMissesStartsAgain)
     Card c;
     c.run(1000);
     ASSERT_TRUE(phase_locked(&c.p));
-    for (int i = 0; i <= PHASE_MISSES_MAX; i++) {
-        c.next(3e6);  // the card moved by 3 ms (a new route, a restarted sender)
+    // The card moved by 3 ms (a new route, a restarted sender): 20 misses in a row are still
+    // late datagrams, the 21st starts again.
+    for (int i = 0; i < 20; i++) {
+        c.next(3e6);
     }
+    EXPECT_TRUE(phase_locked(&c.p));
+    c.next(3e6);
     EXPECT_FALSE(phase_locked(&c.p));
     EXPECT_EQ(c.p.fits, 0);
     // It locks again on the new timing.
-    for (int i = 0; i < PHASE_FITS_MIN + 5; i++) {
+    for (int i = 0; i < 55; i++) {
         c.next(3e6);
     }
     EXPECT_TRUE(phase_locked(&c.p));
@@ -106,10 +114,10 @@ TEST(Phase, AGapLongerThanTheBoundStartsAgainAShortOneDoesNot)
 {
     Card c;
     c.run(1000);
-    c.seq += PHASE_GAP_MAX / 2;  // samples lost on the way
+    c.seq += 49;  // samples lost on the way: a gap of 50
     c.next();
     EXPECT_TRUE(phase_locked(&c.p));
-    c.seq += PHASE_GAP_MAX + 1;
+    c.seq += 100;  // a gap of 101, more than 100
     c.next();
     EXPECT_FALSE(phase_locked(&c.p));
     EXPECT_EQ(c.p.fits, 0);
