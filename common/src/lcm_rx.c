@@ -143,6 +143,8 @@ static int subscribe(struct lcm_rx *rx, const char *channel, enum msg_type type,
     s->checked = checked;
     s->handler = handler;
     s->user = user;
+    /* A fragment after the first has no channel: it is bounded by the largest subscription. */
+    rx->largest = max > rx->largest ? max : rx->largest;
     return 0;
 }
 
@@ -262,16 +264,6 @@ static struct lcm_rx_frag *frag_slot(struct lcm_rx *rx, uint32_t addr, uint16_t 
     return oldest;
 }
 
-/* The largest message any subscription takes: a fragment without its channel is bounded by it. */
-static uint32_t largest_bound(const struct lcm_rx *rx)
-{
-    int m = 0;
-    for (int i = 0; i < rx->nsubs; i++) {
-        m = rx->subs[i].max_size > m ? rx->subs[i].max_size : m;
-    }
-    return (uint32_t)m;
-}
-
 static int on_fragment(struct lcm_rx *rx, int i, int truncated)
 {
     const uint8_t *b = rx->buf[i];
@@ -302,7 +294,7 @@ static int on_fragment(struct lcm_rx *rx, int i, int truncated)
         }
         data += clen + 1;
         dlen -= clen + 1;
-    } else if (size > largest_bound(rx)) {
+    } else if (size > (uint32_t)rx->largest) {
         /* Not a message any subscription here could take (its channel came in fragment 0). */
         rx->n.foreign++;
         return 0;
@@ -388,7 +380,6 @@ static int refill(struct lcm_rx *rx, int want)
         h[i].msg_hdr.msg_control = rx->ctl[i];
         h[i].msg_hdr.msg_controllen = sizeof rx->ctl[i];
     }
-    rx->next = rx->avail = 0;
     const int n = rx->fd >= 0 ? recvmmsg(rx->fd, h, (unsigned)want, MSG_DONTWAIT, NULL) : -1;
     if (n <= 0) {
         return 0;
@@ -423,7 +414,6 @@ static int refill(struct lcm_rx *rx, int want)
             rx->stamp_us[i] = now_us;
         }
     }
-    rx->avail = n;
     return n;
 }
 
@@ -435,7 +425,6 @@ int lcm_rx_drain(struct lcm_rx *rx, int64_t limit_ns)
         for (int i = 0; i < n; i++) {
             delivered += on_datagram(rx, i);
         }
-        rx->next = rx->avail = 0;
         if (n < LCM_RX_BATCH) {
             return delivered; /* the socket is empty */
         }
@@ -450,7 +439,6 @@ int lcm_rx_handle_one(struct lcm_rx *rx)
 {
     /* One datagram at a time: nothing stays in the batch that poll() would not show. */
     while (refill(rx, 1) == 1) {
-        rx->next = rx->avail = 0;
         if (on_datagram(rx, 0)) {
             return 1;
         }

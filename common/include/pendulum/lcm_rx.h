@@ -111,7 +111,7 @@ struct lcm_rx {
     uint64_t frag_clock;
     struct lcm_rx_counters n;
     int rcvbuf;               /* the socket buffer the kernel granted, bytes */
-    int next, avail;          /* the batch read last: the next one to take, how many */
+    int largest;              /* the largest max_size of the subscriptions, bytes */
     int len[LCM_RX_BATCH];    /* datagram lengths as read */
     int flags[LCM_RX_BATCH];
     int64_t stamp_us[LCM_RX_BATCH];
