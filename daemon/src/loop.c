@@ -289,7 +289,7 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
     l->use_age_ns = -1;
     l->force_seq = 0;
     l->rx.fd = -1;
-    l->status_every = (int64_t)(1.0 / (s->status_rate * s->period) + 0.5);
+    l->status_every = settings_status_every(s);
     plaus_config_default(&l->plc);
     plaus_init(&l->pls);
     /* Who this daemon is on PENDULUM_FORCE: a random id and its start, for its whole life. */
@@ -757,7 +757,7 @@ static void finish_period(struct loop *l)
             atomic_load_explicit(&l->send.superseded, memory_order_relaxed);
     }
     snapshot_write(&l->sh->snap, &l->snap);
-    if (l->s->lockstep && l->status_every > 0 && l->snap.n.periods % l->status_every == 0) {
+    if (l->s->lockstep && l->snap.n.periods % l->status_every == 0) {
         await_status(l, l->snap.n.periods / l->status_every);
     }
     l->t += l->s->period;

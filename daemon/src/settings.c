@@ -391,6 +391,12 @@ void settings_ctl_config(const struct daemon_settings *s, struct ctl_config *cc)
     }
 }
 
+int64_t settings_status_every(const struct daemon_settings *s)
+{
+    const int64_t n = (int64_t)(1.0 / (s->status_rate * s->period) + 0.5);
+    return n > 0 ? n : 1;
+}
+
 void settings_sup_config(const struct daemon_settings *s, struct sup_config *sc)
 {
     memset(sc, 0, sizeof *sc);

@@ -96,6 +96,10 @@ void settings_ctl_config(const struct daemon_settings *s, struct ctl_config *cc)
 /** The supervisor's configuration from the settings. */
 void settings_sup_config(const struct daemon_settings *s, struct sup_config *sc);
 
+/** Lockstep: loop periods per PENDULUM_CTRL (status.rate against loop.period), at least 1. The
+ * loop waits for the status side at each, and the status side publishes at each. */
+int64_t settings_status_every(const struct daemon_settings *s);
+
 /** The key table, for --help. */
 void settings_print_help(FILE *f);
 

@@ -431,7 +431,7 @@ void status_run(struct status *st, const volatile sig_atomic_t *stop)
     struct loop_shared *sh = st->sh;
     const int64_t status_ns = (int64_t)(1e9 / s->status_rate);
     const int64_t watchdog_ns = os_watchdog_ns();
-    const int64_t lockstep_every = (int64_t)(1.0 / (s->status_rate * s->period) + 0.5);
+    const int64_t lockstep_every = settings_status_every(s);
     int64_t next = os_mono_ns() + status_ns;
     int64_t last_published = -1, last_watchdog = 0;
     uint_fast64_t last_beat = 0;
@@ -445,7 +445,7 @@ void status_run(struct status *st, const volatile sig_atomic_t *stop)
         if (s->lockstep) {
             const int64_t periods = st->snap.n.periods;
             /* Once per status period of loop periods (the loop wakes this thread at each). */
-            const int64_t slot = lockstep_every > 0 ? periods / lockstep_every : periods;
+            const int64_t slot = periods / lockstep_every;
             if (last_published >= 0 && slot == last_published) {
                 continue;
             }
