@@ -472,33 +472,59 @@ def drive_gaps(rec):
     return sorted(np.diff(t))[-3:] if len(t) > 1 else []
 
 
-# The bridge's scale (daemon/canbridge/pendulum-canbridge.ini): per mille of rated torque per N.
-PERMILLE_PER_N = 1e3 / (0.5 * 100.0)
+def bridge_scale():
+    """The bridge's force-to-torque scale as its INI file (the one it runs with) sets it:
+    per mille of rated torque per N, and the torque limit in per mille."""
+    import configparser
+    ini = configparser.ConfigParser(inline_comment_prefixes=(";",))
+    ini.read(INI)
+    d = ini["drive"]
+    return (1e3 / (float(d["rated_torque"]) * float(d["force_per_torque"])),
+            int(d["max_torque"]))
 
 
 def bus_against_commands(rows, forces):
     """candump rows of the daemon-driven loop, decoded through the DBC, against the daemon's
     PENDULUM_FORCE: each RPDO carries the torque of the command for its sample (the bridge's
-    rounding), each SYNC comes right after an RPDO, each TPDO reports CST (mode 10)."""
+    rounding), or zero where the bridge cut a stale command; each SYNC comes right after an
+    RPDO, each TPDO reports CST (mode 10)."""
     db = cantools.database.load_file(DBC)
+    per_n, limit = bridge_scale()
     rows = [r for r in rows if not r[3]]
-    by_seq = {m.sample_seq: m for _, m in forces if m.sample_seq >= 0}
-    rpdo = matched = wrong = 0
+    # The torque of each command, by the sample it names. A sample may be named by more than
+    # one command (the periods that find no newer sample answer the last one again, with zero
+    # force once the samples are stale): an RPDO must carry one of them.
+    by_seq = {}
+    for _, m in forces:
+        if m.sample_seq >= 0:
+            want = int(np.clip(np.round(m.force * per_n), -limit, limit)) if m.enable else 0
+            by_seq.setdefault(m.sample_seq, []).append(want)
+    rpdo = matched = wrong = zeroed = 0
+    examples = []
     for r in rows:
         if r[1] != 0x201:
             continue
         rpdo += 1
         d = db.decode_message(0x201, r[2], decode_choices=False)
-        m = by_seq.get(d["SampleSeq"])
-        if m is None:
+        wants = by_seq.get(d["SampleSeq"])
+        if wants is None:
             continue  # a timer cycle, or a command the recorder did not keep
-        want = int(np.clip(np.round(m.force * PERMILLE_PER_N), -900, 900)) if m.enable else 0
         matched += 1
-        wrong += abs(d["TargetTorque"] - want) > 1
+        if min(abs(d["TargetTorque"] - w) for w in wants) <= 1:
+            continue
+        if d["TargetTorque"] == 0:
+            # The bridge cut it: a command that reached it older than bridge.zero_after (a
+            # guest stall; seen once in 365, with 366 RPDOs in the 2 s instead of 400).
+            zeroed += 1
+        else:
+            wrong += 1
+            examples.append([d["SampleSeq"], d["TargetTorque"], wants])
     syncs = [i for i, r in enumerate(rows) if r[1] == 0x080]
     modes = {db.decode_message(0x181, r[2], decode_choices=False)["ModeDisplay"]
              for r in rows if r[1] == 0x181}
-    return {"rpdo": rpdo, "matched": matched, "torque_wrong": wrong, "syncs": len(syncs),
+    return {"rpdo": rpdo, "matched": matched, "torque_wrong": wrong, "wrong": examples[:5],
+            "zeroed": zeroed,
+            "syncs": len(syncs),
             "sync_after_rpdo": sum(i > 0 and rows[i - 1][1] == 0x201 for i in syncs),
             "tpdo": sum(r[1] == 0x181 for r in rows), "tpdo_modes": sorted(modes)}
 
@@ -578,6 +604,7 @@ def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
             # kept the commands of 325 of 499 in one run: at least 100 compared.
             assert bus["rpdo"] > 0.8 * 2.0 / PERIOD and bus["matched"] >= 100, bus
             assert bus["torque_wrong"] == 0 and bus["tpdo_modes"] == [10], bus
+            assert bus["zeroed"] <= 0.05 * bus["matched"], bus
             assert bus["sync_after_rpdo"] >= 0.95 * bus["syncs"] > 0, bus
             # Bus-off: the bridge reports FAULT, the daemon goes SAFE on it, then recovers.
             n = len(events)
