@@ -17,9 +17,16 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/cli/CMakeLists.txt)
   add_subdirectory(cli)
 endif()
 
-# The structured solver built a second time for AVX2 and FMA (src/mpc_structured_avx2.cpp);
-# mpc_create() runs it only where the CPU has both, so the binaries still run on any x86-64.
+# The structured solver built a second time for AVX2 and FMA (src/mpc_structured_avx2.cpp) and
+# a third for AVX-512 F and VL (src/mpc_structured_avx512.cpp, 256-bit vectors, 32 registers);
+# mpc_create() runs the best the CPU has, so the binaries still run on any x86-64.
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64)$" AND CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   target_compile_definitions(pendulum_control PRIVATE PENDULUM_MPC_AVX2=1)
   set_source_files_properties(src/mpc_structured_avx2.cpp PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
+  set_source_files_properties(src/mpc_structured_avx512.cpp PROPERTIES COMPILE_OPTIONS
+                              "-mavx2;-mfma;-mavx512f;-mavx512vl;-mprefer-vector-width=256")
 endif()
+
+# The structured solver passes GCC vectors between inline functions of its own translation
+# unit, where the ABI note GCC prints for the portable build (no AVX) concerns no caller.
+set_property(SOURCE src/mpc_structured.cpp src/mpc_structured_avx2.cpp src/mpc_structured_avx512.cpp APPEND PROPERTY COMPILE_OPTIONS -Wno-psabi)

@@ -30,6 +30,8 @@ const char *mpc_kernel_name(enum mpc_kernel k)
         return "portable";
     case MPC_KERNEL_AVX2:
         return "avx2";
+    case MPC_KERNEL_AVX512:
+        return "avx512";
     }
     return "unknown";
 }
@@ -42,6 +44,13 @@ static bool kernel_available(enum mpc_kernel k)
     case MPC_KERNEL_AVX2:
 #if PENDULUM_MPC_AVX2
         return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+#else
+        return false;
+#endif
+    case MPC_KERNEL_AVX512:
+#if PENDULUM_MPC_AVX2
+        return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") &&
+               __builtin_cpu_supports("fma");
 #else
         return false;
 #endif
@@ -130,7 +139,9 @@ enum mpc_status mpc_create(const struct mpc_dims *dims, void *mem, struct mpc **
     m->nx = mpc_nx(dims->mpc_case);
     m->mpc_case = dims->mpc_case;
     m->solver = dims->solver;
-    m->kernel = kernel_available(MPC_KERNEL_AVX2) ? MPC_KERNEL_AVX2 : MPC_KERNEL_PORTABLE;
+    m->kernel = kernel_available(MPC_KERNEL_AVX512) ? MPC_KERNEL_AVX512
+                : kernel_available(MPC_KERNEL_AVX2) ? MPC_KERNEL_AVX2
+                                                    : MPC_KERNEL_PORTABLE;
     m->work = reinterpret_cast<double *>(static_cast<unsigned char *>(mem) + header_bytes());
     m->work_doubles = work_doubles(dims);
     for (size_t i = 0; i < m->work_doubles; i++) {
@@ -164,6 +175,11 @@ static bool all_finite(const double *v, size_t n)
     return sum == 0.0;
 }
 
+static bool inputs_finite(const double *A, const double *B, int N)
+{
+    return all_finite(A, 16 * static_cast<size_t>(N)) && all_finite(B, 4 * static_cast<size_t>(N));
+}
+
 enum mpc_status mpc_solve(struct mpc *m, const struct mpc_settings *s, const double *A,
                           const double *B, const double *dx0, double *khat, double *dU,
                           double *dx_N)
@@ -195,8 +211,9 @@ enum mpc_status mpc_solve(struct mpc *m, const struct mpc_settings *s, const dou
             }
         }
     }
-    if (!all_finite(A, 16 * static_cast<size_t>(N)) || !all_finite(B, 4 * static_cast<size_t>(N)) ||
-        !all_finite(dx0, static_cast<size_t>(nx))) {
+    /* The structured back end checks A and B in its backward pass, which reads them anyway. */
+    const bool dense = m->solver == MPC_SOLVER_DENSE;
+    if ((dense && !inputs_finite(A, B, N)) || !all_finite(dx0, static_cast<size_t>(nx))) {
         return MPC_ERR_NONFINITE;
     }
 
@@ -219,14 +236,24 @@ enum mpc_status mpc_solve(struct mpc *m, const struct mpc_settings *s, const dou
         st = mpc_dense_solve(m, &p, khat, u, xn);
     } else {
 #if PENDULUM_MPC_AVX2
-        st = m->kernel == MPC_KERNEL_AVX2 ? mpc_structured_solve_avx2(m, &p, khat, u, xn)
-                                          : mpc_structured_solve(m, &p, khat, u, xn);
+        switch (m->kernel) {
+        case MPC_KERNEL_AVX512:
+            st = mpc_structured_solve_avx512(m, &p, khat, u, xn);
+            break;
+        case MPC_KERNEL_AVX2:
+            st = mpc_structured_solve_avx2(m, &p, khat, u, xn);
+            break;
+        default:
+            st = mpc_structured_solve(m, &p, khat, u, xn);
+            break;
+        }
 #else
         st = mpc_structured_solve(m, &p, khat, u, xn);
 #endif
     }
     if (st != MPC_OK) {
-        return st;
+        /* A NaN in A or B may stop the backward pass early, as a pivot that fails its test. */
+        return !dense && !inputs_finite(A, B, N) ? MPC_ERR_NONFINITE : st;
     }
     if (!all_finite(khat, static_cast<size_t>(nx)) ||
         (p.trajectory && (!all_finite(u, static_cast<size_t>(N)) || !all_finite(xn, static_cast<size_t>(nx))))) {

@@ -63,6 +63,9 @@ enum mpc_status mpc_structured_solve(struct mpc *m, const struct mpc_problem *p,
 /** The structured back end compiled for AVX2 and FMA (mpc_structured_avx2.cpp). */
 enum mpc_status mpc_structured_solve_avx2(struct mpc *m, const struct mpc_problem *p, double *khat,
                                           double *dU, double *dx_N);
+/** The structured back end compiled for AVX-512 F and VL (mpc_structured_avx512.cpp). */
+enum mpc_status mpc_structured_solve_avx512(struct mpc *m, const struct mpc_problem *p,
+                                            double *khat, double *dU, double *dx_N);
 #endif
 
 /* Rounds a count of doubles up to whole 64-byte lines, so every buffer starts aligned. */

@@ -17,8 +17,13 @@
  * r_{N-1} = B^T W B > 0 when lambda = 0 (cases 1 and 2).
  */
 #include <cmath>
+#include <cstring>
 
-#ifdef MPC_STRUCTURED_AVX2
+#if defined(MPC_STRUCTURED_AVX512)
+/* The AVX-512 build (mpc_structured_avx512.cpp), with a namespace of its own like AVX2's. */
+#define Eigen pendulum_eigen_avx512
+#define MPC_STRUCTURED_SOLVE mpc_structured_solve_avx512
+#elif defined(MPC_STRUCTURED_AVX2)
 /* The AVX2 build (mpc_structured_avx2.cpp): Eigen's inline templates get a namespace of their
  * own there, so that the linker cannot take one of their AVX2 copies for the portable code. */
 #define Eigen pendulum_eigen_avx2
@@ -36,13 +41,6 @@ namespace {
 template <int NX> using Mat = Eigen::Matrix<double, NX, NX>;
 template <int NX> using Vec = Eigen::Matrix<double, NX, 1>;
 template <int NX> using RowV = Eigen::Matrix<double, 1, NX>;
-
-/*
- * Rows of the left operands of the products, padded with zero rows so that their columns are
- * whole vector packets (of 2 or 4 doubles): P and F in S, and A^T.
- */
-template <int NX> constexpr int block_rows() { return NX; }
-template <int NX> constexpr int at_rows() { return NX == 5 ? 6 : NX; }
 
 /* Doubles of one stage in the cache: Phi^T (column-major) then B, padded to 16 bytes. */
 constexpr size_t stage_stride(int nx)
@@ -62,39 +60,6 @@ template <int NX> struct stage_cache {
     Eigen::Map<Vec<NX>> B(int k) const
     {
         return Eigen::Map<Vec<NX>>(base + stage_stride(NX) * k + NX * NX);
-    }
-};
-
-/*
- * The model of stage k, augmented for case 4 (eq. 29): A_k, B_k, and A_k^T with zero rows up
- * to whole packets, so that A^T X runs in packets down its columns.
- */
-template <int NX> struct stage_model;
-
-template <> struct stage_model<4> {
-    /* The row-major 4x4 is A; read column-major, the same memory is A^T. */
-    Eigen::Map<const Eigen::Matrix<double, 4, 4, Eigen::RowMajor>> A;
-    Eigen::Map<const Mat<4>> At;
-    Eigen::Map<const Vec<4>> B;
-    stage_model(const mpc_problem *p, int k) : A(p->A + 16 * k), At(p->A + 16 * k), B(p->B + 4 * k) {}
-};
-
-template <> struct stage_model<5> {
-    Mat<5> A;
-    Eigen::Matrix<double, at_rows<5>(), 5> At;
-    Vec<5> B;
-    stage_model(const mpc_problem *p, int k)
-    {
-        const Eigen::Map<const Eigen::Matrix<double, 4, 4, Eigen::RowMajor>> A4(p->A + 16 * k);
-        const Eigen::Map<const Eigen::Vector4d> B4(p->B + 4 * k);
-        A.topLeftCorner<4, 4>() = A4;
-        A.topRightCorner<4, 1>().setZero();
-        A.block<1, 4>(4, 0) = p->T * A4.row(0);
-        A(4, 4) = 1.0;
-        B.head<4>() = B4;
-        B(4) = p->T * B4(0);
-        At.topRows<5>() = A.transpose();
-        At.bottomRows<at_rows<5>() - 5>().setZero();
     }
 };
 
@@ -129,80 +94,275 @@ template <int NX> bool cholesky(Mat<NX> &M)
 /* Overwrites the columns of @p X with (C C^T)^-1 X for the factor C left by cholesky(). */
 template <int NX, typename Derived> void cholesky_solve(const Mat<NX> &C, Eigen::MatrixBase<Derived> &X)
 {
+    /* NX divisions instead of two per entry of X. */
+    double dinv[NX];
+    for (int i = 0; i < NX; i++) {
+        dinv[i] = 1.0 / C(i, i);
+    }
     for (int c = 0; c < X.cols(); c++) {
         for (int i = 0; i < NX; i++) {
             double v = X(i, c);
             for (int k = 0; k < i; k++) {
                 v -= C(i, k) * X(k, c);
             }
-            X(i, c) = v / C(i, i);
+            X(i, c) = v * dinv[i];
         }
         for (int i = NX - 1; i >= 0; i--) {
             double v = X(i, c);
             for (int k = i + 1; k < NX; k++) {
                 v -= C(k, i) * X(k, c);
             }
-            X(i, c) = v / C(i, i);
+            X(i, c) = v * dinv[i];
         }
     }
 }
 
 /*
- * The backward pass. P and F are stacked into one (2n) x n matrix S = [P; F], and a stage is
- *   SA = S A, SB = S B, r = lambda + B^T P B, k = (A^T P B)^T / r, h = F B / r,
- *   P <- W + A^T (P A) - (A^T P B) k,   F <- F A - (F B) k,   G += (F B) h^T,
- * which is the recursion of the file comment with the rank-one updates moved after the
- * products with A: the products no longer wait for the division by r, so a stage's chain of
- * dependent operations is two products deep instead of four.
+ * Columns of the backward pass as GCC vectors of 4 doubles, and 4 + 4 (5 used, the rest kept
+ * zero) with the integrator. The compiler maps them onto the target's registers (two SSE2
+ * registers or one AVX register for 4 doubles), so that all builds share this source.
+ */
+typedef double col4 __attribute__((vector_size(32)));
+
+/*
+ * A column of 5 as two packets of 4 (the second holds the integrator's row and three zeros):
+ * a vector of 8 doubles would do the same with AVX-512, but GCC lowers it badly for AVX2.
+ */
+struct col5 {
+    col4 lo, hi;
+    double operator[](int i) const { return i < 4 ? lo[i] : hi[i - 4]; }
+    void set(int i, double v)
+    {
+        if (i < 4) {
+            lo[i] = v;
+        } else {
+            hi[i - 4] = v;
+        }
+    }
+};
+inline col5 operator+(const col5 &x, const col5 &y) { return {x.lo + y.lo, x.hi + y.hi}; }
+inline col5 operator-(const col5 &x, const col5 &y) { return {x.lo - y.lo, x.hi - y.hi}; }
+inline col5 operator*(const col5 &x, const col5 &y) { return {x.lo * y.lo, x.hi * y.hi}; }
+inline col5 operator*(const col5 &x, double s) { return {x.lo * s, x.hi * s}; }
+inline col5 operator*(double s, const col5 &x) { return {x.lo * s, x.hi * s}; }
+inline col5 &operator+=(col5 &x, const col5 &y)
+{
+    x = x + y;
+    return x;
+}
+
+template <int NX> struct column;
+template <> struct column<4> {
+    typedef col4 type;
+};
+template <> struct column<5> {
+    typedef col5 type;
+};
+template <int NX> using col = typename column<NX>::type;
+
+template <int NX> inline __attribute__((always_inline)) col<NX> col_load(const double *v)
+{
+    col<NX> c = {};
+    std::memcpy(&c, v, NX * sizeof(double));
+    return c;
+}
+
+template <int NX> inline __attribute__((always_inline)) void col_store(double *v, const col<NX> &c)
+{
+    std::memcpy(v, &c, NX * sizeof(double));
+}
+
+inline void col_set(col4 &c, int i, double v) { c[i] = v; }
+inline void col_set(col5 &c, int i, double v) { c.set(i, v); }
+template <typename C> C widen(const col4 &v, double t);
+/* (v, t) */
+template <> inline __attribute__((always_inline)) col5 widen<col5>(const col4 &v, double t)
+{
+    return {v, col4{t, 0.0, 0.0, 0.0}};
+}
+
+/* sum_l C[l] s[l] over 4 terms, added pairwise so that the chain through C is two deep. */
+template <typename C> inline __attribute__((always_inline)) C combine4(const C *c, const double *s)
+{
+    return (c[0] * s[0] + c[1] * s[1]) + (c[2] * s[2] + c[3] * s[3]);
+}
+
+/* sum_l C[l] x[l] with the multipliers taken from the lanes of x. */
+template <int NX> inline __attribute__((always_inline)) col<NX> combine_lanes(const col<NX> *C, const col<NX> &x)
+{
+    if constexpr (NX == 4) {
+        return (C[0] * x[0] + C[1] * x[1]) + (C[2] * x[2] + C[3] * x[3]);
+    } else {
+        return ((C[0] * x[0] + C[1] * x[1]) + (C[2] * x[2] + C[3] * x[3])) + C[4] * x[4];
+    }
+}
+
+/*
+ * Stage k of the model as the backward pass reads it: the rows of A_k as the columns of A_k^T,
+ * and B_k, augmented for case 4 (eq. 29), and the products S A_k and S B_k for columns S. The
+ * augmented A_k is L diag(A_k, 1) with L = I + T e_5 e_1^T, so S A_k is (S L) diag(A_k, 1), where
+ * S L only adds T times the fifth column of S to the first, and S B_k is (S L) (B_k, 0).
+ */
+template <int NX> struct stage_cols {
+    typedef col<NX> C;
+    const double *A4;
+    const double *B4;
+    double T;
+    C at[NX];
+    C bc;
+    col4 raw; /* the sum of A_k's rows and B_k: finite if and only if all of them are (or overflow) */
+    inline __attribute__((always_inline)) stage_cols(const mpc_problem *p, int k)
+        : A4(p->A + 16 * k), B4(p->B + 4 * k), T(p->T)
+    {
+        if constexpr (NX == 4) {
+#pragma GCC unroll 4
+            for (int i = 0; i < 4; i++) {
+                at[i] = col_load<4>(A4 + 4 * i);
+            }
+            bc = col_load<4>(B4);
+            raw = ((at[0] + at[1]) + (at[2] + at[3])) + bc;
+        } else {
+            col4 r4[4];
+#pragma GCC unroll 4
+            for (int i = 0; i < 4; i++) {
+                r4[i] = col_load<4>(A4 + 4 * i);
+                at[i] = widen<C>(r4[i], 0.0);
+            }
+            at[4] = widen<C>(T * r4[0], 1.0);
+            const col4 b4 = col_load<4>(B4);
+            bc = widen<C>(b4, T * B4[0]);
+            raw = ((r4[0] + r4[1]) + (r4[2] + r4[3])) + b4;
+        }
+    }
+    /* out = S A_k, column by column. */
+    inline __attribute__((always_inline)) void times_A(const C *S, C *out) const
+    {
+        const C *Sx = S;
+        C SL[4];
+        if constexpr (NX == 5) {
+            SL[0] = S[0] + S[4] * T;
+            SL[1] = S[1];
+            SL[2] = S[2];
+            SL[3] = S[3];
+            Sx = SL;
+            out[4] = S[4];
+        }
+#pragma GCC unroll 4
+        for (int j = 0; j < 4; j++) {
+            const double m[4] = {A4[j], A4[4 + j], A4[8 + j], A4[12 + j]};
+            out[j] = combine4(Sx, m);
+        }
+    }
+    /* S B_k. */
+    inline __attribute__((always_inline)) C times_B(const C *S) const
+    {
+        if constexpr (NX == 5) {
+            const C SL[4] = {S[0] + S[4] * T, S[1], S[2], S[3]};
+            return combine4(SL, B4);
+        } else {
+            return combine4(S, B4);
+        }
+    }
+};
+
+/* The sum of the lanes, added pairwise. */
+inline __attribute__((always_inline)) double hsum(const col4 &v) { return (v[0] + v[1]) + (v[2] + v[3]); }
+inline __attribute__((always_inline)) double hsum(const col5 &v) { return hsum(v.lo) + v.hi[0]; }
+
+/*
+ * The backward pass, column by column. With X = W + A^T P A and g = A^T P B of the stage
+ * after, P = X - g g^T / r', and a stage is
+ *   r = lambda + B^T X B - (B^T g)^2 / r',   PA = P A, FA = F A, PB = P B, FB = F B,
+ *   k = (A^T P B)^T / r, h = F B / r, X <- W + A^T (P A), g <- A^T P B,
+ *   F <- F A - (F B) k,   G += (F B) h^T,
+ * which is the recursion of the file comment with the rank-one update of P deferred to the
+ * next stage: r waits for r' and for X, never for the P made from r', so the divisions of two
+ * stages overlap with the products between them. The products whose right operand is A_k
+ * take its entries from memory; A^T (P A) takes the lanes of P A.
  */
 template <int NX, bool CONSTRAINED>
-mpc_status backward(mpc *m, const mpc_problem *p, Mat<NX> &F, Mat<NX> &G)
+mpc_status backward(mpc *m, const mpc_problem *p, Mat<NX> &Fout, Mat<NX> &Gout)
 {
-    constexpr int BR = block_rows<NX>();
-    constexpr int R = CONSTRAINED ? 2 * BR : BR;
-    constexpr int NP = at_rows<NX>();
+    typedef col<NX> C;
     double *gains = m->work;
-    const Eigen::Map<const Vec<NX>> w(p->w);
-    /* S = [P; F], each block padded to BR rows whose padding stays zero. */
-    Eigen::Matrix<double, R, NX> S = Eigen::Matrix<double, R, NX>::Zero();
-    auto P = S.template block<NX, NX>(0, 0);
-    P.diagonal() = w;
-    if constexpr (CONSTRAINED) {
-        S.template block<NX, NX>(BR, 0).setIdentity();
-        G.setZero();
-    }
     const stage_cache<NX> cache(m);
+    C W[NX], X[NX], F[NX], G[NX];
+    C g = {};
+    double rinv_next = 0.0;
+    col4 seen = {0.0, 0.0, 0.0, 0.0};
+#pragma GCC unroll 5
+    for (int j = 0; j < NX; j++) {
+        W[j] = C{};
+        col_set(W[j], j, p->w[j]);
+        X[j] = W[j];
+        F[j] = C{};
+        col_set(F[j], j, 1.0);
+        G[j] = C{};
+    }
     for (int k = m->N - 1; k >= 0; k--) {
-        const stage_model<NX> st(p, k);
-        const Eigen::Matrix<double, R, NX> SA = S.lazyProduct(st.A);
-        const Eigen::Matrix<double, R, 1> SB = S.lazyProduct(st.B);
-        const Eigen::Matrix<double, NP, NX> AtPA = st.At.lazyProduct(SA.template topRows<NX>());
-        const Vec<NX> PB = SB.template head<NX>();
-        const Eigen::Matrix<double, NP, 1> AtPB = st.At.lazyProduct(PB);
-        const double r = p->lambda + st.B.dot(PB);
+        const stage_cols<NX> st(p, k);
+        seen += st.raw;
+        C P[NX];
+#pragma GCC unroll 5
+        for (int j = 0; j < NX; j++) {
+            P[j] = X[j] - (g * g[j]) * rinv_next;
+        }
+        const C Xb = st.times_B(X);
+        const double gb = hsum(st.bc * g);
+        const double r = (p->lambda + hsum(st.bc * Xb)) - gb * (gb * rinv_next);
+        double pmax = P[0][0];
+#pragma GCC unroll 5
+        for (int i = 1; i < NX; i++) {
+            pmax = P[i][i] > pmax ? P[i][i] : pmax;
+        }
         /* r is a sum of non-negative terms; relative to them it must not vanish. */
-        if (!(r > MPC_PIVOT_REL * (p->lambda + st.B.squaredNorm() * P.diagonal().maxCoeff()))) {
+        if (!(r > MPC_PIVOT_REL * (p->lambda + hsum(st.bc * st.bc) * pmax))) {
             return MPC_ERR_SINGULAR;
         }
         const double rinv = 1.0 / r;
-        Eigen::Map<Vec<NX>> k_out(gains + 2 * NX * k);
-        k_out = rinv * AtPB.template head<NX>();
-        cache.PhiT(k).noalias() = st.At.template topRows<NX>() - k_out * st.B.transpose();
-        cache.B(k) = st.B;
+        C PA[NX], FA[NX];
+        st.times_A(P, PA);
         if constexpr (CONSTRAINED) {
-            const Vec<NX> FB = SB.template segment<NX>(BR);
-            Eigen::Map<Vec<NX>> h_out(gains + 2 * NX * k + NX);
-            h_out = rinv * FB;
-            G.noalias() += FB * h_out.transpose();
-            F.noalias() = SA.template block<NX, NX>(BR, 0) - FB * k_out.transpose();
+            st.times_A(F, FA);
         }
-        if (k > 0) {
-            /* P_0 is never used: the cost of dx0 is fixed. */
-            P.noalias() = AtPA.template topRows<NX>() - AtPB.template head<NX>() * k_out.transpose();
-            P.diagonal() += w;
-            if constexpr (CONSTRAINED) {
-                S.template block<NX, NX>(BR, 0) = F;
+        const C AtPB = combine_lanes<NX>(st.at, st.times_B(P));
+        const C kv = rinv * AtPB;
+        col_store<NX>(gains + 2 * NX * k, kv);
+#pragma GCC unroll 5
+        for (int i = 0; i < NX; i++) {
+            col_store<NX>(cache.base + stage_stride(NX) * k + NX * i, st.at[i] - kv * st.bc[i]);
+        }
+        col_store<NX>(cache.base + stage_stride(NX) * k + NX * NX, st.bc);
+        if constexpr (CONSTRAINED) {
+            const C FB = st.times_B(F);
+            const C h = rinv * FB;
+            col_store<NX>(gains + 2 * NX * k + NX, h);
+#pragma GCC unroll 5
+            for (int j = 0; j < NX; j++) {
+                G[j] += FB * h[j];
+                F[j] = FA[j] - FB * kv[j];
             }
+        }
+        /* P_0 is never used: the cost of dx0 is fixed. */
+#pragma GCC unroll 5
+        for (int j = 0; j < NX; j++) {
+            X[j] = combine_lanes<NX>(st.at, PA[j]) + W[j];
+        }
+        g = AtPB;
+        rinv_next = rinv;
+    }
+    /* mpc_solve() leaves the check of A and B to this pass, which reads them anyway; x - x is
+     * zero exactly for a finite x. An overflowing sum of finite inputs is reported too: their
+     * products overflow as well. */
+    const col4 z = seen - seen;
+    if (!(z[0] == 0.0 && z[1] == 0.0 && z[2] == 0.0 && z[3] == 0.0)) {
+        return MPC_ERR_NONFINITE;
+    }
+    if constexpr (CONSTRAINED) {
+#pragma GCC unroll 5
+        for (int j = 0; j < NX; j++) {
+            col_store<NX>(Fout.data() + NX * j, F[j]);
+            col_store<NX>(Gout.data() + NX * j, G[j]);
         }
     }
     return MPC_OK;
@@ -311,7 +471,7 @@ mpc_status solve(mpc *m, const mpc_problem *p, double *khat, double *dU, double 
 
 } // namespace
 
-#ifndef MPC_STRUCTURED_AVX2
+#if !defined(MPC_STRUCTURED_AVX2) && !defined(MPC_STRUCTURED_AVX512)
 size_t mpc_structured_work(int N, int nx)
 {
     return mpc_round8(2 * static_cast<size_t>(nx) * static_cast<size_t>(N)) +

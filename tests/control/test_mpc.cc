@@ -366,36 +366,46 @@ TEST(Mpc, KernelsHaveNamesAndThePortableOneIsAlwaysThere)
 {
     EXPECT_STREQ(mpc_kernel_name(MPC_KERNEL_PORTABLE), "portable");
     EXPECT_STREQ(mpc_kernel_name(MPC_KERNEL_AVX2), "avx2");
+    EXPECT_STREQ(mpc_kernel_name(MPC_KERNEL_AVX512), "avx512");
     solver s(10, MPC_CASE_INTEGRATOR, MPC_SOLVER_STRUCTURED);
     EXPECT_EQ(mpc_set_kernel(s.m, MPC_KERNEL_PORTABLE), MPC_OK);
     EXPECT_EQ(mpc_kernel_of(s.m), MPC_KERNEL_PORTABLE);
     EXPECT_EQ(mpc_set_kernel(s.m, static_cast<enum mpc_kernel>(7)), MPC_ERR_ARGUMENT);
     EXPECT_EQ(mpc_kernel_of(s.m), MPC_KERNEL_PORTABLE);
 #if defined(__x86_64__)
-    /* On x86-64 the AVX2 build exists, and is chosen exactly where the CPU has AVX2 and FMA. */
-    const bool cpu = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-    EXPECT_EQ(mpc_set_kernel(s.m, MPC_KERNEL_AVX2), cpu ? MPC_OK : MPC_ERR_ARGUMENT);
+    /* On x86-64 the AVX2 and AVX-512 builds exist, each available exactly where the CPU has
+     * what it was compiled for, and a new solver runs the best of them. */
+    const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+    const bool avx512 = avx2 && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl");
+    EXPECT_EQ(mpc_set_kernel(s.m, MPC_KERNEL_AVX2), avx2 ? MPC_OK : MPC_ERR_ARGUMENT);
+    EXPECT_EQ(mpc_set_kernel(s.m, MPC_KERNEL_AVX512), avx512 ? MPC_OK : MPC_ERR_ARGUMENT);
     solver fresh(10, MPC_CASE_INTEGRATOR, MPC_SOLVER_STRUCTURED);
     if (!std::getenv("PENDULUM_TEST_MPC_KERNEL")) {
-        EXPECT_EQ(mpc_kernel_of(fresh.m), cpu ? MPC_KERNEL_AVX2 : MPC_KERNEL_PORTABLE);
+        EXPECT_EQ(mpc_kernel_of(fresh.m), avx512 ? MPC_KERNEL_AVX512
+                                          : avx2 ? MPC_KERNEL_AVX2
+                                                 : MPC_KERNEL_PORTABLE);
     }
 #endif
 }
 
-/* The two kernels agree with each other well inside the 1e-9 both keep to the dense solver. */
+/* The kernels this CPU has agree with the portable one well inside the 1e-9 all keep to the
+ * dense solver. */
 TEST(Mpc, KernelsAgree)
 {
     std::mt19937 rng(31);
     const ltv l = pendulum_swinging(30, 0.04, 0.7);
+    int compared = 0;
     for (enum mpc_case c : kCases) {
         const int nx = mpc_nx(c);
         const std::vector<double> dx0 = random_vec(rng, nx, -0.2, 0.2);
-        result r[2];
-        for (int k = 0; k < 2; k++) {
+        result r[3];
+        bool have[3] = {false, false, false};
+        for (int k = 0; k < 3; k++) {
             solver s(30, c, MPC_SOLVER_STRUCTURED);
             if (mpc_set_kernel(s.m, static_cast<enum mpc_kernel>(k)) != MPC_OK) {
-                GTEST_SKIP() << "no " << mpc_kernel_name(static_cast<enum mpc_kernel>(k)) << " here";
+                continue;
             }
+            have[k] = true;
             const struct mpc_settings set = {0.1, 0.04, nullptr};
             r[k].khat.assign(nx, 0.0);
             r[k].dU.assign(30, 0.0);
@@ -404,9 +414,21 @@ TEST(Mpc, KernelsAgree)
                                 r[k].dU.data(), r[k].dxN.data());
             ASSERT_EQ(r[k].st, MPC_OK);
         }
-        EXPECT_LT(rel_diff(r[0].khat, r[1].khat), 1e-11) << "case " << c;
-        EXPECT_LT(rel_diff(r[0].dU, r[1].dU), 1e-11) << "case " << c;
+        ASSERT_TRUE(have[0]);
+        for (int k = 1; k < 3; k++) {
+            if (have[k]) {
+                EXPECT_LT(rel_diff(r[0].khat, r[k].khat), 1e-11) << "case " << c << " " << k;
+                EXPECT_LT(rel_diff(r[0].dU, r[k].dU), 1e-11) << "case " << c << " " << k;
+                compared++;
+            }
+        }
     }
+#if defined(__x86_64__)
+    /* Every x86-64 CPU this project runs on has AVX2: at least that pair was compared. */
+    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) {
+        EXPECT_GE(compared, 4);
+    }
+#endif
 }
 
 TEST(Mpc, DenseAgreesWithStructuredOnRandomLtv)

@@ -52,13 +52,15 @@ enum mpc_status {
 
 /*
  * The build of the structured back end that a solver runs: the portable one, or on x86-64 CPUs
- * with AVX2 and FMA one compiled for them (the same source; the recursion is bound by the
- * arithmetic of its 4x4 and 5x5 products). Both meet the same 1e-9 agreement with the dense
+ * with AVX2 and FMA one compiled for them, or with AVX-512 (F and VL) one compiled for that
+ * (the same source, in 256-bit registers: AVX-512 gives it 32 of them instead of 16, so the
+ * columns of the recursion stay in registers). All meet the same 1e-9 agreement with the dense
  * solver; the dense solver has one build.
  */
 enum mpc_kernel {
     MPC_KERNEL_PORTABLE = 0,
     MPC_KERNEL_AVX2 = 1,
+    MPC_KERNEL_AVX512 = 2,
 };
 
 /** Name of a status, for logs and messages ("ok", "argument", "singular", "nonfinite"). */
@@ -101,7 +103,7 @@ enum mpc_status mpc_create(const struct mpc_dims *dims, void *mem, struct mpc **
  * With both NULL the structured solver computes khat alone, which saves it the forward passes
  * over the horizon; khat is the same to the last bit either way.
  */
-/** Name of a kernel ("portable", "avx2"). */
+/** Name of a kernel ("portable", "avx2", "avx512"). */
 const char *mpc_kernel_name(enum mpc_kernel k);
 
 /** The kernel @p m runs: mpc_create() picks the fastest this build and CPU have. */
