@@ -125,6 +125,16 @@ def proc_status(pid):
             "sched_fifo_threads": 1 in policies}
 
 
+def memory(pid):
+    """What the process holds and what of it is locked (kB), from /proc/PID/status."""
+    f = {}
+    for line in open(f"/proc/{pid}/status"):
+        k, _, v = line.partition(":")
+        if k in ("VmLck", "VmRSS", "VmSize"):
+            f[k.lower() + "_kb"] = int(v.split()[0])
+    return f
+
+
 def main_pid():
     return int(show("MainPID").get("MainPID", "0"))
 
@@ -210,6 +220,8 @@ def run(out_dir, res):
     time.sleep(5)
     s = show("WatchdogTimestampMonotonic", "SubState", "NRestarts", "MainPID", "StatusText")
     n_force = len(forces(force_log))
+    # After 6 s of control: every thread started, the status side's buffers allocated.
+    res["memory"] = memory(pid) if os.path.exists(f"/proc/{pid}") else {}
     res["fed"] = {"stamp_moved": s["WatchdogTimestampMonotonic"] != w0, "substate": s["SubState"],
                   "nrestarts": int(s["NRestarts"]), "same_pid": int(s["MainPID"]) == pid,
                   "status_text": s["StatusText"], "forces_so_far": n_force,

@@ -67,7 +67,9 @@ def test_notify_start(res, capsys):
               f" (running {fig('frozen', 'seconds_to_new_pid')} s),"
               f" SIGKILL to new fork {fig('killed', 'to_new_fork_s')} s"
               f" (running {fig('killed', 'seconds_to_new_pid')} s),"
-              f" stop {fig('stop', 'unit_stop_s')} s (systemctl {fig('stop', 'seconds')} s)")
+              f" stop {fig('stop', 'unit_stop_s')} s (systemctl {fig('stop', 'seconds')} s);"
+              f" VmLck {fig('memory', 'vmlck_kb')} kB of VmRSS {fig('memory', 'vmrss_kb')} kB"
+              f" while it controls")
     assert s["rc"] == 0 and s["Type"] == "notify", s
     assert (s["ActiveState"], s["SubState"]) == ("active", "running"), s
     # One failing liblcm self test costs 10 s; with the route's source missing the daemon took
@@ -84,6 +86,14 @@ def test_dynamic_user_with_two_capabilities(res):
         assert p["caps"][k] == ["CAP_IPC_LOCK", "CAP_SYS_NICE"], (k, p["caps"])
     assert p["no_new_privs"] == "1", p
     assert p["sched_fifo_threads"], "no thread of the daemon runs SCHED_FIFO"
+
+
+def test_locked_memory_is_what_the_loop_needs(res):
+    m = res["memory"]
+    # mlockall ran (nothing is locked without it), and what it locks stays under a tenth of the
+    # 220 MB the daemon locked under this unit before the lock was narrowed (malloc arenas,
+    # 8 MB thread stacks, address space glibc reserves).
+    assert 1024 < m["vmlck_kb"] < 22000, m
 
 
 def test_watchdog_fed_while_it_controls(res):
