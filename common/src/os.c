@@ -2,6 +2,8 @@
 
 #include <alloca.h>
 #include <errno.h>
+#include <fcntl.h>
+#include <stdint.h>
 #include <malloc.h>
 #include <pthread.h>
 #include <sched.h>
@@ -220,4 +222,30 @@ long os_locked_kb(void)
     }
     fclose(f);
     return kb;
+}
+
+int os_hold_cpu_latency(int us, char *msg, size_t msglen)
+{
+    static const char dev[] = "/dev/cpu_dma_latency";
+    msg[0] = '\0';
+    const int fd = open(dev, O_WRONLY | O_CLOEXEC);
+    if (fd < 0) {
+        snprintf(msg, msglen, "%s: %s", dev, strerror(errno));
+        return -1;
+    }
+    /* The request is the 32-bit value written; it lasts until the descriptor is closed. */
+    const int32_t v = us;
+    if (write(fd, &v, sizeof v) != (ssize_t)sizeof v) {
+        snprintf(msg, msglen, "%s: write: %s", dev, strerror(errno));
+        close(fd);
+        return -1;
+    }
+    return fd;
+}
+
+void os_release_cpu_latency(int fd)
+{
+    if (fd >= 0) {
+        close(fd);
+    }
 }

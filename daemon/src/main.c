@@ -164,6 +164,7 @@ int main(int argc, char **argv)
     struct rt_arg arg = {.s = &settings, .rt = rt, .sh = &shared, .rc = 0};
     pthread_t th;
     char msg[256];
+    int cpu_latency_fd = -1;
     rc = 1;
     os_handle_stop_signals(&stop_signal);
     arg.loop = loop_init(&settings, &shared, msg, sizeof msg);
@@ -181,6 +182,17 @@ int main(int argc, char **argv)
         fprintf(stderr, "pendulumd: cannot open LCM (%s)\n",
                 settings.lcm_url[0] ? settings.lcm_url : "default URL");
         goto out_loop;
+    }
+    /* A tuning, not a need: refused, the loop runs as before (slower), whatever loop.realtime.
+     * Lockstep runs at the simulator's pace and does not ask. */
+    if (rt.fifo && !settings.lockstep && settings.cpu_latency >= 0) {
+        cpu_latency_fd = os_hold_cpu_latency(settings.cpu_latency, msg, sizeof msg);
+        if (cpu_latency_fd < 0) {
+            fprintf(stderr, "pendulumd: warning: CPU wake-up latency not held (%s); idle CPUs "
+                    "halt and the loop wakes them cold (loop.cpu_latency = -1 silences this)\n", msg);
+        } else {
+            status.cpu_latency_held_us = settings.cpu_latency;
+        }
     }
     if (start_loop_thread(&th, &arg) != 0) {
         fprintf(stderr, "pendulumd: cannot start the loop thread\n");
@@ -220,6 +232,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "pendulumd: cannot write the summary %s: %s\n", o.summary, strerror(errno));
     }
 out_status:
+    os_release_cpu_latency(cpu_latency_fd);
     status_finalise(&status);
 out_loop:
     loop_finalise(arg.loop);

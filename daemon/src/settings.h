@@ -27,6 +27,7 @@ struct daemon_settings {
     int priority;              /* SCHED_FIFO priority */
     int realtime;              /* enum rt_policy */
     int cpu;                   /* -1: no pinning */
+    int cpu_latency;           /* real time: PM QoS request in us, -1: none */
     int lock_memory;
     int lockstep;              /* tick on each sample instead of the clock */
     int phase_lock;            /* real time: deadlines in phase with the card's samples */

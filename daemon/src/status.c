@@ -133,6 +133,7 @@ int status_init(struct status *st, const struct daemon_settings *s, struct loop_
 {
     memset(st, 0, sizeof *st);
     st->told_role = -1;
+    st->cpu_latency_held_us = -1;
     st->s = s;
     st->sh = sh;
     qnt_hist_init(&st->lat_run, st->lat_bins, STATUS_HIST_BINS, 1.0);
@@ -597,6 +598,7 @@ int status_write_summary(struct status *st, const char *path, int exit_status)
     summary_int(&j, "sender_failed", n->sender_failed);
     /* What mlockall holds resident: the loop's needs, not every thread's arena and stack. */
     summary_int(&j, "vm_locked_kb", os_locked_kb());
+    summary_int(&j, "cpu_latency_held_us", st->cpu_latency_held_us);
     /* Periods missing from the timing figures (the status thread fell 20 s behind). */
     summary_int(&j, "untimed_periods", atomic_load(&st->sh->timing.dropped));
     summary_rx(&j, "rx_loop", &n->rx);

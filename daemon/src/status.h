@@ -40,6 +40,7 @@ struct status {
     long events_lost_told;       /* events.lost already reported on PENDULUM_EVENT */
     int told_role;               /* the commander role and other source last logged */
     int64_t told_other;
+    int cpu_latency_held_us;     /* the PM QoS request main() holds, -1: none */
 };
 
 int status_init(struct status *st, const struct daemon_settings *s, struct loop_shared *sh);

@@ -94,10 +94,13 @@ def print_run(name, f):
     print("  compute us              %s mean %.1f" % (fmt(d["compute_us"]), d["compute_us"]["mean"]))
     parts = d.get("compute_parts_us", {})
     print("  compute parts, mean us  " + " ".join("%s %.1f" % (k, v["mean"]) for k, v in parts.items()))
-    print("  control / not control   %.1f / %.1f us mean   phase locked %s (%d locks), card "
-          "period %.1f us" % (d["control_mean_us"], d["non_control_mean_us"],
-                              "yes" if d["phase_locked"] else "no", d["phase_locks"],
-                              d["card_period"] * 1e6))
+    held = d.get("cpu_latency_held_us", -1)
+    # phase_locked is the lock's state in the daemon's last snapshot, after the samples stopped.
+    print("  control / not control   %.1f / %.1f us mean   phase locks %d (still locked at the "
+          "end: %s), card period %.1f us, CPU latency held %s"
+          % (d["control_mean_us"], d["non_control_mean_us"], d["phase_locks"],
+             "yes" if d["phase_locked"] else "no", d["card_period"] * 1e6,
+             "at %d us" % held if held >= 0 else "no"))
 
 
 def main():

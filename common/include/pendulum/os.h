@@ -74,6 +74,19 @@ void os_page_faults(long *minor, long *major);
 /** VmLck of this process in kB (/proc/self/status), -1 if unknown. Not loop-safe. */
 long os_locked_kb(void);
 
+/**
+ * Asks the kernel to keep every CPU's wake-up latency at most @p us microseconds, by PM QoS
+ * (/dev/cpu_dma_latency), for as long as the returned descriptor stays open: with 0 the idle
+ * CPUs poll instead of halting. A halted CPU (and, in a virtual machine, its vCPU) wakes up
+ * cold, and the loop's first system calls and products after each 5 ms sleep pay for it.
+ * Needs root (the device is 0600). @return the descriptor to close with
+ * os_release_cpu_latency(), or -1 with the reason in @p msg.
+ */
+int os_hold_cpu_latency(int us, char *msg, size_t msglen);
+
+/** Gives the request of os_hold_cpu_latency() back (-1: nothing held). */
+void os_release_cpu_latency(int fd);
+
 #ifdef __cplusplus
 }
 #endif
