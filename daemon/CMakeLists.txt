@@ -25,3 +25,10 @@ file(GLOB PENDULUM_SYSTEMD_EXAMPLES CONFIGURE_DEPENDS
 foreach(f ${PENDULUM_SYSTEMD_EXAMPLES})
   pendulum_install_rewritten(${f} ${PENDULUM_DOCDIR}/examples)
 endforeach()
+
+# pendulum-cpu-latency: the PM QoS request of loop.cpu_latency, held as root for the unit's
+# dynamic user, which cannot open /dev/cpu_dma_latency (cpu_latency/main.c).
+add_executable(pendulum-cpu-latency cpu_latency/main.c)
+target_link_libraries(pendulum-cpu-latency PRIVATE pendulum_common)
+pendulum_install_program(pendulum-cpu-latency "holds the CPUs' wake-up latency for pendulumd (PM QoS)")
+pendulum_install_unit(${CMAKE_CURRENT_SOURCE_DIR}/systemd/pendulum-cpu-latency.service)

@@ -6,6 +6,8 @@ pendulum_add_pytest(daemon_lockstep FILE tests/daemon/test_lockstep.py LABELS si
 pendulum_add_pytest(daemon_realtime FILE tests/daemon/test_realtime.py LABELS system TIMEOUT 600 SERIAL)
 pendulum_add_pytest(daemon_faults FILE tests/daemon/test_faults.py LABELS system TIMEOUT 400 SERIAL)
 pendulum_add_pytest(daemon_notify FILE tests/daemon/test_notify.py LABELS system TIMEOUT 120 SERIAL)
+# The PM QoS helper of the systemd unit (the kernel's target is one for the whole machine).
+pendulum_add_pytest(daemon_cpu_latency FILE tests/daemon/test_cpu_latency.py LABELS system TIMEOUT 60 SERIAL)
 # A bus that lies (issue 10): oversized fragments, a junk flood, forged samples; timing figures.
 pendulum_add_pytest(daemon_bus_attacks FILE tests/daemon/test_bus_attacks.py LABELS system TIMEOUT 400 SERIAL)
 pendulum_add_gtest(daemon_supervisor SOURCES test_supervisor.cc LIBS pendulumd_supervisor

@@ -13,18 +13,20 @@ UNITS = os.path.join(tl.source_dir(), "daemon", "systemd")
 
 @pytest.fixture
 def unit_dir(tmp_path):
-    # verify wants the ExecStart binary to exist: point the unit at the one just built.
-    text = open(os.path.join(UNITS, "pendulumd.service")).read()
-    text = text.replace("/usr/local/bin/pendulumd", tl.binary("pendulumd"))
-    (tmp_path / "pendulumd.service").write_text(text)
+    # verify wants the ExecStart binary to exist: point the units at the ones just built.
+    for unit in ("pendulumd", "pendulum-cpu-latency"):
+        text = open(os.path.join(UNITS, unit + ".service")).read()
+        text = text.replace("/usr/local/bin/" + unit + " ", tl.binary(unit) + " ")
+        (tmp_path / (unit + ".service")).write_text(text)
     return tmp_path
 
 
 @pytest.mark.skipif(not shutil.which("systemd-analyze"), reason="missing: systemd-analyze (package systemd)")
-def test_verify(unit_dir):
-    r = subprocess.run(["systemd-analyze", "verify", str(unit_dir / "pendulumd.service")],
+@pytest.mark.parametrize("unit", ["pendulumd", "pendulum-cpu-latency"])
+def test_verify(unit_dir, unit):
+    r = subprocess.run(["systemd-analyze", "verify", str(unit_dir / (unit + ".service"))],
                        capture_output=True, text=True, timeout=60)
-    complaints = [l for l in (r.stdout + r.stderr).splitlines() if "pendulumd.service" in l]
+    complaints = [l for l in (r.stdout + r.stderr).splitlines() if unit + ".service" in l]
     assert r.returncode == 0 and not complaints, r.stdout + r.stderr
 
 
@@ -44,17 +46,26 @@ def test_unit_promises():
     assert "PreferredSource=127.0.0.1" in lo
     # LCM's URL in the example configuration keeps its datagrams on the host.
     assert "IPAddressAllow=localhost" in text and "IPAddressAllow=multicast" in text
+    # The PM QoS request by a root helper bound to the daemon, with no capability and no
+    # device but the one it writes; the daemon does not try it itself there.
+    assert "Wants=pendulum-cpu-latency.service" in text and "--set loop.cpu_latency=-1" in text
+    helper = open(os.path.join(UNITS, "pendulum-cpu-latency.service")).read()
+    for line in ("PartOf=pendulumd.service", "Before=pendulumd.service", "Type=notify",
+                 "CapabilityBoundingSet=\n", "DevicePolicy=closed",
+                 "DeviceAllow=/dev/cpu_dma_latency w", "PrivateNetwork=yes", "NoNewPrivileges=yes"):
+        assert line in helper, line
 
 
 @pytest.mark.skipif(not shutil.which("systemd-analyze"), reason="missing: systemd-analyze (package systemd)")
-def test_security_exposure(unit_dir):
+@pytest.mark.parametrize("unit", ["pendulumd", "pendulum-cpu-latency"])
+def test_security_exposure(unit_dir, unit):
     r = subprocess.run(["systemd-analyze", "security", "--offline=true",
-                        str(unit_dir / "pendulumd.service")],
+                        str(unit_dir / (unit + ".service"))],
                        capture_output=True, text=True, timeout=60)
     out = r.stdout + r.stderr
-    m = re.search(r"Overall exposure level for pendulumd.service:\s*([0-9.]+)\s*(\w+)", out)
+    m = re.search(r"Overall exposure level for %s.service:\s*([0-9.]+)\s*(\w+)" % unit, out)
     assert m, out
-    print("systemd-analyze security: exposure %s %s" % (m.group(1), m.group(2)))
+    print("systemd-analyze security: %s exposure %s %s" % (unit, m.group(1), m.group(2)))
     # A real-time service needs SCHED_FIFO and mlock; everything else is closed: keep it "OK"
     # or better (below 5.0 on systemd's 0-10 scale).
     assert float(m.group(1)) < 5.0, out

@@ -12,9 +12,10 @@ import zipfile
 import pytest
 import pendulum_testlib as tl
 
-PROGRAMS = ["pendulumd", "pendulum-sim", "pendulum-mpc"]
+PROGRAMS = ["pendulumd", "pendulum-sim", "pendulum-mpc", "pendulum-cpu-latency"]
 CONFFILES = ["/etc/pendulum/pendulumd.ini", "/etc/pendulum/pendulum-sim.ini"]
-UNITS = ["lib/systemd/system/pendulumd.service", "lib/systemd/network/pendulum-lcm-lo.network",
+UNITS = ["lib/systemd/system/pendulumd.service", "lib/systemd/system/pendulum-cpu-latency.service",
+         "lib/systemd/network/pendulum-lcm-lo.network",
          "lib/systemd/network/pendulum-vcan.netdev", "lib/systemd/network/pendulum-vcan.network"]
 # Warnings and errors lintian may give this package, each with its reason; any other fails.
 ACCEPTED_TAGS = {}
@@ -83,6 +84,8 @@ def test_units_and_network_files(root):
     # The unit starts the program the package installs, with the configuration it installs.
     m = re.search(r"^ExecStart=(\S+) --config (\S+)", unit, re.M)
     assert m and m.group(1) == "/usr/bin/pendulumd" and m.group(2) == CONFFILES[0], m
+    helper = (root / "lib/systemd/system/pendulum-cpu-latency.service").read_text()
+    assert re.findall(r"^ExecStart=(\S+)", helper, re.M) == ["/usr/bin/pendulum-cpu-latency"], helper
     # The two-host drop-in replaces ExecStart: with the packaged program too, not the source's
     # /usr/local/bin.
     dropin = (root / "usr/share/doc/pendulum/examples/two-hosts.conf.example").read_text()

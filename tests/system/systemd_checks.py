@@ -11,6 +11,7 @@ import json
 import os
 import shutil
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -75,9 +76,11 @@ def install_bridge():
 def install():
     """As README.md, "As a systemd service", into the overlay root."""
     shutil.copy2(os.path.join(BUILD, "bin", "pendulumd"), "/usr/local/bin/pendulumd")
+    shutil.copy2(os.path.join(BUILD, "bin", "pendulum-cpu-latency"), "/usr/local/bin/")
     os.makedirs("/etc/pendulum", exist_ok=True)
     shutil.copy(os.path.join(SRC, "daemon", "pendulumd.ini"), "/etc/pendulum/pendulumd.ini")
     shutil.copy(os.path.join(UNITS, "pendulumd.service"), "/etc/systemd/system/")
+    shutil.copy(os.path.join(UNITS, "pendulum-cpu-latency.service"), "/etc/systemd/system/")
     for f in os.listdir(UNITS):
         if f.endswith((".network", ".netdev")):
             shutil.copy(os.path.join(UNITS, f), "/etc/systemd/network/")
@@ -133,6 +136,19 @@ def memory(pid):
         if k in ("VmLck", "VmRSS", "VmSize"):
             f[k.lower() + "_kb"] = int(v.split()[0])
     return f
+
+
+def cpu_latency():
+    """The PM QoS helper's unit state and the kernel's CPU latency target now (us)."""
+    try:
+        with open("/dev/cpu_dma_latency", "rb") as f:
+            target = struct.unpack("i", f.read(4))[0]
+    except OSError as e:
+        target = f"{type(e).__name__}: {e}"
+    return {"helper": show("ActiveState", "SubState", unit="pendulum-cpu-latency.service"),
+            "target_us": target, "device": os.path.exists("/dev/cpu_dma_latency"),
+            "journal": sh("journalctl", "-u", "pendulum-cpu-latency", "-o", "cat",
+                          "--no-pager").stdout.splitlines()[-40:]}
 
 
 def main_pid():
@@ -204,6 +220,7 @@ def run(out_dir, res):
     sub = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, *FORCE_FIELDS, force_log], env=env)
     res["_sub"] = sub
 
+    res["_cpu_latency_before"] = cpu_latency()
     t0, start_wall = time.monotonic(), time.time()
     r = sh("systemctl", "start", "pendulumd", timeout=60)
     st = show("Type", "ActiveState", "SubState", "NRestarts", "StatusText")
@@ -222,6 +239,7 @@ def run(out_dir, res):
     n_force = len(forces(force_log))
     # After 6 s of control: every thread started, the status side's buffers allocated.
     res["memory"] = memory(pid) if os.path.exists(f"/proc/{pid}") else {}
+    res["cpu_latency"] = {"before": res.pop("_cpu_latency_before"), "running": cpu_latency()}
     res["fed"] = {"stamp_moved": s["WatchdogTimestampMonotonic"] != w0, "substate": s["SubState"],
                   "nrestarts": int(s["NRestarts"]), "same_pid": int(s["MainPID"]) == pid,
                   "status_text": s["StatusText"], "forces_so_far": n_force,
@@ -265,6 +283,7 @@ def run(out_dir, res):
 
     time.sleep(1)
     res["final_stop"] = stop(force_log, start_wall)
+    res["cpu_latency"]["stopped"] = cpu_latency()
     sub.terminate()
     sub.wait()
     res["bridge"] = bridge(out_dir, env)

@@ -96,6 +96,26 @@ def test_locked_memory_is_what_the_loop_needs(res):
     assert 1024 < m["vmlck_kb"] < 22000, m
 
 
+def test_cpu_latency_helper(res):
+    c = res["cpu_latency"]
+    assert c["before"]["helper"]["ActiveState"] == "inactive", c
+    assert c["stopped"]["helper"]["ActiveState"] in ("inactive", "failed"), c
+    if c["running"]["device"]:
+        # pendulumd.service wants pendulum-cpu-latency.service: the request (0 us) is held
+        # while the daemon controls; stopping the daemon stops the helper (PartOf=) and gives
+        # the request back.
+        assert c["running"]["helper"]["ActiveState"] == "active", c
+        assert c["running"]["target_us"] == 0, c
+        assert c["stopped"]["target_us"] == c["before"]["target_us"] != 0, c
+    else:
+        # This guest's kernel (Debian's UML 6.1) has no PM QoS device: the helper fails and
+        # says why, and the daemon, which only wants it, runs anyway (the tests above). The
+        # request itself is tested natively (tests/daemon/test_cpu_latency.py).
+        assert c["running"]["helper"]["ActiveState"] != "active", c
+        assert any("/dev/cpu_dma_latency: No such file or directory" in l
+                   for l in c["running"]["journal"]), c
+
+
 def test_watchdog_fed_while_it_controls(res):
     f = res["fed"]
     assert f["stamp_moved"] and f["substate"] == "running", f
