@@ -13,14 +13,21 @@ foreach(_src ${_gtests})
 endforeach()
 # The in-process closed loop runs the daemon's own supervisor.
 target_link_libraries(control_test_closed_loop PRIVATE pendulumd_supervisor)
-# The solver tests again on the structured solver's portable kernel, which the CPU here may not
-# choose by itself (it takes the AVX2 one where it can).
-add_test(NAME control_test_mpc_portable COMMAND control_test_mpc --gtest_brief=1)
-set_tests_properties(control_test_mpc_portable PROPERTIES LABELS unit TIMEOUT 300
-  ENVIRONMENT "PENDULUM_TEST_MPC_KERNEL=portable")
+# The solver tests again on the structured solver's portable and AVX2 kernels, which the CPU here
+# may not choose by itself (it takes the AVX-512 one where it can, else the AVX2 one).
+foreach(_kernel portable avx2)
+  add_test(NAME control_test_mpc_${_kernel} COMMAND control_test_mpc --gtest_brief=1)
+  set_tests_properties(control_test_mpc_${_kernel} PROPERTIES LABELS unit TIMEOUT 300
+    ENVIRONMENT "PENDULUM_TEST_MPC_KERNEL=${_kernel}")
+endforeach()
 file(GLOB _pytests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.py)
 foreach(_src ${_pytests})
   get_filename_component(_name ${_src} NAME_WE)
   file(RELATIVE_PATH _rel ${CMAKE_SOURCE_DIR} ${_src})
-  pendulum_add_pytest(control_${_name} FILE ${_rel} LABELS unit)
+  if(_name STREQUAL "test_bench_mpc")
+    # A timing: alone on the cores.
+    pendulum_add_pytest(control_${_name} FILE ${_rel} LABELS bench TIMEOUT 180 SERIAL)
+  else()
+    pendulum_add_pytest(control_${_name} FILE ${_rel} LABELS unit)
+  endif()
 endforeach()

@@ -135,10 +135,13 @@ struct solver {
         buf.resize(sz + 64);
         void *mem = buf.data() + (64 - reinterpret_cast<uintptr_t>(buf.data()) % 64) % 64;
         EXPECT_EQ(mpc_create(&d, mem, &m), MPC_OK);
-        /* ctest runs this file once as the CPU chooses and once on the portable kernel. */
+        /* ctest runs this file as the CPU chooses, on the portable kernel, and on the AVX2 one
+         * (which a CPU with AVX-512 does not choose by itself; without AVX2, the CPU's choice). */
         const char *k = std::getenv("PENDULUM_TEST_MPC_KERNEL");
         if (m && k && std::strcmp(k, "portable") == 0) {
             EXPECT_EQ(mpc_set_kernel(m, MPC_KERNEL_PORTABLE), MPC_OK);
+        } else if (m && k && std::strcmp(k, "avx2") == 0) {
+            (void)mpc_set_kernel(m, MPC_KERNEL_AVX2);
         }
     }
 };

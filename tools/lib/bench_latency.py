@@ -5,8 +5,9 @@ loopback), a swing-up and balance of DURATION seconds, while cyclictest runs bes
 daemon's priority and period: the machine's own wake-up latency, to judge the loop's against.
 Printed per run: the sample-to-force latency (p50, p99, max; the daemon's own figure and the one
 from the recorded log), the sample age at use, the compute time and its parts, the wake-up
-latency, cyclictest's p99. `--compare` runs the free-running loop first (the earlier behaviour,
-loop.phase_lock=false), then the defaults, side by side in one session. It reports; it never fails on speed.
+latency, cyclictest's p99. `--compare` runs the loop as it was first (free-running, with the CPUs
+left to halt: loop.phase_lock=false, loop.cpu_latency=-1), then the defaults, side by side in one
+session. It reports; it never fails on speed.
 """
 import argparse
 import json
@@ -26,7 +27,7 @@ PERIOD_US = 5000
 # shifts the samples less than it shifts the loop.
 SIM_PRIORITY = 60
 CONTROLLING = (hil.MODES["SWINGUP"], hil.MODES["BALANCE"])
-BEFORE = ["loop.phase_lock=false"]
+BEFORE = ["loop.phase_lock=false", "loop.cpu_latency=-1"]
 
 
 def cyclictest_figures(text):
@@ -109,7 +110,7 @@ def main():
     p.add_argument("--build", required=True)
     p.add_argument("--duration", type=float, default=20.0, help="seconds a run (default 20)")
     p.add_argument("--compare", action="store_true",
-                   help="first the free-running loop, then the defaults")
+                   help="first the loop as it was (free-running, CPUs left to halt), then the defaults")
     p.add_argument("--set", dest="ctl_sets", action="append", default=[], metavar="S.K=V",
                    help="a pendulumd setting for every run (repeatable)")
     p.add_argument("--sim-priority", type=int, default=SIM_PRIORITY,
@@ -119,7 +120,7 @@ def main():
     a = p.parse_args()
     bus.enter_private_netns()
     out = a.out or tempfile.mkdtemp(prefix="bench-latency-")
-    runs = [("free-running", BEFORE + a.ctl_sets)] if a.compare else []
+    runs = [("as before", BEFORE + a.ctl_sets)] if a.compare else []
     runs.append(("in phase", list(a.ctl_sets)))
     figures = {}
     for i, (name, sets) in enumerate(runs):
