@@ -3,10 +3,10 @@
 #include <alloca.h>
 #include <errno.h>
 #include <fcntl.h>
-#include <stdint.h>
 #include <malloc.h>
 #include <pthread.h>
 #include <sched.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>

@@ -33,13 +33,14 @@ static const struct cfg_key keys[] = {
      * the one just latched; taken modulo the card's period. */
     CFG_D(S, phase_offset, "loop", "phase_offset", "0.0001", 0, 0.005, "s",
           "wake-up this long after a sample's expected arrival (with phase_lock)"),
-    /* Off: on this 2-core host the hand-over saved about 4 us of the loop's compute and cost
-     * p99 sample-to-force 0.4 ms -> 1.7-2.3 ms (tools/bench-latency, side by side). */
-    /* 0: an idle CPU polls instead of halting. Measured with tools/bench-latency on this
-     * 2-core VM: the loop's compute 68 -> 35 us mean, sample-to-force p99 381 -> 198 us. */
+    /* 0: an idle CPU polls instead of halting. On this 2-core VM (tools/bench-latency, -1 and
+     * 0 side by side): the loop's compute 66-85 -> 33-43 us mean, sample-to-force p99
+     * 347-3181 -> 219-253 us. */
     CFG_I(S, cpu_latency, "loop", "cpu_latency", "0", -1, 100000, "us",
           "real time: the CPUs' wake-up latency the daemon asks the kernel for while it runs "
           "(PM QoS, /dev/cpu_dma_latency, needs root); -1: the system's own"),
+    /* Off: on this 2-core host the hand-over saved about 4 us of the loop's compute and cost
+     * p99 sample-to-force 0.4 ms -> 1.7-2.3 ms (tools/bench-latency, side by side). */
     CFG_B(S, publish_thread, "loop", "publish_thread", "false",
           "real time: PENDULUM_FORCE sent by a thread of its own at the loop's priority "
           "(false: by the loop)"),

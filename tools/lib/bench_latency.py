@@ -78,29 +78,36 @@ def fmt(t, keys=("p50", "p99", "max")):
 
 
 def print_run(name, f):
+    """The run's figures; those a daemon of an older build does not give print as "-" (the
+    log's sample-to-force figure and cyclictest's are there for any build)."""
     d, cy, lg = f["pendulumd"], f["cyclictest_us"], f["log_sample_to_force_us"]
     print("[bench-latency] %s (%s)%s" % (name, " ".join(f["settings"]) or "defaults",
                                          "" if f["ok"] else "  RUN FAILED"))
     if not d:
         print("  no daemon summary")
         return
+    def num(key, form="%.1f"):
+        return form % d[key] if key in d else "-"
     print("  sample to force us      %s   (log: p50 %s p99 %s max %s, %s samples)"
-          % (fmt(d["sample_to_force_us"]), *(("%.0f" % lg[k]) if lg[k] is not None else "-"
-                                             for k in ("p50_us", "p99_us", "max_us")), lg["n"]))
-    print("  sample age at use us    %s" % fmt(d["sample_age_us"]))
-    print("  wake-up latency us      %s" % fmt(d["latency_us"], ("p50", "p99", "max")))
+          % (fmt(d.get("sample_to_force_us")), *(("%.0f" % lg[k]) if lg[k] is not None else "-"
+                                                  for k in ("p50_us", "p99_us", "max_us")), lg["n"]))
+    print("  sample age at use us    %s" % fmt(d.get("sample_age_us")))
+    print("  wake-up latency us      %s" % fmt(d.get("latency_us"), ("p50", "p99", "max")))
     print("  cyclictest us           %s" % ("p99 %d max %d (%d cycles)"
                                              % (cy["p99_us"], cy["max_us"], cy["cycles"])
                                              if cy else "none"))
-    print("  compute us              %s mean %.1f" % (fmt(d["compute_us"]), d["compute_us"]["mean"]))
+    comp = d.get("compute_us")
+    print("  compute us              %s mean %s" % (fmt(comp), "%.1f" % comp["mean"] if comp else "-"))
     parts = d.get("compute_parts_us", {})
-    print("  compute parts, mean us  " + " ".join("%s %.1f" % (k, v["mean"]) for k, v in parts.items()))
+    print("  compute parts, mean us  " + (" ".join("%s %.1f" % (k, v["mean"]) for k, v in parts.items())
+                                          or "-"))
     held = d.get("cpu_latency_held_us", -1)
     # phase_locked is the lock's state in the daemon's last snapshot, after the samples stopped.
-    print("  control / not control   %.1f / %.1f us mean   phase locks %d (still locked at the "
-          "end: %s), card period %.1f us, CPU latency held %s"
-          % (d["control_mean_us"], d["non_control_mean_us"], d["phase_locks"],
-             "yes" if d["phase_locked"] else "no", d["card_period"] * 1e6,
+    print("  control / not control   %s / %s us mean   phase locks %s (still locked at the "
+          "end: %s), card period %s us, CPU latency held %s"
+          % (num("control_mean_us"), num("non_control_mean_us"), num("phase_locks", "%d"),
+             ("yes" if d["phase_locked"] else "no") if "phase_locked" in d else "-",
+             "%.1f" % (d["card_period"] * 1e6) if "card_period" in d else "-",
              "at %d us" % held if held >= 0 else "no"))
 
 
