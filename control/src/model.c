@@ -190,60 +190,107 @@ double model_wrap_angle(double a)
  * model_jacobians() fused with the Euler step of eq. 21, for the N stages of every period:
  * the same expressions in the same order (so the same bits), without the xdot branch, and
  * without tanh while the Coulomb term is off (fc = 0 makes its terms exactly zero anyway).
+ * MODEL_LANES stages at a time, each step of the arithmetic as a loop over the lanes, so that
+ * the compiler runs the stages side by side in vector registers: every lane does its own IEEE
+ * operations, as one stage alone would (no reassociation, no contraction: the same bits). A
+ * short block repeats its last stage in the lanes left over.
  */
-void model_jacobians_euler(const struct model_params *p, const double x[MODEL_NX], double u,
-                           double T, double Ad[MODEL_NX * MODEL_NX], double Bd[MODEL_NX])
+#define MODEL_LANES 8
+
+void model_jacobians_euler_n(const struct model_params *p, int n, const double *x, const double *u,
+                             double T, double *Ad, double *Bd)
 {
     const double ml = p->m1 * p->ls;
     const double M = p->m0 + p->m1;
     const double J = model_pivot_inertia(p);
-    const double s = sin(x[1]);
-    const double c = cos(x[1]);
-    const double q1d = x[2];
-    const double q2d = x[3];
-    double fc_r1 = 0.0, fc_dr1 = 0.0;
-    if (p->fc != 0.0) {
-        const double th = tanh(q1d / p->fc_vel);
-        fc_r1 = p->fc * th;
-        fc_dr1 = p->fc * (1.0 - th * th) / p->fc_vel;
+    for (int k0 = 0; k0 < n; k0 += MODEL_LANES) {
+        const int m = n - k0 < MODEL_LANES ? n - k0 : MODEL_LANES;
+        double s[MODEL_LANES], c[MODEL_LANES], q1d[MODEL_LANES], q2d[MODEL_LANES];
+        double uk[MODEL_LANES], fc_r1[MODEL_LANES], fc_dr1[MODEL_LANES];
+        for (int i = 0; i < MODEL_LANES; i++) {
+            if (i >= m) {
+                s[i] = s[m - 1];
+                c[i] = c[m - 1];
+                q1d[i] = q1d[m - 1];
+                q2d[i] = q2d[m - 1];
+                uk[i] = uk[m - 1];
+                fc_r1[i] = fc_r1[m - 1];
+                fc_dr1[i] = fc_dr1[m - 1];
+                continue;
+            }
+            const double *xk = x + (size_t)(k0 + i) * MODEL_NX;
+            s[i] = sin(xk[1]);
+            c[i] = cos(xk[1]);
+            q1d[i] = xk[2];
+            q2d[i] = xk[3];
+            uk[i] = u[k0 + i];
+            fc_r1[i] = 0.0;
+            fc_dr1[i] = 0.0;
+            if (p->fc != 0.0) {
+                const double th = tanh(q1d[i] / p->fc_vel);
+                fc_r1[i] = p->fc * th;
+                fc_dr1[i] = p->fc * (1.0 - th * th) / p->fc_vel;
+            }
+        }
+        double a9[MODEL_LANES], a10[MODEL_LANES], a11[MODEL_LANES], a13[MODEL_LANES];
+        double a14[MODEL_LANES], a15[MODEL_LANES], b2[MODEL_LANES], b3[MODEL_LANES];
+        for (int i = 0; i < MODEL_LANES; i++) {
+            const double mlc = ml * c[i];
+            const double det = M * J - mlc * mlc;
+            const double r1 = uk[i] + ml * s[i] * q2d[i] * q2d[i] - p->fr * q1d[i] - fc_r1[i];
+            const double r2 = ml * p->g * s[i] - p->c * q2d[i];
+            const double n1 = J * r1 - mlc * r2;
+            const double n2 = M * r2 - mlc * r1;
+            const double inv = 1.0 / det;
+
+            const double dmlc = -ml * s[i];
+            const double ddet = 2.0 * ml * ml * c[i] * s[i];
+            const double dr1 = ml * c[i] * q2d[i] * q2d[i];
+            const double dr2 = ml * p->g * c[i];
+            const double dn1 = J * dr1 - (dmlc * r2 + mlc * dr2);
+            const double dn2 = M * dr2 - (dmlc * r1 + mlc * dr1);
+            const double dr1_dq1d = -p->fr - fc_dr1[i];
+            const double dr1_dq2d = 2.0 * ml * s[i] * q2d[i];
+            const double dr2_dq2d = -p->c;
+
+            a9[i] = T * ((dn1 * det - n1 * ddet) * (inv * inv));
+            a10[i] = 1.0 + T * (J * dr1_dq1d * inv);
+            a11[i] = T * ((J * dr1_dq2d - mlc * dr2_dq2d) * inv);
+            a13[i] = T * ((dn2 * det - n2 * ddet) * (inv * inv));
+            a14[i] = T * (-mlc * dr1_dq1d * inv);
+            a15[i] = 1.0 + T * ((M * dr2_dq2d - mlc * dr1_dq2d) * inv);
+            b2[i] = T * (J * inv);
+            b3[i] = T * (-mlc * inv);
+        }
+        for (int i = 0; i < m; i++) {
+            double *A = Ad + (size_t)(k0 + i) * MODEL_NX * MODEL_NX;
+            double *B = Bd + (size_t)(k0 + i) * MODEL_NX;
+            A[0] = 1.0;
+            A[1] = 0.0;
+            A[2] = T;
+            A[3] = 0.0;
+            A[4] = 0.0;
+            A[5] = 1.0;
+            A[6] = 0.0;
+            A[7] = T;
+            A[8] = 0.0;
+            A[9] = a9[i];
+            A[10] = a10[i];
+            A[11] = a11[i];
+            A[12] = 0.0;
+            A[13] = a13[i];
+            A[14] = a14[i];
+            A[15] = a15[i];
+            B[0] = 0.0;
+            B[1] = 0.0;
+            B[2] = b2[i];
+            B[3] = b3[i];
+        }
     }
+}
 
-    const double mlc = ml * c;
-    const double det = M * J - mlc * mlc;
-    const double r1 = u + ml * s * q2d * q2d - p->fr * q1d - fc_r1;
-    const double r2 = ml * p->g * s - p->c * q2d;
-    const double n1 = J * r1 - mlc * r2;
-    const double n2 = M * r2 - mlc * r1;
-    const double inv = 1.0 / det;
-
-    const double dmlc = -ml * s;
-    const double ddet = 2.0 * ml * ml * c * s;
-    const double dr1 = ml * c * q2d * q2d;
-    const double dr2 = ml * p->g * c;
-    const double dn1 = J * dr1 - (dmlc * r2 + mlc * dr2);
-    const double dn2 = M * dr2 - (dmlc * r1 + mlc * dr1);
-    const double dr1_dq1d = -p->fr - fc_dr1;
-    const double dr1_dq2d = 2.0 * ml * s * q2d;
-    const double dr2_dq2d = -p->c;
-
-    Ad[0] = 1.0;
-    Ad[1] = 0.0;
-    Ad[2] = T;
-    Ad[3] = 0.0;
-    Ad[4] = 0.0;
-    Ad[5] = 1.0;
-    Ad[6] = 0.0;
-    Ad[7] = T;
-    Ad[8] = 0.0;
-    Ad[9] = T * ((dn1 * det - n1 * ddet) * (inv * inv));
-    Ad[10] = 1.0 + T * (J * dr1_dq1d * inv);
-    Ad[11] = T * ((J * dr1_dq2d - mlc * dr2_dq2d) * inv);
-    Ad[12] = 0.0;
-    Ad[13] = T * ((dn2 * det - n2 * ddet) * (inv * inv));
-    Ad[14] = T * (-mlc * dr1_dq1d * inv);
-    Ad[15] = 1.0 + T * ((M * dr2_dq2d - mlc * dr1_dq2d) * inv);
-    Bd[0] = 0.0;
-    Bd[1] = 0.0;
-    Bd[2] = T * (J * inv);
-    Bd[3] = T * (-mlc * inv);
+void model_jacobians_euler(const struct model_params *p, const double x[MODEL_NX], double u,
+                           double T, double Ad[MODEL_NX * MODEL_NX], double Bd[MODEL_NX])
+{
+    model_jacobians_euler_n(p, 1, x, &u, T, Ad, Bd);
 }

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <random>
+#include <vector>
 
 #include "pendulum/model.h"
 
@@ -114,6 +115,42 @@ TEST(Model, EulerJacobiansAreIPlusTTimesTheJacobians)
                     << "A(" << i << "," << j << ") at sample " << n;
             }
             EXPECT_EQ(Bd[i], T * B[i]) << "B(" << i << ") at sample " << n;
+        }
+    }
+}
+
+// The stages side by side (ltv_build's form): each stage of a batch bit for bit what one call
+// for that stage alone gives, for batches that fill the vector lanes, leave some over, or span
+// several blocks of them, with and without the Coulomb term.
+TEST(Model, EulerJacobiansOfABatchAreThoseOfEachStage)
+{
+    std::mt19937 rng(23);
+    std::uniform_real_distribution<double> pos(-0.5, 0.5), ang(-7.0, 7.0), vel(-2.0, 2.0),
+        rate(-10.0, 10.0), force(-40.0, 40.0);
+    for (int n : {1, 5, 8, 9, 16, 30, 31}) {
+        for (double fc : {0.0, 1.5}) {
+            model_params p;
+            model_params_default(&p);
+            p.fc = fc;
+            std::vector<double> x(4 * n), u(n), Ad(16 * n, -1.0), Bd(4 * n, -1.0);
+            for (int k = 0; k < n; k++) {
+                x[4 * k] = pos(rng);
+                x[4 * k + 1] = ang(rng);
+                x[4 * k + 2] = vel(rng);
+                x[4 * k + 3] = rate(rng);
+                u[k] = force(rng);
+            }
+            model_jacobians_euler_n(&p, n, x.data(), u.data(), 0.04, Ad.data(), Bd.data());
+            for (int k = 0; k < n; k++) {
+                double A1[16], B1[4];
+                model_jacobians_euler(&p, &x[4 * k], u[k], 0.04, A1, B1);
+                for (int i = 0; i < 16; i++) {
+                    EXPECT_EQ(Ad[16 * k + i], A1[i]) << "n " << n << " stage " << k << " A[" << i << "]";
+                }
+                for (int i = 0; i < 4; i++) {
+                    EXPECT_EQ(Bd[4 * k + i], B1[i]) << "n " << n << " stage " << k << " B[" << i << "]";
+                }
+            }
         }
     }
 }

@@ -60,6 +60,14 @@ void model_jacobians(const struct model_params *p, const double x[MODEL_NX], dou
 void model_jacobians_euler(const struct model_params *p, const double x[MODEL_NX], double u,
                            double T, double Ad[MODEL_NX * MODEL_NX], double Bd[MODEL_NX]);
 
+/**
+ * model_jacobians_euler() for @p n states at once: @p x n x 4 (row-major), @p u n forces,
+ * @p Ad 16 n and @p Bd 4 n doubles out; bit for bit one call of it per state, with the states'
+ * arithmetic side by side (ltv_build()'s N stages). Does not allocate.
+ */
+void model_jacobians_euler_n(const struct model_params *p, int n, const double *x, const double *u,
+                             double T, double *Ad, double *Bd);
+
 /** One classical Runge-Kutta step of length @p h with u held constant (zero-order hold). */
 void model_rk4_step(const struct model_params *p, double x[MODEL_NX], double u, double h);
 
