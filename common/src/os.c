@@ -39,16 +39,20 @@ void os_sleep_until(int64_t t_ns)
     }
 }
 
-int os_set_realtime(int priority, char *msg, size_t msglen)
+int os_fifo_priority(int priority)
 {
     const int lo = sched_get_priority_min(SCHED_FIFO);
     const int hi = sched_get_priority_max(SCHED_FIFO);
-    int prio = priority;
+    return priority < lo ? lo : priority > hi ? hi : priority;
+}
+
+int os_set_realtime(int priority, char *msg, size_t msglen)
+{
+    const int prio = os_fifo_priority(priority);
     msg[0] = '\0';
-    if (prio < lo || prio > hi) {
-        prio = prio < lo ? lo : hi;
+    if (prio != priority) {
         snprintf(msg, msglen, "priority %d clamped to %d (SCHED_FIFO allows %d..%d); ", priority,
-                 prio, lo, hi);
+                 prio, sched_get_priority_min(SCHED_FIFO), sched_get_priority_max(SCHED_FIFO));
     }
     struct sched_param sp = {.sched_priority = prio};
     if (sched_setscheduler(0, SCHED_FIFO, &sp) != 0) {

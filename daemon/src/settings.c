@@ -2,6 +2,7 @@
 
 #include "pendulum/bus_config.h"
 #include "pendulum/model_config.h"
+#include "pendulum/os.h"
 
 #include <math.h>
 #include <stdlib.h>
@@ -247,8 +248,8 @@ static int settings_check_start(struct daemon_settings *s, const struct cfg *c,
     if (q8_config_check_cfg(c, &s->q8, e) != 0) {
         return -1;
     }
-    /* The status side must never preempt the loop (its priority as os_set_realtime clamps it). */
-    const int loop_prio = s->priority < 1 ? 1 : s->priority > 99 ? 99 : s->priority;
+    /* The status side must never preempt the loop (at the priority the loop will get). */
+    const int loop_prio = os_fifo_priority(s->priority);
     if (s->status_priority > 0 && s->status_priority >= loop_prio) {
         return cfg_fail(c, "status", "priority", e, "%d is not below loop.priority (%d)",
                         s->status_priority, loop_prio);

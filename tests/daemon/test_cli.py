@@ -54,6 +54,11 @@ def test_example_config_is_valid_and_complete():
     ("[homing]\nmode = offset\noffset = -0.5\n", 3, "homing.offset: -0.5 m is beyond limits.track_limit"),
     ("[homing]\nspeed = 0\n", 2, "homing.speed: 0 m/s is outside"),
     ("[supervisor]\nhoming_force = 6\n", 2, "supervisor.homing_force: unknown key"),
+    # The status side below the loop, at the priority the loop gets (0 is clamped to 1).
+    ("[loop]\npriority = 30\n[status]\npriority = 30\n", 4,
+     "status.priority: 30 is not below loop.priority (30)"),
+    ("[loop]\npriority = 0\n[status]\npriority = 1\n", 4,
+     "status.priority: 1 is not below loop.priority (1)"),
 ])
 def test_config_errors_stop_the_start(tmp_path, text, line, reason):
     p = tmp_path / "bad.ini"

@@ -24,6 +24,9 @@ int64_t os_wall_us(void);
 /** Sleeps until the CLOCK_MONOTONIC time @p t_ns (absolute), through signals. Loop-safe. */
 void os_sleep_until(int64_t t_ns);
 
+/** The SCHED_FIFO priority os_set_realtime() sets for @p priority: clamped to the valid range. */
+int os_fifo_priority(int priority);
+
 /**
  * SCHED_FIFO at @p priority, clamped to the valid range (the clamp is reported in @p msg).
  * @return 0 when set, -1 when refused (reason in @p msg): the caller decides whether to go on.
