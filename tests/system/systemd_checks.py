@@ -105,11 +105,17 @@ def network():
             "networkctl": sh("networkctl", "list", "--no-legend").stdout.strip()}
 
 
-def proc_status(pid):
+def status_lines(pid):
+    """/proc/PID/status as a dict of its fields."""
     f = {}
     for line in open(f"/proc/{pid}/status"):
         k, _, v = line.partition(":")
         f[k] = v.strip()
+    return f
+
+
+def proc_status(pid, unit="pendulumd.service"):
+    f = status_lines(pid)
     caps = {}
     for k in ("CapInh", "CapPrm", "CapEff", "CapBnd", "CapAmb"):
         bits = int(f[k], 16)
@@ -123,19 +129,15 @@ def proc_status(pid):
             # A dynamic user has no line in /etc/passwd; nss-systemd (where set up) names it.
             "in_etc_passwd": any(l.split(":")[2] == str(uid) for l in open("/etc/passwd")),
             "user": sh("getent", "passwd", str(uid)).stdout.split(":")[0],
-            "unit_user": show("User")["User"],
+            "unit_user": show("User", unit=unit)["User"],
             "no_new_privs": f.get("NoNewPrivs"), "caps": caps,
             "sched_fifo_threads": 1 in policies}
 
 
 def memory(pid):
     """What the process holds and what of it is locked (kB), from /proc/PID/status."""
-    f = {}
-    for line in open(f"/proc/{pid}/status"):
-        k, _, v = line.partition(":")
-        if k in ("VmLck", "VmRSS", "VmSize"):
-            f[k.lower() + "_kb"] = int(v.split()[0])
-    return f
+    f = status_lines(pid)
+    return {k.lower() + "_kb": int(f[k].split()[0]) for k in ("VmLck", "VmRSS", "VmSize")}
 
 
 def cpu_latency():
@@ -177,6 +179,7 @@ def running_with_new_pid(old):
 
 
 def forces(path):
+    """The subscriber's log (JSON lines): forces, or the drive status."""
     try:
         return [json.loads(l) for l in open(path) if l.endswith("\n")]
     except FileNotFoundError:
@@ -316,21 +319,18 @@ def bridge(out_dir, env):
             r["journal"] = journal_of(u, wall0).splitlines()[-20:]
             return r
         time.sleep(0.5)
-        p = proc_status(pid)
-        p["unit_user"] = show("User", unit=u)["User"]
+        p = proc_status(pid, unit=u)
         r["process"] = p
         # The daemon commands the drive through it (its loop's forces become RPDOs).
         sh("systemctl", "start", "pendulumd", timeout=60)
         w0 = show("WatchdogTimestampMonotonic", unit=u)["WatchdogTimestampMonotonic"]
 
         def enabled():
-            d = [json.loads(l) for l in open(drive_log) if l.endswith("\n")] \
-                if os.path.exists(drive_log) else []
+            d = forces(drive_log)
             on = [m for m in d if m[1] == 4 and m[4] == 0]  # OPERATION_ENABLED, LINK_OK
             return (d, on) if len(on) >= 50 else None
         got = wait_until(enabled, 30)
-        d, on = got if got else ([json.loads(l) for l in open(drive_log) if l.endswith("\n")]
-                                 if os.path.exists(drive_log) else [], [])
+        d, on = got if got else (forces(drive_log), [])
         time.sleep(2)
         s = show("WatchdogTimestampMonotonic", "SubState", "NRestarts", "MainPID", unit=u)
         r["running"] = {"drive_messages": len(d), "enabled_messages": len(on),
@@ -394,6 +394,10 @@ def stop(force_log, since_wall):
 def main():
     out_dir = sys.argv[1]
     os.makedirs(out_dir, exist_ok=True)
+    # A share below /tmp (tools/guest --share): written here, it must reach the host.
+    if len(sys.argv) > 2:
+        with open(os.path.join(sys.argv[2], "written-in-the-guest"), "w") as f:
+            f.write("systemd guest\n")
     res = {"pid1": open("/proc/1/comm").read().strip(),
            "systemd": sh("systemctl", "--version").stdout.split("\n")[0]}
     t0 = time.monotonic()

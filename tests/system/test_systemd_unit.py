@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 
 import pytest
@@ -26,12 +27,15 @@ def res():
         os.remove(report)
     script = os.path.join(tl.source_dir(), "tests", "system", "systemd_checks.py")
     t0 = time.monotonic()
-    r = subprocess.run([GUEST, "run", "--systemd", "--timeout", "240", "--", sys.executable, script,
-                        out], capture_output=True, text=True, timeout=300)
-    print(r.stdout + r.stderr)
-    assert r.returncode == 0, r.stderr[-3000:]
-    with open(report) as f:
-        res = json.load(f)
+    with tempfile.TemporaryDirectory(prefix="systemd-share-", dir="/tmp") as share:
+        r = subprocess.run([GUEST, "run", "--systemd", "--timeout", "240", "--share", share, "--",
+                            sys.executable, script, out, share],
+                           capture_output=True, text=True, timeout=300)
+        print(r.stdout + r.stderr)
+        assert r.returncode == 0, r.stderr[-3000:]
+        with open(report) as f:
+            res = json.load(f)
+        res["_share_below_tmp"] = os.path.exists(os.path.join(share, "written-in-the-guest"))
     res["_wall"] = time.monotonic() - t0
     print("\n".join(res.get("journal", [])))
     return res
@@ -39,6 +43,12 @@ def res():
 
 def test_checks_ran_to_the_end(res):
     assert "error" not in res, res["error"]
+
+
+def test_a_share_below_tmp_is_the_hosts(res):
+    # Under systemd the guest's /tmp is a fresh tmpfs too: a --share below it is mounted after
+    # it (before, the tmpfs hid the share and what the guest wrote there was lost).
+    assert res["_share_below_tmp"]
 
 
 def test_systemd_is_pid1(res):

@@ -118,11 +118,13 @@ if ((guest_systemd)); then
   r=$o/root
   rm -f $r/.dockerenv
   : >$r/etc/machine-id
-  for d in "$guest_root" "${guest_shares[@]}"; do
-    mount -t hostfs -o "$d" none "$r$d" || guest_fail "mounting $d writable in the overlay failed"
-  done
   mount -t tmpfs -o mode=1777 tmpfs $r/tmp && mount -t tmpfs -o mode=1777 tmpfs $r/var/tmp \
     && mount -t sysfs -o ro sysfs $r/sys || guest_fail "mounting /tmp, /var/tmp or /sys failed"
+  # The shares after the fresh /tmp and /var/tmp, which would hide one below them.
+  for d in "$guest_root" "${guest_shares[@]}"; do
+    mkdir -p "$r$d" && mount -t hostfs -o "$d" none "$r$d" \
+      || guest_fail "mounting $d writable in the overlay failed"
+  done
   # The command as a oneshot unit whose end powers the guest off, pulled in by a target of its
   # own (not multi-user.target: the host's enabled services have no business here).
   cat >$r/etc/systemd/system/pendulum-guest-command.service <<UNIT
