@@ -4,20 +4,14 @@ target from /dev/cpu_dma_latency (root); the daemon's own request is tested in
 test_realtime.py."""
 import os
 import signal
-import struct
 import subprocess
 
 import pytest
 import pendulum_testlib as tl
+from pendulum_testlib import cpu_latency_target_us as target_us
 
-DEVICE = "/dev/cpu_dma_latency"
-pytestmark = pytest.mark.skipif(not os.access(DEVICE, os.R_OK | os.W_OK),
-                                reason=f"needs {DEVICE} (root, a kernel with PM QoS)")
-
-
-def target_us():
-    with open(DEVICE, "rb") as f:
-        return struct.unpack("i", f.read(4))[0]
+pytestmark = pytest.mark.skipif(not os.access(tl.CPU_LATENCY_DEVICE, os.R_OK | os.W_OK),
+                                reason=f"needs {tl.CPU_LATENCY_DEVICE} (root, a kernel with PM QoS)")
 
 
 @pytest.mark.parametrize("us", [0, 20])

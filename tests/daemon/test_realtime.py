@@ -7,7 +7,6 @@ import os
 import re
 import shutil
 import signal
-import struct
 import subprocess
 
 import numpy as np
@@ -85,19 +84,15 @@ def test_realtime_run_beside_cyclictest(tmp_path):
         assert comp["p99_us"] < 0.5 * PERIOD_US, report
 
 
-def cpu_latency_target_us():
-    """The kernel's CPU latency target now (PM QoS: the smallest request held)."""
-    with open("/dev/cpu_dma_latency", "rb") as f:
-        return struct.unpack("i", f.read(4))[0]
-
-
 def test_sigterm_mid_run_sends_zero_last(tmp_path):
-    target_before = cpu_latency_target_us()
+    target_before = tl.cpu_latency_target_us()
+    # Held at 0 by something else already, the checks of the daemon's request below could not fail.
+    assert target_before > 0, f"something else holds the CPU latency target at {target_before} us"
     with hil.HilRun(tl.build_dir(), str(tmp_path), lockstep=False, duration=0) as r:
         r.start()
         assert r.wait_sim_time(7.0, 30), r.daemon.output()[-2000:]
         # While it runs in real time the daemon holds the CPUs awake (loop.cpu_latency = 0).
-        assert cpu_latency_target_us() == 0, r.daemon.output()[-2000:]
+        assert tl.cpu_latency_target_us() == 0, r.daemon.output()[-2000:]
         nonzero_before = sum(1 for _, m in r.rec.force if m.force != 0.0)
         assert nonzero_before > 100, "the daemon was not controlling before SIGTERM"
         r.daemon.signal(signal.SIGTERM)
@@ -108,7 +103,7 @@ def test_sigterm_mid_run_sends_zero_last(tmp_path):
         assert d["exit_status"] == 0 and d["mode_name"] == "STOPPED", d
         assert d["cpu_latency_held_us"] == 0, d
         # Its exit gives the request back.
-        assert cpu_latency_target_us() == target_before
+        assert tl.cpu_latency_target_us() == target_before
         last = r.rec.force[-1][1]
         assert last.force == 0.0 and last.enable == 0, last
         assert last.mode == hil.MODES["STOPPED"]

@@ -8,6 +8,7 @@ shared with the demo.
 """
 import os
 import shutil
+import struct
 import time
 
 import pytest
@@ -33,6 +34,16 @@ def binary(name):
         if os.path.exists(p):
             return p
     raise FileNotFoundError(f"{name} is not built in {build_dir()}")
+
+
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+
+
+def cpu_latency_target_us():
+    """The kernel's CPU wake-up latency target now, us (PM QoS: the smallest request held;
+    reading it needs root)."""
+    with open(CPU_LATENCY_DEVICE, "rb") as f:
+        return struct.unpack("i", f.read(4))[0]
 
 
 def can_make_netns():
