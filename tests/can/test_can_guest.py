@@ -34,6 +34,7 @@ import pytest
 import lcm
 import pendulum_testlib as tl
 import pendulum_hil as hil
+import demo_can
 from pendulum import ctrl_event_t, ctrl_status_t, drive_status_t, force_cmd_t, plant_truth_t
 
 IFACE = "vcan0"
@@ -538,19 +539,11 @@ def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
     it now and then for 50-260 ms (the daemon reports the samples as stale and resumes or
     starts again): the test waits for the loop to balance steadily, as long as 30 s, before
     each fault, and allows the retries such freezes cost."""
-    # The daemon watches PENDULUM_DRIVE (published every 20 ms): 0.1 s without one is SAFE.
-    # Its status side reads it, under SCHED_FIFO below the simulator (status.priority=30): at
-    # normal priority, behind every other message of the bus, it was seen 110 ms late in the
-    # guest while the test's recorder saw gaps of at most 65 ms (the timeout was 0.25 s).
-    # The simulator, the drive's firmware here, under SCHED_FIFO below the bridge (45) and the
-    # daemon (50), above the test's Python, which shares the guest's one CPU.
-    # The Q8 card at 500 Hz, not 1 kHz: each message costs every process on the guest's one
-    # CPU a few slow system calls (at 200 Hz, the control rate, a sample 1 ms late is older
-    # than the daemon's 9 ms staleness limit). The drive's RPDO watchdog at 100 ms, not 20:
-    # a host freeze of the whole guest is, on the emulator's clock, the bridge gone.
-    ctl = ["supervisor.drive_timeout=0.1", "status.priority=30", "supervisor.max_retries=30"]
-    sims = ["drive.source=can", "sim.rt_priority=40", "sim.sample_period=0.002"]
-    bsets = ["bridge.sdo_retries=50", "drive.watchdog_ms=100"]
+    # The settings of tools/demo --drive can in real time (tools/lib/demo_can.py says why each),
+    # with the retries the guest's freezes cost.
+    ctl = demo_can.ctl_sets(False) + ["supervisor.max_retries=30"]
+    sims = demo_can.sim_sets(False)
+    bsets = demo_can.bridge_sets(False)
     b = bridge_proc(logdir, *bsets)
     b2 = None
     with hil.HilRun(tl.build_dir(), logdir, lockstep=False, duration=90.0, sim_sets=sims,

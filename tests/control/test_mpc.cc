@@ -141,7 +141,11 @@ struct solver {
         if (m && k && std::strcmp(k, "portable") == 0) {
             EXPECT_EQ(mpc_set_kernel(m, MPC_KERNEL_PORTABLE), MPC_OK);
         } else if (m && k && std::strcmp(k, "avx2") == 0) {
-            (void)mpc_set_kernel(m, MPC_KERNEL_AVX2);
+#if defined(__x86_64__)
+            if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) {
+                EXPECT_EQ(mpc_set_kernel(m, MPC_KERNEL_AVX2), MPC_OK);
+            }
+#endif
         }
     }
 };

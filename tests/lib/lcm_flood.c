@@ -56,6 +56,7 @@ int main(int argc, char **argv)
 {
     const char *channel = NULL;
     double rate = -1, seconds = -1;
+    int unknown = argc % 2 == 0; /* an option without its value */
     for (int i = 1; i + 1 < argc; i += 2) {
         if (!strcmp(argv[i], "--channel")) {
             channel = argv[i + 1];
@@ -64,10 +65,10 @@ int main(int argc, char **argv)
         } else if (!strcmp(argv[i], "--seconds")) {
             seconds = atof(argv[i + 1]);
         } else {
-            break;
+            unknown = 1; /* refused, not ignored: a caller's option must not vanish */
         }
     }
-    if (!channel || strlen(channel) > 63 || rate < 0 || seconds <= 0) {
+    if (unknown || !channel || strlen(channel) > 63 || rate < 0 || seconds <= 0) {
         fprintf(stderr, "usage: %s --channel NAME --rate N (0: flat out) --seconds S\n", argv[0]);
         return 2;
     }
