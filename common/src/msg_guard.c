@@ -45,8 +45,8 @@ const struct msg_layout msg_layouts[MSG_TYPE_COUNT] = {
                           1 + 2 + 2 + 8 + 2 + 32 + 1 + 1 + 2 + 32 + 32},
     /* utime, seq, t, x[4], force, force_cmd, energy, flags */
     [MSG_PLANT_TRUTH] = {"plant_truth_t", 8 + 8 + 8 + 8 + 32 + 8 + 8 + 8 + 4, 0, {0, 0}, 0},
-    /* utime, seq, command */
-    [MSG_OPERATOR_CMD] = {"operator_cmd_t", 8 + 8 + 8 + 1, 0, {0, 0}, 0},
+    /* utime, seq, command, source_id, source_start, mac */
+    [MSG_OPERATOR_CMD] = {"operator_cmd_t", 8 + 8 + 8 + 1 + 8 + 8 + 32, 0, {0, 0}, 0},
 };
 
 int msg_max_size(enum msg_type t)

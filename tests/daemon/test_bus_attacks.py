@@ -305,7 +305,10 @@ def test_fragmented_commands_are_reassembled_within_the_bound(tmp_path):
         m.utime = int(time.time() * 1e6)
         m.seq = seqno
         m.command = c
-        frags = fragments("PENDULUM_OPERATOR", m.encode(), seqno, 10)
+        m.mac = bytes(32)
+        data = m.encode()
+        frags = fragments("PENDULUM_OPERATOR", data, seqno, -(-len(data) // 3))
+        assert len(frags) == 3
         for i in order:
             s.sendto(frags[i], (host, port))
 
@@ -322,6 +325,7 @@ def test_fragmented_commands_are_reassembled_within_the_bound(tmp_path):
         import struct
         m = operator_cmd_t()
         m.command = operator_cmd_t.CMD_STOP
+        m.mac = bytes(32)
         body = m.encode() + b"\0"
         s.sendto(struct.pack(">IIIIHH", 0x4C433033, 3, len(body), 0, 0, 1) +
                  b"PENDULUM_OPERATOR\0" + body, (host, port))

@@ -94,7 +94,7 @@ def test_garbage_on_every_channel_is_counted_and_survived(tmp_path):
              "PENDULUM_FORCE": unsigned(force_cmd_t()).encode(),
              "PENDULUM_TRUTH": plant_truth_t().encode(), "PENDULUM_CTRL": ctrl_status_t().encode(),
              "PENDULUM_DRIVE": drive_status_t().encode(),
-             "PENDULUM_OPERATOR": operator_cmd_t().encode()}
+             "PENDULUM_OPERATOR": unsigned(operator_cmd_t()).encode()}
     # Foreign: a well-formed message of another type on each channel.
     q8 = unsigned(q8_sample_t()).encode()
     foreign = {"PENDULUM_Q8": unsigned(force_cmd_t()).encode(), "PENDULUM_FORCE": q8,

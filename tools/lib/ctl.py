@@ -15,6 +15,7 @@ import sys
 import time
 
 import lcm
+import pendulum_auth
 from pendulum import ctrl_event_t, ctrl_status_t, operator_cmd_t
 
 EX_USAGE = 64
@@ -54,7 +55,15 @@ def main(argv):
     p.add_argument("--lcm-url", default=os.environ.get("LCM_DEFAULT_URL"))
     p.add_argument("--wait", type=float, default=0.0, metavar="S",
                    help="wait up to S seconds for the event that answers the command")
+    p.add_argument("--key-file", default=os.environ.get("PENDULUM_KEY_FILE", ""), metavar="F",
+                   help="sign the command with the bus key (auth.key_file of the daemon; "
+                        "default $PENDULUM_KEY_FILE)")
     a = p.parse_args(argv)
+    try:
+        key = pendulum_auth.load_key(a.key_file)
+    except pendulum_auth.KeyError_ as e:
+        print("ctl: key: %s" % e, file=sys.stderr)
+        return EX_USAGE
     lc = lcm.LCM(a.lcm_url) if a.lcm_url else lcm.LCM()
     events = []
     lc.subscribe("PENDULUM_EVENT", lambda ch, data: events.append(ctrl_event_t.decode(data)))
@@ -66,11 +75,8 @@ def main(argv):
                     print(event_line(events.pop(0)), flush=True)
         except KeyboardInterrupt:
             return 0
-    m = operator_cmd_t()
-    m.utime = int(time.time() * 1e6)
-    m.seq = 0
-    m.command = COMMANDS[a.command]
-    lc.publish("PENDULUM_OPERATOR", m.encode())
+    command = COMMANDS[a.command]
+    lc.publish("PENDULUM_OPERATOR", pendulum_auth.operator_command(command, key))
     if a.wait <= 0:
         return 0
     end = time.monotonic() + a.wait
@@ -79,7 +85,7 @@ def main(argv):
         if r:
             lc.handle()
         for e in events:
-            if e.command == m.command:
+            if e.command == command:
                 print(event_line(e))
                 return 0
     print("ctl: no event answered %s within %g s" % (a.command, a.wait), file=sys.stderr)
