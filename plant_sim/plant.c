@@ -200,7 +200,7 @@ void plant_step(struct plant *pl)
     const double fc = pl->cfg->coulomb == SIM_COULOMB_STICK ? pl->fc : 0.0;
 
     apply_change(pl);
-    const double u = pl->force + plant_push(pl, pl->t);
+    const double u = pl->force + pl->cfg->bias + plant_push(pl, pl->t);
     pl->hit = 0;
 
     if (pl->contact != 0) {

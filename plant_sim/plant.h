@@ -58,6 +58,7 @@ struct sim_config {
 
     struct model_params plant;  /* the simulated plant; may differ from the controller's */
     int coulomb;              /* enum sim_coulomb: how plant.fc acts */
+    double bias;              /* a constant force on the cart beside the drive's, N */
     double track_half;        /* half-length of the usable track, m */
     double track_margin;      /* from the end of the usable track to the end stop, m */
 

@@ -49,6 +49,9 @@ static const struct cfg_key keys[] = {
     CFG_E(S, coulomb, "plant", "coulomb", "stick", coulomb_names,
           "stick: true stick-slip (held at rest while |holding force| <= fc); smooth: the "
           "controller model's fc tanh(q1dot / fc_vel)"),
+    CFG_D(S, bias, "plant", "bias", "0", -100, 100, "N",
+          "a constant force on the cart beside the drive's, positive to the right (a cable, a "
+          "slope, an amplifier offset); the controller is not told"),
 
     CFG_D(S, track_half, "track", "half_length", "0.5", 0.01, 10, "m",
           "half-length of the usable track"),
