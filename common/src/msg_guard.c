@@ -33,10 +33,10 @@ const struct msg_layout msg_layouts[MSG_TYPE_COUNT] = {
      * n_gain, khat, ..., mpc_case, input_weight, T_pred, horizon, period, 8 timing doubles,
      * 12 int64 counters, source_id, source_start, commander, other_source_id,
      * other_source_start, three int64 counters, 6 latency and age doubles, phase_locked,
-     * card_period, phase_locks */
+     * card_period, phase_locks, dist_bias, dist_friction */
     [MSG_CTRL_STATUS] = {"ctrl_status_t", 8 + 8 + 8 + 1, 2, {15, 127},
                          4 + 8 + 32 + 8 + 32 + 8 + 32 + 1 + 40 + 8 + 8 + 8 + 1 + 8 + 8 + 2 + 8 +
-                             64 + 96 + 8 + 8 + 1 + 8 + 8 + 24 + 48 + 1 + 8 + 8},
+                             64 + 96 + 8 + 8 + 1 + 8 + 8 + 24 + 48 + 1 + 8 + 8 + 8 + 8},
     /* utime, seq, statusword, controlword, state | state_name | op_mode, torque_target,
      * torque_actual, force_actual, error_code, four int64 counters, bus_state, link_fault,
      * emcy_code, four int64 (error frames, EMCYs, sample, recoveries), four int64 (commander,

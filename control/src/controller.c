@@ -22,12 +22,22 @@ struct ctl {
     double *B;            /* 4 N */
     double t_start;       /* time the current reference starts, s */
     double x_int;         /* integral of the cart-position error, m s (case 4) */
-    double fc;            /* the model's cart Coulomb friction, N, cancelled by feedforward */
-    double fc_vel;        /* its smoothing velocity, m/s */
+    double fc;            /* the cart's Coulomb friction, N, cancelled by feedforward: the
+                           * model's at start, then as estimated (ctl_set_disturbance) */
+    double fc_vel;        /* the speed over which its feedforward turns its sign, m/s */
+    double bias;          /* the estimated bias force on the cart, N, cancelled by feedforward */
     int nx;               /* 4, or 5 in case 4 */
 };
 
 #define CTL_ALIGN 64
+/* The Coulomb feedforward's sign turns over 2 mm/s, about the estimated cart speed's noise at
+ * rest (0.002 m/s rms, tests/control/test_estimator_quiet.cc): sharper chatters at +-fc, wider
+ * leaves a dead band in which a stuck cart waits for the feedback alone to exceed the friction
+ * (the feedforward at rest is fc tanh(T u / (M friction_speed)): half of fc for 0.7 N of
+ * feedback at 0.01 m/s). Measured, 2 N stick-slip not told, lockstep (tools/demo --lockstep
+ * --sim-set plant.fc=2): 0.010 m/s 0.0013 rad and 3.9 mm rms (case 3), 0.0021 rad (case 4);
+ * 0.005 m/s 0.0011 rad, 2.9 mm, 0.0016 rad; 0.002 m/s 0.0007 rad, 1.4 mm, 0.0011 rad. */
+#define CTL_FRICTION_SPEED_DEFAULT 0.002
 
 static size_t ctl_round(size_t n)
 {
@@ -52,6 +62,7 @@ void ctl_config_default(struct ctl_config *c)
         c->weights[i] = 1.0;
     }
     c->force_max = 40.0;
+    c->friction_speed = CTL_FRICTION_SPEED_DEFAULT;
     ref_config_default(&c->ref);
     c->ref_seconds_max = c->ref.t_max;
 }
@@ -87,6 +98,9 @@ const char *ctl_config_check(const struct ctl_config *c)
     }
     if (!(c->force_max > 0.0) || !isfinite(c->force_max)) {
         return "force_max must be positive";
+    }
+    if (!(c->friction_speed > 0.0) || !isfinite(c->friction_speed)) {
+        return "friction_speed must be positive";
     }
     if (!(c->ref_seconds_max > 0.0) || !(c->ref_seconds_max / c->Tc < 1e7)) {
         return "ref_seconds_max must be positive (and below 1e7 periods)";
@@ -172,7 +186,7 @@ const char *ctl_create(const struct ctl_config *c, const struct model_params *p,
      * without it: a stiff smoothed sign in the Jacobian would read as fc / fc_vel of damping
      * at rest (300 N s/m for 3 N), multiply the gains and saturate the force. */
     k->fc = p->fc;
-    k->fc_vel = p->fc_vel;
+    k->fc_vel = c->friction_speed;
     k->model.fc = 0.0;
     k->nx = mpc_nx(c->mpc_case);
     k->ref.Tc = c->Tc;
@@ -246,15 +260,25 @@ void ctl_plan_adopt(struct ctl *k, struct ctl_plan *p, double t_start)
     k->x_int = 0.0;
 }
 
+void ctl_set_disturbance(struct ctl *k, double bias, double friction)
+{
+    if (isfinite(bias)) {
+        k->bias = bias;
+    }
+    if (isfinite(friction) && friction >= 0.0) {
+        k->fc = friction;
+    }
+}
+
 const struct ref_trajectory *ctl_reference(const struct ctl *k)
 {
     return &k->ref;
 }
 
 /*
- * Why a feedforward and not a disturbance state or the integrator alone: the friction force is
- * known in size (configured or identified) and its sign changes with the cart's direction in
- * one period, faster than any observer of a slowly varying force follows; an integrator winds
+ * Why a feedforward and not a lumped disturbance state or the integrator alone: the friction
+ * force is known in size (configured, identified, or its level estimated: est_disturbance) and
+ * its sign changes with the cart's direction in one period, faster than any observer of a slowly varying force follows; an integrator winds
  * while the cart sticks and overshoots when it breaks away (the stick-slip limit cycle of case
  * 4). The sign comes from the estimated velocity, smoothed over fc_vel so that the estimate's
  * noise near rest does not chatter at +-fc; near rest the force asked for decides the
@@ -317,7 +341,10 @@ enum mpc_status ctl_step(struct ctl *k, double t_now, const double xhat[MODEL_NX
         fb -= out->khat[i] * out->dx[i];
     }
     out->u_fb = fb;
-    const double uf = ctl_friction(k, xhat[2], u0 + fb);
+    /* The disturbance is cancelled where it acts, on the cart: the force the plant feels is then
+     * u0 + fb, the force the LTV model along the reference (linearised at u0) predicts with, so
+     * the prediction needs no offset of its own. */
+    const double uf = ctl_friction(k, xhat[2], u0 + fb) - k->bias;
     out->u_ff = u0 + uf;
     double u = u0 + uf + fb;
     if (!isfinite(u)) {

@@ -327,6 +327,7 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
         snprintf(msg, msglen, "estimator: %s", why);
         goto fail;
     }
+    est_disturbance(&l->est, &l->snap.dist_bias, &l->snap.dist_friction);
     l->planner = planner_init(&cc, l->ctl, s->period, s->lockstep, msg, msglen);
     if (!l->planner) {
         goto fail;
@@ -614,6 +615,9 @@ static void estimate_sample(struct loop *l, struct sup_input *in)
     memcpy(l->snap.x_est, x, sizeof x);
     memcpy(in->x, x, sizeof x);
     in->t = l->t;
+    /* What the model does not know, fed forward from this period on (the estimator's). */
+    est_disturbance(&l->est, &l->snap.dist_bias, &l->snap.dist_friction);
+    ctl_set_disturbance(l->ctl, l->snap.dist_bias, l->snap.dist_friction);
 }
 
 /* An eventfd write never blocks (EFD_NONBLOCK; its counter cannot fill at this rate). */
@@ -676,14 +680,17 @@ static void supervise(struct loop *l, struct sup_input *in, struct sup_output *o
 }
 
 /* The state a plan is made for: the estimate predicted over the lead under the zero force the
- * loop sends while it plans, in steps of at most 1 ms of RK4 (a few us each). */
+ * loop sends while it plans (the estimated bias and friction still act), in steps of at most
+ * 1 ms of RK4 (a few us each). */
 static void predict_for_plan(const struct loop *l, const double x[4], double lead, double xp[4])
 {
+    struct model_params m = l->s->model;
+    m.fc = l->snap.dist_friction;
     memcpy(xp, x, 4 * sizeof *xp);
     const int steps = lead > 0.0 ? (int)ceil(lead / 0.001 - 1e-9) : 0;
     const double h = steps ? lead / steps : 0.0;
     for (int i = 0; i < steps; i++) {
-        model_rk4_step(&l->s->model, xp, 0.0, h);
+        model_rk4_step(&m, xp, l->snap.dist_bias, h);
     }
 }
 

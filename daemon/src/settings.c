@@ -57,6 +57,9 @@ static const struct cfg_key keys[] = {
     CFG_D(S, weights[3], "mpc", "weight_q2dot", "1", 0, 1e6, "", "state weight of the rod rate"),
     CFG_D(S, weights[4], "mpc", "weight_integral", "1", 0, 1e6, "",
           "state weight of the cart-position integral (case 4)"),
+    CFG_D(S, friction_speed, "mpc", "friction_speed", NULL, 1e-5, 1, "m/s",
+          "the cart friction's feedforward turns its sign over this speed (tanh of the speed a "
+          "prediction step ahead)"),
 
     CFG_D(S, force_max, "limits", "force_max", "40", 0.1, 1000, "N", "force limit"),
     CFG_D(S, force_hold, "limits", "force_hold", "0.05", 0, 10, "s",
@@ -148,6 +151,22 @@ static const struct cfg_key keys[] = {
           "Kalman process noise: unmodelled rod acceleration"),
     CFG_D(S, est.force_std, "estimator", "force_std", NULL, 0, 1e3, "N",
           "Kalman process noise: unknown force on the cart (acts on both axes)"),
+    CFG_B(S, est.disturbance, "estimator", "disturbance", "true",
+          "estimate what the model does not know about the cart, a bias force and the level of "
+          "its Coulomb friction (model.fc is where that starts), and feed both forward (kalman "
+          "only); false: no bias, friction model.fc"),
+    CFG_D(S, est.bias_std, "estimator", "bias_std", NULL, 0, 100, "N/sqrt(s)",
+          "how fast the bias force may drift (random walk)"),
+    CFG_D(S, est.friction_std, "estimator", "friction_std", NULL, 0, 100, "N/sqrt(s)",
+          "how fast the Coulomb friction level may drift (random walk)"),
+    CFG_D(S, est.bias_max, "estimator", "bias_max", NULL, 0, 1000, "N",
+          "the bias force's estimate is held within +-this"),
+    CFG_D(S, est.friction_max, "estimator", "friction_max", NULL, 0, 100, "N",
+          "the friction level's estimate is held within 0..this (at least model.fc)"),
+    CFG_D(S, est.stick_speed, "estimator", "stick_speed", NULL, 0, 1, "m/s",
+          "anti-windup: below this cart speed (plus two standard deviations of its estimate) "
+          "the cart may be stuck: the friction level is not learned, nor the bias once the "
+          "friction level is 0.5 N or more"),
     CFG_D(S, est.meas_std_q1, "estimator", "cart_std", NULL, 1e-9, 0.1, "m",
           "cart position noise (at least; more is learned from the samples)"),
     CFG_D(S, est.meas_std_q2, "estimator", "pend_std", NULL, 1e-6, 1, "rad",
@@ -176,6 +195,7 @@ static void ctl_reason_key(const char *why, const char **section, const char **k
         {"ref_seconds_max", "reference", "t_max"}, {"ref.Tc", "loop", "period"},
         {"ref.t_max", "reference", "t_max"},   {"ref.force_max", "limits", "force_max"},
         {"the reference's force limit", "limits", "force_max"},
+        {"friction_speed", "mpc", "friction_speed"},
     };
     *section = "mpc";
     *key = "case";
@@ -202,6 +222,9 @@ void settings_defaults(struct daemon_settings *s)
     ref_config_default(&s->ref);
     q8_config_default(&s->q8);
     est_config_default(&s->est, &s->q8);
+    struct ctl_config cc;
+    ctl_config_default(&cc);
+    s->friction_speed = cc.friction_speed;
 }
 
 /* The [reference] key, or the key of another section, that a ref_config member comes from. */
@@ -243,6 +266,13 @@ static int settings_check_start(struct daemon_settings *s, const struct cfg *c,
     struct est est;
     why = est_init(&est, &s->est, &s->model);
     if (why) {
+        /* The one check across keys names the limit a user would raise. */
+        if (strstr(why, "friction limit")) {
+            const int model = cfg_is_set(c, "model", "fc") && !cfg_is_set(c, "estimator",
+                                                                          "friction_max");
+            return cfg_fail(c, model ? "model" : "estimator", model ? "fc" : "friction_max", e,
+                            "%s (%g N against %g N)", why, s->model.fc, s->est.friction_max);
+        }
         return cfg_fail(c, "estimator", "kind", e, "%s", why);
     }
     if (q8_config_check_cfg(c, &s->q8, e) != 0) {
@@ -392,6 +422,7 @@ void settings_ctl_config(const struct daemon_settings *s, struct ctl_config *cc)
         cc->weights[i] = s->weights[i];
     }
     cc->force_max = s->force_max;
+    cc->friction_speed = s->friction_speed;
     cc->ref = s->ref;
     if (cc->ref_seconds_max < s->ref.t_max + 1.0) {
         cc->ref_seconds_max = s->ref.t_max + 1.0;

@@ -40,6 +40,7 @@ struct daemon_settings {
     double T;
     int horizon;
     double weights[5];
+    double friction_speed;     /* m/s: the friction feedforward's sign turns over this speed */
     /* [limits] */
     double force_max;          /* N */
     double force_hold;         /* s the drive holds a command without a new one */

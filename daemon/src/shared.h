@@ -51,6 +51,8 @@ struct loop_snapshot {
     double t;                   /* loop time, s */
     double x_est[4];
     double t_sample;            /* card time of the sample behind x_est, s */
+    double dist_bias;           /* the estimated bias force on the cart, N (est_disturbance) */
+    double dist_friction;       /* ... and its Coulomb friction level, N */
     struct ctl_output out;
     int have_output;
     int phase_locked;           /* the deadlines follow the card's samples (else free-running) */

@@ -350,6 +350,8 @@ static void publish_ctrl(struct status *st, int whole_run)
     memcpy(m.khat, snap.out.khat, sizeof m.khat);
     m.u_ff = snap.out.u_ff;
     m.u_fb = snap.out.u_fb;
+    m.dist_bias = snap.dist_bias;
+    m.dist_friction = snap.dist_friction;
     m.u = snap.have_output ? snap.out.u : 0.0;
     m.mpc_case = (int8_t)st->s->mpc_case;
     m.input_weight = st->s->lambda;
@@ -609,6 +611,9 @@ int status_write_summary(struct status *st, const char *path, int exit_status)
     summary_timing(&j, "sample_age_us", &st->age_run);
     summary_int(&j, "phase_locked", snap.phase_locked);
     summary_num(&j, "card_period", snap.card_period);
+    /* What the estimator learned of the cart (PENDULUM_CTRL's dist_bias, dist_friction). */
+    summary_num(&j, "dist_bias", snap.dist_bias);
+    summary_num(&j, "dist_friction", snap.dist_friction);
     /* Where a period's compute time went, and how much of it is the control itself. */
     summary_object(&j, "compute_parts_us");
     double control = 0.0, rest = 0.0;

@@ -73,6 +73,7 @@ struct Result {
     int restarts;          // swing-ups started by the supervisor after a fall
     int safe_periods;      // periods the supervisor spent in SAFE or FAULT
     long allocs;           // heap allocations inside the loop
+    double bias, friction; // the estimator's disturbance at the end, N
 };
 
 Result run(const ctl_config &cc, const model_params &plant, double seconds, const char *name,
@@ -126,6 +127,10 @@ Result run(const ctl_config &cc, const model_params &plant, double seconds, cons
         double xh[4];
         alloc_count_watch(1);
         est_update(&e, quantise(x[0], kCart), quantise(x[1], kRod), u, xh);
+        // What the model does not know, fed forward as the daemon's loop does.
+        double bias, friction;
+        est_disturbance(&e, &bias, &friction);
+        ctl_set_disturbance(k, bias, friction);
         sup_input in{};
         in.t = t;
         in.have_plant = 1;
@@ -152,12 +157,15 @@ Result run(const ctl_config &cc, const model_params &plant, double seconds, cons
             plan_due = -1.0;
         }
         if (so.plan_request) {
-            // The daemon's planner: the state predicted over the lead under zero force.
+            // The daemon's planner: the state predicted over the lead under zero force (and the
+            // estimated bias and friction).
             double xp[4];
             std::memcpy(xp, so.plan_x, sizeof xp);
+            model_params m = nominal;
+            m.fc = friction;
             const int steps = (int)std::lround((so.plan_due - t) / 0.001);
             for (int i = 0; i < steps; i++) {
-                model_rk4_step(&nominal, xp, 0.0, (so.plan_due - t) / steps);
+                model_rk4_step(&m, xp, bias, (so.plan_due - t) / steps);
             }
             ctl_plan_swingup(k, xp, &plan);
             plan_due = so.plan_due;
@@ -208,12 +216,15 @@ Result run(const ctl_config &cc, const model_params &plant, double seconds, cons
         }
     }
     res.allocs = alloc_count_get() - alloc_base;
+    est_disturbance(&e, &res.bias, &res.friction);
     res.rms_angle = std::sqrt(sa / n);
     res.rms_cart = std::sqrt(sc2 / n);
     std::printf("%-28s ref end %.3f s, last 5 s: rms angle %.5f rad (max %.5f), rms cart %.5f m "
-                "(max %.5f), max |F| %.1f N, swing-up tracking %.3f rad, restarts %d, SAFE %.2f s\n",
+                "(max %.5f), max |F| %.1f N, swing-up tracking %.3f rad, restarts %d, SAFE %.2f s, "
+                "learned bias %.3f N, friction %.3f N\n",
                 name, res.t_ref_end, res.rms_angle, res.max_angle, res.rms_cart, res.max_cart,
-                res.max_force, res.max_track_err, res.restarts, res.safe_periods * cc.Tc);
+                res.max_force, res.max_track_err, res.restarts, res.safe_periods * cc.Tc, res.bias,
+                res.friction);
     return res;
 }
 

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <vector>
 
 #include "pendulum/estimator.h"
 
@@ -183,7 +184,7 @@ TEST(Estimator, KalmanRecoversAfterAGap)
             model_rk4_step(&p, x, u_true, c.Tc / 5);
         }
         if (k == 199) {
-            p_before = e.P[1 * 5];
+            p_before = EST_P(&e, 1, 1);
         }
         if (k >= 200 && k < 220) {
             est_update(&e, NAN, NAN, 0.0, xh);  // the filter believes the force stayed 0
@@ -191,7 +192,7 @@ TEST(Estimator, KalmanRecoversAfterAGap)
             est_update(&e, quantise(x[0], kCart), quantise(x[1], kRod), 0.0, xh);
         }
         if (k == 219) {
-            EXPECT_GT(e.P[1 * 5], 10.0 * p_before) << "the angle's variance did not grow in the gap";
+            EXPECT_GT(EST_P(&e, 1, 1), 10.0 * p_before) << "the angle's variance did not grow in the gap";
         }
         if (k >= 230) {  // from 50 ms after the gap
             err_after = std::fmax(err_after, std::fabs(xh[3] - x[3]) + std::fabs(xh[2] - x[2]));
@@ -224,126 +225,166 @@ TEST(Estimator, DifferentiatorAcrossAGap)
 
 namespace {
 
-// exp(M h) by scaling and squaring of a 30-term Taylor series: a reference propagation that
-// shares nothing with the estimator's own second-order transition.
-void expm4(const double M[16], double h, double E[16])
+// exp(M h) for n x n M (row-major) by scaling and squaring of a 30-term Taylor series: a
+// reference propagation that shares nothing with the estimator's own second-order transition.
+std::vector<double> expm(const std::vector<double> &M, int n, double h)
 {
     const int squarings = 6;
     const double s = h / (1 << squarings);
-    double term[16], next[16];
-    for (int i = 0; i < 16; i++) {
-        E[i] = (i % 5 == 0) ? 1.0 : 0.0;
-        term[i] = E[i];
+    std::vector<double> E(n * n, 0.0), term(n * n, 0.0), next(n * n);
+    for (int i = 0; i < n; i++) {
+        E[i * n + i] = 1.0;
+        term[i * n + i] = 1.0;
     }
     for (int k = 1; k <= 30; k++) {
-        for (int i = 0; i < 4; i++) {
-            for (int j = 0; j < 4; j++) {
+        for (int i = 0; i < n; i++) {
+            for (int j = 0; j < n; j++) {
                 double v = 0.0;
-                for (int l = 0; l < 4; l++) {
-                    v += term[i * 4 + l] * M[l * 4 + j];
+                for (int l = 0; l < n; l++) {
+                    v += term[i * n + l] * M[l * n + j];
                 }
-                next[i * 4 + j] = v * s / k;
+                next[i * n + j] = v * s / k;
             }
         }
-        for (int i = 0; i < 16; i++) {
-            term[i] = next[i];
+        term = next;
+        for (int i = 0; i < n * n; i++) {
             E[i] += term[i];
         }
     }
     for (int q = 0; q < squarings; q++) {
-        double sq[16];
-        for (int i = 0; i < 4; i++) {
-            for (int j = 0; j < 4; j++) {
+        std::vector<double> sq(n * n);
+        for (int i = 0; i < n; i++) {
+            for (int j = 0; j < n; j++) {
                 double v = 0.0;
-                for (int l = 0; l < 4; l++) {
-                    v += E[i * 4 + l] * E[l * 4 + j];
+                for (int l = 0; l < n; l++) {
+                    v += E[i * n + l] * E[l * n + j];
                 }
-                sq[i * 4 + j] = v;
+                sq[i * n + j] = v;
             }
         }
-        for (int i = 0; i < 16; i++) {
-            E[i] = sq[i];
-        }
+        E = sq;
     }
+    return E;
 }
 
 }  // namespace
 
-// The time update of the covariance, P+ = F P F' + Q, against F = exp(A Tc) with A the model's
-// Jacobian at the start of the period, to 0.1 % of P+ (the estimator's own comment: a first-order
-// F alone is a few per cent off, because of the rod's 4.4 rad/s pole over 5 ms). Q is the
-// piecewise-constant acceleration noise, the same in both; a fully correlated P makes F's error
-// show in every entry.
+// The time update of the covariance, P+ = F P F' + Q, against F = exp(A Tc) with A the
+// Jacobian of the filter's model at the start of the period, to 0.1 % of P+ (the estimator's own
+// comment: a first-order F alone is a few per cent off, because of the rod's 4.4 rad/s pole over
+// 5 ms). With the disturbance estimated A is 6 x 6: the bias b enters the accelerations as the
+// force does (B), the Coulomb level fc as -tanh(q1dot / fc_vel) B, and both are constant. Q is
+// the piecewise-constant acceleration noise and the random walks of b and fc, the same in both;
+// a fully correlated P makes F's error show in every entry.
 TEST(Estimator, CovariancePredictionMatchesMatrixExponential)
 {
-    model_params p;
-    model_params_default(&p);
-    est_config c;
-    est_config_default(&c, default_q8());
-    // The transition F is under test: the unknown-force noise along B (its own term of Q) is
-    // left out here, so that Q is the acceleration noise alone in both.
-    c.force_std = 0.0;
-    const double h = c.Tc;
-    const double states[][4] = {{0.0, 0.02, 0.1, -0.3}, {0.1, M_PI - 0.4, -0.5, 3.0},
-                                {-0.2, 1.2, 0.8, -6.0}};
-    const double u = 4.0;
-    double worst = 0.0;
-    // Two shapes of P: dense with strong correlations, and diagonal with a well-known cart and
-    // an uncertain rod, where the cart's row of F gets its coupling to the rod angle only from
-    // the second-order term (A(0,1) = 0, A^2(0,1) = A(2,1)).
-    struct Shape {
-        double sd[4], corr;
-    };
-    const Shape shapes[] = {{{1e-3, 3e-3, 2e-2, 6e-2}, 0.6}, {{1e-6, 1e-2, 1e-4, 1e-2}, 0.0}};
-    for (const auto &x0 : states) {
-        for (const Shape &sh : shapes) {
-            est e;
-            ASSERT_EQ(est_init(&e, &c, &p), nullptr);
-            est_reset(&e, x0);
-            for (int i = 0; i < 4; i++) {
-                for (int j = 0; j < 4; j++) {
-                    e.P[i * 4 + j] = sh.sd[i] * sh.sd[j] * (i == j ? 1.0 : sh.corr);
+    const int n = EST_NS;
+    for (int disturbance : {0, 1}) {
+        model_params p;
+        model_params_default(&p);
+        p.fc = 1.5;  // the level the filter starts from, and predicts with
+        est_config c;
+        est_config_default(&c, default_q8());
+        c.disturbance = disturbance;
+        // The transition F is under test: the unknown-force noise along B (its own term of Q) is
+        // left out here, so that Q is the acceleration noise and the random walks alone.
+        c.force_std = 0.0;
+        const double h = c.Tc;
+        // The cart sliding (at rest the smoothed friction is a stiff damper, 150 /s here, which a
+        // second-order F over 5 ms follows to 1 % only: the state itself is RK4's).
+        const double states[][4] = {{0.0, 0.02, 0.1, -0.3},
+                                    {0.1, M_PI - 0.4, -0.5, 3.0},
+                                    {-0.2, 1.2, 0.8, -6.0}};
+        const double u = 4.0, bias = -0.7;
+        double worst = 0.0;
+        // Two shapes of P: dense with strong correlations, and diagonal with a well-known cart
+        // and an uncertain rod, where the cart's row of F gets its coupling to the rod angle
+        // only from the second-order term (A(0,1) = 0, A^2(0,1) = A(2,1)).
+        struct Shape {
+            double sd[EST_NS], corr;
+        };
+        const Shape shapes[] = {{{1e-3, 3e-3, 2e-2, 6e-2, 0.5, 0.8}, 0.6},
+                                {{1e-6, 1e-2, 1e-4, 1e-2, 1.0, 2.0}, 0.0}};
+        const int m = disturbance ? n : MODEL_NX;  // the states the filter carries
+        for (const auto &x0 : states) {
+            for (const Shape &sh : shapes) {
+                est e;
+                ASSERT_EQ(est_init(&e, &c, &p), nullptr);
+                est_reset(&e, x0);
+                if (disturbance) {
+                    e.d[0] = bias;
                 }
-            }
-            double P0[16], A[16], F[16];
-            std::copy(e.P, e.P + 16, P0);
-            model_jacobians(&p, x0, u, A, nullptr, nullptr);
-            expm4(A, h, F);
-            double xh[4];
-            est_update(&e, NAN, NAN, u, xh);  // no measurement: the time update alone
-            double ref[16];
-            for (int i = 0; i < 4; i++) {
-                for (int j = 0; j < 4; j++) {
-                    double v = 0.0;
-                    for (int k = 0; k < 4; k++) {
-                        for (int l = 0; l < 4; l++) {
-                            v += F[i * 4 + k] * P0[k * 4 + l] * F[j * 4 + l];
-                        }
+                for (int i = 0; i < n; i++) {
+                    for (int j = 0; j < n; j++) {
+                        EST_P(&e, i, j) = i < m && j < m ? sh.sd[i] * sh.sd[j] *
+                                                               (i == j ? 1.0 : sh.corr)
+                                                         : 0.0;
                     }
-                    ref[i * 4 + j] = v;
                 }
-            }
-            const double sa[2] = {c.accel_std_q1, c.accel_std_q2};
-            for (int a = 0; a < 2; a++) {
-                const double v = sa[a] * sa[a];
-                ref[a * 4 + a] += 0.25 * h * h * h * h * v;
-                ref[a * 4 + a + 2] += 0.5 * h * h * h * v;
-                ref[(a + 2) * 4 + a] += 0.5 * h * h * h * v;
-                ref[(a + 2) * 4 + a + 2] += h * h * v;
-            }
-            for (int i = 0; i < 4; i++) {
-                for (int j = 0; j < 4; j++) {
-                    // Relative to the entry's own scale sqrt(P_ii P_jj).
-                    const double scale = std::sqrt(ref[i * 5] * ref[j * 5]);
-                    const double rel = std::fabs(e.P[i * 4 + j] - ref[i * 4 + j]) / scale;
-                    worst = std::fmax(worst, rel);
-                    EXPECT_LT(rel, 1e-3) << "P(" << i << "," << j << ") from x = (" << x0[0] << ", "
-                                         << x0[1] << ", " << x0[2] << ", " << x0[3] << ")";
+                std::vector<double> P0(e.P, e.P + n * n), A(n * n, 0.0);
+                double A4[16], B4[4];
+                model_jacobians(&p, x0, u + e.d[0], A4, B4, nullptr);
+                for (int i = 0; i < 4; i++) {
+                    for (int j = 0; j < 4; j++) {
+                        A[i * n + j] = A4[i * 4 + j];
+                    }
+                }
+                if (disturbance) {
+                    const double th = std::tanh(x0[2] / p.fc_vel);
+                    for (int i = 2; i < 4; i++) {
+                        A[i * n + EST_BIAS] = B4[i];
+                        A[i * n + EST_FRICTION] = -th * B4[i];
+                    }
+                }
+                const std::vector<double> F = expm(A, n, h);
+                double xh[4];
+                est_update(&e, NAN, NAN, u, xh);  // no measurement: the time update alone
+                std::vector<double> ref(n * n, 0.0);
+                for (int i = 0; i < n; i++) {
+                    for (int j = 0; j < n; j++) {
+                        double v = 0.0;
+                        for (int k = 0; k < n; k++) {
+                            for (int l = 0; l < n; l++) {
+                                v += F[i * n + k] * P0[k * n + l] * F[j * n + l];
+                            }
+                        }
+                        ref[i * n + j] = v;
+                    }
+                }
+                const double sa[2] = {c.accel_std_q1, c.accel_std_q2};
+                for (int a = 0; a < 2; a++) {
+                    const double v = sa[a] * sa[a];
+                    ref[a * n + a] += 0.25 * h * h * h * h * v;
+                    ref[a * n + a + 2] += 0.5 * h * h * h * v;
+                    ref[(a + 2) * n + a] += 0.5 * h * h * h * v;
+                    ref[(a + 2) * n + a + 2] += h * h * v;
+                }
+                if (disturbance) {
+                    ref[EST_BIAS * n + EST_BIAS] += h * c.bias_std * c.bias_std;
+                    ref[EST_FRICTION * n + EST_FRICTION] += h * c.friction_std * c.friction_std;
+                }
+                for (int i = 0; i < m; i++) {
+                    for (int j = 0; j < m; j++) {
+                        // Relative to the entry's own scale sqrt(P_ii P_jj).
+                        const double scale = std::sqrt(ref[i * (n + 1)] * ref[j * (n + 1)]);
+                        const double rel = std::fabs(EST_P(&e, i, j) - ref[i * n + j]) / scale;
+                        worst = std::fmax(worst, rel);
+                        EXPECT_LT(rel, 1e-3)
+                            << "P(" << i << "," << j << ") from x = (" << x0[0] << ", " << x0[1]
+                            << ", " << x0[2] << ", " << x0[3] << "), disturbance " << disturbance;
+                    }
+                }
+                for (int i = m; i < n; i++) {  // nothing beside the model's states when off
+                    for (int j = 0; j < n; j++) {
+                        EXPECT_EQ(EST_P(&e, i, j), 0.0);
+                        EXPECT_EQ(EST_P(&e, j, i), 0.0);
+                    }
                 }
             }
         }
+        std::printf("covariance time update (%d states): worst relative error %.2e against "
+                    "exp(A Tc)\n", m, worst);
     }
-    std::printf("covariance time update: worst relative error %.2e against exp(A Tc)\n", worst);
 }
 
 TEST(Estimator, MeasurementNoiseIsOneCountOfTheConfiguredEncoders)

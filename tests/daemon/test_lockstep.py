@@ -39,12 +39,32 @@ def assert_balanced(f, name):
     assert hil.allocations_ok(f), f
 
 
+def untold(name):
+    """The plant's cart friction and force bias (N) the scenario does not tell the controller."""
+    sc = SCENARIOS[name]
+    plant = dict(s.split("=", 1) for s in sc.sim_sets)
+    told = dict(s.split("=", 1) for s in sc.ctl_sets)
+    assert "model.fc" not in told, name
+    return float(plant.get("plant.fc", 0)), float(plant.get("plant.bias", 0))
+
+
 @pytest.mark.parametrize("name", [n for n in SCENARIOS if n != "push"])
 def test_swings_up_and_balances(tmp_path, name):
     f, _ = run(tmp_path, name)
+    fc, bias = untold(name)
+    print("%s: rms angle %.5f rad, rms cart %.2f mm (mean %+.2f mm), rms force %.2f N, learned "
+          "friction %.3f N (plant %g N), bias %+.3f N (plant %g N)" % (
+              name, f["rms_angle_last"], 1e3 * f["rms_cart_last"], 1e3 * f["mean_cart_last"],
+              f["rms_force_last"], f["dist_friction"], fc, f["dist_bias"], bias))
+    # Stick-slip and a force bias the controller is not told of (issue 22: within 0.002 rad,
+    # 5 mm rms of the cart at 2 N, no end stop at 3 N; the cart's mean within 2 mm of the centre
+    # with a bias, which its rms claim bounds): the claims hold, and the estimator found them.
     assert_balanced(f, name)
     assert f["endstop_hits"] == 0 and f["max_abs_cart"] < 0.47, f
     assert f["swingups"] == 1 and f["faults"] == 0, f
+    if fc or bias:
+        assert abs(f["dist_friction"] - fc) <= 0.05 * fc + 0.05, f
+        assert abs(f["dist_bias"] - bias) <= 0.05 * abs(bias) + 0.05, f
 
 
 def test_push_knocks_it_over_and_it_swings_up_again(tmp_path):

@@ -29,7 +29,8 @@ def run_summary(r, rc, t_wall, ok, log_counts):
     s.update(r.summaries())
     f = r.figures()
     run = {k: v for k, v in f.items()
-           if k not in hil.DAEMON_COUNTERS + ("mode", "reason", "latency_us", "compute_us")}
+           if k not in hil.DAEMON_COUNTERS + hil.DISTURBANCE +
+           ("mode", "reason", "latency_us", "compute_us")}
     run.update({"ok": ok, "exit_status": rc, "wall_seconds": t_wall, "sim_seconds": r.sim_time(),
                 "recorded": log_counts})
     sent = s.get("pendulum-sim", {}).get("truth_sent")
@@ -45,12 +46,16 @@ def print_figures(s):
     st = f.get("swingup_time")
     print(f"  swing-up time          {st:.2f} s" if st is not None else "  swing-up time          never")
     print(f"  rms angle, last 5 s    {f.get('rms_angle_last', float('nan')):.4f} rad")
-    print(f"  rms cart, last 5 s     {f.get('rms_cart_last', float('nan')) * 1000:.1f} mm")
+    print(f"  rms cart, last 5 s     {f.get('rms_cart_last', float('nan')) * 1000:.1f} mm "
+          f"(mean {f.get('mean_cart_last', float('nan')) * 1000:+.1f} mm)")
     print(f"  rms force, last 5 s    {f.get('rms_force_last', float('nan')):.2f} N")
     print(f"  max |cart|, max |F|    {f.get('max_abs_cart', float('nan')):.3f} m, "
           f"{f.get('max_abs_force', float('nan')):.1f} N")
     if d:
         print(f"  swing-ups, faults      {d['swingups']}, {d['faults']}")
+        if "dist_friction" in d:
+            print(f"  learned at the end     bias {d['dist_bias']:+.2f} N, cart friction "
+                  f"{d['dist_friction']:.2f} N")
         for name, key in (("wake-up latency", "latency_us"), ("compute", "compute_us")):
             t = d[key]
             if t["n"]:

@@ -102,6 +102,8 @@ def allocations_ok(f):
 
 
 # The daemon's counters, as its summary and PENDULUM_CTRL name them.
+# What the daemon's estimator learned of the cart (its summary and PENDULUM_CTRL): N.
+DISTURBANCE = ("dist_bias", "dist_friction")
 DAEMON_COUNTERS = ("periods", "overruns", "samples_received", "samples_stale", "samples_lost",
                    "msgs_malformed", "swingups", "faults", "loop_allocations", "loop_page_faults")
 
@@ -122,6 +124,9 @@ def figures(rec, summaries=None, last=5.0, upright=0.1):
         f["rms_angle_last"] = float(np.sqrt(np.mean(wrap(a["q2"][tail]) ** 2)))
         f["max_angle_last"] = float(np.max(ang[tail]))
         f["rms_cart_last"] = float(np.sqrt(np.mean(a["q1"][tail] ** 2)))
+        # Where the cart stands on average: an offset a constant force leaves (rms_cart holds
+        # it and the motion about it together).
+        f["mean_cart_last"] = float(np.mean(a["q1"][tail]))
         # The applied force (truth), rms about zero: the chatter a balancing rod costs.
         f["rms_force_last"] = float(np.sqrt(np.mean(a["force"][tail] ** 2)))
         f["max_abs_cart"] = float(np.max(np.abs(a["q1"])))
@@ -137,12 +142,17 @@ def figures(rec, summaries=None, last=5.0, upright=0.1):
             f[k] = d[k]
         f["latency_us"] = d["latency_us"]
         f["compute_us"] = d["compute_us"]
+        for k in DISTURBANCE:
+            if k in d:
+                f[k] = d[k]
     elif rec.ctrl:
         c = rec.ctrl[-1]
         f["mode"] = c.mode_name
         f["reason"] = c.reason
         for k in DAEMON_COUNTERS:
             f[k] = int(getattr(c, k))
+        for k in DISTURBANCE:
+            f[k] = float(getattr(c, k))
     return f
 
 

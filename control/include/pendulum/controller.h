@@ -36,6 +36,8 @@ struct ctl_config {
     double Tc;                     /* control period, s (default 0.005) */
     double weights[MPC_NX_MAX];    /* diagonal state weights (default all 1) */
     double force_max;              /* N (default 40) */
+    double friction_speed;         /* m/s: the Coulomb feedforward turns its sign over this cart
+                                    * speed (tanh; default 0.003) */
     double ref_seconds_max;        /* longest swing-up reference the buffers hold, s */
     struct ref_config ref;
 };
@@ -85,6 +87,15 @@ enum ref_status ctl_start_swingup(struct ctl *k, const double x[MODEL_NX], doubl
  * Resets the case-4 integrator. */
 void ctl_start_balance(struct ctl *k, const double x[MODEL_NX], double t_now);
 
+/**
+ * What the plant does beside the model, as estimated (est_disturbance): a bias force @p bias on
+ * the cart (N, beside the drive's) and the cart's Coulomb friction level @p friction (N, >= 0),
+ * for the following ctl_step calls. Both are fed forward: -bias, and +friction in the direction
+ * the cart moves or is pushed (the level starts as the model's fc given to ctl_create). A
+ * non-finite value is ignored.
+ */
+void ctl_set_disturbance(struct ctl *k, double bias, double friction);
+
 /** The current reference (read-only), e.g. for figures. */
 const struct ref_trajectory *ctl_reference(const struct ctl *k);
 
@@ -124,7 +135,7 @@ void ctl_plan_adopt(struct ctl *k, struct ctl_plan *p, double t_start);
 
 /**
  * One period at time @p t_now with the estimated state @p xhat. Does not allocate.
- * Fills @p out completely. on_swingup is 1 while t_ref < the reference's t_end; after it the
+ * Fills @p out completely; u_ff is u0(t) with the disturbance's feedforward. on_swingup is 1 while t_ref < the reference's t_end; after it the
  * reference is x_end and the controller is LTI. In case 4 the integral of the cart-position
  * error is kept here (integrated over Tc after each period, not while the force is at its
  * limit) and is dx[4]. The force to feed back to est_update next period is the one actually
