@@ -17,6 +17,15 @@
 /* Catching needs the energy close to the upright's; otherwise the rod passes upright too fast
  * for the LQR and energy control handles it better on the next swing. */
 #define REF_CATCH_ENERGY_DEFAULT 0.2
+/* A cart started off centre and moving: first stopped and brought to the centre (a spring of
+ * this natural frequency, rad/s, critically damped, at most the pivot acceleration limit)
+ * until it is within these (m, m/s), then swung up. */
+#define REF_CENTRE_OMEGA 4.0
+#define REF_CENTRED_CART 0.05
+#define REF_CENTRED_SPEED 0.1
+/* The stiffer centring spring of the last tries: the configured gains times these. */
+#define REF_STIFF_CENTRE_P 2.0
+#define REF_STIFF_CENTRE_D 1.5
 
 const char *ref_status_name(enum ref_status s)
 {
@@ -292,10 +301,25 @@ static int ref_in_truncation_set(const struct ref_config *c, const double x[MODE
            fabs(x[0]) < c->upright_cart && fabs(x[2]) < c->upright_cart;
 }
 
+/* The pivot acceleration that stops the cart and brings it to the centre, ignoring the rod: a
+ * critically damped spring of REF_CENTRE_OMEGA, at most the energy control's own limit. */
+static double ref_centre_force(const struct ref_config *c, const struct model_params *p,
+                               const double x[MODEL_NX])
+{
+    const double w = REF_CENTRE_OMEGA;
+    const double a = ref_sat(-w * w * x[0] - 2.0 * w * x[2], c->n_accel * p->g);
+    return model_force_for_accel(p, x, a);
+}
+
+static int ref_centred(const double x[MODEL_NX])
+{
+    return fabs(x[0]) < REF_CENTRED_CART && fabs(x[2]) < REF_CENTRED_SPEED;
+}
+
 static enum ref_status ref_generate_once(const struct ref_config *c,
                                         const struct model_params *p, const double x0[MODEL_NX],
-                                        double catch_angle, int rising_only, const double K[4],
-                                        struct ref_trajectory *r)
+                                        double catch_angle, int rising_only, int centre_first,
+                                        const double K[4], struct ref_trajectory *r)
 {
     /* The upright rod's unstable mode is z = e + q2dot / omega (as in the daemon's balance
      * region): small while the rod rises towards upright, large while it falls away. */
@@ -328,6 +352,7 @@ static enum ref_status ref_generate_once(const struct ref_config *c,
         return r->status;
     }
     memcpy(x, x0, sizeof x);
+    int centring = centre_first;
     const int kmax = (int)steps;
     enum ref_status st = REF_ERR_TIMEOUT;
     for (int k = 0; k <= kmax; k++) {
@@ -352,14 +377,17 @@ static enum ref_status ref_generate_once(const struct ref_config *c,
             break;
         }
         const double e = model_wrap_angle(x[1]);
-        if (!catching && catch_angle > 0.0 && fabs(e) < catch_angle &&
+        centring = centring && !ref_centred(x);
+        if (!centring && !catching && catch_angle > 0.0 && fabs(e) < catch_angle &&
             fabs(model_energy(p, x)) < c->catch_energy &&
             (!rising_only || fabs(e + x[3] / omega) < catch_angle)) {
             /* Latched: once caught, energy control would only fight the LQR. */
             catching = 1;
         }
         double u;
-        if (catching) {
+        if (centring) {
+            u = ref_centre_force(c, p, x);
+        } else if (catching) {
             const double d[4] = {x[0], e, x[2], x[3]};
             u = -(K[0] * d[0] + K[1] * d[1] + K[2] * d[2] + K[3] * d[3]);
         } else {
@@ -409,12 +437,30 @@ enum ref_status ref_generate(const struct ref_config *c, const struct model_para
     static const struct {
         double scale;
         int rising_only;
-    } tries[] = {{1.0, 0}, {0.5, 0}, {0.25, 0}, {1.0, 1}, {0.5, 1}, {0.25, 1}};
-    for (size_t i = 0; i < sizeof tries / sizeof tries[0]; i++) {
-        st = ref_generate_once(c, p, x0, tries[i].scale * c->catch_angle, tries[i].rising_only,
-                               K, r);
-        if (st != REF_ERR_TRACK && st != REF_ERR_TIMEOUT) {
-            break;
+    } catches[] = {{1.0, 0}, {0.5, 0}, {0.25, 0}, {1.0, 1}, {0.5, 1}, {0.25, 1}};
+    /* A cart started off centre and moving (a fall caught late, SAFE's recovery after a
+     * re-centring, a rig powered on with the cart anywhere) leaves the track under energy
+     * control, whose centring spring is soft so that the swing is not slowed: such a plan first
+     * stops the cart and brings it to the centre, and swings up from there; failing that, the
+     * same with a stiffer centring spring throughout. Measured over the full sweep of
+     * tests/daemon/test_start_grid.cc (the cart within 0.45 m at up to 1 m/s, the rod within
+     * 0.8 rad and 4 rad/s of upright or anywhere at up to 6 rad/s; the starts the cart cannot
+     * stop from are the supervisor's): 2834 of 38967 had no reference before, 86 with the
+     * centring first alone (ref_config_default, the grid's states as they are), none with the
+     * stiffer spring too. Starts that planned before plan the same. */
+    struct ref_config stiff = *c;
+    stiff.k_center_p *= REF_STIFF_CENTRE_P;
+    stiff.k_center_d *= REF_STIFF_CENTRE_D;
+    const struct ref_config *gains[] = {c, &stiff};
+    for (size_t g = 0; g < sizeof gains / sizeof gains[0]; g++) {
+        for (int centre_first = 0; centre_first <= 1; centre_first++) {
+            for (size_t i = 0; i < sizeof catches / sizeof catches[0]; i++) {
+                st = ref_generate_once(gains[g], p, x0, catches[i].scale * c->catch_angle,
+                                       catches[i].rising_only, centre_first, K, r);
+                if (st != REF_ERR_TRACK && st != REF_ERR_TIMEOUT) {
+                    return st;
+                }
+            }
         }
     }
     return st;

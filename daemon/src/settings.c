@@ -138,8 +138,9 @@ static const struct cfg_key keys[] = {
           "cart centring, position gain"),
     CFG_D(S, ref.k_center_d, "reference", "k_center_d", NULL, 0, 1e4, "1/s",
           "cart centring, velocity gain"),
-    /* A swing-up reference is planned off the loop (about 0.1 ms per simulated second, up to
-     * three attempts): 30 s keeps the worst case well inside supervisor.plan_timeout. */
+    /* A swing-up reference is planned off the loop (up to 24 attempts, control/src/reference.c;
+     * every one of 30 s timing out took 0.06 s, pendulum-mpc reference --t_max 30 --k_energy
+     * 0.01): 30 s keeps the worst case well inside supervisor.plan_timeout. */
     CFG_D(S, ref.t_max, "reference", "t_max", NULL, 0.1, 30, "s",
           "longest swing-up reference"),
 

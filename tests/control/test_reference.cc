@@ -157,6 +157,32 @@ TEST(Reference, NearUprightFallingAwayIsTakenRoundAndCaughtAsItTurns)
     EXPECT_EQ(failed, 0);
 }
 
+// A cart started off centre and moving: energy control with its soft centring took these off
+// the track in every try; now the plan stops the cart and brings it to the centre first (and, for
+// the last, keeps a stiffer centring spring throughout), then swings up, within the limits.
+TEST(Reference, AMovingOffCentreCartIsStoppedAndCentredFirst)
+{
+    model_params p;
+    model_params_default(&p);
+    ref_config c;
+    ref_config_default(&c);
+    const double starts[][4] = {
+        {-0.3, -0.8, -1.0, 2.5},    // moving out at 1 m/s (stops 0.09 m on), rod near upright
+        {-0.45, -0.8, 0.0, 2.0},    // at rest near the end, the rod falling towards it
+        {0.3, -M_PI, 1.0, 4.0},     // hanging and swinging, moving out
+        {0.0, -0.45, 1.0, 2.75},    // centred, fast, the rod falling the other way (stiff spring)
+        {0.0, M_PI / 2.0, 0.0, 0.0} // horizontal at rest, centred (stiff spring)
+    };
+    for (const auto &x0 : starts) {
+        expect_plans(p, c, x0, 15.0);
+        Ref R(4000);
+        ASSERT_EQ(ref_generate(&c, &p, x0, &R.r), REF_OK);
+        std::printf("from %+.2f m, %+.2f rad, %+.1f m/s, %+.2f rad/s: t_end %.2f s, max |q1| "
+                    "%.3f m, max |F| %.1f N\n", x0[0], x0[1], x0[2], x0[3], R.r.t_end,
+                    R.r.max_abs_q1, R.r.max_abs_force);
+    }
+}
+
 TEST(Reference, ErrorStatuses)
 {
     model_params p;
