@@ -466,6 +466,14 @@ enum ref_status ref_generate(const struct ref_config *c, const struct model_para
     return st;
 }
 
+int ref_cart_stops_inside(double q1, double v, double a_max, double limit)
+{
+    if (!(a_max > 0.0) || q1 * v <= 0.0) {
+        return 1;
+    }
+    return fabs(q1) + v * v / (2.0 * a_max) <= limit;
+}
+
 void ref_at(const struct ref_trajectory *r, double t, double x[MODEL_NX], double *u)
 {
     if (r->len <= 0 || t > r->t_end || !(t == t)) {

@@ -451,6 +451,7 @@ void settings_sup_config(const struct daemon_settings *s, struct sup_config *sc)
     sc->recentre_force = s->recentre_force;
     sc->max_rate = s->max_rate;
     sc->track_limit = s->track_limit;
+    sc->stop_accel = s->ref.n_accel * s->model.g;
     sc->drive_timeout = s->drive_timeout;
     sc->plan_lead = s->plan_lead;
     sc->plan_timeout = s->plan_timeout;

@@ -186,10 +186,29 @@ static void post_plan(struct sup_ctx *c)
     c->st->planning = 2;
 }
 
+/* A cart moving out faster than it can stop inside the track limit at the reference's
+ * acceleration limit: no swing-up fits (the planner's every try leaves the track), so SAFE's
+ * re-centring brakes and centres it first. @return 1 if so. */
+static int cannot_stop(struct sup_ctx *c)
+{
+    const struct sup_config *cfg = c->cfg;
+    const double *x = c->in->x;
+    if (ref_cart_stops_inside(x[0], x[2], cfg->stop_accel, cfg->track_limit)) {
+        return 0;
+    }
+    set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_TRACK_LIMIT,
+             "cart at %.3f m moving out at %.2f m/s cannot stop inside the track limit %.3f m: "
+             "re-centring first", x[0], x[2], cfg->track_limit);
+    return 1;
+}
+
 /* A new swing-up from the estimated state: zero force until the plan is ready. planning is 1
  * while the request waits for the planner, 2 once it is posted. */
 static void request_plan(struct sup_ctx *c)
 {
+    if (cannot_stop(c)) {
+        return;
+    }
     set_mode(c, SWINGUP, 0, "planning a swing-up reference");
     c->st->planning = 1;
     c->st->plan_since = c->in->t;
@@ -405,14 +424,17 @@ static void in_safe(struct sup_ctx *c, int valid)
     const double *x = c->in->x;
     const int cause_gone = valid && !c->in->drive_fault && !drive_stale(c) &&
                            !c->in->second_commander;
-    /* Without a known zero the position means nothing: the homing finds the centre. */
-    const int centred = !st->homed || fabs(x[0]) < cfg->track_limit - CENTRED_MARGIN;
+    /* Without a known zero the position means nothing: the homing finds the centre. A cart
+     * that cannot stop inside the track limit is braked at once, not after settle_time. */
+    const int stops = !st->homed ||
+                      ref_cart_stops_inside(x[0], x[2], cfg->stop_accel, cfg->track_limit);
+    const int centred = !st->homed || (fabs(x[0]) < cfg->track_limit - CENTRED_MARGIN && stops);
     st->safe_time += cfg->period;
     st->clear_time = cause_gone && centred ? st->clear_time + cfg->period : 0.0;
     if (!st->armed) {
         return;
     }
-    if (cause_gone && !centred && st->safe_time >= cfg->settle_time) {
+    if (cause_gone && !centred && (st->safe_time >= cfg->settle_time || !stops)) {
         if (!st->recentring) {
             st->recentring = 1;
             say(c, "re-centring the cart from %.3f m", x[0]);

@@ -15,7 +15,9 @@
  * Where motion starts (WAITING after start_delay, armed; and SAFE's recovery): first the homing
  * (MODE_HOMING) while the cart's zero is not known; then, inside the balance region
  * (sup_in_balance_region), BALANCE at once; elsewhere a swing-up planned from the state as it
- * is, at rest or swinging: the energy law does not need rest, so nothing waits for it.
+ * is, at rest or swinging: the energy law does not need rest, so nothing waits for it. A cart
+ * moving out too fast to stop inside the track limit (ref_cart_stops_inside) has no swing-up:
+ * SAFE with that reason, whose re-centring brakes it at once, and the recovery plans after it.
  *
  * What the inputs of the previous period's action mean: the loop solves the predictive control
  * after sup_step, so a failed solve and the end of the swing-up reference reach the supervisor
@@ -93,6 +95,9 @@ struct sup_config {
     double recentre_force;    /* N: SAFE's re-centring move, 0: none */
     double max_rate;          /* rad/s: a faster rod is an impossible estimate */
     double track_limit;       /* m: |q1| beyond this cuts the force */
+    double stop_accel;        /* m/s^2: the reference's acceleration limit (n_accel g): a cart
+                                 moving out that cannot stop inside track_limit at it is
+                                 re-centred before a swing-up is planned (0: no such check) */
     double drive_timeout;     /* s without drive status: SAFE; 0: no drive configured */
     double plan_lead;         /* s: a plan is for the state this far ahead (doubled when late) */
     double plan_timeout;      /* s after the first request without a usable plan: SAFE */

@@ -48,6 +48,7 @@ sup_config supervisor_config(const ctl_config &cc)
     c.recentre_force = 6.0;
     c.max_rate = 60.0;
     c.track_limit = 0.47;
+    c.stop_accel = cc.ref.n_accel * 9.81;  // reference.n_accel g of Table 2
     c.plan_lead = kPlanLead;
     c.plan_timeout = 0.5;
     c.arm_at_start = 1;

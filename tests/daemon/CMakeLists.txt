@@ -28,6 +28,12 @@ pendulum_add_gtest(daemon_config_boundaries
   LIBS pendulum_control pendulum_common LABELS unit)
 target_include_directories(daemon_config_boundaries PRIVATE ${CMAKE_SOURCE_DIR}/daemon/src
   ${CMAKE_SOURCE_DIR}/tests/lib)
+# The starts that had no reference (issue 22): the supervisor's decision and the plan, with the
+# daemon's own settings, over a coarse grid (PENDULUM_FULL_SWEEP=1: the full one).
+pendulum_add_gtest(daemon_start_grid
+  SOURCES test_start_grid.cc ${CMAKE_SOURCE_DIR}/daemon/src/settings.c
+  LIBS pendulumd_supervisor pendulum_control pendulum_common LABELS unit TIMEOUT 120)
+target_include_directories(daemon_start_grid PRIVATE ${CMAKE_SOURCE_DIR}/daemon/src)
 # One commander: foreign force commands, a second daemon, forged and replayed messages with a
 # key (lockstep, with another process on the bus).
 pendulum_add_pytest(daemon_commander FILE tests/daemon/test_commander.py LABELS sim TIMEOUT 300)

@@ -49,6 +49,7 @@ sup_config defaults()
     c.recentre_force = 6.0;
     c.max_rate = 60.0;
     c.track_limit = 0.47;
+    c.stop_accel = 0.55 * 9.81;  // reference.n_accel g
     c.drive_timeout = 0.0;
     c.plan_lead = 0.01;
     c.plan_timeout = 0.5;
@@ -454,6 +455,30 @@ std::vector<Row> rows()
         {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
     add("safe: disarmed: no re-centring, no recovery", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.armed = 0; s.safe_time = 1.0; s.clear_time = 1.0; in = hanging(); in.x[0] = 0.45; },
         {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
+    // --- a cart moving out too fast to stop inside the track limit (issue 22): at the reference's
+    // a_max = 0.55 g = 5.40 m/s^2, 1 m/s takes 0.0927 m to stop.
+    add("waiting: cart at 0.4 m moving out at 1 m/s cannot stop: SAFE with the reason, no plan", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = hanging(); in.x[0] = 0.4; in.x[2] = 1.0; },
+        {SUP_ACT_ZERO, SAFE, F_TRACK, 0, 0, 1, "cart at 0.400 m moving out at 1.00 m/s cannot stop inside the track limit 0.470 m: re-centring first"},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.swingup_started, 0); EXPECT_EQ(o.fault_entered, 1); });
+    add("waiting: cart at -0.378 m moving out at 1 m/s: 0.4707 m, SAFE", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = hanging(); in.x[0] = -0.378; in.x[2] = -1.0; },
+        {SUP_ACT_ZERO, SAFE, F_TRACK, 0, 0, 1, "cart at -0.378 m moving out at -1.00 m/s cannot stop"});
+    add("waiting: cart at -0.377 m moving out at 1 m/s: stops at 0.4697 m, a swing-up", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = hanging(); in.x[0] = -0.377; in.x[2] = -1.0; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"});
+    add("waiting: cart at 0.4 m moving in at 1 m/s: a swing-up", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = hanging(); in.x[0] = 0.4; in.x[2] = -1.0; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"});
+    add("waiting: no stop_accel configured: no such check", [](C &c, S &s, I &in) { c.stop_accel = 0.0; s = in_mode(c, WAITING); s.wait_time = 0.05; in = hanging(); in.x[0] = 0.4; in.x[2] = 1.0; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"});
+    add("balance: fallen with the cart moving out too fast: SAFE, not a plan", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.x[1] = 0.7; in.x[0] = 0.42; in.x[2] = 0.8; },
+        {SUP_ACT_ZERO, SAFE, F_TRACK, 0, 0, 1, "cart at 0.420 m moving out at 0.80 m/s cannot stop"},
+        [](const S &, const sup_output &o) { EXPECT_EQ(o.swingup_started, 0); });
+    add("safe: a cart that cannot stop is re-centred at once, before settle_time", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.fault_code = F_TRACK; in = hanging(); in.x[0] = 0.4; in.x[2] = 1.0; },
+        {SUP_ACT_MOVE, SAFE, F_TRACK, 0, 0, 1, "re-centring the cart from 0.400 m"},
+        [](const S &s, const sup_output &o) { EXPECT_EQ(o.force, -6.0); EXPECT_EQ(s.clear_time, 0.0); });
+    add("safe: well inside but unable to stop there: not centred, no recovery", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.recentring = 1; s.safe_time = 1.0; s.clear_time = 0.495; in = hanging(); in.x[0] = -0.38; in.x[2] = -1.0; },
+        {SUP_ACT_MOVE, SAFE, 0, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &o) { EXPECT_EQ(s.clear_time, 0.0); EXPECT_EQ(o.force, 6.0); });
+    add("safe: stopped and back inside: the recovery plans", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.recentring = 1; s.safe_time = 2.0; s.clear_time = 0.495; in = hanging(); in.x[0] = 0.3; in.x[2] = -0.2; },
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"});
     add("safe: drive silent blocks the recovery", [](C &c, S &s, I &in) { c.drive_timeout = 0.05; s = in_mode(c, SAFE); s.clear_time = 1.0; in = hanging(); in.drive_age = 1.0; },
         {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
     add("safe: second commander blocks the recovery", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.clear_time = 1.0; in = hanging(); in.second_commander = 1; },

@@ -91,6 +91,14 @@ enum ref_status ref_generate(const struct ref_config *c, const struct model_para
                              const double x0[MODEL_NX], struct ref_trajectory *r);
 
 /**
+ * Whether a cart at @p q1 moving at @p v (m, m/s) can stop within |q1| <= @p limit (m) when it
+ * decelerates at @p a_max (m/s^2; the energy control's own limit, n_accel g): it moves inward
+ * or stands, or |q1| + v^2 / (2 a_max) <= limit. From a start that cannot, no swing-up keeps the
+ * cart on the track (the daemon's supervisor stops it first). @p a_max <= 0: always 1.
+ */
+int ref_cart_stops_inside(double q1, double v, double a_max, double limit);
+
+/**
  * The reference at time @p t (s since its start): x linear between grid points, u held
  * (zero-order hold). Before 0: the first sample; after the end: x_end with u = 0.
  */
