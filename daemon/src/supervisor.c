@@ -142,6 +142,7 @@ static void set_mode(struct sup_ctx *c, int mode, int fault_code, const char *fm
     st->clear_time = 0.0;
     st->safe_time = 0.0;
     st->recentring = 0;
+    st->brake_first = 0;
     st->planning = 0;
 }
 
@@ -199,6 +200,7 @@ static int cannot_stop(struct sup_ctx *c)
     set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_TRACK_LIMIT,
              "cart at %.3f m moving out at %.2f m/s cannot stop inside the track limit %.3f m: "
              "re-centring first", x[0], x[2], cfg->track_limit);
+    c->st->brake_first = 1;
     return 1;
 }
 
@@ -425,7 +427,8 @@ static void in_safe(struct sup_ctx *c, int valid)
     const int cause_gone = valid && !c->in->drive_fault && !drive_stale(c) &&
                            !c->in->second_commander;
     /* Without a known zero the position means nothing: the homing finds the centre. A cart
-     * that cannot stop inside the track limit is braked at once, not after settle_time. */
+     * that cannot stop inside the track limit is not centred; one that made this SAFE is braked
+     * at once, not after settle_time (for any other cause the estimate may be what is wrong). */
     const int stops = !st->homed ||
                       ref_cart_stops_inside(x[0], x[2], cfg->stop_accel, cfg->track_limit);
     const int centred = !st->homed || (fabs(x[0]) < cfg->track_limit - CENTRED_MARGIN && stops);
@@ -434,7 +437,7 @@ static void in_safe(struct sup_ctx *c, int valid)
     if (!st->armed) {
         return;
     }
-    if (cause_gone && !centred && (st->safe_time >= cfg->settle_time || !stops)) {
+    if (cause_gone && !centred && (st->safe_time >= cfg->settle_time || st->brake_first)) {
         if (!st->recentring) {
             st->recentring = 1;
             say(c, "re-centring the cart from %.3f m", x[0]);

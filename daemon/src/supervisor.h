@@ -124,6 +124,7 @@ struct sup_state {
     double clear_time;        /* s the cause of SAFE has been gone */
     double safe_time;         /* s in SAFE */
     int recentring;           /* SAFE: the re-centring move is on */
+    int brake_first;          /* SAFE because the cart could not stop: re-centred at once */
     int homed;                /* the cart's zero is known (homing done, or homing off) */
     double cart_offset;       /* m: the loop's cart position = counter position + this */
     enum sup_home_phase home_phase;

@@ -471,9 +471,15 @@ std::vector<Row> rows()
     add("balance: fallen with the cart moving out too fast: SAFE, not a plan", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.x[1] = 0.7; in.x[0] = 0.42; in.x[2] = 0.8; },
         {SUP_ACT_ZERO, SAFE, F_TRACK, 0, 0, 1, "cart at 0.420 m moving out at 0.80 m/s cannot stop"},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.swingup_started, 0); });
-    add("safe: a cart that cannot stop is re-centred at once, before settle_time", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.fault_code = F_TRACK; in = hanging(); in.x[0] = 0.4; in.x[2] = 1.0; },
+    add("safe: a cart that could not stop is re-centred at once, before settle_time", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.fault_code = F_TRACK; s.brake_first = 1; in = hanging(); in.x[0] = 0.4; in.x[2] = 1.0; },
         {SUP_ACT_MOVE, SAFE, F_TRACK, 0, 0, 1, "re-centring the cart from 0.400 m"},
         [](const S &s, const sup_output &o) { EXPECT_EQ(o.force, -6.0); EXPECT_EQ(s.clear_time, 0.0); });
+    add("safe for another cause, the estimate says it cannot stop: waits for settle_time", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.fault_code = F_STATE; s.safe_time = 0.1; in = hanging(); in.x[0] = 0.4; in.x[2] = 1.0; },
+        {SUP_ACT_ZERO, SAFE, F_STATE, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.clear_time, 0.0); EXPECT_EQ(s.recentring, 0); });
+    add("waiting -> SAFE because it cannot stop: the brake is asked for", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = hanging(); in.x[0] = -0.4; in.x[2] = -0.9; },
+        {SUP_ACT_ZERO, SAFE, F_TRACK, 0, 0, 1, "cart at -0.400 m moving out"},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.brake_first, 1); });
     add("safe: well inside but unable to stop there: not centred, no recovery", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.recentring = 1; s.safe_time = 1.0; s.clear_time = 0.495; in = hanging(); in.x[0] = -0.38; in.x[2] = -1.0; },
         {SUP_ACT_MOVE, SAFE, 0, 0, 0, 0, nullptr},
         [](const S &s, const sup_output &o) { EXPECT_EQ(s.clear_time, 0.0); EXPECT_EQ(o.force, 6.0); });
