@@ -278,9 +278,9 @@ const struct ref_trajectory *ctl_reference(const struct ctl *k)
 /*
  * Why a feedforward and not a lumped disturbance state or the integrator alone: the friction
  * force is known in size (configured, identified, or its level estimated: est_disturbance) and
- * its sign changes with the cart's direction in one period, faster than any observer of a slowly varying force follows; an integrator winds
- * while the cart sticks and overshoots when it breaks away (the stick-slip limit cycle of case
- * 4). The sign comes from the estimated velocity, smoothed over fc_vel so that the estimate's
+ * its sign changes with the cart's direction in one period, faster than any observer of a
+ * slowly varying force follows; an integrator winds while the cart sticks and overshoots when
+ * it breaks away (the stick-slip limit cycle of case 4). The sign comes from the estimated velocity, smoothed over fc_vel so that the estimate's
  * noise near rest does not chatter at +-fc; near rest the force asked for decides the
  * direction (the velocity a prediction step ahead), so a stuck cart is pushed loose by a small
  * feedback force instead of waiting until the feedback alone exceeds fc. Measured, 2 N

@@ -158,8 +158,9 @@ TEST(Reference, NearUprightFallingAwayIsTakenRoundAndCaughtAsItTurns)
 }
 
 // A cart started off centre and moving: energy control with its soft centring took these off
-// the track in every try; now the plan stops the cart and brings it to the centre first (and, for
-// the last, keeps a stiffer centring spring throughout), then swings up, within the limits.
+// the track in every try. Now they plan within the limits: the first two only with the cart
+// stopped and centred first (the stiffer centring spring alone loses the track too), the rest
+// with either of the new tries.
 TEST(Reference, AMovingOffCentreCartIsStoppedAndCentredFirst)
 {
     model_params p;
@@ -167,7 +168,9 @@ TEST(Reference, AMovingOffCentreCartIsStoppedAndCentredFirst)
     ref_config c;
     ref_config_default(&c);
     const double starts[][4] = {
-        {-0.3, -0.8, -1.0, 2.5},    // moving out at 1 m/s (stops 0.09 m on), rod near upright
+        {-0.3, -0.2, -1.0, 1.75},   // moving out at 1 m/s (stops 0.09 m on), rod near upright
+        {-0.45, -0.05, 0.0, 0.0},   // at rest near the end, the rod near upright
+        {-0.3, -0.8, -1.0, 2.5},    // moving out, the rod further from upright
         {-0.45, -0.8, 0.0, 2.0},    // at rest near the end, the rod falling towards it
         {0.3, -M_PI, 1.0, 4.0},     // hanging and swinging, moving out
         {0.0, -0.45, 1.0, 2.75},    // centred, fast, the rod falling the other way (stiff spring)
