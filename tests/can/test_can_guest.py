@@ -32,6 +32,7 @@ import cantools
 import numpy as np
 import pytest
 import lcm
+import pendulum_bus as bus
 import pendulum_testlib as tl
 import pendulum_hil as hil
 import demo_can
@@ -89,6 +90,36 @@ def needs_socketcan():
         print("figures:", json.dumps(FIGURES, indent=1))
 
 
+def children():
+    """This process's child processes that still run (zombies are gone already)."""
+    out = []
+    for pid in os.listdir("/proc"):
+        try:
+            with open("/proc/%s/stat" % pid) as f:
+                st = f.read().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(st[1]) == os.getpid() and st[0] != "Z":
+            out.append(int(pid))
+    return out
+
+
+@pytest.fixture(autouse=True)
+def nothing_left_running():
+    """A test leaves no process and no LCM receiver of its own behind. Each receiver's thread
+    (liblcm's) reads every datagram of the bus, and in the guest, where every system call is
+    slow, three left over by the tests before it starved the real-time loop's test: its
+    daemon saw no sample for 26-52 ms again and again."""
+    before = bus.lcm_sockets()
+    yield
+    deadline = time.monotonic() + 2.0
+    while (bus.lcm_sockets() - before or children()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    left = bus.lcm_sockets() - before
+    assert not left, "this test left %d LCM receiver(s) open" % len(left)
+    assert not children(), "this test left processes running: %s" % children()
+
+
 @pytest.fixture
 def logdir(tmp_path):
     return str(tmp_path)
@@ -144,7 +175,7 @@ class Drives:
     """PENDULUM_DRIVE and PENDULUM_TRUTH, collected in a thread of their own."""
 
     def __init__(self, truth=False):
-        self.lc = lcm.LCM(tl.LCM_URL)
+        self.lc = bus.Bus(tl.LCM_URL)
         self.drive, self.truth = [], []
         self.lc.subscribe("PENDULUM_DRIVE", lambda c, d: self.drive.append(
             (time.monotonic(), drive_status_t.decode(d)))).set_queue_capacity(100000)
@@ -174,6 +205,7 @@ class Drives:
     def close(self):
         self.stop_flag = True
         self.t.join(2)
+        self.lc.close()
 
 
 def command(lc, seq, force, sample_seq=None):

@@ -65,6 +65,75 @@ def enter_private_netns():
     _in_private_netns = True
 
 
+class Bus:
+    """An LCM instance that owns its subscriptions and gives them back at close().
+
+    The Python binding keeps every handler inside the LCM object, whose references the garbage
+    collector cannot see: a handler that refers to its owner (a bound method, a lambda over
+    self) keeps the instance alive for ever, and with it liblcm's receive thread, which reads
+    every datagram of the bus. In a guest kernel, where each system call is slow, a few such
+    leftovers of earlier tests starved the programs of a later one. close() unsubscribes every
+    handler and drops the instance, so that liblcm destroys it (and joins its thread) at once.
+    """
+
+    def __init__(self, url=LCM_URL):
+        self.lc = lcm.LCM(url) if url else lcm.LCM()
+        self.subs = []
+
+    def subscribe(self, channel, handler):
+        sub = self.lc.subscribe(channel, handler)
+        self.subs.append(sub)
+        return sub
+
+    def unsubscribe(self, sub):
+        if sub in self.subs:
+            self.subs.remove(sub)
+            self.lc.unsubscribe(sub)
+
+    def publish(self, channel, data):
+        self.lc.publish(channel, data)
+
+    def handle(self):
+        return self.lc.handle()
+
+    def handle_timeout(self, ms):
+        return self.lc.handle_timeout(ms)
+
+    def fileno(self):
+        return self.lc.fileno()
+
+    def close(self):
+        if self.lc is None:
+            return
+        for sub in self.subs:
+            self.lc.unsubscribe(sub)
+        self.subs = []
+        self.lc = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def lcm_sockets(port=7667):
+    """Inodes of this process's UDP sockets bound to LCM's port (in its network namespace):
+    each open LCM receiver holds one."""
+    with open("/proc/net/udp") as f:
+        bound = {line.split()[9] for line in f.read().splitlines()[1:]
+                 if line.split()[1].endswith(":%04X" % port)}
+    mine = set()
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            link = os.readlink("/proc/self/fd/" + fd)
+        except OSError:
+            continue
+        if link.startswith("socket:[") and link[8:-1] in bound:
+            mine.add(link[8:-1])
+    return mine
+
+
 # The channels the recorder decodes, and into which list.
 _TYPES = {"PENDULUM_TRUTH": plant_truth_t, "PENDULUM_CTRL": ctrl_status_t,
           "PENDULUM_FORCE": force_cmd_t, "PENDULUM_Q8": q8_sample_t,

@@ -13,11 +13,10 @@ import subprocess
 import sys
 import time
 
-import lcm
 import numpy as np
 
 import pendulum_bus as bus
-from pendulum_bus import LCM_URL, MODES, MODE_NAMES, Recorder, mode_name, wrap  # noqa: F401
+from pendulum_bus import LCM_URL, MODES, MODE_NAMES, Bus, Recorder, mode_name, wrap  # noqa: F401
 
 _PR_SET_PDEATHSIG = 1
 
@@ -177,7 +176,8 @@ class HilRun:
         self.env["LCM_DEFAULT_URL"] = LCM_URL
         if env:
             self.env.update(env)
-        self.lc = lcm.LCM(LCM_URL)
+        # Every subscription made through it, the recorder's and a test's own, goes at exit.
+        self.lc = Bus(LCM_URL)
         self.rec = Recorder(self.lc, log_path)
         self.sim = None
         self.daemon = None
@@ -307,6 +307,7 @@ class HilRun:
             if p and p.alive():
                 p.kill()
         self.rec.close()
+        self.lc.close()
 
 
 def progress_line(run):

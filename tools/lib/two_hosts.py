@@ -11,7 +11,6 @@ import json
 import os
 import subprocess
 
-import lcm
 
 import pendulum_hil as hil
 
@@ -126,7 +125,8 @@ class TwoHostRun(hil.HilRun):
         # The recorder listens on the controller side, with the run's URL.
         log_path = kw.get("log_path")
         self.rec.close()
-        self.lc = lcm.LCM(LCM_URL)
+        self.lc.close()
+        self.lc = hil.Bus(LCM_URL)
         self.rec = hil.Recorder(self.lc, log_path)
 
     def sim_args(self, extra=()):
