@@ -1,15 +1,8 @@
 /* The emulated CiA 402 drive: see drive_can.h. */
 #include "drive_can.h"
 
-#include <errno.h>
-#include <linux/can.h>
-#include <linux/can/raw.h>
 #include <math.h>
-#include <net/if.h>
-#include <stdio.h>
 #include <string.h>
-#include <sys/socket.h>
-#include <unistd.h>
 
 #define MS_NS 1000000LL
 
@@ -67,7 +60,6 @@ void dcan_init(struct dcan *d, const struct dcan_config *c, int64_t now_ns)
 {
     memset(d, 0, sizeof *d);
     d->c = *c;
-    d->fd = -1;
     d->last_trip_ns = -1;
     power_on(d, now_ns);
 }
@@ -360,67 +352,4 @@ double dcan_step(struct dcan *d, double dt)
 double dcan_force(const struct dcan *d)
 {
     return d->torque * 1e-3 * d->c.scale.rated_torque * d->c.scale.force_per_torque;
-}
-
-/* ---- the socket ---- */
-
-int dcan_open(struct dcan *d, const char *ifname, char *msg, size_t msglen)
-{
-    int fd = socket(PF_CAN, SOCK_RAW | SOCK_NONBLOCK | SOCK_CLOEXEC, CAN_RAW);
-    if (fd < 0) {
-        snprintf(msg, msglen, "no SocketCAN here: %s", strerror(errno));
-        return -1;
-    }
-    struct sockaddr_can addr = {.can_family = AF_CAN, .can_ifindex = (int)if_nametoindex(ifname)};
-    if (!addr.can_ifindex || bind(fd, (struct sockaddr *)&addr, sizeof addr) != 0) {
-        snprintf(msg, msglen, "%s: %s", ifname, addr.can_ifindex ? strerror(errno) : "no such interface");
-        close(fd);
-        return -1;
-    }
-    d->fd = fd;
-    return 0;
-}
-
-static void flush(struct dcan *d)
-{
-    for (int i = 0; i < d->ntx; i++) {
-        struct can_frame cf;
-        memset(&cf, 0, sizeof cf);
-        cf.can_id = d->tx[i].id;
-        cf.len = d->tx[i].len;
-        memcpy(cf.data, d->tx[i].data, cf.len);
-        if (d->fd < 0 || write(d->fd, &cf, sizeof cf) != (ssize_t)sizeof cf)
-            d->tx_dropped++;
-    }
-    d->ntx = 0;
-}
-
-int dcan_service(struct dcan *d, int64_t now_ns, uint32_t want_seq, int *want_seen)
-{
-    int syncs = 0;
-    for (int i = 0; i < 64 && d->fd >= 0; i++) {
-        struct can_frame cf;
-        if (read(d->fd, &cf, sizeof cf) != (ssize_t)sizeof cf)
-            break;
-        if (cf.can_id & (CAN_ERR_FLAG | CAN_EFF_FLAG | CAN_RTR_FLAG) || cf.len > 8)
-            continue;  /* error frames are the bridge's business; we only listen to data */
-        struct co_frame f = {cf.can_id & CAN_SFF_MASK, cf.len, {0}};
-        memcpy(f.data, cf.data, cf.len);
-        if (dcan_frame(d, &f, now_ns)) {
-            syncs++;
-            if (want_seen && d->applied_seq == want_seq)
-                *want_seen = 1;
-        }
-        flush(d);  /* the TPDO right after its SYNC */
-    }
-    dcan_tick(d, now_ns);
-    flush(d);
-    return syncs;
-}
-
-void dcan_close(struct dcan *d)
-{
-    if (d->fd >= 0)
-        close(d->fd);
-    d->fd = -1;
 }

@@ -4,8 +4,8 @@
  * the CAN bus and the plant's cart force.
  *
  * The logic (dcan_frame, dcan_tick, dcan_step) is pure: frames and times in, frames queued in
- * tx[] out, so the unit tests run it against the bridge's logic without sockets; dcan_open and
- * dcan_service add the SocketCAN socket for the simulator's loop.
+ * tx[] out, so the unit tests run it against the bridge's logic without sockets; drive_link.h
+ * puts it on a SocketCAN socket for the simulator's loop.
  *
  * Behaviour: NMT (start, stop, pre-operational, reset), expedited SDO on the dictionary
  * (mapping writes accepted only as the link maps them), heartbeat producer (0x1017), consumer
@@ -67,7 +67,6 @@ struct dcan {
     struct co_frame tx[DCAN_TX_MAX];
     int ntx;
     int64_t tx_dropped;
-    int fd;                       /* the socket of dcan_open, -1 none */
 };
 
 /** Power-on at @p now_ns: bootup heartbeat queued, pre-operational, SWITCH_ON_DISABLED. */
@@ -81,15 +80,6 @@ void dcan_tick(struct dcan *d, int64_t now_ns);
 double dcan_step(struct dcan *d, double dt);
 /** The cart force of the present torque, N. */
 double dcan_force(const struct dcan *d);
-
-/** Opens and binds a CAN_RAW socket on @p ifname. @return 0, or -1 with the reason in @p msg. */
-int dcan_open(struct dcan *d, const char *ifname, char *msg, size_t msglen);
-/** Reads what is waiting (non-blocking; at most 64 frames), runs dcan_tick, sends tx[].
- *  @return the number of SYNCs acted on. @p want_seen (may be NULL) is set to 1 when any of
- *  them applied the sample sequence @p want_seq (several SYNCs may come in one call: the
- *  awaited one need not be the last), else left as it was. */
-int dcan_service(struct dcan *d, int64_t now_ns, uint32_t want_seq, int *want_seen);
-void dcan_close(struct dcan *d);
 
 #ifdef __cplusplus
 }

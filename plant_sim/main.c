@@ -26,6 +26,7 @@
 #include "pendulum_force_cmd_t.h"
 #include "pendulum_plant_truth_t.h"
 #include "pendulum_q8_sample_t.h"
+#include "drive_link.h"
 #include "plant.h"
 
 #define PROG "pendulum-sim"
@@ -95,6 +96,7 @@ struct sim {
     const char *summary_path;
 
     struct dcan dc; /* drive.source = can: the emulated CiA 402 drive (drive_can.c) */
+    struct can_socket can; /* ... and its socket (drive_link.c) */
 
     /* One commander: the controller followed, the others counted; the card's own source. */
     struct cmdr_follow commander;
@@ -257,7 +259,7 @@ static void apply_command(struct sim *s, int64_t now_ns)
 static void drive_input(struct sim *s, int64_t now_ns)
 {
     if (s->cfg.drive == SIM_DRIVE_CAN) {
-        dcan_service(&s->dc, now_ns, 0, NULL);
+        dcan_link_service(&s->dc, &s->can, now_ns, 0, NULL);
         plant_drive_force(&s->pl, dcan_step(&s->dc, s->cfg.step));
         return;
     }
@@ -268,7 +270,7 @@ static void drive_input(struct sim *s, int64_t now_ns)
  * batch of frames or an earlier one since the sample was sent). */
 static int can_answered(struct sim *s)
 {
-    dcan_service(&s->dc, os_mono_ns(), (uint32_t)s->awaited_seq, &s->can_answered);
+    dcan_link_service(&s->dc, &s->can, os_mono_ns(), (uint32_t)s->awaited_seq, &s->can_answered);
     return s->can_answered;
 }
 
@@ -432,7 +434,7 @@ static int await_command(struct sim *s, pendulum_q8_sample_t *m)
     const int64_t start = os_mono_ns();
     int64_t sent = start;
     struct pollfd pfd[2] = {{.fd = lcm_rx_fd(&s->rx), .events = POLLIN},
-                            {.fd = s->dc.fd, .events = POLLIN}};
+                            {.fd = cansock_fd(&s->can), .events = POLLIN}};
 
     while (!stop_flag) {
         if (dump_flag) {
@@ -458,7 +460,7 @@ static int await_command(struct sim *s, pendulum_q8_sample_t *m)
         if (ms < 1) {
             ms = 1;
         }
-        poll(pfd, s->dc.fd >= 0 ? 2 : 1, ms);
+        poll(pfd, cansock_fd(&s->can) >= 0 ? 2 : 1, ms);
     }
     return 1;
 }
@@ -729,9 +731,10 @@ int main(int argc, char **argv)
 
     plant_init(&s->pl, &s->cfg);
     dcan_init(&s->dc, &s->cfg.can, os_mono_ns());
+    cansock_init(&s->can);
     if (s->cfg.drive == SIM_DRIVE_CAN) {
         char msg[256];
-        if (dcan_open(&s->dc, s->cfg.can_interface, msg, sizeof msg) != 0) {
+        if (dcan_link_open(&s->can, &s->dc, s->cfg.can_interface, msg, sizeof msg) != 0) {
             fprintf(stderr, PROG ": drive.source = can: %s\n", msg);
             lcm_rx_close(&s->rx);
             lcm_destroy(s->lcm);
@@ -750,7 +753,7 @@ int main(int argc, char **argv)
 
     os_notify("STOPPING=1");
     print_counters(stderr, s);
-    dcan_close(&s->dc);
+    cansock_close(&s->can);
     lcm_rx_close(&s->rx);
     lcm_destroy(s->lcm);
     if (s->summary_path && write_summary(s, status) != 0) {

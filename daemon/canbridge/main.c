@@ -8,23 +8,17 @@
  * interface may be absent or down at start and go and come at any time: the bridge reports
  * BUS_DOWN, looks for it every 100 ms, and boots the drive again once it is back.
  */
-#include <errno.h>
-#include <fcntl.h>
 #include <getopt.h>
-#include <linux/can.h>
-#include <linux/can/raw.h>
 #include <lcm/lcm.h>
-#include <net/if.h>
 #include <poll.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/ioctl.h>
-#include <sys/socket.h>
 #include <time.h>
 #include <unistd.h>
 
 #include "bridge.h"
+#include "pendulum/can_socket.h"
 #include "pendulum/commander.h"
 #include "pendulum/lcm_rx.h"
 #include "pendulum/os.h"
@@ -47,7 +41,7 @@ struct canbridge {
     struct bridge b;
     lcm_t *lcm;                /* publishing only */
     struct lcm_rx rx;          /* PENDULUM_FORCE */
-    int fd;                    /* the CAN socket, -1 while the link is down */
+    struct can_socket can;     /* closed while the link is down */
     int warned_no_can;
     int64_t next_link_check_ns, next_pub_ns, next_wd_ns, wd_period_ns;
     int64_t seq, forces_bad;
@@ -79,58 +73,32 @@ static void usage(FILE *f)
     canbridge_settings_help(f);
 }
 
-static void close_can(struct canbridge *cb)
-{
-    if (cb->fd >= 0)
-        close(cb->fd);
-    cb->fd = -1;
-}
-
 /* @return 1 when the interface exists and is up with a bound socket, else 0. */
 static int open_can(struct canbridge *cb)
 {
-    const char *ifname = cb->s->interface;
-    int fd = socket(PF_CAN, SOCK_RAW | SOCK_NONBLOCK | SOCK_CLOEXEC, CAN_RAW);
-    if (fd < 0) {
+    char msg[160];
+    const int r = cansock_open(&cb->can, cb->s->interface, NULL, 0, 1, msg, sizeof msg);
+    if (r == CANSOCK_NO_CAN) {
         if (!cb->warned_no_can)
-            fprintf(stderr, "pendulum-canbridge: no SocketCAN here (%s); retrying\n",
-                    strerror(errno));
+            fprintf(stderr, "pendulum-canbridge: %s; retrying\n", msg);
         cb->warned_no_can = 1;
         return 0;
     }
-    struct ifreq ifr;
-    memset(&ifr, 0, sizeof ifr);
-    snprintf(ifr.ifr_name, sizeof ifr.ifr_name, "%s", ifname);
-    unsigned idx = if_nametoindex(ifname);
-    if (!idx || ioctl(fd, SIOCGIFFLAGS, &ifr) != 0 || !(ifr.ifr_flags & IFF_UP)) {
-        close(fd);
+    if (r == CANSOCK_FAILED)
+        fprintf(stderr, "pendulum-canbridge: %s\n", msg);
+    if (r != 0)
+        return 0;
+    if (!cansock_link_up(&cb->can)) {
+        cansock_close(&cb->can);
         return 0;
     }
-    can_err_mask_t err_mask = CAN_ERR_MASK;
-    struct sockaddr_can addr = {.can_family = AF_CAN, .can_ifindex = (int)idx};
-    if (setsockopt(fd, SOL_CAN_RAW, CAN_RAW_ERR_FILTER, &err_mask, sizeof err_mask) != 0 ||
-        bind(fd, (struct sockaddr *)&addr, sizeof addr) != 0) {
-        fprintf(stderr, "pendulum-canbridge: %s: %s\n", ifname, strerror(errno));
-        close(fd);
-        return 0;
-    }
-    cb->fd = fd;
     cb->warned_no_can = 0;
     return 1;
 }
 
-static int link_up(struct canbridge *cb)
-{
-    struct ifreq ifr;
-    memset(&ifr, 0, sizeof ifr);
-    snprintf(ifr.ifr_name, sizeof ifr.ifr_name, "%s", cb->s->interface);
-    return if_nametoindex(cb->s->interface) != 0 && ioctl(cb->fd, SIOCGIFFLAGS, &ifr) == 0 &&
-           (ifr.ifr_flags & IFF_UP);
-}
-
 static void link_lost(struct canbridge *cb, int64_t now)
 {
-    close_can(cb);
+    cansock_close(&cb->can);
     bridge_link(&cb->b, 0, now);
 }
 
@@ -139,10 +107,10 @@ static void check_link(struct canbridge *cb, int64_t now)
     if (now < cb->next_link_check_ns)
         return;
     cb->next_link_check_ns = now + LINK_POLL_NS;
-    if (cb->fd < 0) {
+    if (cansock_fd(&cb->can) < 0) {
         if (open_can(cb))
             bridge_link(&cb->b, 1, now);
-    } else if (!link_up(cb)) {
+    } else if (!cansock_link_up(&cb->can)) {
         link_lost(cb, now);
     }
 }
@@ -150,21 +118,12 @@ static void check_link(struct canbridge *cb, int64_t now)
 static void flush_tx(struct canbridge *cb, int64_t now)
 {
     for (int i = 0; i < cb->b.ntx; i++) {
-        const struct co_frame *f = &cb->b.tx[i];
-        if (cb->fd < 0) {
-            cb->b.tx_dropped++;
-            continue;
-        }
-        struct can_frame cf;
-        memset(&cf, 0, sizeof cf);
-        cf.can_id = f->id;
-        cf.len = f->len;
-        memcpy(cf.data, f->data, f->len);
-        if (write(cb->fd, &cf, sizeof cf) == (ssize_t)sizeof cf) {
+        const int r = cansock_write(&cb->can, &cb->b.tx[i]);
+        if (r == 0) {
             cb->b.frames_tx++;
         } else {
-            cb->b.tx_dropped++;  /* ENOBUFS: the queue is full (a bus-off controller) */
-            if (errno == ENETDOWN || errno == ENODEV || errno == ENXIO)
+            cb->b.tx_dropped++;  /* the queue is full (a bus-off controller), or no socket */
+            if (r == -2)
                 link_lost(cb, now);
         }
     }
@@ -173,29 +132,26 @@ static void flush_tx(struct canbridge *cb, int64_t now)
 
 static void read_can(struct canbridge *cb, int64_t now)
 {
-    for (int i = 0; i < RX_BURST && cb->fd >= 0; i++) {
-        struct can_frame cf;
-        ssize_t n = read(cb->fd, &cf, sizeof cf);
-        if (n < 0) {
-            if (errno == ENETDOWN || errno == ENODEV || errno == ENXIO)
-                link_lost(cb, now);
+    for (int i = 0; i < RX_BURST && cansock_fd(&cb->can) >= 0; i++) {
+        struct co_frame f;
+        uint32_t err_class;
+        uint8_t err_data[8];
+        switch (cansock_read(&cb->can, &f, &err_class, err_data)) {
+        case CANSOCK_NONE:
             return;
-        }
-        if (n != (ssize_t)sizeof cf || cf.len > 8) {
+        case CANSOCK_GONE:
+            link_lost(cb, now);
+            return;
+        case CANSOCK_BAD:
             cb->b.frames_bad++;
-            continue;
+            break;
+        case CANSOCK_ERROR:
+            bridge_error_frame(&cb->b, err_class, err_data, now);
+            break;
+        case CANSOCK_FRAME:
+            bridge_frame(&cb->b, &f, now);
+            break;
         }
-        if (cf.can_id & CAN_ERR_FLAG) {
-            bridge_error_frame(&cb->b, cf.can_id & CAN_ERR_MASK, cf.data, now);
-            continue;
-        }
-        if (cf.can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG)) {
-            cb->b.frames_bad++;
-            continue;
-        }
-        struct co_frame f = {cf.can_id & CAN_SFF_MASK, cf.len, {0}};
-        memcpy(f.data, cf.data, cf.len);
-        bridge_frame(&cb->b, &f, now);
     }
 }
 
@@ -303,20 +259,21 @@ static void run(struct canbridge *cb)
         if (cb->wd_period_ns > 0)
             next = min64(next, cb->next_wd_ns);
 
-        struct pollfd p[2] = {{lcm_fd, POLLIN, 0}, {cb->fd, POLLIN, 0}};
+        const int can_fd = cansock_fd(&cb->can);
+        struct pollfd p[2] = {{lcm_fd, POLLIN, 0}, {can_fd, POLLIN, 0}};
         int64_t wait = next - os_mono_ns();
         struct timespec ts = {0, 0};
         if (wait > 0) {
             ts.tv_sec = wait / 1000000000;
             ts.tv_nsec = wait % 1000000000;
         }
-        int n = ppoll(p, cb->fd >= 0 ? 2 : 1, &ts, NULL);
+        int n = ppoll(p, can_fd >= 0 ? 2 : 1, &ts, NULL);
         if (n <= 0)
             continue;
         now = os_mono_ns();
         if (p[0].revents & POLLIN)
             lcm_rx_drain(&cb->rx, now + DRAIN_LIMIT_NS);
-        if (cb->fd >= 0 && (p[1].revents & (POLLIN | POLLERR)))
+        if (can_fd >= 0 && (p[1].revents & (POLLIN | POLLERR)))
             read_can(cb, now);
         flush_tx(cb, now);
     }
@@ -325,7 +282,7 @@ static void run(struct canbridge *cb)
 /* The last words on the bus: zero torque and a quick stop, so that the drive holds nothing. */
 static void say_goodbye(struct canbridge *cb)
 {
-    if (cb->fd < 0)
+    if (cansock_fd(&cb->can) < 0)
         return;
     const int64_t now = os_mono_ns();
     cb->b.cmd_ns = now - (int64_t)(cb->s->b.quick_stop_after * 1e9) - 1;
@@ -391,7 +348,7 @@ int main(int argc, char **argv)
 
     static struct canbridge cb;
     cb.s = &settings;
-    cb.fd = -1;
+    cansock_init(&cb.can);
     cb.last_phase = (enum bridge_phase)-1;
     cb.lcm = lcm_create(settings.lcm_url[0] ? settings.lcm_url : NULL);
     if (!cb.lcm) {
@@ -418,7 +375,7 @@ int main(int argc, char **argv)
 
     os_notify("STOPPING=1");
     say_goodbye(&cb);
-    close_can(&cb);
+    cansock_close(&cb.can);
     lcm_rx_close(&cb.rx);
     lcm_destroy(cb.lcm);
     return 0;

@@ -15,7 +15,7 @@
 
 extern "C" {
 #include "bridge.h"
-#include "drive_can.h"
+#include "drive_link.h"
 }
 
 namespace {
@@ -220,7 +220,7 @@ TEST(DriveEmulator, NoProcessDataBeforeNmtStart)
     EXPECT_EQ(d.watchdog_trips, 0);  // never armed
 }
 
-// dcan_service's socket loop, on a datagram socket pair that carries struct can_frame as a CAN_RAW
+// dcan_link_service's socket loop, on a datagram socket pair that carries struct can_frame as a CAN_RAW
 // socket does: several SYNCs in one call (a guest that stalled the emulator), the awaited one not
 // the last.
 class Service : public ::testing::Test {
@@ -231,16 +231,17 @@ protected:
         dcan_config c;
         dcan_config_default(&c);
         dcan_init(&d, &c, 0);
-        d.fd = sv[0];
+        cansock_init(&sock);
+        sock.fd = sv[0];
         co_frame f;
         co_nmt_encode(&f, CO_NMT_START, 1);
         send(f);
-        dcan_service(&d, 0, 0, nullptr);
+        dcan_link_service(&d, &sock, 0, 0, nullptr);
         drain();
     }
     void TearDown() override
     {
-        dcan_close(&d);
+        cansock_close(&sock);
         close(sv[1]);
     }
     void send(const co_frame &f)
@@ -272,6 +273,7 @@ protected:
     }
     int sv[2] = {-1, -1};
     dcan d;
+    can_socket sock;
 };
 
 TEST_F(Service, EverySyncOfABatchIsSeenNotOnlyTheLast)
@@ -280,15 +282,15 @@ TEST_F(Service, EverySyncOfABatchIsSeenNotOnlyTheLast)
     cycle(42);
     cycle(43);
     int seen = 0;
-    EXPECT_EQ(dcan_service(&d, MS, 42, &seen), 3);
+    EXPECT_EQ(dcan_link_service(&d, &sock, MS, 42, &seen), 3);
     EXPECT_EQ(seen, 1);  // the second of three
     EXPECT_EQ(d.applied_seq, 43u);
     EXPECT_EQ(drain(), (std::vector<int>{41, 42, 43}));  // each SYNC answered by its TPDO
     cycle(44);
-    EXPECT_EQ(dcan_service(&d, 2 * MS, 45, &seen), 1);
+    EXPECT_EQ(dcan_link_service(&d, &sock, 2 * MS, 45, &seen), 1);
     EXPECT_EQ(seen, 1);  // left as it was: the caller resets it per awaited sample
     seen = 0;
-    EXPECT_EQ(dcan_service(&d, 3 * MS, 45, &seen), 0);
+    EXPECT_EQ(dcan_link_service(&d, &sock, 3 * MS, 45, &seen), 0);
     EXPECT_EQ(seen, 0);
 }
 
