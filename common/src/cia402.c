@@ -125,7 +125,9 @@ int cia402_drive_step(struct cia402_drive *d)
 
 int cia402_drive_controlword(struct cia402_drive *d, uint16_t cw)
 {
-    enum cia402_cmd c = cia402_cmd_from_controlword(cw);
+    /* Bit 7 is the fault reset in FAULT alone; elsewhere the other bits are the command. */
+    enum cia402_cmd c = cia402_cmd_from_controlword(
+        d->state == CIA402_FAULT ? cw : (uint16_t)(cw & ~CIA402_CW_FAULT_RESET));
     int rising_reset = (cw & 0x80) && !(d->last_cw & 0x80);
     d->last_cw = cw;
     switch (d->state) {
@@ -136,6 +138,10 @@ int cia402_drive_controlword(struct cia402_drive *d, uint16_t cw)
     case CIA402_READY_TO_SWITCH_ON:
         if (c == CIA402_CMD_SWITCH_ON)
             return go(d, CIA402_SWITCHED_ON, 3);
+        if (c == CIA402_CMD_ENABLE_OPERATION) {
+            go(d, CIA402_SWITCHED_ON, 3);  /* switch on and enable operation: 3, then 4 */
+            return go(d, CIA402_OPERATION_ENABLED, 4);
+        }
         if (c == CIA402_CMD_DISABLE_VOLTAGE || c == CIA402_CMD_QUICK_STOP)
             return go(d, CIA402_SWITCH_ON_DISABLED, 7);
         break;

@@ -1,6 +1,6 @@
 # The drive link: the DBC and EDS against the C codec (unit).
 add_executable(pendulum-canopen-frames canopen_frames.c)
-target_link_libraries(pendulum-canopen-frames PRIVATE pendulum_common)
+target_link_libraries(pendulum-canopen-frames PRIVATE pendulum_plant pendulum_common)
 set_target_properties(pendulum-canopen-frames PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
 
 pendulum_add_pytest(test_can_files FILE tests/can/test_can_files.py LABELS unit)

@@ -6,6 +6,7 @@
  */
 #include <stdio.h>
 
+#include "drive_can.h"
 #include "pendulum/canopen.h"
 
 static void print(const char *name, const struct co_frame *f, const char *fields)
@@ -61,5 +62,15 @@ int main(void)
     for (int i = 0; i < CO_TPDO1_NMAP; i++)
         printf("%s%u", i ? ", " : "", co_tpdo1_map[i]);
     printf("]}\n");
+
+    /* The emulated drive's dictionary, row by row, for the EDS to be checked against. */
+    for (size_t i = 0; i < dcan_object_count(); i++) {
+        uint16_t index;
+        uint8_t sub, size;
+        int writable;
+        dcan_object(i, &index, &sub, &size, &writable);
+        printf("{\"object\": %u, \"sub\": %u, \"size\": %u, \"writable\": %s}\n", index, sub,
+               size, writable ? "true" : "false");
+    }
     return 0;
 }

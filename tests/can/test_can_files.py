@@ -28,6 +28,7 @@ def c_frames():
     rows = [json.loads(line) for line in out.splitlines()]
     frames = {r["frame"]: r for r in rows if "frame" in r}
     maps = next(r for r in rows if "rpdo1_map" in r)
+    maps["objects"] = [r for r in rows if "object" in r]
     return frames, maps
 
 
@@ -108,3 +109,29 @@ def test_canopen_packs_the_pdos_as_the_c_codec(od, c_frames):
     assert tpdo["Error code"].raw == t["ErrorCode"]
     assert tpdo["Modes of operation display"].raw == t["ModeDisplay"]
     assert tpdo["Sample sequence echo"].raw == t["SampleSeqEcho"]
+
+
+def eds_rows(od):
+    """Every (index, sub) of the EDS with its size in bytes and whether it may be written."""
+    rows = {}
+    for index in od:
+        obj = od[index]
+        subs = [obj] if isinstance(obj, canopen.objectdictionary.ODVariable) else list(obj.values())
+        for v in subs:
+            size = len(v.encode_raw(0 if v.data_type not in canopen.objectdictionary.datatypes.SIGNED_TYPES
+                                    else -1))
+            rows[(v.index, v.subindex)] = (size, "w" in v.access_type)
+    return rows
+
+
+def test_eds_and_the_emulator_have_the_same_objects(od, c_frames):
+    """Row by row, both ways: every object and sub-index of the EDS is in the emulator's
+    dictionary (plant_sim/drive_can.c) with the same size and access, and nothing else is.
+    tests/can/test_can_guest.py uploads each of them from the running emulator over SDO."""
+    _, maps = c_frames
+    emulator = {(r["object"], r["sub"]): (r["size"], r["writable"]) for r in maps["objects"]}
+    eds = eds_rows(od)
+    assert set(eds) - set(emulator) == set(), "in the EDS, not in the emulator"
+    assert set(emulator) - set(eds) == set(), "in the emulator, not in the EDS"
+    differ = {"%04X:%d" % k: (eds[k], emulator[k]) for k in eds if eds[k] != emulator[k]}
+    assert not differ, differ

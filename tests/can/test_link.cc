@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <cmath>
+#include <ios>
 #include <cstring>
 #include <vector>
 
@@ -218,6 +219,230 @@ TEST(DriveEmulator, NoProcessDataBeforeNmtStart)
     EXPECT_EQ(d.sm.state, CIA402_SWITCH_ON_DISABLED);
     dcan_tick(&d, 1000 * MS);
     EXPECT_EQ(d.watchdog_trips, 0);  // never armed
+}
+
+// The emulator alone, driven frame by frame as a master would: the standard's behaviours a real
+// drive has (and that the bridge, not the drive, must notice when another node uses them).
+class Emulator : public ::testing::Test {
+protected:
+    void SetUp() override
+    {
+        dcan_config_default(&c);
+        dcan_init(&d, &c, 0);
+        d.ntx = 0;
+    }
+    void frame(const co_frame &f)
+    {
+        dcan_frame(&d, &f, now);
+    }
+    void nmt(co_nmt_cmd cmd)
+    {
+        co_frame f;
+        co_nmt_encode(&f, cmd, 1);
+        frame(f);
+    }
+    co_sdo sdo(co_sdo s)
+    {
+        d.ntx = 0;
+        co_frame f;
+        co_sdo_encode(&f, 1, &s);
+        frame(f);
+        co_sdo r{};
+        int n;
+        EXPECT_EQ(d.ntx, 1);
+        if (d.ntx == 1) {
+            EXPECT_EQ(co_sdo_decode(&d.tx[0], &n, &r), CO_OK);
+        }
+        d.ntx = 0;
+        return r;
+    }
+    // RPDO then SYNC, @p ms later than the last; @return the TPDO that answered, if any.
+    bool cycle(uint16_t cw, int16_t torque, uint32_t seq, co_tpdo1 *t = nullptr, int ms = 5)
+    {
+        now += ms * MS;
+        dcan_tick(&d, now);
+        d.ntx = 0;
+        co_frame f;
+        co_rpdo1 p = {cw, torque, seq};
+        co_rpdo1_encode(&f, 1, &p);
+        frame(f);
+        co_sync_encode(&f, (uint8_t)(seq % 240 + 1));
+        frame(f);
+        for (int i = 0; i < d.ntx; i++) {
+            co_tpdo1 tp;
+            if (co_tpdo1_decode(&d.tx[i], 1, &tp) == CO_OK) {
+                if (t) *t = tp;
+                d.ntx = 0;
+                return true;
+            }
+        }
+        d.ntx = 0;
+        return false;
+    }
+    void enable()
+    {
+        sdo({CO_SDO_DOWNLOAD_REQ, CO_OD_MODES_OF_OPERATION, 0, 1, CO_MODE_CST});
+        nmt(CO_NMT_START);
+        cycle(0x06, 0, 1);
+        cycle(0x07, 0, 2);
+        cycle(0x0F, 0, 3);
+        ASSERT_EQ(d.sm.state, CIA402_OPERATION_ENABLED);
+    }
+    dcan_config c;
+    dcan d;
+    int64_t now = 0;
+};
+
+TEST_F(Emulator, NmtStopWhileEnabledQuickStopsThenDisables)
+{
+    for (co_nmt_cmd cmd : {CO_NMT_STOP, CO_NMT_PRE_OPERATIONAL}) {
+        SetUp();
+        enable();
+        cycle(0x0F, 400, 4);
+        cycle(0x0F, 400, 5);
+        ASSERT_EQ(d.target, 400);
+        nmt(cmd);
+        EXPECT_EQ(d.sm.state, CIA402_SWITCH_ON_DISABLED) << cmd;  // quick stop, then disabled
+        EXPECT_EQ(d.target, 0);
+        for (int i = 0; i < 20; i++) dcan_step(&d, 1e-3);
+        EXPECT_NEAR(dcan_force(&d), 0.0, 1e-9);
+        // No process data now: a SYNC is not answered, an RPDO not applied.
+        EXPECT_FALSE(cycle(0x0F, 400, 6));
+        EXPECT_EQ(d.target, 0);
+        dcan_tick(&d, now + 500 * MS);  // and the watchdog, not fed, stays quiet
+        EXPECT_EQ(d.watchdog_trips, 0);
+    }
+}
+
+TEST_F(Emulator, AbortConnectionOptionCodes)
+{
+    // 0: no action. The drive holds its torque with nobody in charge: what a master must
+    // never leave configured (the bridge reads 0x6007 back).
+    enable();
+    EXPECT_EQ(sdo({CO_SDO_DOWNLOAD_REQ, CO_OD_ABORT_CONNECTION, 0, 2, 0}).kind, CO_SDO_DOWNLOAD_RESP);
+    cycle(0x0F, 300, 4);
+    nmt(CO_NMT_STOP);
+    EXPECT_EQ(d.sm.state, CIA402_OPERATION_ENABLED);
+    EXPECT_EQ(d.target, 300);
+    // 1: a fault, with its EMCY; a fault reset clears it (the cause is past).
+    SetUp();
+    enable();
+    sdo({CO_SDO_DOWNLOAD_REQ, CO_OD_ABORT_CONNECTION, 0, 2, CO_ABORT_FAULT});
+    d.ntx = 0;
+    nmt(CO_NMT_PRE_OPERATIONAL);
+    EXPECT_EQ(d.sm.state, CIA402_FAULT);
+    EXPECT_EQ(d.sm.error_code, CO_EMCY_COMMUNICATION);
+    ASSERT_EQ(d.ntx, 1);
+    EXPECT_EQ(d.tx[0].id, 0x081u);
+    nmt(CO_NMT_START);
+    cycle(0x80, 0, 7);
+    EXPECT_EQ(d.sm.state, CIA402_SWITCH_ON_DISABLED);
+    // 2: disable voltage. Out of range: 4 and -1 refused.
+    SetUp();
+    enable();
+    sdo({CO_SDO_DOWNLOAD_REQ, CO_OD_ABORT_CONNECTION, 0, 2, CO_ABORT_DISABLE_VOLTAGE});
+    nmt(CO_NMT_STOP);
+    EXPECT_EQ(d.sm.state, CIA402_SWITCH_ON_DISABLED);
+    nmt(CO_NMT_PRE_OPERATIONAL);
+    EXPECT_EQ(sdo({CO_SDO_DOWNLOAD_REQ, CO_OD_ABORT_CONNECTION, 0, 2, 4}).value, CO_SDO_ABORT_RANGE);
+    EXPECT_EQ(sdo({CO_SDO_DOWNLOAD_REQ, CO_OD_ABORT_CONNECTION, 0, 2, 0xFFFF}).value,
+              CO_SDO_ABORT_RANGE);
+}
+
+TEST_F(Emulator, OnlyAnRpdoASyncAppliedFeedsTheWatchdog)
+{
+    enable();
+    const int64_t t0 = now;
+    // RPDOs every 5 ms, but no SYNC: nothing is applied, and the 20 ms watchdog runs out.
+    for (int i = 0; i < 10; i++) {
+        now += 5 * MS;
+        co_frame f;
+        co_rpdo1 p = {0x0F, 100, 50u + i};
+        co_rpdo1_encode(&f, 1, &p);
+        frame(f);
+        dcan_tick(&d, now);
+    }
+    EXPECT_EQ(d.watchdog_trips, 1);
+    // Fed last at t0: the first 5 ms tick past its 20 ms.
+    EXPECT_EQ(d.last_trip_ns - t0, 25 * MS);
+    // SYNCs alone (no new RPDO) apply the last one again but do not feed it either.
+    SetUp();
+    enable();
+    cycle(0x0F, 100, 4);
+    for (int i = 0; i < 6; i++) {
+        now += 5 * MS;
+        co_frame f;
+        co_sync_encode(&f, 1);
+        frame(f);
+        dcan_tick(&d, now);
+    }
+    EXPECT_EQ(d.watchdog_trips, 1);
+}
+
+TEST_F(Emulator, StatuswordBit11WhileTheTorqueIsClipped)
+{
+    enable();
+    sdo({CO_SDO_DOWNLOAD_REQ, CO_OD_MAX_TORQUE, 0, 2, 600});
+    co_tpdo1 t;
+    ASSERT_TRUE(cycle(0x0F, 800, 4, &t));
+    ASSERT_TRUE(cycle(0x0F, 800, 5, &t));
+    EXPECT_EQ(d.target, 600);
+    EXPECT_TRUE(t.statusword & CIA402_SW_LIMIT);
+    EXPECT_EQ(cia402_state_from_statusword(t.statusword), CIA402_OPERATION_ENABLED);
+    ASSERT_TRUE(cycle(0x0F, -500, 6, &t));
+    EXPECT_FALSE(t.statusword & CIA402_SW_LIMIT);
+    EXPECT_EQ(d.target, -500);
+}
+
+TEST_F(Emulator, SdoTransfersTheStandardWay)
+{
+    // Wrong length, a missing sub-index, a missing object, a read-only object.
+    EXPECT_EQ(sdo({CO_SDO_DOWNLOAD_REQ, CO_OD_MODES_OF_OPERATION, 0, 2, 10}).value,
+              CO_SDO_ABORT_LENGTH);
+    EXPECT_EQ(sdo({CO_SDO_DOWNLOAD_REQ, CO_OD_MAX_TORQUE, 0, 4, 500}).value, CO_SDO_ABORT_LENGTH);
+    EXPECT_EQ(sdo({CO_SDO_UPLOAD_REQ, CO_OD_IDENTITY, 5, 0, 0}).value, CO_SDO_ABORT_SUB);
+    EXPECT_EQ(sdo({CO_SDO_UPLOAD_REQ, CO_OD_MODES_OF_OPERATION, 1, 0, 0}).value, CO_SDO_ABORT_SUB);
+    EXPECT_EQ(sdo({CO_SDO_UPLOAD_REQ, 0x6078, 0, 0, 0}).value, CO_SDO_ABORT_NO_OBJECT);
+    EXPECT_EQ(sdo({CO_SDO_DOWNLOAD_REQ, CO_OD_RATED_TORQUE, 0, 4, 1000}).value,
+              CO_SDO_ABORT_READONLY);
+    EXPECT_EQ(sdo({CO_SDO_DOWNLOAD_REQ, CO_OD_IDENTITY, 2, 4, 1}).value, CO_SDO_ABORT_READONLY);
+    // The communication objects a master reads: identity, SYNC, cycle period, EMCY.
+    co_sdo r = sdo({CO_SDO_UPLOAD_REQ, CO_OD_IDENTITY, 0, 0, 0});
+    EXPECT_EQ(r.kind, CO_SDO_UPLOAD_RESP);
+    EXPECT_EQ(r.size, 1);
+    EXPECT_EQ(r.value, 4u);
+    EXPECT_EQ(sdo({CO_SDO_UPLOAD_REQ, CO_OD_IDENTITY, 2, 0, 0}).value, 0x402u);
+    EXPECT_EQ(sdo({CO_SDO_UPLOAD_REQ, CO_OD_SYNC_COB_ID, 0, 0, 0}).value, 0x80u);
+    EXPECT_EQ(sdo({CO_SDO_UPLOAD_REQ, CO_OD_EMCY_COB_ID, 0, 0, 0}).value, 0x81u);
+    EXPECT_EQ(sdo({CO_SDO_DOWNLOAD_REQ, CO_OD_CYCLE_PERIOD, 0, 4, 5000}).kind, CO_SDO_DOWNLOAD_RESP);
+    EXPECT_EQ(sdo({CO_SDO_UPLOAD_REQ, CO_OD_CYCLE_PERIOD, 0, 0, 0}).value, 5000u);
+    EXPECT_EQ(sdo({CO_SDO_DOWNLOAD_REQ, CO_OD_SYNC_COB_ID, 0, 4, 0x40000080u}).value,
+              CO_SDO_ABORT_RANGE);  // a SYNC producer: not this drive
+    EXPECT_EQ(sdo({CO_SDO_UPLOAD_REQ, CO_OD_ABORT_CONNECTION, 0, 0, 0}).value,
+              (uint32_t)CO_ABORT_QUICK_STOP);
+    EXPECT_EQ(sdo({CO_SDO_UPLOAD_REQ, CO_OD_SYNC_OVERFLOW, 0, 0, 0}).value, 240u);
+    // Every row of the dictionary answers an upload with its own size.
+    for (size_t i = 0; i < dcan_object_count(); i++) {
+        uint16_t index;
+        uint8_t sub, size;
+        int writable;
+        ASSERT_EQ(dcan_object(i, &index, &sub, &size, &writable), 0);
+        r = sdo({CO_SDO_UPLOAD_REQ, index, sub, 0, 0});
+        EXPECT_EQ(r.kind, CO_SDO_UPLOAD_RESP) << std::hex << index << ":" << (int)sub;
+        EXPECT_EQ(r.size, size) << std::hex << index << ":" << (int)sub;
+    }
+    EXPECT_EQ(dcan_object(dcan_object_count(), nullptr, nullptr, nullptr, nullptr), -1);
+}
+
+TEST_F(Emulator, StoppedServesNoSdo)
+{
+    nmt(CO_NMT_STOP);
+    d.ntx = 0;
+    co_frame f;
+    co_sdo s = {CO_SDO_UPLOAD_REQ, CO_OD_STATUSWORD, 0, 0, 0};
+    co_sdo_encode(&f, 1, &s);
+    frame(f);
+    EXPECT_EQ(d.ntx, 0);
 }
 
 // dcan_link_service's socket loop, on a datagram socket pair that carries struct can_frame as a CAN_RAW

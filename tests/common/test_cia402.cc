@@ -136,6 +136,19 @@ TEST_F(Drive, EveryCommandedTransition)
     expect(CIA402_OPERATION_ENABLED, 0x02, CIA402_QUICK_STOP_ACTIVE, 11);
     expect(CIA402_QUICK_STOP_ACTIVE, 0x00, CIA402_SWITCH_ON_DISABLED, 12);
     expect(CIA402_QUICK_STOP_ACTIVE, 0x0F, CIA402_OPERATION_ENABLED, 16);
+    // Switch on and enable operation at once from READY_TO_SWITCH_ON: 3, then 4.
+    expect(CIA402_READY_TO_SWITCH_ON, 0x0F, CIA402_OPERATION_ENABLED, 4);
+}
+
+TEST_F(Drive, Bit7IsAFaultResetInFaultAlone)
+{
+    // Anywhere else the other bits are the command, bit 7 or not.
+    expect(CIA402_SWITCH_ON_DISABLED, 0x86, CIA402_READY_TO_SWITCH_ON, 2);
+    expect(CIA402_SWITCHED_ON, 0x8F, CIA402_OPERATION_ENABLED, 4);
+    expect(CIA402_OPERATION_ENABLED, 0x82, CIA402_QUICK_STOP_ACTIVE, 11);
+    reach(CIA402_OPERATION_ENABLED);
+    EXPECT_EQ(cia402_drive_controlword(&d, 0x8F), 0);  // enable operation again: no change
+    EXPECT_EQ(d.state, CIA402_OPERATION_ENABLED);
 }
 
 TEST_F(Drive, CommandsWithoutATransitionChangeNothing)

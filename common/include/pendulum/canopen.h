@@ -58,7 +58,13 @@ const char *co_status_name(enum co_status s);
 #define CO_FC_HEARTBEAT 0x700u
 
 /* Object dictionary entries the link uses. */
+#define CO_OD_DEVICE_TYPE 0x1000u
 #define CO_OD_ERROR_REGISTER 0x1001u
+#define CO_OD_SYNC_COB_ID 0x1005u
+#define CO_OD_CYCLE_PERIOD 0x1006u   /* communication cycle period, us */
+#define CO_OD_EMCY_COB_ID 0x1014u
+#define CO_OD_IDENTITY 0x1018u
+#define CO_OD_SYNC_OVERFLOW 0x1019u
 #define CO_OD_CONSUMER_HB_TIME 0x1016u
 #define CO_OD_PRODUCER_HB_TIME 0x1017u
 #define CO_OD_RPDO1_COMM 0x1400u
@@ -69,13 +75,23 @@ const char *co_status_name(enum co_status s);
 #define CO_OD_SAMPLE_SEQ_ECHO 0x2002u /* manufacturer: low 8 bits of the one applied, u8 */
 #define CO_OD_WATCHDOG_TIME 0x2003u  /* manufacturer: RPDO timeout, ms, u16 (0: off) */
 #define CO_OD_ERROR_CODE 0x603Fu
+#define CO_OD_ABORT_CONNECTION 0x6007u /* the drive's reaction when the master's connection
+                                          ends (NMT stop or pre-operational while enabled) */
 #define CO_OD_CONTROLWORD 0x6040u
 #define CO_OD_STATUSWORD 0x6041u
 #define CO_OD_MODES_OF_OPERATION 0x6060u
 #define CO_OD_MODES_DISPLAY 0x6061u
 #define CO_OD_TARGET_TORQUE 0x6071u
 #define CO_OD_MAX_TORQUE 0x6072u
+#define CO_OD_RATED_TORQUE 0x6076u
 #define CO_OD_TORQUE_ACTUAL 0x6077u
+#define CO_OD_DRIVE_MODES 0x6502u
+
+/* 0x6007 abort connection option codes (CiA 402). */
+#define CO_ABORT_NONE 0
+#define CO_ABORT_FAULT 1
+#define CO_ABORT_DISABLE_VOLTAGE 2
+#define CO_ABORT_QUICK_STOP 3
 
 #define CO_MODE_CST 10  /* cyclic synchronous torque */
 
@@ -136,6 +152,8 @@ struct co_emcy {
 #define CO_EMCY_RPDO_TIMEOUT 0x8250u   /* communication: RPDO timeout */
 #define CO_EMCY_HEARTBEAT 0x8130u      /* communication: life guard or heartbeat error */
 #define CO_EMCY_OVERCURRENT 0x2310u    /* continuous over current (injected faults) */
+#define CO_EMCY_COMMUNICATION 0x8100u  /* communication, generic: the connection to the master
+                                          was aborted (NMT stop or pre-operational, 0x6007) */
 void co_emcy_encode(struct co_frame *f, int node, const struct co_emcy *e);
 enum co_status co_emcy_decode(const struct co_frame *f, int *node, struct co_emcy *e);
 
@@ -159,6 +177,7 @@ struct co_sdo {
 #define CO_SDO_ABORT_NO_OBJECT 0x06020000u /* object does not exist */
 #define CO_SDO_ABORT_READONLY 0x06010002u  /* attempt to write a read-only object */
 #define CO_SDO_ABORT_LENGTH 0x06070010u    /* data type does not match, length */
+#define CO_SDO_ABORT_SUB 0x06090011u       /* sub-index does not exist */
 #define CO_SDO_ABORT_RANGE 0x06090030u     /* value range of parameter exceeded */
 #define CO_SDO_ABORT_STATE 0x08000022u     /* not possible in the present device state */
 /** Encodes @p s into the request (client kinds) or response (server kinds and the abort,

@@ -8,7 +8,8 @@
  *
  * Transitions (numbers as in CiA 402 figure "state machine"):
  *   0 start -> NOT_READY, 1 NOT_READY -> SWITCH_ON_DISABLED (both automatic, cia402_drive_step),
- *   2 SOD -> READY on shutdown, 3 READY -> SWITCHED_ON on switch on,
+ *   2 SOD -> READY on shutdown, 3 READY -> SWITCHED_ON on switch on (and on enable operation,
+ *   which goes on to 4 at once),
  *   4 SWITCHED_ON -> OP_ENABLED on enable operation, 5 OP_ENABLED -> SWITCHED_ON on disable
  *   operation, 6 SWITCHED_ON -> READY and 8 OP_ENABLED -> READY on shutdown,
  *   7 READY, 9 OP_ENABLED, 10 SWITCHED_ON -> SOD on disable voltage (7 and 10 also on quick stop),
@@ -16,7 +17,8 @@
  *   16 QUICK_STOP -> OP_ENABLED on enable operation (quick stop option code 6: stay in quick
  *   stop until told), 13 any -> FAULT_REACTION on a fault, 14 FAULT_REACTION -> FAULT
  *   (automatic once the reaction is done), 15 FAULT -> SOD on a rising edge of fault reset
- *   (bit 7), only once the fault cause is gone.
+ *   (bit 7), only once the fault cause is gone. Bit 7 means fault reset in FAULT alone: in any
+ *   other state the controlword's other bits are the command.
  */
 #ifndef PENDULUM_CIA402_H
 #define PENDULUM_CIA402_H
