@@ -7,8 +7,17 @@
 int dcan_link_open(struct can_socket *s, const struct dcan *d, const char *ifname, char *msg,
                    size_t msglen)
 {
-    (void)d;
-    return cansock_open(s, ifname, NULL, 0, 0, msg, msglen) == 0 ? 0 : -1;
+    /* What a drive listens to: NMT, SYNC, its RPDO and SDO requests, and heartbeats (the
+     * master watched by 0x1016 may be any node). The rest of the bus never reaches it. */
+    const int node = d->c.node;
+    const struct cansock_filter filters[] = {
+        {CO_ID_NMT, 0}, {CO_ID_SYNC, 0}, {co_cob_id(CO_FC_RPDO1, node), 0},
+        {co_cob_id(CO_FC_SDO_RX, node), 0}, {CO_FC_HEARTBEAT, 0x780},
+    };
+    return cansock_open(s, ifname, filters, (int)(sizeof filters / sizeof filters[0]), 0, msg,
+                        msglen) == 0
+               ? 0
+               : -1;
 }
 
 static void flush(struct dcan *d, struct can_socket *s)

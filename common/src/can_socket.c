@@ -48,8 +48,9 @@ int cansock_open(struct can_socket *s, const char *ifname, const struct cansock_
         for (int i = 0; i < nfilters; i++) {
             /* An exact standard identifier of a data frame: extended and remote frames fail
              * the mask. */
-            f[i].can_id = filters[i].id & CAN_SFF_MASK;
-            f[i].can_mask = CAN_SFF_MASK | CAN_EFF_FLAG | CAN_RTR_FLAG;
+            const uint32_t mask = filters[i].mask ? filters[i].mask & CAN_SFF_MASK : CAN_SFF_MASK;
+            f[i].can_id = filters[i].id & mask;
+            f[i].can_mask = mask | CAN_EFF_FLAG | CAN_RTR_FLAG;
         }
         if (setsockopt(fd, SOL_CAN_RAW, CAN_RAW_FILTER, f, (socklen_t)(nfilters * sizeof f[0])) != 0) {
             snprintf(msg, msglen, "%s: receive filter: %s", ifname, strerror(errno));

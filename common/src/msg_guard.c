@@ -37,12 +37,15 @@ const struct msg_layout msg_layouts[MSG_TYPE_COUNT] = {
     [MSG_CTRL_STATUS] = {"ctrl_status_t", 8 + 8 + 8 + 1, 2, {15, 127},
                          4 + 8 + 32 + 8 + 32 + 8 + 32 + 1 + 40 + 8 + 8 + 8 + 1 + 8 + 8 + 2 + 8 +
                              64 + 96 + 8 + 8 + 1 + 8 + 8 + 24 + 48 + 1 + 8 + 8},
-    /* utime, seq, statusword, controlword, state | state_name | op_mode, torque_target,
-     * torque_actual, force_actual, error_code, four int64 counters, bus_state, link_fault,
-     * emcy_code, four int64 (error frames, EMCYs, sample, recoveries), four int64 (commander,
-     * foreign, forged, replayed commands) */
-    [MSG_DRIVE_STATUS] = {"drive_status_t", 8 + 8 + 8 + 2 + 2 + 1, 1, {31, 0},
-                          1 + 2 + 2 + 8 + 2 + 32 + 1 + 1 + 2 + 32 + 32},
+    /* utime, seq, statusword, controlword, state | state_name, fault_reason | op_mode,
+     * torque_target, torque_actual, force_actual, error_code, four int64 counters, bus_state,
+     * link_fault, emcy_code, four int64 (error frames, EMCYs, sample, recoveries), four int64
+     * (commander, foreign, forged, replayed commands), phase, reset_required, last_reset, resets,
+     * warning, warnings, nine int64 counters (intrusions .. operator_replayed), source_id,
+     * source_start, mac */
+    [MSG_DRIVE_STATUS] = {"drive_status_t", 8 + 8 + 8 + 2 + 2 + 1, 2, {31, 95},
+                          1 + 2 + 2 + 8 + 2 + 32 + 1 + 1 + 2 + 32 + 32 + 1 + 1 + 1 + 8 + 1 + 8 +
+                              72 + 8 + 8 + 32},
     /* utime, seq, t, x[4], force, force_cmd, energy, flags */
     [MSG_PLANT_TRUTH] = {"plant_truth_t", 8 + 8 + 8 + 8 + 32 + 8 + 8 + 8 + 4, 0, {0, 0}, 0},
     /* utime, seq, command, source_id, source_start, mac */

@@ -21,9 +21,12 @@
 #include "pendulum/can_socket.h"
 #include "pendulum/commander.h"
 #include "pendulum/lcm_rx.h"
+#include "pendulum/msg_guard.h"
+#include "pendulum/opcmd.h"
 #include "pendulum/os.h"
 #include "pendulum_drive_status_t.h"
 #include "pendulum_force_cmd_t.h"
+#include "pendulum_operator_cmd_t.h"
 #include "settings.h"
 
 #define EX_USAGE 64
@@ -48,6 +51,10 @@ struct canbridge {
     /* One commander: the controller followed, the others' commands counted and ignored. */
     struct cmdr_follow commander;
     int64_t forces_forged;
+    /* Operator commands (a FAULT_RESET): who may give one. */
+    struct opcmd_guard operators;
+    /* Who this bridge is on PENDULUM_DRIVE: a random id and its start. */
+    int64_t source_id, source_start;
     enum bridge_phase last_phase;
     enum bridge_fault last_fault;
 };
@@ -76,8 +83,19 @@ static void usage(FILE *f)
 /* @return 1 when the interface exists and is up with a bound socket, else 0. */
 static int open_can(struct canbridge *cb)
 {
+    /* What this master hears: the drive's frames, and every identifier only a master sends
+     * (another node's use of them is an intrusion, bridge.h). Nothing else reaches the socket,
+     * however much of it the bus carries. */
+    const int node = cb->s->b.node, master = cb->s->b.master_node;
+    const struct cansock_filter filters[] = {
+        {CO_ID_NMT, 0}, {CO_ID_SYNC, 0}, {co_cob_id(CO_FC_EMCY, node), 0},
+        {co_cob_id(CO_FC_TPDO1, node), 0}, {co_cob_id(CO_FC_RPDO1, node), 0},
+        {co_cob_id(CO_FC_SDO_TX, node), 0}, {co_cob_id(CO_FC_SDO_RX, node), 0},
+        {co_cob_id(CO_FC_HEARTBEAT, node), 0}, {co_cob_id(CO_FC_HEARTBEAT, master), 0},
+    };
+    const int nfilters = (int)(sizeof filters / sizeof filters[0]) - (master > 0 ? 0 : 1);
     char msg[160];
-    const int r = cansock_open(&cb->can, cb->s->interface, NULL, 0, 1, msg, sizeof msg);
+    const int r = cansock_open(&cb->can, cb->s->interface, filters, nfilters, 1, msg, sizeof msg);
     if (r == CANSOCK_NO_CAN) {
         if (!cb->warned_no_can)
             fprintf(stderr, "pendulum-canbridge: %s; retrying\n", msg);
@@ -177,12 +195,47 @@ static void on_force(const lcm_recv_buf_t *rbuf, const char *channel, void *user
     bridge_command(&cb->b, m.force, m.enable, m.sample_seq, now);
 }
 
+/* PENDULUM_OPERATOR: the operator's FAULT_RESET clears a drive HALTED for a fault of its own or
+ * of its bus (bridge.h); the other commands are the daemon's. */
+static void on_operator(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
+{
+    struct canbridge *cb = user;
+    pendulum_operator_cmd_t m;
+    (void)channel;
+    if (pendulum_operator_cmd_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) < 0)
+        return;
+    if (m.command != PENDULUM_OPERATOR_CMD_T_CMD_FAULT_RESET)
+        return;
+    const enum opcmd_verdict v = opcmd_check(&cb->operators, rbuf->data, rbuf->data_size,
+                                             m.source_id, m.source_start, m.seq, m.utime,
+                                             os_wall_us());
+    if (v != OPCMD_OK)
+        return;  /* counted (opcmd.h), published with the status; no line per message */
+    const enum bridge_fault was = cb->b.fault;
+    char why[BRIDGE_REASON_MAX];
+    memcpy(why, cb->b.reason, sizeof why);
+    if (bridge_reset(&cb->b, os_mono_ns()))
+        fprintf(stderr, "pendulum-canbridge: fault reset by the operator (it was %s: %s): "
+                "booting the drive again\n", bridge_fault_name(was), why);
+}
+
 static void publish(struct canbridge *cb)
 {
     const struct bridge *b = &cb->b;
     pendulum_drive_status_t m;
     memset(&m, 0, sizeof m);
     const enum cia402_state st = bridge_reported_state(b);
+    /* "CAUSE: words", cut to what the message's second string may hold (msg_layouts). */
+    char reason[BRIDGE_REASON_MAX + 32];
+    if (b->fault == BRIDGE_FAULT_OK)
+        reason[0] = '\0';
+    else
+        snprintf(reason, sizeof reason, "%s%s%s", bridge_fault_name(b->fault),
+                 b->reason[0] ? ": " : "", b->reason);
+    const int cut = msg_layouts[MSG_DRIVE_STATUS].string_max[1];
+    if (cut < (int)sizeof reason)
+        reason[cut] = '\0';
+    m.fault_reason = reason;
     m.utime = os_wall_us();
     m.seq = cb->seq++;
     m.statusword = (int16_t)b->statusword;
@@ -210,10 +263,29 @@ static void publish(struct canbridge *cb)
     m.commands_foreign = cb->commander.foreign;
     m.commands_forged = cb->forces_forged;
     m.commands_replayed = cb->commander.replayed;
-    uint8_t buf[640];
+    m.phase = (int8_t)b->phase;
+    m.reset_required = (int8_t)bridge_fault_latches(b->fault);
+    m.last_reset = (int8_t)b->last_reset;
+    m.resets = b->resets;
+    m.warning = (int8_t)b->warning;
+    m.warnings = b->warnings;
+    m.intrusions = b->intrusions;
+    m.sdo_reads_foreign = b->sdo_reads_foreign;
+    m.tpdo_missing = b->tpdo_missing;
+    m.tpdo_extra = b->tpdo_extra;
+    m.mismatches = b->mismatches;
+    m.readbacks = b->readbacks;
+    m.restops = b->restops;
+    m.operator_forged = cb->operators.forged;
+    m.operator_replayed = cb->operators.replayed;
+    m.source_id = cb->source_id;
+    m.source_start = cb->source_start;
+    uint8_t buf[800];
     int len = pendulum_drive_status_t_encode(buf, 0, sizeof buf, &m);
-    if (len > 0)
+    if (len > 0) {
+        auth_sign(&cb->s->key, buf, (size_t)len);
         lcm_publish(cb->lcm, "PENDULUM_DRIVE", buf, (unsigned)len);
+    }
 }
 
 static void notify_status(struct canbridge *cb)
@@ -221,6 +293,23 @@ static void notify_status(struct canbridge *cb)
     const struct bridge *b = &cb->b;
     if (b->phase == cb->last_phase && b->fault == cb->last_fault)
         return;
+    /* The journal's account of each fault and how it ended (a reset prints its own line). */
+    if (b->fault != cb->last_fault && b->fault != BRIDGE_FAULT_OK && b->fault != BRIDGE_FAULT_BOOT)
+        fprintf(stderr, "pendulum-canbridge: fault %s%s%s%s\n", bridge_fault_name(b->fault),
+                b->reason[0] ? ": " : "", b->reason,
+                b->phase == BRIDGE_HALTED
+                    ? (b->c.auto_reset ? "; the drive halted (disabled, NMT stopped) until the "
+                                         "automatic reset"
+                                       : "; the drive halted (disabled, NMT stopped) until an "
+                                         "operator FAULT_RESET")
+                    : "");
+    else if (b->fault == BRIDGE_FAULT_OK && cb->last_fault != BRIDGE_FAULT_OK &&
+             cb->last_fault != BRIDGE_FAULT_BOOT && (int)cb->last_fault >= 0)
+        fprintf(stderr, "pendulum-canbridge: the drive is enabled again after %s (%s)\n",
+                bridge_fault_name(cb->last_fault),
+                b->last_reset == BRIDGE_RESET_OPERATOR ? "reset by the operator"
+                : b->last_reset == BRIDGE_RESET_AUTO   ? "reset automatically"
+                                                       : "the link recovered by itself");
     cb->last_phase = b->phase;
     cb->last_fault = b->fault;
     char msg[128];
@@ -271,8 +360,11 @@ static void run(struct canbridge *cb)
         if (n <= 0)
             continue;
         now = os_mono_ns();
-        if (p[0].revents & POLLIN)
+        if (p[0].revents & POLLIN) {
             lcm_rx_drain(&cb->rx, now + DRAIN_LIMIT_NS);
+            /* One cycle for the newest command of the drain. */
+            bridge_command_end(&cb->b, os_mono_ns());
+        }
         if (can_fd >= 0 && (p[1].revents & (POLLIN | POLLERR)))
             read_can(cb, now);
         flush_tx(cb, now);
@@ -350,6 +442,7 @@ int main(int argc, char **argv)
     cb.s = &settings;
     cansock_init(&cb.can);
     cb.last_phase = (enum bridge_phase)-1;
+    cb.last_fault = (enum bridge_fault)-1;
     cb.lcm = lcm_create(settings.lcm_url[0] ? settings.lcm_url : NULL);
     if (!cb.lcm) {
         fprintf(stderr, "pendulum-canbridge: cannot create LCM\n");
@@ -363,6 +456,15 @@ int main(int argc, char **argv)
     }
     /* Size-bounded; on_force counts what does not decode (force_cmd_t has no string). */
     lcm_rx_subscribe_unchecked(&cb.rx, "PENDULUM_FORCE", MSG_FORCE_CMD, on_force, &cb);
+    lcm_rx_subscribe(&cb.rx, "PENDULUM_OPERATOR", MSG_OPERATOR_CMD, on_operator, &cb);
+    opcmd_guard_init(&cb.operators, &settings.key, settings.replay_window);
+    if (cmdr_new_id(&cb.source_id) != 0) {
+        fprintf(stderr, "pendulum-canbridge: getrandom: no source id\n");
+        lcm_rx_close(&cb.rx);
+        lcm_destroy(cb.lcm);
+        return 1;
+    }
+    cb.source_start = os_wall_us();
     cmdr_follow_init(&cb.commander, settings.commander_id, settings.bus_quiet, settings.key.on);
     const int64_t now = os_mono_ns();
     bridge_init(&cb.b, &settings.b, now);

@@ -8,6 +8,8 @@
 
 #define S struct canbridge_settings
 
+static const char *const intrusion_names[] = {"fault", "warn", NULL};
+
 static const struct cfg_key keys[] = {
     CFG_S(S, interface, "can", "interface", "vcan0", "SocketCAN interface of the drive"),
     CFG_I(S, b.node, "can", "node", "1", 1, 127, "", "the drive's CANopen node id"),
@@ -46,6 +48,17 @@ static const struct cfg_key keys[] = {
           "after bus-off, frames from the drive count as recovery only after this"),
     CFG_B(S, b.lockstep, "bridge", "lockstep", "false",
           "SYNC only on commands once the first has come (the simulator steps on each SYNC)"),
+    CFG_I(S, b.torque_tolerance, "bridge", "torque_tolerance", "10", 0, 32767, "per mille",
+          "torque actual outside the targets of the two SYNCs before it by more: a fault"),
+    CFG_D(S, b.readback_period, "bridge", "readback_period", "1", 0, 3600, "s",
+          "the drive's safety objects (mode, torque limit, abort reaction, heartbeat, watchdog) "
+          "read back by SDO this often while running (0: only after boot)"),
+    CFG_E(S, b.intrusion_warn, "bridge", "intrusion", "fault", intrusion_names,
+          "another node's NMT, SYNC, RPDO or SDO write to the drive: fault (the drive halted "
+          "until a reset) or warn (counted and reported)"),
+    CFG_B(S, b.auto_reset, "bridge", "auto_reset", "false",
+          "a fault of the drive or of its bus is reset without the operator after "
+          "bridge.boot_retry (off: only an operator FAULT_RESET clears it)"),
     CFG_D(S, publish_period, "bridge", "publish_period", "0.02", 0.001, 10, "s",
           "PENDULUM_DRIVE at least this often (and on every change)"),
     CFG_I(S, priority, "bridge", "priority", "45", 0, 99, "",
@@ -54,7 +67,8 @@ static const struct cfg_key keys[] = {
 
     CFG_S(S, lcm_url, "lcm", "url", "", "LCM URL (empty: $LCM_DEFAULT_URL or liblcm's default)"),
     BUS_CFG_FOLLOW_KEYS(S),
-    BUS_CFG_AUTH_KEY(S, "force commands"),
+    BUS_CFG_AUTH_KEY(S, "force commands, operator commands and PENDULUM_DRIVE"),
+    BUS_CFG_REPLAY_WINDOW(S),
 };
 
 int canbridge_settings_load(struct canbridge_settings *s, struct cfg *c, const char *config_path,

@@ -20,6 +20,7 @@ struct canbridge_settings {
     double bus_quiet;          /* s without the followed source before another is taken up */
     char key_file[256];        /* [auth] the shared key's file or credential name, "": off */
     struct auth_key key;       /* loaded by canbridge_settings_load */
+    double replay_window;      /* [auth] s: how old a signed message may be */
 };
 
 /** Defaults, then @p config_path (may be NULL), then each of @p sets, then the checks across

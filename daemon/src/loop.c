@@ -24,6 +24,7 @@
 #include "planner.h"
 #include "supervisor.h"
 #include "pendulum_ctrl_status_t.h"
+#include "pendulum_drive_status_t.h"
 #include "pendulum_force_cmd_t.h"
 #include "pendulum_q8_sample_t.h"
 
@@ -114,6 +115,8 @@ struct loop {
     struct ctl_output out;       /* the last solve */
     int last_control;            /* the last period solved on the active reference */
     enum mpc_status last_status; /* ... with this status */
+
+    struct drive_view drive;     /* the drive link, as last read (sense_drive) */
 
     /* One commander: the others on PENDULUM_FORCE; with authentication, the card followed. */
     struct cmdr_rivals rivals;
@@ -495,6 +498,28 @@ static void decode_sample(struct loop *l, double *q1, double *q2)
     l->tm.part_ns[LOOP_PART_DECODE] += (int32_t)(os_mono_ns() - t0);
 }
 
+/* How a drive fault ended, as the bridge says (drive_status_t.RESET_*). */
+static const char *drive_reset_words(int last_reset)
+{
+    switch (last_reset) {
+    case PENDULUM_DRIVE_STATUS_T_RESET_OPERATOR: return "reset by the operator";
+    case PENDULUM_DRIVE_STATUS_T_RESET_AUTO: return "reset automatically (bridge.auto_reset)";
+    case PENDULUM_DRIVE_STATUS_T_RESET_LINK: return "the link recovered by itself";
+    default: return "cleared";
+    }
+}
+
+/* The drive link as the status side last took it (a copy kept when the writer is busy). */
+static void sense_drive(struct loop *l, struct sup_input *in)
+{
+    const int was = l->drive.fault;
+    drive_read(&l->sh->drive, &l->drive);
+    in->drive_fault = l->drive.fault;
+    in->drive_code = l->drive.code;
+    in->drive_reason = l->drive.reason;
+    in->drive_back = was && !l->drive.fault ? drive_reset_words(l->drive.last_reset) : NULL;
+}
+
 /* Sense: what came in since the last period (samples, drive, operator), as supervisor input. */
 static void sense(struct loop *l, struct sup_input *in)
 {
@@ -513,8 +538,7 @@ static void sense(struct loop *l, struct sup_input *in)
         in->plant_restarted = 1;
     }
     struct loop_shared *sh = l->sh;
-    in->drive_fault = atomic_load_explicit(&sh->drive_fault, memory_order_relaxed);
-    in->drive_code = atomic_load_explicit(&sh->drive_code, memory_order_relaxed);
+    sense_drive(l, in);
     const long long seen = atomic_load_explicit(&sh->drive_seen_ns, memory_order_relaxed);
     in->drive_age = seen ? (double)(os_mono_ns() - seen) * 1e-9 : INFINITY;
     /* Another controller that started earlier commands this bus: this one refuses. */

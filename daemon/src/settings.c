@@ -123,7 +123,8 @@ static const struct cfg_key keys[] = {
     CFG_D(S, commander_timeout, "bus", "commander_timeout", "0.5", 0.01, 60, "s",
           "another controller on PENDULUM_FORCE unheard this long is gone; while it is heard "
           "and started earlier, this one does not command (SAFE, FAULT_COMMANDER)"),
-    BUS_CFG_AUTH_KEY(S, "samples and force commands"),
+    BUS_CFG_AUTH_KEY(S, "samples, force commands, the drive's status and operator commands"),
+    BUS_CFG_REPLAY_WINDOW(S),
 
     MODEL_CFG_KEYS(S, model, "model"),
 

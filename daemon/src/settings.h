@@ -76,6 +76,7 @@ struct daemon_settings {
     /* [auth] */
     char key_file[256];        /* the shared key's file or credential name, "": off */
     struct auth_key key;       /* loaded by settings_load */
+    double replay_window;      /* [auth] s: how old a signed message may be */
     /* the library's structures, filled from the keys above and their own sections */
     struct model_params model;
     struct ref_config ref;

@@ -59,32 +59,50 @@ struct loop_snapshot {
     struct loop_commander cmdr;
 };
 
-struct snapshot_lock {
-    atomic_uint seq;
-    struct loop_snapshot data;
+/*
+ * A seqlock over one TYPE, written by one thread and read by any: PREFIX_lock, PREFIX_write, and
+ * PREFIX_read (1 with a consistent copy, 0 when the writer was busy: try again, or keep the
+ * last copy).
+ */
+#define SEQLOCK(prefix, type)                                                                 \
+    struct prefix##_lock {                                                                    \
+        atomic_uint seq;                                                                      \
+        type data;                                                                            \
+    };                                                                                        \
+    static inline void prefix##_write(struct prefix##_lock *l, const type *s)                 \
+    {                                                                                         \
+        unsigned v = atomic_load_explicit(&l->seq, memory_order_relaxed);                     \
+        atomic_store_explicit(&l->seq, v + 1, memory_order_relaxed);                          \
+        atomic_thread_fence(memory_order_release);                                            \
+        memcpy(&l->data, s, sizeof *s);                                                       \
+        atomic_thread_fence(memory_order_release);                                            \
+        atomic_store_explicit(&l->seq, v + 2, memory_order_release);                          \
+    }                                                                                         \
+    static inline int prefix##_read(struct prefix##_lock *l, type *out)                       \
+    {                                                                                         \
+        unsigned v1 = atomic_load_explicit(&l->seq, memory_order_acquire);                    \
+        if (v1 & 1u) {                                                                        \
+            return 0;                                                                         \
+        }                                                                                     \
+        memcpy(out, &l->data, sizeof *out);                                                   \
+        atomic_thread_fence(memory_order_acquire);                                            \
+        return atomic_load_explicit(&l->seq, memory_order_relaxed) == v1;                     \
+    }
+
+SEQLOCK(snapshot, struct loop_snapshot)
+
+/* The drive link as the CAN bridge's last PENDULUM_DRIVE says, decoded by the status thread (its
+ * strings' decoding allocates), read by the loop every period. */
+struct drive_view {
+    int fault;                  /* the bridge reports FAULT or FAULT_REACTION */
+    int code;                   /* the drive's CiA 402 error code */
+    int link_fault;             /* drive_status_t.LINK_* */
+    int reset_required;         /* the drive is HALTED until an operator FAULT_RESET */
+    int last_reset;             /* drive_status_t.RESET_*: how the last fault ended */
+    char reason[128];           /* the bridge's words for the fault ("" none) */
 };
 
-static inline void snapshot_write(struct snapshot_lock *l, const struct loop_snapshot *s)
-{
-    unsigned v = atomic_load_explicit(&l->seq, memory_order_relaxed);
-    atomic_store_explicit(&l->seq, v + 1, memory_order_relaxed);
-    atomic_thread_fence(memory_order_release);
-    memcpy(&l->data, s, sizeof *s);
-    atomic_thread_fence(memory_order_release);
-    atomic_store_explicit(&l->seq, v + 2, memory_order_release);
-}
-
-/** @return 1 when @p out is a consistent copy, 0 when the writer was busy (try again). */
-static inline int snapshot_read(struct snapshot_lock *l, struct loop_snapshot *out)
-{
-    unsigned v1 = atomic_load_explicit(&l->seq, memory_order_acquire);
-    if (v1 & 1u) {
-        return 0;
-    }
-    memcpy(out, &l->data, sizeof *out);
-    atomic_thread_fence(memory_order_acquire);
-    return atomic_load_explicit(&l->seq, memory_order_relaxed) == v1;
-}
+SEQLOCK(drive, struct drive_view)
 
 /*
  * One single-producer single-consumer ring of SIZE items of TYPE, lock-free: PREFIX_ring, with
@@ -180,12 +198,14 @@ struct loop_shared {
     atomic_int ready;           /* the loop has started its periods (sd_notify READY=1) */
     atomic_int exited;          /* the loop has sent its last zero and left */
     atomic_uint_fast64_t heartbeat;  /* +1 at every wake-up of the loop */
-    /* The drive's state, decoded by the status thread (its messages carry strings, whose
-     * decoding allocates), read by the loop every period. */
-    atomic_int drive_fault;     /* the drive reports FAULT or FAULT_REACTION */
-    atomic_int drive_code;      /* its CiA 402 error code */
-    atomic_long drive_malformed;/* PENDULUM_DRIVE messages that did not decode */
-    atomic_llong drive_seen_ns; /* CLOCK_MONOTONIC of the last drive status, 0 none yet */
+    /* The drive link (struct drive_view), and when its last status arrived: CLOCK_MONOTONIC of
+     * the datagram as the kernel stamped it, so that the status thread's own delay in taking
+     * it does not add to the drive's silence. 0: none yet. */
+    struct drive_lock drive;
+    atomic_llong drive_seen_ns;
+    /* PENDULUM_DRIVE messages refused: not decoded; with a key, without a valid MAC; from
+     * another bridge than the one followed; replayed. */
+    atomic_long drive_malformed, drive_forged, drive_foreign, drive_replayed;
     /* Another controller publishes forces on the bus (set by its detection; 0 until then). */
     atomic_int second_commander;
     /* An eventfd (non-blocking) the loop writes after each event: wakes the status thread
@@ -194,6 +214,8 @@ struct loop_shared {
     struct event_ring events;
     struct command_ring commands;
     atomic_long commands_malformed; /* PENDULUM_OPERATOR messages not understood */
+    atomic_long commands_forged;    /* ... with a key, without a valid MAC */
+    atomic_long commands_replayed;  /* ... with a key, a copy or too old (opcmd.h) */
     struct snapshot_lock snap;
     struct timing_ring timing;
     struct latency_ring sample_to_force;

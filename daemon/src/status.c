@@ -7,8 +7,10 @@
 #include <sys/eventfd.h>
 #include <unistd.h>
 
+#include "pendulum/auth.h"
 #include "pendulum/commander.h"
 #include "pendulum/msg_guard.h"
+#include "pendulum/opcmd.h"
 #include "pendulum/os.h"
 #include "pendulum/summary.h"
 #include "pendulum_ctrl_status_t.h"
@@ -16,14 +18,6 @@
 #include "pendulum_drive_status_t.h"
 #include "pendulum_operator_cmd_t.h"
 
-/* Where drive_status_t's one string (state_name) starts in the encoded message: fingerprint 8,
- * utime 8, seq 8, statusword 2, controlword 2, state 1; and the fixed fields after it: op_mode 1,
- * torque_target 2, torque_actual 2, force_actual 8, error_code 2, four int64 counters 32,
- * bus_state 1, link_fault 1, emcy_code 2, four int64 (error frames, EMCYs, sample, recoveries) 32,
- * four int64 (commander, foreign, forged, replayed commands) 32.
- * tests/lcm/test_codec.cc checks both against the generated encoder. */
-#define DRIVE_STRING_OFFSET 29
-#define DRIVE_STRING_TAIL 115
 /* A drain of the status socket hands the thread back after this long, to publish events. */
 #define STATUS_DRAIN_NS 20000000
 
@@ -39,15 +33,23 @@ static const char *const part_names[STATUS_PARTS] = {
  * what it costs to get a sample in and a force out. */
 static const int part_is_control[STATUS_PARTS] = {0, 0, 1, 1, 1, 1, 0, 0};
 
+/* CLOCK_MONOTONIC of a datagram's arrival as the kernel stamped it (SO_TIMESTAMPNS, the wall
+ * clock: lcm_rx.h), not of this thread's taking it. */
+static int64_t arrival_ns(const lcm_recv_buf_t *rbuf)
+{
+    return os_mono_ns() - (os_wall_us() - rbuf->recv_utime) * 1000;
+}
+
+/* PENDULUM_DRIVE (lcm_rx checked it against msg_layouts first): with a key, only the signed
+ * status of the one bridge followed (the first heard after a quiet bus) counts. */
 static void on_drive(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
 {
     struct status *st = user;
     pendulum_drive_status_t m;
     (void)channel;
     memset(&m, 0, sizeof m);
-    if (!msg_strings_fit(rbuf->data, (int)rbuf->data_size, DRIVE_STRING_OFFSET, 1,
-                         DRIVE_STRING_TAIL)) {
-        atomic_fetch_add(&st->sh->drive_malformed, 1);
+    if (!auth_verify(&st->s->key, rbuf->data, rbuf->data_size)) {
+        atomic_fetch_add(&st->sh->drive_forged, 1);
         return;
     }
     if (pendulum_drive_status_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) < 0) {
@@ -56,15 +58,35 @@ static void on_drive(const lcm_recv_buf_t *rbuf, const char *channel, void *user
         atomic_fetch_add(&st->sh->drive_malformed, 1);
         return;
     }
-    const int fault = m.state == PENDULUM_DRIVE_STATUS_T_STATE_FAULT ||
-                      m.state == PENDULUM_DRIVE_STATUS_T_STATE_FAULT_REACTION;
-    atomic_store(&st->sh->drive_seen_ns, os_mono_ns());
-    atomic_store(&st->sh->drive_code, (uint16_t)m.error_code);
-    atomic_store(&st->sh->drive_fault, fault);
+    switch (cmdr_follow_check(&st->bridge, m.source_id, m.source_start, m.seq, os_mono_ns())) {
+    case CMDR_OURS:
+        break;
+    case CMDR_FOREIGN:
+        atomic_fetch_add(&st->sh->drive_foreign, 1);
+        pendulum_drive_status_t_decode_cleanup(&m);
+        return;
+    case CMDR_REPLAYED:
+        atomic_fetch_add(&st->sh->drive_replayed, 1);
+        pendulum_drive_status_t_decode_cleanup(&m);
+        return;
+    }
+    struct drive_view v = {
+        .fault = m.state == PENDULUM_DRIVE_STATUS_T_STATE_FAULT ||
+                 m.state == PENDULUM_DRIVE_STATUS_T_STATE_FAULT_REACTION,
+        .code = (uint16_t)m.error_code,
+        .link_fault = m.link_fault,
+        .reset_required = m.reset_required,
+        .last_reset = m.last_reset,
+    };
+    snprintf(v.reason, sizeof v.reason, "%s", m.fault_reason ? m.fault_reason : "");
+    drive_write(&st->sh->drive, &v);
+    atomic_store(&st->sh->drive_seen_ns, arrival_ns(rbuf));
     pendulum_drive_status_t_decode_cleanup(&m);
 }
 
-/* An operator command is handed to the loop as it is; the supervisor decides what it means. */
+/* An operator command is handed to the loop as it is; the supervisor decides what it means.
+ * With a key, only a signed one that is no copy (opcmd.h); those refused are counted, without a
+ * line each: a flood of them writes nothing. */
 static void on_operator(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
 {
     struct status *st = user;
@@ -73,6 +95,17 @@ static void on_operator(const lcm_recv_buf_t *rbuf, const char *channel, void *u
     if (pendulum_operator_cmd_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) < 0 ||
         m.command < PENDULUM_OPERATOR_CMD_T_CMD_ARM || m.command > PENDULUM_OPERATOR_CMD_T_CMD_START) {
         atomic_fetch_add(&st->sh->commands_malformed, 1);
+        return;
+    }
+    switch (opcmd_check(&st->operators, rbuf->data, rbuf->data_size, m.source_id,
+                        m.source_start, m.seq, m.utime, os_wall_us())) {
+    case OPCMD_OK:
+        break;
+    case OPCMD_FORGED:
+        atomic_fetch_add(&st->sh->commands_forged, 1);
+        return;
+    case OPCMD_REPLAYED:
+        atomic_fetch_add(&st->sh->commands_replayed, 1);
         return;
     }
     const int command = m.command;
@@ -98,6 +131,20 @@ static int64_t malformed_total(const struct status *st, const struct loop_snapsh
     return snap->n.msgs_malformed + snap->n.rx.malformed + snap->n.rx.oversized + r->malformed +
            r->oversized + atomic_load(&st->sh->drive_malformed) +
            atomic_load(&st->sh->commands_malformed);
+}
+
+/* Messages refused by authentication on every channel the daemon takes: samples and forces
+ * (the loop's), the drive's status and operator commands (this side's). */
+static int64_t forged_total(const struct status *st, const struct loop_snapshot *snap)
+{
+    return snap->cmdr.msgs_forged + atomic_load(&st->sh->drive_forged) +
+           atomic_load(&st->sh->commands_forged);
+}
+
+static int64_t replayed_total(const struct status *st, const struct loop_snapshot *snap)
+{
+    return snap->cmdr.msgs_replayed + atomic_load(&st->sh->drive_replayed) +
+           atomic_load(&st->sh->commands_replayed);
 }
 
 /* Every event the loop made, on PENDULUM_EVENT and in the journal, as soon as it is seen. */
@@ -157,6 +204,9 @@ int status_init(struct status *st, const struct daemon_settings *s, struct loop_
      * in a queue (liblcm keeps 30 a subscription and drops the rest uncounted). */
     lcm_rx_subscribe(&st->rx, "PENDULUM_DRIVE", MSG_DRIVE_STATUS, on_drive, st);
     lcm_rx_subscribe(&st->rx, "PENDULUM_OPERATOR", MSG_OPERATOR_CMD, on_operator, st);
+    /* One bridge: the first heard after a quiet bus; with a key its counter must advance. */
+    cmdr_follow_init(&st->bridge, 0, s->commander_timeout, s->key.on);
+    opcmd_guard_init(&st->operators, &s->key, s->replay_window);
     return 0;
 }
 
@@ -382,8 +432,8 @@ static void publish_ctrl(struct status *st, int whole_run)
     m.other_source_id = snap.cmdr.other_id;
     m.other_source_start = snap.cmdr.other_start;
     m.forces_foreign = snap.cmdr.forces_foreign;
-    m.msgs_forged = snap.cmdr.msgs_forged;
-    m.msgs_replayed = snap.cmdr.msgs_replayed;
+    m.msgs_forged = forged_total(st, &snap);
+    m.msgs_replayed = replayed_total(st, &snap);
     m.sample_to_force_p50_us = fs[0];
     m.sample_to_force_p99_us = fs[1];
     m.sample_to_force_max_us = fs[2];
@@ -590,8 +640,14 @@ int status_write_summary(struct status *st, const char *path, int exit_status)
     summary_int(&j, "commander", snap.cmdr.role);
     summary_int(&j, "other_source_id", snap.cmdr.other_id);
     summary_int(&j, "forces_foreign", snap.cmdr.forces_foreign);
-    summary_int(&j, "msgs_forged", snap.cmdr.msgs_forged);
-    summary_int(&j, "msgs_replayed", snap.cmdr.msgs_replayed);
+    summary_int(&j, "msgs_forged", forged_total(st, &snap));
+    summary_int(&j, "msgs_replayed", replayed_total(st, &snap));
+    /* ... and by channel: PENDULUM_DRIVE (and another bridge's), PENDULUM_OPERATOR */
+    summary_int(&j, "drive_forged", atomic_load(&st->sh->drive_forged));
+    summary_int(&j, "drive_replayed", atomic_load(&st->sh->drive_replayed));
+    summary_int(&j, "drive_foreign", atomic_load(&st->sh->drive_foreign));
+    summary_int(&j, "commands_forged", atomic_load(&st->sh->commands_forged));
+    summary_int(&j, "commands_replayed", atomic_load(&st->sh->commands_replayed));
     summary_int(&j, "phase_locks", n->phase_locks);
     summary_int(&j, "forces_superseded", n->forces_superseded);
     summary_int(&j, "sample_waits", n->sample_waits);

@@ -10,7 +10,9 @@
 #include <signal.h>
 #include <stdio.h>
 
+#include "pendulum/commander.h"
 #include "pendulum/lcm_rx.h"
+#include "pendulum/opcmd.h"
 #include "pendulum/quantile.h"
 #include "settings.h"
 #include "shared.h"
@@ -41,6 +43,8 @@ struct status {
     int told_role;               /* the commander role and other source last logged */
     int64_t told_other;
     int cpu_latency_held_us;     /* the PM QoS request main() holds, -1: none */
+    struct cmdr_follow bridge;   /* the CAN bridge followed on PENDULUM_DRIVE */
+    struct opcmd_guard operators;/* who may give an operator command */
 };
 
 int status_init(struct status *st, const struct daemon_settings *s, struct loop_shared *sh);

@@ -370,9 +370,12 @@ static void on_samples_back(struct sup_ctx *c)
     }
 }
 
+/* No drive status for drive_timeout by the next period: a dead bridge is found within the
+ * timeout of its last PENDULUM_DRIVE, never a period after it. */
 static int drive_stale(const struct sup_ctx *c)
 {
-    return c->cfg->drive_timeout > 0.0 && !(c->in->drive_age <= c->cfg->drive_timeout);
+    return c->cfg->drive_timeout > 0.0 &&
+           !(c->in->drive_age + c->cfg->period <= c->cfg->drive_timeout + 1e-9);
 }
 
 #define NOT_ARMED "not armed: ARM to start"
@@ -409,6 +412,10 @@ static void in_safe(struct sup_ctx *c, int valid)
     const int centred = !st->homed || fabs(x[0]) < cfg->track_limit - CENTRED_MARGIN;
     st->safe_time += cfg->period;
     st->clear_time = cause_gone && centred ? st->clear_time + cfg->period : 0.0;
+    if (c->in->drive_back && st->fault_code == PENDULUM_CTRL_STATUS_T_FAULT_DRIVE) {
+        /* The event of the drive's reset, with its cause; the recovery follows as always. */
+        say(c, "the drive link is back (%s): starting again once settled", c->in->drive_back);
+    }
     if (!st->armed) {
         return;
     }
@@ -449,6 +456,9 @@ static int cut(struct sup_ctx *c, int valid, int track)
     } else if (track && fabs(in->x[0]) > cfg->track_limit) {
         set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_TRACK_LIMIT,
                  "cart at %.3f m, beyond the track limit %.3f m", in->x[0], cfg->track_limit);
+    } else if (in->drive_fault && in->drive_reason && in->drive_reason[0]) {
+        set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_DRIVE, "the drive link: %s",
+                 in->drive_reason);
     } else if (in->drive_fault) {
         set_mode(c, SAFE, PENDULUM_CTRL_STATUS_T_FAULT_DRIVE,
                  "the drive reports a fault (error code 0x%04x)", in->drive_code & 0xffff);

@@ -93,7 +93,8 @@ struct sup_config {
     double recentre_force;    /* N: SAFE's re-centring move, 0: none */
     double max_rate;          /* rad/s: a faster rod is an impossible estimate */
     double track_limit;       /* m: |q1| beyond this cuts the force */
-    double drive_timeout;     /* s without drive status: SAFE; 0: no drive configured */
+    double drive_timeout;     /* s without drive status: SAFE by then (the period that would
+                                 pass it goes to SAFE); 0: no drive configured */
     double plan_lead;         /* s: a plan is for the state this far ahead (doubled when late) */
     double plan_timeout;      /* s after the first request without a usable plan: SAFE */
     int arm_at_start;         /* armed from the start */
@@ -142,6 +143,8 @@ struct sup_input {
     double x[MODEL_NX];       /* the state estimate */
     int drive_fault;          /* the drive reports FAULT */
     int drive_code;           /* its error code, for the reason */
+    const char *drive_reason; /* the drive link's words for it ("" or NULL: none) */
+    const char *drive_back;   /* the drive fault ended this period: how (NULL: it did not) */
     double drive_age;         /* s since the last drive status (used if cfg drive_timeout > 0) */
     enum sup_plan plan;
     enum ref_status plan_status; /* with SUP_PLAN_FAILED */

@@ -19,6 +19,7 @@ Timing in a guest is judged only loosely and against cyclictest in the same gues
 import json
 import os
 import re
+import shutil
 import signal
 import socket
 import struct
@@ -148,10 +149,17 @@ def sim_proc(logdir, *sets, lockstep=False, duration=0):
 
 
 class Candump:
-    """candump -L of vcan0 (error frames too) into a file, parsed into (t, id, data, err)."""
+    """candump -L of vcan0 (error frames too) into a file, parsed into (t, id, data, err).
+
+    In the guest it writes into the guest's own /tmp (a tmpfs) and the file is copied into the
+    log folder at the end: the folder is on hostfs, where each of candump's writes is a slow
+    call into the host, and UML's kernel, which preempts nothing inside a system call, held
+    the real-time programs up behind them (gaps of 10-50 ms in the samples while it ran)."""
 
     def __init__(self, logdir):
-        self.path = os.path.join(logdir, "candump.log")
+        self.keep = os.path.join(logdir, "candump.log")
+        in_guest = os.environ.get("PENDULUM_IN_GUEST") == "uml"
+        self.path = ("/tmp/candump-%d.log" % os.getpid()) if in_guest else self.keep
         self.f = open(self.path, "w")
         self.p = subprocess.Popen(["candump", "-L", IFACE + ",0:0,#FFFFFFFF"],
                                   stdout=self.f, stderr=subprocess.DEVNULL)
@@ -161,6 +169,10 @@ class Candump:
         self.p.send_signal(signal.SIGTERM)
         self.p.wait(5)
         self.f.close()
+        if self.path != self.keep:
+            shutil.copyfile(self.path, self.keep)
+            os.remove(self.path)
+            self.path = self.keep
         rows = []
         for line in open(self.path):
             m = re.match(r"\((\d+\.\d+)\) \S+ ([0-9A-F]+)#([0-9A-F]*)", line.strip())
@@ -280,6 +292,8 @@ class Cia402LocalDrive:
         tp["Statusword"].raw = self.SW[s]
         tp["Torque actual value"].raw = t
         tp["Modes of operation display"].raw = self.node.sdo[0x6060].raw
+        # 0x2002, as the EDS has it: the low 8 bits of the sample the RPDO applied named.
+        tp["Sample sequence echo"].raw = self.node.rpdo[1]["Sample sequence"].raw & 0xFF
         tp.transmit()
 
 
@@ -689,6 +703,7 @@ def test_bridge_killed_the_watchdog_zeroes_the_torque(logdir):
         truth = list(drives.truth)
     finally:
         stop.set()
+        b.stop()
         assert sim.stop() == 0
         drives.close()
         rows = dump.stop()

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <ios>
 #include <cstring>
+#include <string>
 #include <vector>
 
 #include <linux/can.h>
@@ -51,7 +52,10 @@ protected:
         for (int i = 0; i < ms; i++) {
             now += MS;
             if (bridge_alive) {
-                if (commanding && (now / MS) % 5 == 0) bridge_command(&b, force, 1, seq++, now);
+                if (commanding && (now / MS) % 5 == 0) {
+                    bridge_command(&b, force, 1, seq++, now);
+                    bridge_command_end(&b, now);
+                }
                 bridge_tick(&b, now);
             }
             dcan_tick(&d, now);
@@ -111,17 +115,25 @@ TEST_F(Link, WatchdogStopsTheDriveWhenTheBridgeDies)
     EXPECT_EQ(b.phase, BRIDGE_RUN);
 }
 
-TEST_F(Link, TorqueLimitIsTheDrives)
+TEST_F(Link, TorqueLimitIsTheDrivesAndTheBridgeSeesItClip)
 {
     bc.scale.max_permille = 32767;  // the bridge would pass 1000 per mille...
     bridge_init(&b, &bc, now);
     bridge_link(&b, 1, now);
     run(300);
     ASSERT_EQ(b.phase, BRIDGE_RUN);
-    d.max_torque = 600;  // ...but the drive's own limit is 30 N
-    run(50, 50.0, true);
-    EXPECT_EQ(d.target, 600);
-    EXPECT_NEAR(cart_force, 30.0, 1e-6);
+    d.max_torque = 600;  // ...but the drive's own limit is 30 N (changed behind the bridge)
+    bridge_command(&b, 50.0, 1, seq++, now);
+    bridge_command_end(&b, now);
+    exchange();
+    // Clipped at the drive, statusword bit 11 in the TPDO: the bridge halted the drive at once.
+    EXPECT_EQ(b.phase, BRIDGE_HALTED);
+    EXPECT_EQ(b.fault, BRIDGE_FAULT_MISMATCH);
+    EXPECT_NE(std::string(b.reason).find("clips 1000"), std::string::npos) << b.reason;
+    EXPECT_EQ(d.target, 0);
+    EXPECT_EQ(d.nmt, CO_STATE_STOPPED);
+    run(20);
+    EXPECT_NEAR(cart_force, 0.0, 1e-6);
 }
 
 TEST_F(Link, ConsumerHeartbeatLossStopsTheDrive)

@@ -93,7 +93,7 @@ def test_garbage_on_every_channel_is_counted_and_survived(tmp_path):
     valid = {"PENDULUM_Q8": unsigned(q8_sample_t()).encode(),
              "PENDULUM_FORCE": unsigned(force_cmd_t()).encode(),
              "PENDULUM_TRUTH": plant_truth_t().encode(), "PENDULUM_CTRL": ctrl_status_t().encode(),
-             "PENDULUM_DRIVE": drive_status_t().encode(),
+             "PENDULUM_DRIVE": unsigned(drive_status_t()).encode(),
              "PENDULUM_OPERATOR": unsigned(operator_cmd_t()).encode()}
     # Foreign: a well-formed message of another type on each channel.
     q8 = unsigned(q8_sample_t()).encode()
@@ -131,7 +131,7 @@ def test_drive_fault_cuts_the_force_and_recovers(tmp_path):
         r.start()
         assert r.wait_until(lambda: balanced_since(r.rec, 1.0), 30)
         pub = lcm.LCM(hil.LCM_URL)
-        m = drive_status_t()
+        m = unsigned(drive_status_t())
         m.state = drive_status_t.STATE_FAULT
         m.state_name = "FAULT"
         m.error_code = 0x2310  # CiA 402: continuous over-current
@@ -147,6 +147,7 @@ def test_drive_fault_cuts_the_force_and_recovers(tmp_path):
         m.state = drive_status_t.STATE_OPERATION_ENABLED
         m.state_name = "OPERATION_ENABLED"
         m.error_code = 0
+        m.seq += 1
         pub.publish("PENDULUM_DRIVE", m.encode())
         # The rod fell while the force was off; it is swung up again from where it is, or
         # caught where its swing brings it back into the balance region: one recovery either way.

@@ -64,6 +64,7 @@ int main(int argc, char **argv)
         ds.statusword = 0x0237;
         ds.state = 4;
         ds.state_name = state_name;
+        ds.fault_reason = "";
         ds.torque_actual = (int16_t)(-10 * i);
         ds.frames_rx = 7 * i;
 

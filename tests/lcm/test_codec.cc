@@ -179,23 +179,27 @@ TEST(Codec, DriveStatusRoundTrip)
     pendulum_drive_status_t m;
     std::memset(&m, 0, sizeof m);
     char name[] = "FAULT";
+    char why[] = "an RPDO for node 1 from another node";
     m.statusword = 0x0008;
     m.state = PENDULUM_DRIVE_STATUS_T_STATE_FAULT;
     m.state_name = name;
+    m.fault_reason = why;
     m.torque_actual = -1000;
     m.error_code = (int16_t)0x2310;
     auto buf = encode(m);
     pendulum_drive_status_t d;
     ASSERT_EQ(Codec<pendulum_drive_status_t>::decode(buf.data(), (int)buf.size(), &d), (int)buf.size());
     EXPECT_STREQ(d.state_name, "FAULT");
+    EXPECT_STREQ(d.fault_reason, why);
     EXPECT_EQ(d.state, PENDULUM_DRIVE_STATUS_T_STATE_FAULT);
     EXPECT_EQ(d.torque_actual, -1000);
     EXPECT_EQ(d.error_code, (int16_t)0x2310);
     Codec<pendulum_drive_status_t>::cleanup(&d);
-    // The daemon's layout of drive_status_t (daemon/src/status.c): the string at 29, 115 bytes
-    // after it. The encoded size proves both.
-    const StringLayout sl = {29, 1, 115};
-    EXPECT_EQ((int)buf.size(), 29 + 4 + (int)std::strlen(name) + 1 + 115);
+    // Its layout (msg_layouts): the strings at 29, 255 bytes after them. The encoded size
+    // proves both.
+    const StringLayout sl = {29, 2, 255};
+    EXPECT_EQ((int)buf.size(),
+              29 + 4 + (int)std::strlen(name) + 1 + 4 + (int)std::strlen(why) + 1 + 255);
     EXPECT_TRUE(msg_strings_fit(buf.data(), (int)buf.size(), sl.offset, sl.n, sl.tail));
     for (int32_t bad : {0, -1, 0x7fffffff, (int32_t)0x90000000, 7}) {
         std::vector<uint8_t> b = buf;
@@ -286,6 +290,7 @@ TEST(Codec, LayoutsAndMaxSizesMatchTheEncoder)
     expect_layout<pendulum_drive_status_t>(MSG_DRIVE_STATUS,
                                            [](pendulum_drive_status_t *m, char **s) {
                                                m->state_name = s[0];
+                                               m->fault_reason = s[1];
                                            });
 }
 

@@ -26,6 +26,13 @@
           "shared key of HMAC-SHA256 over " signed_msgs " (16 to 4096 bytes; a name without "    \
           "'/' is a systemd credential in $CREDENTIALS_DIRECTORY); empty: off")
 
+/* For member `replay_window` (double, s) of T: how old a signed message may be. */
+#define BUS_CFG_REPLAY_WINDOW(T)                                                                 \
+    CFG_D(T, replay_window, "auth", "replay_window", "1", 0.01, 3600, "s",                       \
+          "with a key: a signed message whose utime is older than this before the receiver's "   \
+          "start (an operator command: before now) is a replay; the hosts' clocks must agree "   \
+          "within it")
+
 /**
  * Parses [bus] commander @p commander into @p id (0 when empty).
  * @return 0, or -1 with @p e filled against the line that set bus.commander.

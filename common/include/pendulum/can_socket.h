@@ -25,9 +25,11 @@ extern "C" {
 /* The largest receive filter a socket takes (identifiers, or id/mask pairs). */
 #define CANSOCK_FILTERS_MAX 16
 
-/** One accepted identifier (11 bit, data frames; an exact match). */
+/** Accepted identifiers (11 bit, data frames): those equal to @c id under @c mask (0: every
+ *  bit, an exact match). */
 struct cansock_filter {
     uint32_t id;
+    uint32_t mask;
 };
 
 struct can_socket {
