@@ -264,6 +264,21 @@ static struct lcm_rx_frag *frag_slot(struct lcm_rx *rx, uint32_t addr, uint16_t 
     return oldest;
 }
 
+/* Every LCM sender cuts a message into consecutive pieces in fragment order. Fragments that
+ * each fit but leave a gap or overlap would make a message of bytes no one sent together (the
+ * gap holding an older message's). */
+static int tiled(const struct lcm_rx_frag *f)
+{
+    uint32_t at = 0;
+    for (int k = 0; k < f->count; k++) {
+        if (f->from[k] != at) {
+            return 0;
+        }
+        at = f->to[k];
+    }
+    return at == f->size;
+}
+
 static int on_fragment(struct lcm_rx *rx, int i, int truncated)
 {
     const uint8_t *b = rx->buf[i];
@@ -299,7 +314,7 @@ static int on_fragment(struct lcm_rx *rx, int i, int truncated)
         rx->n.foreign++;
         return 0;
     }
-    if (count == 0 || count > 64 || no >= count || size == 0 || offset > size ||
+    if (count == 0 || count > LCM_RX_FRAGS_MAX || no >= count || size == 0 || offset > size ||
         (uint32_t)dlen > size - offset) {
         rx->n.fragments_bad++;
         return 0;
@@ -313,6 +328,8 @@ static int on_fragment(struct lcm_rx *rx, int i, int truncated)
     }
     memcpy(f->data + offset, data, (size_t)dlen);
     f->have |= bit;
+    f->from[no] = (uint16_t)offset;
+    f->to[no] = (uint16_t)(offset + (uint32_t)dlen);
     f->recv_utime = rx->stamp_us[i];
     if (no == 0) {
         f->sub = sub;
@@ -322,6 +339,10 @@ static int on_fragment(struct lcm_rx *rx, int i, int truncated)
         return 0;
     }
     f->used = 0;
+    if (!tiled(f)) {
+        rx->n.fragments_bad++;
+        return 0;
+    }
     return deliver(rx, f->sub, f->data, (int)f->size, f->recv_utime);
 }
 

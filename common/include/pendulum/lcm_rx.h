@@ -54,9 +54,11 @@ extern "C" {
 #define LCM_RX_MSG_MAX 1024
 #define LCM_RX_CHANNEL_MAX 63
 #define LCM_RX_SUBS_MAX 4
-/* Datagrams read per recvmmsg call, and messages that may be in reassembly at once. */
+/* Datagrams read per recvmmsg call, messages that may be in reassembly at once, and the
+ * fragments one message may have. */
 #define LCM_RX_BATCH 16
 #define LCM_RX_FRAG_SLOTS 4
+#define LCM_RX_FRAGS_MAX 64
 /* A header of 20 bytes, a channel with its NUL, the largest message: anything longer cannot be
  * a message we take. One byte more, so that a datagram of exactly this size is told apart from a
  * truncated one. */
@@ -70,7 +72,9 @@ struct lcm_rx_counters {
     int64_t oversized;        /* on a subscribed channel, longer (or claimed longer) than its
                                * type's largest legal message: dropped before any copy */
     int64_t malformed;        /* on a subscribed channel, failed msg_check() */
-    int64_t fragments_bad;    /* a fragment that does not fit its message, or an orphan */
+    int64_t fragments_bad;    /* a fragment that does not fit its message (past its size, a
+                               * duplicate, a bad number), or a message whose fragments do not
+                               * tile it (a gap, an overlap, out of their order) */
     int64_t reassemblies_lost;/* a message in reassembly pushed out before it was complete */
     int64_t kernel_drops;     /* datagrams the kernel dropped: socket buffer full (SO_RXQ_OVFL) */
     int64_t drains_cut;       /* drains that stopped at their time limit with data left */
@@ -96,6 +100,7 @@ struct lcm_rx_frag {
     uint32_t size;            /* the whole message, bytes */
     uint16_t count;           /* fragments in the message */
     uint64_t have;            /* bitmap of the fragments received (at most 64) */
+    uint16_t from[LCM_RX_FRAGS_MAX], to[LCM_RX_FRAGS_MAX]; /* each one's bytes [from, to) */
     int sub;                  /* subscription, -1 while fragment 0 is still missing */
     int64_t recv_utime;
     uint64_t age;             /* for replacing the oldest slot */
