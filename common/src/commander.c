@@ -156,28 +156,50 @@ void cmdr_rivals_init(struct cmdr_rivals *r, int64_t self_id, int64_t self_start
     r->timeout_ns = (int64_t)(timeout_s * 1e9);
 }
 
+static int fresh(const struct cmdr_rivals *r, int64_t ns, int64_t now_ns)
+{
+    return now_ns - ns <= r->timeout_ns;
+}
+
+static void name_other(struct cmdr_rivals *r, int64_t id, int64_t start, int64_t ns)
+{
+    r->other_id = id;
+    r->other_start = start;
+    r->other_ns = ns;
+}
+
 int cmdr_rivals_heard(struct cmdr_rivals *r, int64_t id, int64_t start, int64_t now_ns)
 {
     if (id == r->self_id && start == r->self_start) {
         return 0;
     }
     r->foreign++;
-    const int stale = !r->heard || now_ns - r->other_ns > r->timeout_ns;
+    const int stale = !r->heard || !fresh(r, r->other_ns, now_ns);
     const int same = r->heard && id == r->other_id && start == r->other_start;
+    r->heard = 1;
+    r->last_ns = now_ns;
+    if (cmdr_precedes(start, id, r->self_start, r->self_id)) {
+        r->heard_ahead = 1;
+        r->ahead_id = id;
+        r->ahead_start = start;
+        r->ahead_ns = now_ns;
+    }
     if (stale || same || cmdr_precedes(start, id, r->other_start, r->other_id)) {
-        r->other_id = id;
-        r->other_start = start;
-        r->other_ns = now_ns;
-        r->heard = 1;
+        name_other(r, id, start, now_ns);
+    }
+    /* While one that commands before us is heard, the one named is such a one (the first
+     * commander named may have gone quiet while a later one of them still speaks). */
+    if (r->heard_ahead && fresh(r, r->ahead_ns, now_ns) &&
+        !cmdr_precedes(r->other_start, r->other_id, r->self_start, r->self_id)) {
+        name_other(r, r->ahead_id, r->ahead_start, r->ahead_ns);
     }
     return 1;
 }
 
 enum cmdr_role cmdr_rivals_role(const struct cmdr_rivals *r, int64_t now_ns)
 {
-    if (!r->heard || now_ns - r->other_ns > r->timeout_ns) {
-        return CMDR_ALONE;
+    if (r->heard_ahead && fresh(r, r->ahead_ns, now_ns)) {
+        return CMDR_YIELDS;
     }
-    return cmdr_precedes(r->other_start, r->other_id, r->self_start, r->self_id) ? CMDR_YIELDS
-                                                                                : CMDR_LEADS;
+    return r->heard && fresh(r, r->last_ns, now_ns) ? CMDR_LEADS : CMDR_ALONE;
 }

@@ -81,13 +81,21 @@ const char *cmdr_role_name(enum cmdr_role r);
 
 /**
  * A controller's view of the others on PENDULUM_FORCE. Its own echo (same id and start) is
- * not another. Of several others, the one that commands first is kept while it is heard.
+ * not another. The role is exact for any number of others: this controller yields while any
+ * one that commands before it (cmdr_precedes) was heard within the timeout, and leads while
+ * any other was; so of several controllers on one bus the one that started first commands,
+ * whatever order they are heard in and whichever of them falls silent. For the status, the
+ * other named (other_id, other_start) is the one that commands first of those heard, kept
+ * while it is heard, and while this controller yields it is one that commands before it.
  */
 struct cmdr_rivals {
     int64_t self_id, self_start;
     int64_t timeout_ns;
     int64_t other_id, other_start, other_ns; /* other_id 0 with heard 0: none yet */
-    int heard;
+    int heard;                 /* another was heard, last at last_ns */
+    int64_t last_ns;
+    int heard_ahead;           /* one that commands before this one was heard ... */
+    int64_t ahead_id, ahead_start, ahead_ns; /* ... the last such, and when */
     int64_t foreign;           /* PENDULUM_FORCE messages of other sources */
 };
 
