@@ -4,7 +4,9 @@
 
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <string>
+#include <sys/stat.h>
 #include <unistd.h>
 #include <vector>
 
@@ -157,4 +159,84 @@ TEST(Auth, KeyFileRules)
     std::remove(good.c_str());
     std::remove(short_.c_str());
     rmdir(dir);
+}
+
+namespace {
+
+// A folder of the test's own, removed with everything in it.
+struct TempDir {
+    std::string path;
+    TempDir()
+    {
+        char d[] = "/tmp/pendulum-auth-XXXXXX";
+        EXPECT_NE(mkdtemp(d), nullptr);
+        path = d;
+    }
+    ~TempDir() { EXPECT_EQ(std::system(("rm -rf '" + path + "'").c_str()), 0); }
+    // A file of @p bytes, mode 0600 (the rules of KeyFilePermissions below aside).
+    std::string file(const std::string &name, const std::vector<uint8_t> &bytes) const
+    {
+        const std::string p = path + "/" + name;
+        FILE *f = std::fopen(p.c_str(), "wb");
+        EXPECT_NE(f, nullptr);
+        if (!bytes.empty()) {
+            EXPECT_EQ(std::fwrite(bytes.data(), 1, bytes.size(), f), bytes.size());
+        }
+        std::fclose(f);
+        EXPECT_EQ(chmod(p.c_str(), 0600), 0);
+        return p;
+    }
+};
+
+std::vector<uint8_t> key_bytes(size_t n)
+{
+    std::vector<uint8_t> k(n);
+    for (size_t i = 0; i < n; i++) {
+        k[i] = (uint8_t)(i * 131 + 7);  // every byte counts: no run a truncation would keep
+    }
+    return k;
+}
+
+// The MAC a loaded key gives a message, against the same bytes set directly.
+bool loaded_key_is(const struct auth_key &k, const std::vector<uint8_t> &bytes)
+{
+    uint8_t a[64] = "the same message under both keys", b[64];
+    std::memcpy(b, a, sizeof a);
+    struct auth_key direct;
+    auth_key_set(&direct, bytes.data(), bytes.size());
+    auth_sign(&k, a, sizeof a);
+    auth_sign(&direct, b, sizeof b);
+    return std::memcmp(a, b, sizeof a) == 0;
+}
+
+}  // namespace
+
+TEST(Auth, KeyLengthBoundaries)
+{
+    TempDir d;
+    char msg[512];
+    struct auth_key k;
+    for (size_t n : {(size_t)AUTH_KEY_MIN, (size_t)AUTH_KEY_MIN + 1, (size_t)AUTH_KEY_MAX - 1,
+                     (size_t)AUTH_KEY_MAX}) {
+        const std::vector<uint8_t> bytes = key_bytes(n);
+        ASSERT_EQ(auth_key_load(&k, d.file("ok", bytes).c_str(), msg, sizeof msg), 0)
+            << n << " bytes: " << msg;
+        EXPECT_TRUE(k.on);
+        // The key is the file's bytes, every one of them (the MAC under it tells).
+        EXPECT_TRUE(loaded_key_is(k, bytes)) << n << " bytes";
+        std::vector<uint8_t> other = bytes;
+        other.back() ^= 1;
+        EXPECT_FALSE(loaded_key_is(k, other)) << n << " bytes: the last byte was not read";
+    }
+    for (size_t n : {(size_t)0, (size_t)1, (size_t)AUTH_KEY_MIN - 1, (size_t)AUTH_KEY_MAX + 1,
+                     (size_t)AUTH_KEY_MAX + 4096}) {
+        k.on = 1;
+        EXPECT_EQ(auth_key_load(&k, d.file("bad", key_bytes(n)).c_str(), msg, sizeof msg), -1)
+            << n << " bytes accepted";
+        EXPECT_FALSE(k.on) << n << " bytes";
+        EXPECT_NE(std::string(msg).find("16 to 4096 bytes"), std::string::npos) << msg;
+    }
+    // The limits are the ones the message and the help name.
+    EXPECT_EQ(AUTH_KEY_MIN, 16);
+    EXPECT_EQ(AUTH_KEY_MAX, 4096);
 }
