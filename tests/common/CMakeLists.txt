@@ -6,3 +6,5 @@ endforeach()
 # Both programs' configuration as a user meets it (the binaries, not the library).
 pendulum_add_pytest(common_config_programs FILE tests/common/test_config_programs.py LABELS unit
   TIMEOUT 120)
+# The key file rules of the C programs and of the Python tools, held to each other.
+pendulum_add_pytest(common_key_rules FILE tests/common/test_key_rules.py LABELS unit TIMEOUT 120)

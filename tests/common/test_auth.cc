@@ -139,6 +139,8 @@ TEST(Auth, KeyFileRules)
     f = std::fopen(short_.c_str(), "wb");
     std::fwrite("0123456789", 1, 10, f);
     std::fclose(f);
+    chmod(good.c_str(), 0600);  // a key file is its owner's alone (AKeyFileMustBeTheReadersAlone)
+    chmod(short_.c_str(), 0600);
 
     EXPECT_EQ(auth_key_load(&k, good.c_str(), msg, sizeof msg), 0) << msg;
     EXPECT_TRUE(k.on);
@@ -239,4 +241,96 @@ TEST(Auth, KeyLengthBoundaries)
     // The limits are the ones the message and the help name.
     EXPECT_EQ(AUTH_KEY_MIN, 16);
     EXPECT_EQ(AUTH_KEY_MAX, 4096);
+}
+
+namespace {
+
+// Another user's uid: one no account of this machine is likely to hold.
+constexpr uid_t kOtherUid = 54321;
+
+int load(const std::string &path, std::string *why)
+{
+    char msg[512] = "";
+    struct auth_key k;
+    k.on = 1;
+    const int rc = auth_key_load(&k, path.c_str(), msg, sizeof msg);
+    EXPECT_EQ(k.on, rc == 0) << path;
+    *why = msg;
+    return rc;
+}
+
+}  // namespace
+
+TEST(Auth, AKeyFileMustBeTheReadersAlone)
+{
+    TempDir d;
+    std::string why;
+    const std::string key = d.file("key", key_bytes(32));
+    EXPECT_EQ(load(key, &why), 0) << why;
+    for (mode_t ok : {0600, 0400, 0700}) {
+        ASSERT_EQ(chmod(key.c_str(), ok), 0);
+        EXPECT_EQ(load(key, &why), 0) << std::oct << ok << ": " << why;
+    }
+    // Any access for group or others, as ssh refuses a private key; the reason names the mode
+    // and the cure.
+    for (mode_t bad : {0640, 0604, 0644, 0660, 0620, 0602, 0610, 0601, 0440}) {
+        ASSERT_EQ(chmod(key.c_str(), bad), 0);
+        EXPECT_EQ(load(key, &why), -1) << std::oct << bad << " accepted";
+        char mode[8];
+        std::snprintf(mode, sizeof mode, "%04o", (unsigned)bad);
+        EXPECT_NE(why.find(mode), std::string::npos) << why;
+        EXPECT_NE(why.find("chmod 600"), std::string::npos) << why;
+    }
+    ASSERT_EQ(chmod(key.c_str(), 0600), 0);
+    // A symbolic link to a good key: the key file itself must be named.
+    const std::string link = d.path + "/link";
+    ASSERT_EQ(symlink(key.c_str(), link.c_str()), 0);
+    EXPECT_EQ(load(link, &why), -1);
+    EXPECT_NE(why.find("symbolic link"), std::string::npos) << why;
+    // A FIFO in the key's place is refused at once, not waited on.
+    const std::string fifo = d.path + "/fifo";
+    ASSERT_EQ(mkfifo(fifo.c_str(), 0600), 0);
+    EXPECT_EQ(load(fifo, &why), -1);
+    EXPECT_NE(why.find("not a regular file"), std::string::npos) << why;
+}
+
+TEST(Auth, AKeyFileOfAnotherUserIsRefused)
+{
+    TempDir d;
+    std::string why;
+    const std::string key = d.file("key", key_bytes(32));
+    if (chown(key.c_str(), kOtherUid, (gid_t)-1) != 0) {
+        GTEST_SKIP() << "missing: root (chown to another user: " << std::strerror(errno) << ")";
+    }
+    EXPECT_EQ(load(key, &why), -1);
+    EXPECT_NE(why.find("owned by uid 54321"), std::string::npos) << why;
+    // Its group another's too, or only that: the owner is what counts.
+    ASSERT_EQ(chown(key.c_str(), geteuid(), kOtherUid), 0);
+    EXPECT_EQ(load(key, &why), 0) << why;
+}
+
+TEST(Auth, ASystemdCredentialIsTakenAsSystemdLaysItOut)
+{
+    // systemd copies LoadCredential= files into $CREDENTIALS_DIRECTORY 0400 or 0440, owned by
+    // root or by the service's user (for a DynamicUser, root owns them and the group reads):
+    // neither the mode nor the owner refuses a credential.
+    TempDir d;
+    std::string why;
+    const std::string cred = d.file("pendulum-hmac", key_bytes(32));
+    setenv("CREDENTIALS_DIRECTORY", d.path.c_str(), 1);
+    for (mode_t m : {0400, 0440}) {
+        ASSERT_EQ(chmod(cred.c_str(), m), 0);
+        EXPECT_EQ(load("pendulum-hmac", &why), 0) << std::oct << m << ": " << why;
+        // The same file named by its path is a key file, and 0440 is refused there.
+        EXPECT_EQ(load(cred, &why), m == 0400 ? 0 : -1) << std::oct << m << ": " << why;
+    }
+    if (chown(cred.c_str(), kOtherUid, kOtherUid) == 0) {
+        EXPECT_EQ(load("pendulum-hmac", &why), 0) << "owned by another user: " << why;
+        EXPECT_EQ(load(cred, &why), -1) << "by its path";
+    }
+    // Its other rules hold: a credential is a regular file of 16 to 4096 bytes.
+    d.file("short", key_bytes(AUTH_KEY_MIN - 1));
+    EXPECT_EQ(load("short", &why), -1);
+    EXPECT_EQ(load("missing", &why), -1);
+    unsetenv("CREDENTIALS_DIRECTORY");
 }

@@ -171,6 +171,7 @@ def test_a_second_daemon_detects_the_first_and_refuses(tmp_path):
 def test_with_a_key_forged_and_replayed_messages_are_counted_and_ignored(tmp_path):
     key = tmp_path / "hmac.key"
     key.write_bytes(os.urandom(32))
+    key.chmod(0o600)  # the programs refuse a key file that group or others may read
     wrong = tmp_path / "wrong.key"
     wrong.write_bytes(os.urandom(32))
     auth = ["auth.key_file=%s" % key]

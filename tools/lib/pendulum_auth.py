@@ -3,9 +3,11 @@
 the message's last 32, which hold the MAC.
 
 A key file is refused, as the daemon refuses it, when it is not a regular file of 16 to 4096
-bytes, when group or others may read it, or when another user owns it (as ssh refuses a private
-key). A name without a '/' is a systemd credential in $CREDENTIALS_DIRECTORY.
+bytes named itself (a symbolic link is refused), when group or others have any access to it, or
+when another user owns it (as ssh refuses a private key). A name without a '/' is a systemd
+credential in $CREDENTIALS_DIRECTORY, taken as systemd lays it out.
 """
+import errno
 import hashlib
 import hmac
 import os
@@ -22,7 +24,9 @@ class KeyError_(ValueError):
 
 
 def load_key(path):
-    """The key's bytes, or None for an empty path (authentication off)."""
+    """The key's bytes, or None for an empty path (authentication off). The rules and their
+    order are auth_key_load's (common/src/auth.c); tests/common/test_key_rules.py checks that
+    both refuse the same files."""
     if not path:
         return None
     credential = "/" not in path
@@ -30,25 +34,28 @@ def load_key(path):
         d = os.environ.get("CREDENTIALS_DIRECTORY")
         if not d:
             raise KeyError_(f"'{path}' names a systemd credential, but $CREDENTIALS_DIRECTORY "
-                            "is not set")
+                            "is not set (LoadCredential= in the unit, or give a path)")
         path = os.path.join(d, path)
     try:
-        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+        # O_NONBLOCK: a FIFO in the key's place is refused below instead of waited on.
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK)
     except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise KeyError_(f"{path}: a symbolic link: name the key file itself") from None
         raise KeyError_(f"{path}: {e.strerror}") from None
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
             raise KeyError_(f"{path}: not a regular file")
-        # systemd lays credentials out as it sees fit (read-only, its own owner): taken as they
-        # are, as the C side takes them.
+        # systemd lays credentials out as it sees fit (0400 or 0440, root's or the service
+        # user's): taken as they are, as the C side takes them.
         if not credential:
             if st.st_mode & (stat.S_IRWXG | stat.S_IRWXO):
-                raise KeyError_(f"{path}: group or others may read it (mode {st.st_mode & 0o777:04o}): "
-                                f"chmod 600 {path}")
+                raise KeyError_(f"{path}: group or others have access to it (mode "
+                                f"{stat.S_IMODE(st.st_mode):04o}): chmod 600 {path}")
             if st.st_uid != os.geteuid():
                 raise KeyError_(f"{path}: owned by uid {st.st_uid}, not by this user "
-                                f"({os.geteuid()})")
+                                f"(uid {os.geteuid()})")
         data = os.read(fd, KEY_MAX + 1)
     finally:
         os.close(fd)

@@ -33,10 +33,15 @@ struct auth_key {
 };
 
 /**
- * Reads the key: the file's bytes as they are, AUTH_KEY_MIN to AUTH_KEY_MAX of them. A @p path
- * without a '/' names a systemd credential (LoadCredential=) in $CREDENTIALS_DIRECTORY. An
- * empty @p path turns authentication off. @return 0, or -1 with the reason in @p msg (the
- * key stays off).
+ * Reads the key: the file's bytes as they are, AUTH_KEY_MIN to AUTH_KEY_MAX of them, from a
+ * regular file named by @p path itself (a symbolic link, a FIFO or a directory is refused).
+ * A key given as a path must be private, as ssh wants a private key: no permission for group
+ * or others (mode & 077 == 0), and owned by the effective user reading it. A @p path without
+ * a '/' names a systemd credential (LoadCredential=) in $CREDENTIALS_DIRECTORY, taken as
+ * systemd laid it out (0400 or 0440, owned by root or the service user). An empty @p path
+ * turns authentication off. The Python side (tools/lib/pendulum_auth.py, load_key) applies
+ * the same rules in the same order; tests/common/test_key_rules.py holds the two to it.
+ * @return 0, or -1 with the reason in @p msg (the key stays off).
  */
 int auth_key_load(struct auth_key *k, const char *path, char *msg, size_t msglen);
 
