@@ -89,6 +89,12 @@ void cmdr_follow_init(struct cmdr_follow *f, int64_t fixed_id, double quiet_s, i
     f->replay_check = replay_check;
 }
 
+void cmdr_follow_window(struct cmdr_follow *f, int64_t self_start_us, double window_s)
+{
+    f->self_start_us = self_start_us;
+    f->window_us = window_s > 0 ? (int64_t)(window_s * 1e6) : 0;
+}
+
 static void take_up(struct cmdr_follow *f, int64_t id, int64_t start, int64_t seq, int64_t now)
 {
     if (f->have && (id != f->id || start != f->start)) {
@@ -135,6 +141,18 @@ enum cmdr_verdict cmdr_follow_check(struct cmdr_follow *f, int64_t id, int64_t s
     }
     take_up(f, id, start, seq, now_ns);
     return CMDR_OURS;
+}
+
+enum cmdr_verdict cmdr_follow_check_sent(struct cmdr_follow *f, int64_t id, int64_t start,
+                                         int64_t seq, int64_t utime_us, int64_t now_ns)
+{
+    /* Sent before this receiver started: a recording, whoever's it is. It changes nothing,
+     * not even when the followed source was last heard. */
+    if (f->window_us > 0 && utime_us < f->self_start_us - f->window_us) {
+        f->stale++;
+        return CMDR_REPLAYED;
+    }
+    return cmdr_follow_check(f, id, start, seq, now_ns);
 }
 
 const char *cmdr_role_name(enum cmdr_role r)

@@ -358,3 +358,130 @@ TEST(Commander, OurIdWithAnotherStartIsAnotherController)
     EXPECT_EQ(r.other_start, 500);
     EXPECT_EQ(r.foreign, 2);
 }
+
+namespace {
+
+constexpr int64_t S = 1000000;                      // us of a wall clock
+constexpr int64_t kEpoch = 1700000000LL * S;        // some day, us since the epoch
+
+// What a recorder kept of one source's messages: id, start, seq, utime (us).
+struct Sent {
+    int64_t id, start, seq, utime;
+};
+
+std::vector<Sent> run_of(int64_t id, int64_t start_us, int64_t first_utime, int n)
+{
+    std::vector<Sent> v;
+    for (int i = 0; i < n; i++) {
+        v.push_back({id, start_us, i, first_utime + i * 5000});  // every 5 ms
+    }
+    return v;
+}
+
+}  // namespace
+
+TEST(Commander, WithoutAWindowNothingIsRefusedForItsAge)
+{
+    // cmdr_follow_init leaves the stale check off: every caller that does not opt in judges as
+    // before, whatever the utime says.
+    cmdr_follow f;
+    cmdr_follow_init(&f, 0, 0.5, 1);
+    EXPECT_EQ(f.window_us, 0);
+    EXPECT_EQ(cmdr_follow_check_sent(&f, 11, 1000, 1, 0, 0), CMDR_OURS);
+    EXPECT_EQ(cmdr_follow_check_sent(&f, 11, 1000, 2, -5 * S, 1 * MS), CMDR_OURS);
+    cmdr_follow_window(&f, kEpoch, 0);
+    EXPECT_EQ(cmdr_follow_check_sent(&f, 11, 1000, 3, 0, 2 * MS), CMDR_OURS);
+    EXPECT_EQ(f.stale, 0);
+}
+
+TEST(Commander, AMessageSentBeforeTheReceiverStartedIsStale)
+{
+    cmdr_follow f;
+    cmdr_follow_init(&f, 0, 0.5, 0);
+    cmdr_follow_window(&f, kEpoch, 1.0);
+    EXPECT_EQ(f.window_us, 1 * S);
+    // Older than the start minus the window by 1 us: refused, and nobody is taken up.
+    EXPECT_EQ(cmdr_follow_check_sent(&f, 11, kEpoch - 60 * S, 100, kEpoch - S - 1, 0),
+              CMDR_REPLAYED);
+    EXPECT_EQ(f.stale, 1);
+    EXPECT_EQ(f.replayed, 0);
+    EXPECT_FALSE(f.have);
+    // Exactly at the window's edge, and after the start: taken.
+    EXPECT_EQ(cmdr_follow_check_sent(&f, 11, kEpoch - 60 * S, 101, kEpoch - S, 1 * MS), CMDR_OURS);
+    EXPECT_EQ(cmdr_follow_check_sent(&f, 11, kEpoch - 60 * S, 102, kEpoch + S, 2 * MS), CMDR_OURS);
+    // Of the followed source too, even with its counter ahead, and without the replay check.
+    EXPECT_EQ(cmdr_follow_check_sent(&f, 11, kEpoch - 60 * S, 500, kEpoch - 2 * S, 3 * MS),
+              CMDR_REPLAYED);
+    EXPECT_EQ(f.stale, 2);
+    EXPECT_EQ(f.last_seq, 102) << "a stale message moved the counter";
+    EXPECT_EQ(f.last_ns, 2 * MS) << "a stale message kept the source heard";
+}
+
+TEST(Commander, ARecordingMadeBeforeARestartIsNotFollowedAfterIt)
+{
+    // The receiver ran from kEpoch and followed source 11 (started 60 s before it); someone
+    // recorded 2 s of 11's signed messages. The receiver restarts 10 s later; 11 is gone.
+    const int64_t sender_start = kEpoch - 60 * S;
+    const std::vector<Sent> recording = run_of(11, sender_start, kEpoch + 3 * S, 400);
+    const int64_t restart = kEpoch + 10 * S;
+
+    // Without the window the first message of the recording is followed: the hole.
+    cmdr_follow old;
+    cmdr_follow_init(&old, 0, 0.5, 1);
+    EXPECT_EQ(cmdr_follow_check_sent(&old, 11, sender_start, 0, recording[0].utime, 0),
+              CMDR_OURS);
+
+    cmdr_follow f;
+    cmdr_follow_init(&f, 0, 0.5, 1);
+    cmdr_follow_window(&f, restart, 1.0);
+    int64_t now = 0;
+    for (const Sent &m : recording) {
+        now += 5 * MS;
+        ASSERT_EQ(cmdr_follow_check_sent(&f, m.id, m.start, m.seq, m.utime, now), CMDR_REPLAYED)
+            << "seq " << m.seq;
+    }
+    EXPECT_EQ(f.stale, (int64_t)recording.size());
+    EXPECT_FALSE(f.have);
+    // The real commander, started after the restart, is followed; the recording, played on
+    // while it commands, still is not.
+    EXPECT_EQ(cmdr_follow_check_sent(&f, 22, restart + 2 * S, 0, restart + 2 * S, now), CMDR_OURS);
+    for (size_t i = 0; i < 10; i++) {
+        now += 5 * MS;
+        EXPECT_EQ(cmdr_follow_check_sent(&f, 22, restart + 2 * S, (int64_t)i + 1,
+                                         restart + 2 * S + (int64_t)i * 5000, now),
+                  CMDR_OURS);
+        EXPECT_EQ(cmdr_follow_check_sent(&f, 11, sender_start, recording[i].seq,
+                                         recording[i].utime, now),
+                  CMDR_REPLAYED);
+    }
+    EXPECT_EQ(f.id, 22);
+    EXPECT_EQ(f.stale, (int64_t)recording.size() + 10);
+    EXPECT_EQ(f.foreign, 0) << "stale messages counted as foreign too";
+}
+
+TEST(Commander, ARecordingOfARestartedSenderIsRefusedByTheCounterAndTheStart)
+{
+    // The sender restarts (a new id and a later start); the receiver runs on. The recording of
+    // the sender's first life is newer than the receiver's start, so the window lets it
+    // through: the source's start, older than the one followed, refuses it.
+    const int64_t receiver_start = kEpoch;
+    cmdr_follow f;
+    cmdr_follow_init(&f, 0, 0.5, 1);
+    cmdr_follow_window(&f, receiver_start, 1.0);
+    const std::vector<Sent> first = run_of(11, kEpoch + S, kEpoch + 2 * S, 100);
+    int64_t now = 0;
+    for (const Sent &m : first) {
+        now += 5 * MS;
+        ASSERT_EQ(cmdr_follow_check_sent(&f, m.id, m.start, m.seq, m.utime, now), CMDR_OURS);
+    }
+    now += 2000 * MS;  // the sender restarts
+    EXPECT_EQ(cmdr_follow_check_sent(&f, 33, kEpoch + 5 * S, 0, kEpoch + 5 * S, now), CMDR_OURS);
+    now += 2000 * MS;  // and falls silent; the recording of its first life is played
+    for (const Sent &m : first) {
+        now += 5 * MS;
+        ASSERT_EQ(cmdr_follow_check_sent(&f, m.id, m.start, m.seq, m.utime, now), CMDR_REPLAYED);
+    }
+    EXPECT_EQ(f.replayed, (int64_t)first.size());
+    EXPECT_EQ(f.stale, 0);
+    EXPECT_EQ(f.id, 33);
+}

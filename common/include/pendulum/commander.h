@@ -40,7 +40,8 @@ enum cmdr_verdict {
     CMDR_OURS = 0,      /* from the source followed (perhaps just taken up): apply it */
     CMDR_FOREIGN,       /* from another source while the followed one is heard: ignore */
     CMDR_REPLAYED,      /* replay check on: its counter did not advance, or its source started
-                           before the one followed: ignore */
+                           before the one followed; or, with a window (cmdr_follow_window), it
+                           was sent before this receiver started: ignore */
 };
 
 const char *cmdr_verdict_name(enum cmdr_verdict v);
@@ -51,6 +52,15 @@ const char *cmdr_verdict_name(enum cmdr_verdict v);
  * quiet_ns (or only fixed_id, when that is not 0), and counts the messages of every other.
  * With replay_check (authentication on) the followed source's counter must increase, and a
  * new source is taken up only if it started no earlier than the one followed before.
+ *
+ * Across restarts: the counter and the source's start catch a recording replayed while this
+ * receiver still runs, but a receiver just started knows no source yet, and would take up a
+ * recording made before its start as the first source after a quiet bus. With a window
+ * (cmdr_follow_window; off after cmdr_follow_init) a message whose utime, the sender's wall
+ * clock, is older than this receiver's own start minus the window is refused before anything
+ * else (counted in stale), so that nothing sent before a restart of either side is followed
+ * after it. This compares two hosts' clocks: they must be synchronised to well within the
+ * window (NTP or PTP on both).
  */
 struct cmdr_follow {
     int64_t fixed_id;          /* 0: the first after a quiet bus */
@@ -58,17 +68,34 @@ struct cmdr_follow {
     int replay_check;
     int have;                  /* a source is followed */
     int64_t id, start, last_seq, last_ns;
+    int64_t self_start_us;     /* this receiver's start, us since the epoch (CLOCK_REALTIME) */
+    int64_t window_us;         /* 0: no stale check */
     int64_t foreign;           /* messages of other sources ignored */
     int64_t foreign_id;        /* the last such source, 0 none */
     int64_t replayed;          /* messages ignored by the replay check */
+    int64_t stale;             /* messages ignored as sent before this receiver's start */
     int64_t switches;          /* times another source was taken up after a quiet bus */
 };
 
 void cmdr_follow_init(struct cmdr_follow *f, int64_t fixed_id, double quiet_s, int replay_check);
 
-/** One message's source, start and counter, received at @p now_ns. */
+/**
+ * Turns the stale check on (@p window_s > 0) or off (0): from now on cmdr_follow_check_sent
+ * refuses a message sent (its utime) before @p self_start_us - @p window_s, @p self_start_us
+ * being this receiver's start in us of CLOCK_REALTIME. The window allows for the two clocks'
+ * difference and for messages in flight at the start (the programs' default is 1 s).
+ */
+void cmdr_follow_window(struct cmdr_follow *f, int64_t self_start_us, double window_s);
+
+/** One message's source, start and counter, received at @p now_ns. No stale check: that
+ *  needs the message's utime (cmdr_follow_check_sent). */
 enum cmdr_verdict cmdr_follow_check(struct cmdr_follow *f, int64_t id, int64_t start,
                                     int64_t seq, int64_t now_ns);
+
+/** As cmdr_follow_check, with the message's @p utime_us (the sender's wall clock, us since
+ *  the epoch) for the stale check; without a window the same as cmdr_follow_check. */
+enum cmdr_verdict cmdr_follow_check_sent(struct cmdr_follow *f, int64_t id, int64_t start,
+                                         int64_t seq, int64_t utime_us, int64_t now_ns);
 
 /** Values of ctrl_status_t.COMMANDER_* (checked against the generated type by the test). */
 enum cmdr_role {
