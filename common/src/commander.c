@@ -89,6 +89,12 @@ void cmdr_follow_init(struct cmdr_follow *f, int64_t fixed_id, double quiet_s, i
     f->replay_check = replay_check;
 }
 
+void cmdr_follow_window(struct cmdr_follow *f, int64_t self_start_us, double window_s)
+{
+    f->self_start_us = self_start_us;
+    f->window_us = window_s > 0 ? (int64_t)(window_s * 1e6) : 0;
+}
+
 static void take_up(struct cmdr_follow *f, int64_t id, int64_t start, int64_t seq, int64_t now)
 {
     if (f->have && (id != f->id || start != f->start)) {
@@ -137,6 +143,18 @@ enum cmdr_verdict cmdr_follow_check(struct cmdr_follow *f, int64_t id, int64_t s
     return CMDR_OURS;
 }
 
+enum cmdr_verdict cmdr_follow_check_sent(struct cmdr_follow *f, int64_t id, int64_t start,
+                                         int64_t seq, int64_t utime_us, int64_t now_ns)
+{
+    /* Sent before this receiver started: a recording, whoever's it is. It changes nothing,
+     * not even when the followed source was last heard. */
+    if (f->window_us > 0 && utime_us < f->self_start_us - f->window_us) {
+        f->stale++;
+        return CMDR_REPLAYED;
+    }
+    return cmdr_follow_check(f, id, start, seq, now_ns);
+}
+
 const char *cmdr_role_name(enum cmdr_role r)
 {
     switch (r) {
@@ -156,28 +174,50 @@ void cmdr_rivals_init(struct cmdr_rivals *r, int64_t self_id, int64_t self_start
     r->timeout_ns = (int64_t)(timeout_s * 1e9);
 }
 
+static int fresh(const struct cmdr_rivals *r, int64_t ns, int64_t now_ns)
+{
+    return now_ns - ns <= r->timeout_ns;
+}
+
+static void name_other(struct cmdr_rivals *r, int64_t id, int64_t start, int64_t ns)
+{
+    r->other_id = id;
+    r->other_start = start;
+    r->other_ns = ns;
+}
+
 int cmdr_rivals_heard(struct cmdr_rivals *r, int64_t id, int64_t start, int64_t now_ns)
 {
     if (id == r->self_id && start == r->self_start) {
         return 0;
     }
     r->foreign++;
-    const int stale = !r->heard || now_ns - r->other_ns > r->timeout_ns;
+    const int stale = !r->heard || !fresh(r, r->other_ns, now_ns);
     const int same = r->heard && id == r->other_id && start == r->other_start;
+    r->heard = 1;
+    r->last_ns = now_ns;
+    if (cmdr_precedes(start, id, r->self_start, r->self_id)) {
+        r->heard_ahead = 1;
+        r->ahead_id = id;
+        r->ahead_start = start;
+        r->ahead_ns = now_ns;
+    }
     if (stale || same || cmdr_precedes(start, id, r->other_start, r->other_id)) {
-        r->other_id = id;
-        r->other_start = start;
-        r->other_ns = now_ns;
-        r->heard = 1;
+        name_other(r, id, start, now_ns);
+    }
+    /* While one that commands before us is heard, the one named is such a one (the first
+     * commander named may have gone quiet while a later one of them still speaks). */
+    if (r->heard_ahead && fresh(r, r->ahead_ns, now_ns) &&
+        !cmdr_precedes(r->other_start, r->other_id, r->self_start, r->self_id)) {
+        name_other(r, r->ahead_id, r->ahead_start, r->ahead_ns);
     }
     return 1;
 }
 
 enum cmdr_role cmdr_rivals_role(const struct cmdr_rivals *r, int64_t now_ns)
 {
-    if (!r->heard || now_ns - r->other_ns > r->timeout_ns) {
-        return CMDR_ALONE;
+    if (r->heard_ahead && fresh(r, r->ahead_ns, now_ns)) {
+        return CMDR_YIELDS;
     }
-    return cmdr_precedes(r->other_start, r->other_id, r->self_start, r->self_id) ? CMDR_YIELDS
-                                                                                : CMDR_LEADS;
+    return r->heard && fresh(r, r->last_ns, now_ns) ? CMDR_LEADS : CMDR_ALONE;
 }
