@@ -1,16 +1,46 @@
 """The Q8 card's counts in SI, as the daemon decodes them (common/src/q8.c): 24-bit counters
 unwrapped by the shortest difference from 0 at power-on, the cart in metres from where it stood,
-the rod angle pi + counts * 2 pi / counts_per_rev (0 upright)."""
+the rod angle pi + counts * 2 pi / counts_per_rev (0 upright).
+
+The card's conventions are the daemon's `[q8]` settings, read from its INI file (the source
+tree's daemon/pendulumd.ini unless another is named), never restated here."""
 import math
+import os
 
 import numpy as np
 
+import pendulum_ini
+
+DAEMON_INI = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..",
+                                           "daemon", "pendulumd.ini"))
+
 
 class Q8Config:
-    def __init__(self, counter_bits=24, cart_m_per_count=22.75e-6, pend_counts_per_rev=4096):
+    """counter_bits, cart_m_per_count, pend_counts_per_rev as `[q8]` of the daemon's INI file
+    says; any left out is taken from that file (`ini`, default DAEMON_INI)."""
+
+    def __init__(self, counter_bits=None, cart_m_per_count=None, pend_counts_per_rev=None,
+                 ini=None):
+        if None in (counter_bits, cart_m_per_count, pend_counts_per_rev):
+            f = Q8Config.from_ini(ini or DAEMON_INI)
+            counter_bits = f.counter_bits if counter_bits is None else counter_bits
+            cart_m_per_count = f.cart_m_per_count if cart_m_per_count is None else cart_m_per_count
+            if pend_counts_per_rev is None:
+                pend_counts_per_rev = f.pend_counts_per_rev
         self.counter_bits = counter_bits
         self.cart_m_per_count = cart_m_per_count
         self.pend_counts_per_rev = pend_counts_per_rev
+
+    @classmethod
+    def from_ini(cls, path):
+        """The `[q8]` section of a pendulumd INI file (pendulum_ini.ConfigError, against the
+        line, when a value is missing or not one the daemon would take)."""
+        # The daemon holds the ranges; here only what the arithmetic needs (positive values).
+        v = pendulum_ini.read_file(path)
+        return cls(counter_bits=pendulum_ini.number(v, "q8", "counter_bits", 1, 63, integer=True),
+                   cart_m_per_count=pendulum_ini.number(v, "q8", "cart_m_per_count", 1e-300),
+                   pend_counts_per_rev=pendulum_ini.number(v, "q8", "pend_counts_per_rev", 1,
+                                                           integer=True))
 
 
 def unwrap_counts(raw, bits):
