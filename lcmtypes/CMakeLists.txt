@@ -19,6 +19,18 @@ lcm_wrap_types(
   ${PENDULUM_LCM_FILES})
 add_custom_target(pendulum_lcmtypes_py ALL DEPENDS ${pendulum_py_sources})
 
+# JSON Schemas of the types, one PACKAGE.TYPE.json each (tools/lib/lcm_schema.py, from the same
+# .lcm files): the schemas of tools/lcm2mcap's MCAP files and of pendulum-web's Foxglove channels.
+set(PENDULUM_SCHEMA_DIR ${CMAKE_BINARY_DIR}/share/pendulum/jsonschema)
+add_custom_command(OUTPUT ${PENDULUM_SCHEMA_DIR}/.stamp
+  COMMAND ${Python3_EXECUTABLE} ${CMAKE_SOURCE_DIR}/tools/lib/lcm_schema.py
+          --out ${PENDULUM_SCHEMA_DIR} ${PENDULUM_LCM_FILES}
+  COMMAND ${CMAKE_COMMAND} -E touch ${PENDULUM_SCHEMA_DIR}/.stamp
+  DEPENDS ${PENDULUM_LCM_FILES} ${CMAKE_SOURCE_DIR}/tools/lib/lcm_schema.py
+  COMMENT "JSON Schemas of the LCM types"
+  VERBATIM)
+add_custom_target(pendulum_lcmtypes_schemas ALL DEPENDS ${PENDULUM_SCHEMA_DIR}/.stamp)
+
 find_package(Java 17 COMPONENTS Development)
 if(Java_FOUND)
   include(UseJava)
@@ -40,6 +52,9 @@ endif()
 # and the type jar for lcm-spy.
 install(DIRECTORY ${CMAKE_BINARY_DIR}/python/pendulum DESTINATION ${PENDULUM_PYTHONDIR}
   FILES_MATCHING PATTERN "*.py" PATTERN "__pycache__" EXCLUDE)
+# Beside the module's folder, where tools/lib/lcm_json.py looks (/usr/share/pendulum/jsonschema).
+install(DIRECTORY ${PENDULUM_SCHEMA_DIR} DESTINATION ${CMAKE_INSTALL_DATADIR}/pendulum
+  FILES_MATCHING PATTERN "*.json")
 # Debian's Java policy: /usr/share/java/NAME-VERSION.jar and the link NAME.jar to it.
 if(Java_FOUND)
   get_target_property(_pendulum_jar pendulum_lcmtypes_jar JAR_FILE)
