@@ -19,7 +19,16 @@ PENDULUM_APT_PACKAGES=(
   help2man                               # the man pages, made from each program's --help
   lintian                                # the package's check (tests/deploy/test_package.py)
   nettle-dev                             # HMAC-SHA256 of the optional message authentication
+  chromium chromium-driver               # the web view's tests: a real headless browser (Selenium)
 )
+# npm fetches the page's chart library (uPlot) from the npm registry: Debian's npm where the
+# machine has no npm of its own (a NodeSource nodejs brings one).
+command -v npm >/dev/null 2>&1 || PENDULUM_APT_PACKAGES+=(npm)
+
+# The page's chart library, from the npm registry at set-up (never committed), checked against
+# the registry's integrity hash of that version, unpacked into .cache/web/vendor/.
+PENDULUM_UPLOT_VERSION=1.6.32
+PENDULUM_UPLOT_INTEGRITY=sha512-KIMVnG68zvu5XXUbC4LQEPnhwOxBuLyW1AHtpm6IKTXImkbLgkMy+jabjLgSLMasNuGGzQm/ep3tOkyTxpiQIw==
 
 source "$PENDULUM_ROOT/tools/lib/guest/setup.sh"  # the guest kernel for SocketCAN (tools/guest)
 
@@ -75,10 +84,30 @@ pendulum_build_dir() {
   esac
 }
 
+pendulum_web_assets() {
+  local dir="$PENDULUM_ROOT/.cache/web" tgz got
+  [[ -f $dir/vendor/.uplot-$PENDULUM_UPLOT_VERSION ]] && return 0
+  pendulum_log "fetching uPlot $PENDULUM_UPLOT_VERSION from the npm registry (the web view's charts)"
+  rm -rf "$dir" && mkdir -p "$dir/vendor"
+  (cd "$dir" && npm pack --silent "uplot@$PENDULUM_UPLOT_VERSION" >"$dir/npm.log" 2>&1) \
+    || { cat "$dir/npm.log" >&2; pendulum_die "npm pack uplot@$PENDULUM_UPLOT_VERSION failed"; }
+  tgz="$dir/uplot-$PENDULUM_UPLOT_VERSION.tgz"
+  got="sha512-$(python3 -c 'import base64, hashlib, sys
+print(base64.b64encode(hashlib.sha512(open(sys.argv[1], "rb").read()).digest()).decode())' "$tgz")"
+  [[ $got == "$PENDULUM_UPLOT_INTEGRITY" ]] \
+    || pendulum_die "uplot-$PENDULUM_UPLOT_VERSION.tgz: integrity $got, not the pinned $PENDULUM_UPLOT_INTEGRITY"
+  tar -xzf "$tgz" -C "$dir/vendor" --strip-components=2 package/dist/uPlot.iife.min.js \
+    package/dist/uPlot.min.css || pendulum_die "unpacking $tgz failed"
+  tar -xzf "$tgz" -C "$dir/vendor" --strip-components=1 package/LICENSE
+  mv "$dir/vendor/LICENSE" "$dir/vendor/uPlot.LICENSE"
+  touch "$dir/vendor/.uplot-$PENDULUM_UPLOT_VERSION"
+}
+
 pendulum_setup() {
   mkdir -p "$PENDULUM_ROOT/.cache"
   pendulum_apt
   pendulum_venv
+  pendulum_web_assets
   pendulum_guest_setup
   pendulum_build "$1"
 }

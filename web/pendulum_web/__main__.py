@@ -1,0 +1,5 @@
+import sys
+
+from pendulum_web.main import main
+
+sys.exit(main(sys.argv[1:]))
