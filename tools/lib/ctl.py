@@ -3,10 +3,12 @@ the event (ctrl_event_t) the daemon publishes when the command changes its mode 
 
 Command names are the generated type's CMD_* constants (fault-reset is CMD_FAULT_RESET), mode
 names ctrl_status_t's MODE_*: nothing here restates them. The bus is --lcm-url, else
-$LCM_DEFAULT_URL, else liblcm's default, as for tools/spy.
+$LCM_DEFAULT_URL, else liblcm's default, as for tools/spy; with --demo [RUN], the bus of a
+running tools/demo (the newest without RUN), inside its network namespace, signed with its bus
+key when it has one.
 
-Exit status: 0 sent (and with --wait, an event answered it), 1 no event within --wait,
-64 bad command line.
+Exit status: 0 sent (and with --wait, an event answered it), 1 no event within --wait (or no
+demo to join), 64 bad command line.
 """
 import argparse
 import os
@@ -14,7 +16,7 @@ import select
 import sys
 import time
 
-import lcm
+import demo_join
 import pendulum_auth
 from pendulum import ctrl_event_t, ctrl_status_t, operator_cmd_t
 
@@ -50,7 +52,10 @@ def event_line(e):
 
 
 def main(argv):
-    p = Parser(prog="tools/ctl", description=__doc__.split("\n\n")[0])
+    argv, demo = demo_join.split_demo_option(argv, list(COMMANDS) + ["events"])
+    p = Parser(prog="tools/ctl", description=__doc__.split("\n\n")[0],
+               epilog="--demo [RUN]: the bus of a running tools/demo (the newest without RUN; "
+                      "--demo=RUN names one)")
     p.add_argument("command", choices=sorted(COMMANDS) + ["events"])
     p.add_argument("--lcm-url", default=os.environ.get("LCM_DEFAULT_URL"))
     p.add_argument("--wait", type=float, default=0.0, metavar="S",
@@ -59,14 +64,23 @@ def main(argv):
                    help="sign the command with the bus key (auth.key_file of the daemon; "
                         "default $PENDULUM_KEY_FILE)")
     a = p.parse_args(argv)
+    netns = None
+    if demo is not None:
+        try:
+            info = demo_join.find(demo or None)
+        except demo_join.JoinError as e:
+            print("ctl: %s" % e, file=sys.stderr)
+            return 1
+        netns, a.lcm_url = info["netns"], info.get("lcm_url") or a.lcm_url
+        a.key_file = a.key_file or info.get("key_file", "")
     try:
         key = pendulum_auth.load_key(a.key_file)
     except pendulum_auth.KeyError_ as e:
         print("ctl: key: %s" % e, file=sys.stderr)
         return EX_USAGE
-    lc = lcm.LCM(a.lcm_url) if a.lcm_url else lcm.LCM()
     events = []
-    lc.subscribe("PENDULUM_EVENT", lambda ch, data: events.append(ctrl_event_t.decode(data)))
+    lc, _ = demo_join.open_lcm(a.lcm_url, netns, [
+        ("PENDULUM_EVENT", lambda ch, data: events.append(ctrl_event_t.decode(data)))])
     if a.command == "events":
         try:
             while True:

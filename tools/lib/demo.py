@@ -5,11 +5,14 @@ import argparse
 import json
 import os
 import signal
+import subprocess
 import sys
 import time
 
 import demo_can
 import demo_deploy
+import demo_join
+import demo_web
 import pendulum_bus as bus
 import pendulum_hil as hil
 from scenarios import SCENARIOS
@@ -91,26 +94,98 @@ def main():
                         "CiA 402 drive on vcan0; tools/demo runs it in a guest kernel where the "
                         "host has no SocketCAN) or lcm (the Q8's analog output)")
     demo_deploy.add_options(p)
+    p.add_argument("--web", action="store_true",
+                   help="the live web view (pendulum-web) of the run, and its recording after it")
+    p.add_argument("--web-port", type=int, default=0, metavar="PORT",
+                   help="the web view's port (default: a free one, printed)")
+    p.add_argument("--web-hold", type=float, default=-1, metavar="S",
+                   help="with --web: serve the recorded run S seconds after the run (default: "
+                        "until Ctrl-C; 0: end with the run)")
+    p.add_argument("--serve-run", metavar="DIR", help=argparse.SUPPRESS)
     p.add_argument("--build", required=True)
     p.add_argument("--out", help="run folder (default: RUNS/<date-time>)")
     p.add_argument("--runs", help="where the default run folder goes")
     a = p.parse_args()
+    stop_on_sigterm()
+    if a.serve_run:
+        # tools/demo --web after a run in the guest kernel: its recording, on the host.
+        return demo_web.serve_recorded(a.serve_run, a.web_hold, a.web_port)
     if not a.out and not a.runs:
         p.error("--out or --runs is needed")
     out = a.out or os.path.join(a.runs, time.strftime("%Y%m%d-%H%M%S"))
-    stop_on_sigterm()
+    os.makedirs(out, exist_ok=True)
+    join = None
+    try:
+        join = joinable_bus(a, out)
+        return run(a, out, join)
+    finally:
+        if join is not None:
+            join.close()
+
+
+def joinable_bus(a, out):
+    """The run's bus in a named network namespace that tools/spy, tools/ctl and pendulum-web
+    join with --demo; None (and why) in the guest kernel, whose namespaces the host cannot
+    enter."""
+    if demo_can.in_guest():
+        print("[demo] this run cannot be joined from another terminal: it runs inside a "
+              "user-mode-linux guest kernel (this host's kernel has no SocketCAN), whose network "
+              "the host cannot enter; tools/demo --drive lcm runs one that can be joined"
+              + (". --web: the recorded run is served when the guest is back" if a.web else ""),
+              flush=True)
+        return None
+    join = demo_join.Demo(out)
+    for name in join.create():
+        print(f"[demo] removed the network namespace of a demo that is gone: {demo_join.PREFIX}"
+              f"{name}", flush=True)
+    if a.drive == "can":
+        # A host with vcan of its own: the drive's bus inside the run's namespace.
+        subprocess.run(["ip", "link", "add", "dev", "vcan0", "type", "vcan"], check=True)
+        subprocess.run(["ip", "link", "set", "vcan0", "up"], check=True)
+        os.environ["PENDULUM_IN_GUEST"] = "native"
+    return join
+
+
+def daemon_settings_file(a, out, sets):
+    """The daemon's effective settings as this run starts it (`pendulumd --check-config`), kept
+    in the run folder: what pendulum-web decodes and draws with."""
+    path = os.path.join(out, "pendulumd.ini")
+    args = [os.path.join(a.build, "bin", "pendulumd"), "--check-config"]
+    if a.lockstep:
+        args.append("--lockstep")
+    for x in sets:
+        args += ["--set", x]
+    r = subprocess.run(args, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise SystemExit(r.stderr.strip() or "pendulumd --check-config failed")
+    with open(path, "w") as fh:
+        fh.write(r.stdout)
+    return path
+
+
+def key_file_of(sets):
+    for x in sets:
+        if x.replace(" ", "").startswith("auth.key_file="):
+            return x.split("=", 1)[1].strip()
+    return ""
+
+
+def run(a, out, join):
     sc = SCENARIOS[a.scenario]
     if a.paper:
         a.out = out
         a.duration = a.duration or sc.duration
         a.sim_sets = sc.sim_sets + a.sim_sets
         a.ctl_sets = sc.ctl_sets + a.ctl_sets
+        if join is not None:
+            join.publish(lcm_url=demo_deploy.lcm_url(None), key_file=key_file_of(a.ctl_sets))
+            for line in demo_join.join_lines(join.info):
+                print(line, flush=True)
         return demo_deploy.paper(a)
 
     # One host: loopback multicast here; --two-hosts: the simulator behind a veth pair as well
     # (and with --drive can, the drive's CAN bus as a vxcan pair between the two sides).
     plant = demo_deploy.setup_network(a)
-    os.makedirs(out, exist_ok=True)
     log = os.path.join(out, "run.lcmlog")
     mode = "lockstep" if a.lockstep else "real time"
     bridge = None
@@ -130,16 +205,37 @@ def main():
     else:
         print("[demo] drive link: LCM (PENDULUM_FORCE read by the simulator as the Q8's analog "
               "output; --drive can for the CAN link)", flush=True)
+    web = None
+    if join is not None:
+        ini = daemon_settings_file(a, out, sc.ctl_sets + a.ctl_sets)
+        join.publish(lcm_url=demo_deploy.lcm_url(plant), key_file=key_file_of(a.ctl_sets),
+                     daemon_config=ini)
+        for line in demo_join.join_lines(join.info):
+            print(line, flush=True)
+        if a.web:
+            web = demo_web.Web(out, os.path.dirname(os.path.abspath(out)), demo=join.name,
+                               port=a.web_port, preexec=join.in_host_netns(),
+                               daemon_ini=ini).wait_ready()
+            join.publish(web={"url": web.url, "foxglove_port": web.foxglove_port})
+            demo_web.print_lines(web)
+    try:
+        return run_and_report(a, out, sc, plant, bridge, log, mode, join, web)
+    finally:
+        if web is not None:
+            web.stop()
+
+
+def run_and_report(a, out, sc, plant, bridge, log, mode, join, web):
     if plant is None:
-        run = hil.HilRun.scenario(a.build, out, sc, lockstep=a.lockstep, duration=a.duration,
+        run_ = hil.HilRun.scenario(a.build, out, sc, lockstep=a.lockstep, duration=a.duration,
                                   sim_sets=a.sim_sets, ctl_sets=a.ctl_sets, log_path=log)
     else:
         import two_hosts
-        run = two_hosts.TwoHostRun(a.build, out, plant, lockstep=a.lockstep,
+        run_ = two_hosts.TwoHostRun(a.build, out, plant, lockstep=a.lockstep,
                                    duration=sc.duration if a.duration is None else a.duration,
                                    sim_sets=sc.sim_sets + a.sim_sets,
                                    ctl_sets=sc.ctl_sets + a.ctl_sets, log_path=log)
-    with run as r:
+    with run_ as r:
         where = demo_deploy.where(plant)
         if a.drive == "can":
             where += ", the drive link on CAN"
@@ -183,13 +279,44 @@ def main():
         print(f"[demo] no plot: {e}")
     print(f"[demo] log {os.path.relpath(log)}  plot {os.path.relpath(png) if png else '-'}  "
           f"summary {os.path.relpath(path)}")
+    # MCAP for Foxglove, converted after the run (the run itself pays nothing for it).
+    mcap = write_mcap(log, path)
+    if join is not None:
+        # The bus is gone: nobody can join any more (the web view keeps its recording).
+        join.close()
+    if web is not None:
+        demo_web.print_lines(web, os.path.basename(os.path.abspath(out)), recorded=True)
+    s["run"]["mcap"] = mcap
+    with open(path + ".tmp", "w") as fh:
+        json.dump(s, fh, indent=1)
+    os.replace(path + ".tmp", path)
     good = ok and rc.get("pendulumd") == 0 and s["run"].get("upright_at_end")
     good = good and rc.get("pendulum-canbridge", 0) == 0
     print("[demo] " + ("balanced at the end: OK" if good else "NOT balanced at the end"))
     if not s["run"]["log_complete"]:
         print("[demo] the log is missing messages the simulator sent")
         good = False
+    if web is not None:
+        demo_web.hold(a.web_hold)
     return 0 if good else 1
+
+
+def write_mcap(log, summary):
+    """run.mcap beside run.lcmlog, summary.json attached. @return its figures, or None."""
+    import lcm2mcap
+    out = os.path.splitext(log)[0] + ".mcap"
+    t0 = time.monotonic()
+
+    def progress(share, n):
+        print(f"[demo] converting to MCAP: {100 * share:3.0f} % ({n} messages)", flush=True)
+    try:
+        fig = lcm2mcap.convert(log, out, [summary], progress=progress)
+    except (OSError, ValueError) as e:
+        print(f"[demo] no MCAP file: {e}")
+        return None
+    print(f"[demo] mcap {os.path.relpath(out)}: {fig['messages']} messages on "
+          f"{len(fig['channels'])} channels in {time.monotonic() - t0:.1f} s (Foxglove opens it)")
+    return {"messages": fig["messages"], "channels": fig["channels"], "raw": fig["raw"]}
 
 
 if __name__ == "__main__":

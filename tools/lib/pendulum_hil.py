@@ -36,15 +36,22 @@ class Process:
     """A child process started by a run or a test, stopped by its own PID, its output kept in
     `log_dir`/`name`.log."""
 
-    def __init__(self, name, args, log_dir, env):
+    def __init__(self, name, args, log_dir, env, preexec=None):
+        """`preexec`: something more for the child to do before exec (after the death signal
+        is set), e.g. to enter another network namespace."""
         self.name = name
         self.args = [str(a) for a in args]
         self.log_path = os.path.join(log_dir, name + ".log")
         self.log = open(self.log_path, "ab")
         self.log.write(("$ " + " ".join(self.args) + "\n").encode())
         self.log.flush()
+
+        def child():
+            _die_with_parent()
+            if preexec:
+                preexec()
         self.p = subprocess.Popen(self.args, stdout=self.log, stderr=subprocess.STDOUT, env=env,
-                                  preexec_fn=_die_with_parent)
+                                  preexec_fn=child)
         self.returncode = None
 
     @property
