@@ -20,7 +20,9 @@
     dirty: true, lastChartDraw: 0, pendingLatency: [], files: [],
   };
   // Read by the tests and the benchmark: what the page received and how late.
-  const stats = window.pendulumStats = {frames: 0, dropped: 0, latency_ms: [], reconnects: 0};
+  // drawn: [utime, angle] of each card sample the picture showed (the last 2000).
+  const stats = window.pendulumStats = {frames: 0, dropped: 0, latency_ms: [], reconnects: 0,
+    drawn: []};
 
   // ---- the data ----------------------------------------------------------------------------
   class Store {
@@ -248,7 +250,13 @@
     rig.dataset.angle = String(sample.q2);
     rig.dataset.cart = String(sample.q1);
     rig.dataset.utime = String(sample.utime);
+    if (sample.utime !== lastDrawnUtime) {
+      lastDrawnUtime = sample.utime;
+      stats.drawn.push([sample.utime, sample.q2]);
+      if (stats.drawn.length > 2000) stats.drawn.splice(0, stats.drawn.length - 2000);
+    }
   }
+  let lastDrawnUtime = null;
 
   // ---- the charts ------------------------------------------------------------------------
   const charts = {};
@@ -685,6 +693,7 @@
     $("logout").classList.toggle("hidden", !state.login);
     for (const b of $("buttons").querySelectorAll("button")) b.disabled = !state.login || state.view !== "live";
     if (!state.login) $("cmd-result").textContent = state.canLogin ? "log in to command the rig" : "read-only: pendulum-web has no web.token_file";
+    else if (/^log in|^read-only/.test($("cmd-result").textContent)) $("cmd-result").textContent = "logged in: each button sends one operator command";
   }
 
   function buildButtons() {
