@@ -86,6 +86,8 @@ def convert(log_path, out_path, attachments=(), metadata=None, progress=None):
                 if progress and time.monotonic() - t_report >= 1.0:
                     t_report = time.monotonic()
                     progress(log.tell() / size, fig["messages"])
+            if fig["messages"] == 0 and os.path.getsize(log_path) > 0:
+                raise ValueError("no LCM event in it: not an LCM log")
             for path in attachments:
                 with open(path, "rb") as a:
                     body = a.read()
