@@ -14,7 +14,7 @@ UNITS = os.path.join(tl.source_dir(), "daemon", "systemd")
 @pytest.fixture
 def unit_dir(tmp_path):
     # verify wants the ExecStart binary to exist: point the units at the ones just built.
-    for unit in ("pendulumd", "pendulum-cpu-latency"):
+    for unit in ("pendulumd", "pendulum-cpu-latency", "pendulum-web"):
         text = open(os.path.join(UNITS, unit + ".service")).read()
         text = text.replace("/usr/local/bin/" + unit + " ", tl.binary(unit) + " ")
         (tmp_path / (unit + ".service")).write_text(text)
@@ -22,12 +22,28 @@ def unit_dir(tmp_path):
 
 
 @pytest.mark.skipif(not shutil.which("systemd-analyze"), reason="missing: systemd-analyze (package systemd)")
-@pytest.mark.parametrize("unit", ["pendulumd", "pendulum-cpu-latency"])
+@pytest.mark.parametrize("unit", ["pendulumd", "pendulum-cpu-latency", "pendulum-web"])
 def test_verify(unit_dir, unit):
     r = subprocess.run(["systemd-analyze", "verify", str(unit_dir / (unit + ".service"))],
                        capture_output=True, text=True, timeout=60)
     complaints = [l for l in (r.stdout + r.stderr).splitlines() if unit + ".service" in l]
     assert r.returncode == 0 and not complaints, r.stdout + r.stderr
+
+
+def test_web_unit_promises():
+    """pendulum-web: a dynamic user with no capability at all, no real-time, loopback and
+    multicast only, the login token handed over as a credential."""
+    text = open(os.path.join(UNITS, "pendulum-web.service")).read()
+    for line in ("Type=notify", "DynamicUser=yes", "CapabilityBoundingSet=\n",
+                 "AmbientCapabilities=\n", "RestrictRealtime=yes", "NoNewPrivileges=yes",
+                 "ProtectSystem=strict", "IPAddressDeny=any", "IPAddressAllow=localhost",
+                 "LoadCredential=pendulum-web-token:/etc/pendulum/web.token",
+                 "--set web.token_file=pendulum-web-token", "RestartPreventExitStatus=78",
+                 "WatchdogSec="):
+        assert line in text, line
+    # Loopback by default: the unit's configuration listens where the example file says.
+    ini = open(os.path.join(tl.source_dir(), "web", "pendulum-web.ini")).read()
+    assert "\nlisten = 127.0.0.1 " in ini
 
 
 def test_unit_promises():
@@ -57,7 +73,7 @@ def test_unit_promises():
 
 
 @pytest.mark.skipif(not shutil.which("systemd-analyze"), reason="missing: systemd-analyze (package systemd)")
-@pytest.mark.parametrize("unit", ["pendulumd", "pendulum-cpu-latency"])
+@pytest.mark.parametrize("unit", ["pendulumd", "pendulum-cpu-latency", "pendulum-web"])
 def test_security_exposure(unit_dir, unit):
     r = subprocess.run(["systemd-analyze", "security", "--offline=true",
                         str(unit_dir / (unit + ".service"))],

@@ -13,8 +13,10 @@ import pytest
 import pendulum_testlib as tl
 
 PROGRAMS = ["pendulumd", "pendulum-sim", "pendulum-mpc", "pendulum-cpu-latency"]
-CONFFILES = ["/etc/pendulum/pendulumd.ini", "/etc/pendulum/pendulum-sim.ini"]
+CONFFILES = ["/etc/pendulum/pendulumd.ini", "/etc/pendulum/pendulum-sim.ini",
+             "/etc/pendulum/pendulum-web.ini"]
 UNITS = ["lib/systemd/system/pendulumd.service", "lib/systemd/system/pendulum-cpu-latency.service",
+         "lib/systemd/system/pendulum-web.service",
          "lib/systemd/network/pendulum-lcm-lo.network",
          "lib/systemd/network/pendulum-vcan.netdev", "lib/systemd/network/pendulum-vcan.network"]
 # Warnings and errors lintian may give this package, each with its reason; any other fails.
@@ -99,8 +101,33 @@ def test_units_and_network_files(root):
     assert (root / "usr/share/doc/pendulum/examples/pendulum-lcm-two-hosts.network.example").is_file()
 
 
+def test_web_from_the_scratch_root(root):
+    """pendulum-web as packaged: the launcher, the server's code, its page with uPlot, the
+    schemas; started from the scratch root's copies alone (the project's Python for the PyPI
+    modules), it takes the packaged INI files."""
+    launcher = (root / "usr/bin/pendulum-web").read_text()
+    assert "/usr/share/pendulum/web:/usr/share/pendulum/python" in launcher, launcher
+    web = root / "usr/share/pendulum/web"
+    for f in ("pendulum_web/main.py", "pendulum_web/server.py", "static/index.html",
+              "static/app.js", "static/vendor/uPlot.iife.min.js", "requirements.txt",
+              "pendulum_ini.py", "q8_decode.py", "lcm_json.py"):
+        assert (web / f).is_file(), f
+    assert len(list((root / "usr/share/pendulum/jsonschema").glob("pendulum.*.json"))) >= 7
+    unit = (root / "lib/systemd/system/pendulum-web.service").read_text()
+    assert re.findall(r"^ExecStart=(\S+)", unit, re.M) == ["/usr/bin/pendulum-web"], unit
+    env = {"PATH": os.environ["PATH"], "PYTHONPATH": f"{web}:{root}/usr/share/pendulum/python"}
+    r = subprocess.run([sys.executable, "-m", "pendulum_web", "--config",
+                        str(root / "etc/pendulum/pendulum-web.ini"), "--set",
+                        f"web.daemon_config={root}/etc/pendulum/pendulumd.ini", "--check-config"],
+                       capture_output=True, text=True, timeout=60, cwd="/", env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    r = subprocess.run([sys.executable, "-m", "pendulum_web", "--help"], capture_output=True,
+                       text=True, timeout=60, cwd="/", env=env)
+    assert r.returncode == 0 and "usage: pendulum-web" in r.stdout, r.stderr
+
+
 def test_man_pages(root):
-    for name in programs():
+    for name in programs() + ["pendulum-web"]:
         page = root / "usr/share/man/man1" / (name + ".1.gz")
         assert page.is_file(), name
         text = gzip.decompress(page.read_bytes()).decode()
