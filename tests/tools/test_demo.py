@@ -3,20 +3,22 @@ summary.json with both programs' summaries and the run's figures, a log that hol
 truth message the simulator sent, and no process left behind however the demo ends."""
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
 
 import pytest
+import demo_join
 import pendulum_testlib as tl
 
 DEMO = os.path.join(tl.source_dir(), "tools", "lib", "demo.py")
 
 
 def start_demo(tmp_path, *args):
-    """demo.py as tools/demo runs it: `unshare --net` execs it, so its PID is the demo's."""
-    cmd = ["unshare", "--net", "--", sys.executable, DEMO, "--build", tl.build_dir(),
+    """demo.py as tools/demo runs it (it makes its own named network namespace)."""
+    cmd = [sys.executable, DEMO, "--build", tl.build_dir(),
            "--out", str(tmp_path / "run"), "--runs", str(tmp_path / "runs"), *args]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
@@ -82,3 +84,13 @@ def test_interrupted_demo_leaves_no_process(tmp_path, sig):
     print(out)
     assert p.returncode == (-signal.SIGKILL if sig == signal.SIGKILL else 130), out
     assert wait_for_no_processes(tmp_path) == []
+    # The run's named namespace: gone with the demo; after SIGKILL left behind, and removed as
+    # stale at the next start (its registration's lock is free), as a live demo's never is.
+    m = re.search(r"network namespace (pendulum-\S+);", out)
+    assert m, out
+    listed = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    if sig == signal.SIGKILL:
+        assert m.group(1) in listed
+        assert m.group(1)[len(demo_join.PREFIX):] in demo_join.reap_stale()
+        listed = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    assert m.group(1) not in listed, listed
