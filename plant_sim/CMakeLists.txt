@@ -1,6 +1,6 @@
 # The plant simulator: physics, Q8 card emulation and fault injection in a library of their
 # own (the unit tests and the daemon's lockstep tests call it directly), and the process.
-add_library(pendulum_plant STATIC plant.c sim_config.c drive_can.c)
+add_library(pendulum_plant STATIC plant.c sim_config.c drive_can.c judge.c)
 target_include_directories(pendulum_plant PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(pendulum_plant PUBLIC pendulum_control pendulum_common m)
 

@@ -102,6 +102,8 @@ struct sim {
     struct auth_key key;
     int64_t told_switches; /* the commander last named in the log (its switch count), -1 none */
     int can_answered; /* lockstep: a SYNC applied the awaited sample (reset per sample) */
+
+    struct judge judge; /* the summary's figures, from the true state at each truth instant */
 };
 
 static struct sim sim; /* large (queues): static, allocated once before the loop */
@@ -274,8 +276,15 @@ static int can_answered(struct sim *s)
 
 /* ---- bus output ---- */
 
-static void publish_truth(struct sim *s)
+/* The true state now: judged, and published unless sim.truth = none. */
+static void observe_truth(struct sim *s)
 {
+    const int32_t flags = plant_flags(&s->pl);
+    judge_add(&s->judge, s->pl.t, s->pl.x, s->pl.force,
+              flags & (PLANT_FLAG_ENDSTOP_LEFT | PLANT_FLAG_ENDSTOP_RIGHT));
+    if (s->cfg.truth_every == SIM_TRUTH_NONE) {
+        return;
+    }
     pendulum_plant_truth_t m;
     memset(&m, 0, sizeof m);
     m.utime = os_wall_us();
@@ -285,7 +294,7 @@ static void publish_truth(struct sim *s)
     m.force = s->pl.force;
     m.force_cmd = s->pl.force_cmd;
     m.energy = model_energy(&s->pl.p, s->pl.x);
-    m.flags = plant_flags(&s->pl) | (s->timed_out ? PLANT_FLAG_FORCE_TIMEOUT : 0);
+    m.flags = flags | (s->timed_out ? PLANT_FLAG_FORCE_TIMEOUT : 0);
     if (pendulum_plant_truth_t_publish(s->lcm, CH_TRUTH, &m) != 0) {
         s->n.send_errors++;
     } else {
@@ -388,12 +397,12 @@ static int run_realtime(struct sim *s)
             } else {
                 enqueue(s, &m, t0 + s->pl.steps * step_ns + (int64_t)llround(delay * 1e9));
             }
-            if (s->cfg.truth_every == SIM_TRUTH_SAMPLE) {
-                publish_truth(s);
+            if (s->cfg.truth_every != SIM_TRUTH_STEP) {
+                observe_truth(s);
             }
         }
         if (s->cfg.truth_every == SIM_TRUTH_STEP) {
-            publish_truth(s);
+            observe_truth(s);
         }
         flush_queue(s, os_mono_ns());
         plant_step(&s->pl);
@@ -494,8 +503,8 @@ static int run_lockstep(struct sim *s)
         pendulum_q8_sample_t m;
         lockstep_reading(s, &r);
         const int lost = plant_sample_lost(&s->pl);
-        if (s->cfg.truth_every == SIM_TRUTH_SAMPLE || s->pl.steps == 0) {
-            publish_truth(s);
+        if (s->cfg.truth_every != SIM_TRUTH_STEP || s->pl.steps == 0) {
+            observe_truth(s);
         }
         if (duration_reached(s)) {
             break;
@@ -531,7 +540,7 @@ static int run_lockstep(struct sim *s)
                 plant_read(&s->pl, &s->hist[s->pl.steps % HIST_LEN]);
             }
             if (s->cfg.truth_every == SIM_TRUTH_STEP) {
-                publish_truth(s);
+                observe_truth(s);
             }
         }
     }
@@ -621,6 +630,30 @@ static int configure(struct sim *s, int argc, char **argv, int *check_only)
     return -1;
 }
 
+/* The run's figures from the true state, and the settings they were taken with. */
+static void write_judge(struct summary *j, const struct judge *jd)
+{
+    struct judge_figures r;
+    judge_report(jd, &r);
+    summary_object(j, "judge");
+    summary_num(j, "last", jd->cfg.last);
+    summary_num(j, "up_band", jd->cfg.up_band);
+    summary_num(j, "end_band", jd->cfg.end_band);
+    summary_int(j, "samples_truth", r.samples);
+    summary_num(j, "t_end", r.t_end);
+    summary_num(j, "swingup_time", r.swingup_time);
+    summary_num(j, "up_time", r.up_time);
+    summary_num(j, "rms_angle_last", r.rms_angle_last);
+    summary_num(j, "max_angle_last", r.max_angle_last);
+    summary_num(j, "rms_cart_last", r.rms_cart_last);
+    summary_num(j, "rms_force_last", r.rms_force_last);
+    summary_num(j, "max_abs_cart", r.max_abs_cart);
+    summary_num(j, "max_abs_force", r.max_abs_force);
+    summary_int(j, "endstop_samples", r.endstop_samples);
+    summary_bool(j, "upright_at_end", r.upright_at_end);
+    summary_end(j);
+}
+
 /* The whole run as data (--summary): the schema of README.md, "Results as data". */
 static int write_summary(const struct sim *s, int status)
 {
@@ -676,6 +709,7 @@ static int write_summary(const struct sim *s, int status)
     summary_num(&j, "max", l->n ? l->max : NAN);
     summary_num(&j, "bin", LATE_BIN_US);
     summary_end(&j);
+    write_judge(&j, &s->judge);
     summary_end(&j);
     return summary_close(&j);
 }
@@ -728,11 +762,18 @@ int main(int argc, char **argv)
     }
 
     plant_init(&s->pl, &s->cfg);
+    if (judge_init(&s->judge, &s->cfg.judge, sim_config_truth_interval(&s->cfg)) != 0) {
+        fprintf(stderr, PROG ": cannot allocate the judge's window: %s\n", strerror(errno));
+        lcm_rx_close(&s->rx);
+        lcm_destroy(s->lcm);
+        return 1;
+    }
     dcan_init(&s->dc, &s->cfg.can, os_mono_ns());
     if (s->cfg.drive == SIM_DRIVE_CAN) {
         char msg[256];
         if (dcan_open(&s->dc, s->cfg.can_interface, msg, sizeof msg) != 0) {
             fprintf(stderr, PROG ": drive.source = can: %s\n", msg);
+            judge_finalise(&s->judge);
             lcm_rx_close(&s->rx);
             lcm_destroy(s->lcm);
             return 1;
@@ -753,10 +794,11 @@ int main(int argc, char **argv)
     dcan_close(&s->dc);
     lcm_rx_close(&s->rx);
     lcm_destroy(s->lcm);
-    if (s->summary_path && write_summary(s, status) != 0) {
+    const int summary_failed = s->summary_path && write_summary(s, status) != 0;
+    if (summary_failed) {
         fprintf(stderr, PROG ": cannot write the summary %s: %s\n", s->summary_path,
                 strerror(errno));
-        return status ? status : 1;
     }
-    return status;
+    judge_finalise(&s->judge);
+    return summary_failed && !status ? 1 : status;
 }

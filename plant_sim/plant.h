@@ -17,13 +17,15 @@
 #include "pendulum/model.h"
 #include "pendulum/q8.h"
 #include "drive_can.h"
+#include "judge.h"
 
 #ifdef __cplusplus
 extern "C" {
 #endif
 
 enum sim_mode { SIM_REALTIME = 0, SIM_LOCKSTEP = 1 };
-enum sim_truth_every { SIM_TRUTH_SAMPLE = 0, SIM_TRUTH_STEP = 1 };
+/* SIM_TRUTH_NONE: no PENDULUM_TRUTH; the summary's judge figures are taken at the samples. */
+enum sim_truth_every { SIM_TRUTH_SAMPLE = 0, SIM_TRUTH_STEP = 1, SIM_TRUTH_NONE = 2 };
 enum sim_drive { SIM_DRIVE_LCM = 0, SIM_DRIVE_CAN = 1 };
 enum sim_glitch { SIM_GLITCH_NONE = 0, SIM_GLITCH_STUCK = 1, SIM_GLITCH_JUMP = 2 };
 enum sim_channel { SIM_CH_CART = 0, SIM_CH_PEND = 1, SIM_CH_BOTH = 2 };
@@ -99,10 +101,12 @@ struct sim_config {
     double change_m0_add;     /* kg added to the cart */
     double change_tip_mass;   /* point mass added on the rod, kg */
     double change_tip_distance; /* its distance from the pivot, m */
+
+    struct judge_config judge; /* the summary's figures from the true state */
 };
 
 /** The configuration table (sections lcm, sim, plant, track, q8, drive, lockstep, noise,
- *  glitch, loss, delay, push, change). */
+ *  glitch, loss, delay, push, change, judge). */
 const struct cfg_key *sim_config_keys(size_t *n);
 
 /**
@@ -113,6 +117,10 @@ int sim_config_check(const struct cfg *c, const struct sim_config *s, struct cfg
 
 /** cfg_init with the table bound to @p s: all defaults. @return 0 or -1 with @p e. */
 int sim_config_init(struct cfg *c, struct sim_config *s, struct cfg_error *e);
+
+/** Seconds between two samples of the true state (a truth message, or its instant with
+ *  sim.truth = none): the step or the sample period, as the mode and sim.truth say. */
+double sim_config_truth_interval(const struct sim_config *s);
 
 /* ---- seeded generator: splitmix64, one stream per scenario so that switching one scenario
  * on does not move the random numbers of another ---- */

@@ -10,7 +10,7 @@
 #define S struct sim_config
 
 static const char *const mode_names[] = {"realtime", "lockstep", NULL};
-static const char *const truth_names[] = {"sample", "step", NULL};
+static const char *const truth_names[] = {"sample", "step", "none", NULL};
 static const char *const drive_names[] = {"lcm", "can", NULL};
 static const char *const glitch_names[] = {"none", "stuck", "jump", NULL};
 static const char *const channel_names[] = {"cart", "pend", "both", NULL};
@@ -39,7 +39,8 @@ static const struct cfg_key keys[] = {
     CFG_D(S, x0[2], "sim", "x0_q1dot", "0", -10, 10, "m/s", "initial cart velocity"),
     CFG_D(S, x0[3], "sim", "x0_q2dot", "0", -100, 100, "rad/s", "initial rod angular velocity"),
     CFG_E(S, truth_every, "sim", "truth", "sample", truth_names,
-          "PENDULUM_TRUTH every Q8 sample (lockstep: every control period) or every step"),
+          "PENDULUM_TRUTH every Q8 sample (lockstep: every control period), every step, or "
+          "none (the summary's judge figures still come from the true state, at the samples)"),
     CFG_I(S, rt_priority, "sim", "rt_priority", "0", 0, 99, "",
           "SCHED_FIFO priority of the loop in real time (0: normal scheduling)"),
     CFG_I(S, seed, "sim", "seed", "1", 0, 2147483647, "",
@@ -137,6 +138,16 @@ static const struct cfg_key keys[] = {
           "point mass added on the rod"),
     CFG_D(S, change_tip_distance, "change", "tip_distance", "0.902", 0, 10, "m",
           "distance of that mass from the pivot"),
+
+    /* What a run is judged by (the summary's "judge"), as tools/lib/pendulum_hil.py's
+     * figures() takes them from the recorded truth. */
+    CFG_D(S, judge.last, "judge", "last", "5", 0.001, 3600, "s",
+          "the balance figures (rms angle, cart and force, max angle) are over the run's last "
+          "this long"),
+    CFG_D(S, judge.up_band, "judge", "up_band", "0.1", 0.001, 3.14159, "rad",
+          "the rod is up within this of upright (swing-up time, up time)"),
+    CFG_D(S, judge.end_band, "judge", "end_band", "0.2", 0.001, 3.14159, "rad",
+          "upright at the end: the rod within this of upright over the whole of judge.last"),
 };
 
 const struct cfg_key *sim_config_keys(size_t *n)
@@ -152,6 +163,14 @@ int sim_config_init(struct cfg *c, struct sim_config *s, struct cfg_error *e)
     model_params_default(&s->plant);
     const struct cfg_key *k = sim_config_keys(&n);
     return cfg_init(c, k, n, s, e);
+}
+
+double sim_config_truth_interval(const struct sim_config *s)
+{
+    if (s->truth_every == SIM_TRUTH_STEP) {
+        return s->step;
+    }
+    return s->mode == SIM_LOCKSTEP ? s->control_period : s->sample_period;
 }
 
 static int multiple_of(double a, double step)
@@ -190,6 +209,12 @@ int sim_config_check(const struct cfg *c, const struct sim_config *s, struct cfg
                         "%g m/s with fc = %g N is too stiff for the step %g s (need fc / (fc_vel "
                         "m0) * step <= 1)",
                         s->plant.fc_vel, s->plant.fc, s->step);
+    }
+    const size_t window = judge_window(&s->judge, sim_config_truth_interval(s));
+    if (window > JUDGE_WINDOW_MAX) {
+        return cfg_fail(c, "judge", "last", e,
+                        "%g s is %zu samples of the true state at one per %g s; at most %d",
+                        s->judge.last, window, sim_config_truth_interval(s), JUDGE_WINDOW_MAX);
     }
     const double stop = s->track_half + s->track_margin;
     if (fabs(s->x0[0]) >= stop) {

@@ -28,6 +28,10 @@ def run(tmp_path, name="nominal", duration=None):
         sent = r.summaries()["pendulum-sim"]["truth_sent"]
         assert r.rec.counts.get("PENDULUM_TRUTH") == sent == f["samples_truth"], (
             r.rec.counts, sent)
+        # The simulator's own figures (its summary, what a campaign judges by) are those of
+        # the recording.
+        sim = r.summaries()["pendulum-sim"]
+        assert not hil.judge_disagreements(f, sim), (hil.judge_disagreements(f, sim), sim["judge"])
         return f, r.rec.arrays()
 
 

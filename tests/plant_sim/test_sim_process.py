@@ -64,6 +64,8 @@ def test_check_config_round_trips_and_the_example_file_is_valid(tmp_path):
     ("[nonsense]\na = 1\n", 2, "unknown section"),
     ("[sim]\nsample_period = 0.0015\n", 2, "not a multiple of the step"),
     ("[delay]\nmean = 0.001\njitter = 0.002\n", 3, "more than the mean"),
+    # The judge's window of the last 3000 s, at every 1 ms step: 3 million samples.
+    ("[sim]\ntruth = step\n[judge]\nlast = 3000\n", 4, "at most 2097152"),
 ])
 def test_bad_config_stops_with_file_line_and_78(tmp_path, text, line, reason):
     p = tmp_path / "bad.ini"
@@ -427,6 +429,32 @@ def test_truth_every_step_in_lockstep():
     assert len(t) == 101 and np.allclose(np.diff(t), 0.001)
     assert [m.seq for m in bus.truth] == list(range(101))
     assert len(bus.q8) == 20
+
+
+def test_the_summary_judges_the_true_state_with_or_without_truth_messages():
+    """The summary's "judge" figures are a recorder's figures of PENDULUM_TRUTH
+    (pendulum_hil.figures), and the same when no truth message is sent (sim.truth = none)."""
+    import types
+    import pendulum_bus
+    import pendulum_hil as hil
+
+    def shake(m):  # the cart shaken to and fro, the rod swinging, an end stop reached
+        return 40.0 if m.t_card < 0.6 else -30.0 * math.sin(4.0 * m.t_card)
+
+    bus, out, rc, c = sl.run_lockstep(["--set", "judge.last=1.5"], shake, 4.0)
+    assert rc == 0, out
+    rec = types.SimpleNamespace(truth=bus.truth, ctrl=[])
+    rec.arrays = lambda: pendulum_bus.Recorder.arrays(rec)
+    f = hil.figures(rec, {"pendulum-sim": c}, build_dir=tl.build_dir())
+    assert c["judge"]["samples_truth"] == c["truth_sent"] == len(bus.truth) == 801, c
+    assert c["judge"]["last"] == 1.5 and f["endstop_hits"] > 0, (c["judge"], f)
+    assert not hil.judge_disagreements(f, c), (hil.judge_disagreements(f, c), c["judge"])
+
+    quiet, out, rc, c2 = sl.run_lockstep(["--set", "judge.last=1.5", "--set", "sim.truth=none"],
+                                         shake, 4.0)
+    assert rc == 0, out
+    assert not quiet.truth and c2["truth_sent"] == 0, c2
+    assert c2["judge"] == c["judge"], (c2["judge"], c["judge"])
 
 
 def test_lockstep_gives_up_when_told_to():

@@ -35,6 +35,10 @@ def run_summary(r, rc, t_wall, ok, log_counts):
     sent = s.get("pendulum-sim", {}).get("truth_sent")
     # The log is whole when it holds every truth message the simulator sent.
     run["log_complete"] = sent is not None and log_counts.get("PENDULUM_TRUTH") == sent
+    # The simulator's own figures from its true state (its summary's "judge", what a campaign
+    # is judged by) against those of the recording: where both exist they agree.
+    if "pendulum-sim" in s:
+        run["judge_disagreements"] = hil.judge_disagreements(f, s["pendulum-sim"])
     s["run"] = run
     return s
 
@@ -188,6 +192,10 @@ def main():
     print("[demo] " + ("balanced at the end: OK" if good else "NOT balanced at the end"))
     if not s["run"]["log_complete"]:
         print("[demo] the log is missing messages the simulator sent")
+        good = False
+    elif s["run"].get("judge_disagreements"):
+        print("[demo] the simulator's own figures (its summary) differ from the recording's: " +
+              ", ".join(f"{k} {a} against {b}" for k, a, b in s["run"]["judge_disagreements"]))
         good = False
     return 0 if good else 1
 

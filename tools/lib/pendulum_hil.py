@@ -6,6 +6,7 @@ their own first), with LCM on loopback. The run records every PENDULUM_* message
 computes the figures a user asks for: swing-up time, balance errors, timing, counters.
 """
 import ctypes
+import functools
 import json
 import os
 import signal
@@ -106,10 +107,60 @@ DAEMON_COUNTERS = ("periods", "overruns", "samples_received", "samples_stale", "
                    "msgs_malformed", "swingups", "faults", "loop_allocations", "loop_page_faults")
 
 
-def figures(rec, summaries=None, last=5.0, upright=0.1):
+@functools.lru_cache(maxsize=None)
+def judge_defaults(build_dir=None):
+    """The simulator's [judge] settings as its table defines them (`pendulum-sim
+    --check-config`): the window and the bands the figures are taken with."""
+    build_dir = build_dir or os.environ["PENDULUM_BUILD_DIR"]
+    out = subprocess.run([os.path.join(build_dir, "bin", "pendulum-sim"), "--check-config"],
+                         capture_output=True, text=True, check=True).stdout
+    section, judge = None, {}
+    for line in out.splitlines():
+        line = line.split(";", 1)[0].strip()
+        if line.startswith("["):
+            section = line.strip("[]")
+        elif section == "judge" and "=" in line:
+            k, v = (x.strip() for x in line.split("=", 1))
+            judge[k] = float(v)
+    return judge
+
+
+# The simulator's summary ("judge") and figures() under the same names: the two must agree.
+JUDGED = ("samples_truth", "t_end", "swingup_time", "rms_angle_last", "max_angle_last",
+          "rms_cart_last", "rms_force_last", "max_abs_cart", "max_abs_force", "upright_at_end")
+
+
+def judge_disagreements(f, sim_summary, rel=1e-9):
+    """Where the figures of a recording (`f`, figures()) and the simulator's own from its true
+    state (its summary's "judge") differ: [(name, recorded, summary)]. The recorder's
+    endstop_hits are the judge's endstop_samples (samples against a stop)."""
+    j = (sim_summary or {}).get("judge")
+    if j is None:
+        return [("judge", None, "the simulator's summary has no judge")]
+    out = []
+    pairs = [(k, k) for k in JUDGED] + [("endstop_hits", "endstop_samples")]
+    for fk, jk in pairs:
+        a, b = f.get(fk), j.get(jk)
+        if a is None or b is None or isinstance(a, bool) or isinstance(b, bool):
+            same = a == b
+        else:
+            # The summary's numbers carry 12 significant digits.
+            same = abs(a - b) <= rel * max(abs(a), abs(b)) + 1e-15
+        if not same:
+            out.append((fk, a, b))
+    return out
+
+
+def figures(rec, summaries=None, last=None, upright=None, build_dir=None):
     """Swing-up time and balance errors over the last `last` seconds from the simulator's true
     state; the daemon's counters, mode and timing from its summary (`summaries["pendulumd"]`)
-    once it has exited, else from its latest status."""
+    once it has exited, else from its latest status.
+
+    The window and the bands are the simulator's [judge] settings: from its summary when it
+    wrote one, else its defaults; `last` and `upright` (the up band) override them."""
+    judge = ((summaries or {}).get("pendulum-sim") or {}).get("judge") or judge_defaults(build_dir)
+    last = judge["last"] if last is None else last
+    upright = judge["up_band"] if upright is None else upright
     a = rec.arrays()
     f = {"samples_truth": int(len(a["t"]))}
     if len(a["t"]):
@@ -127,7 +178,7 @@ def figures(rec, summaries=None, last=5.0, upright=0.1):
         f["max_abs_cart"] = float(np.max(np.abs(a["q1"])))
         f["max_abs_force"] = float(np.max(np.abs(a["force"])))
         f["endstop_hits"] = int(np.count_nonzero(a["flags"] & 3))
-        f["upright_at_end"] = bool(f["max_angle_last"] < 0.2)
+        f["upright_at_end"] = bool(f["max_angle_last"] < judge["end_band"])
     f["reasons"] = sorted({m.reason for m in rec.ctrl if m.reason})
     d = (summaries or {}).get("pendulumd")
     if d:
@@ -296,8 +347,8 @@ class HilRun:
                 out[prog] = s[prog]
         return out
 
-    def figures(self, last=5.0):
-        return figures(self.rec, self.summaries(), last=last)
+    def figures(self, last=None):
+        return figures(self.rec, self.summaries(), last=last, build_dir=self.build_dir)
 
     def __enter__(self):
         return self
