@@ -9,6 +9,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/eventfd.h>
 #include <sys/resource.h>
 #include <unistd.h>
 
@@ -71,6 +72,7 @@ struct loop {
     struct loop_shared *sh;
     lcm_t *lcm;                  /* publishing only: it opens no receive socket, no thread */
     struct lcm_rx rx;            /* PENDULUM_Q8, PENDULUM_FORCE: bounded, preallocated */
+    int stop_fd;                 /* eventfd loop_stop writes: ends lockstep's wait for a sample */
     struct ctl *ctl;
     void *ctl_mem;
     struct est est;
@@ -289,6 +291,11 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
     l->use_age_ns = -1;
     l->force_seq = 0;
     l->rx.fd = -1;
+    l->stop_fd = eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
+    if (l->stop_fd < 0) {
+        snprintf(msg, msglen, "eventfd: %s", strerror(errno));
+        goto fail;
+    }
     l->status_every = settings_status_every(s);
     plaus_config_default(&l->plc);
     plaus_init(&l->pls);
@@ -346,6 +353,9 @@ void loop_finalise(struct loop *l)
     }
     planner_finalise(l->planner);
     lcm_rx_close(&l->rx);
+    if (l->stop_fd >= 0) {
+        close(l->stop_fd);
+    }
     if (l->lcm) {
         lcm_destroy(l->lcm);
     }
@@ -870,11 +880,12 @@ static void run_lockstep(struct loop *l)
     const int fd = lcm_rx_fd(&l->rx);
     start_counting(l);
     while (!atomic_load_explicit(&l->sh->stop, memory_order_relaxed)) {
-        struct pollfd p = {.fd = fd, .events = POLLIN};
-        /* In lockstep the samples are the clock: waiting for one is the loop's sleep. */
-        int r = poll(&p, 1, 50);
+        /* In lockstep the samples are the clock: waiting for one is the loop's sleep. A stop
+         * ends it at once (a campaign stops thousands of daemons), not at the next timeout. */
+        struct pollfd p[2] = {{.fd = fd, .events = POLLIN}, {.fd = l->stop_fd, .events = POLLIN}};
+        int r = poll(p, 2, 50);
         atomic_fetch_add_explicit(&l->sh->heartbeat, 1, memory_order_relaxed);
-        if (r <= 0) {
+        if (r <= 0 || !(p[0].revents & POLLIN)) {
             continue;
         }
         const int64_t wake = os_mono_ns();
@@ -912,6 +923,15 @@ static void run_lockstep(struct loop *l)
         l->plan_wait_ns = 0;
         timing_push(&l->sh->timing, &l->tm);
     }
+}
+
+void loop_stop(struct loop *l)
+{
+    atomic_store(&l->sh->stop, 1);
+    const uint64_t one = 1;
+    /* Non-blocking, and read by no one: one write is all it takes to end the wait. */
+    ssize_t w = write(l->stop_fd, &one, sizeof one);
+    (void)w;
 }
 
 int loop_run(struct loop *l)

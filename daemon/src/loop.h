@@ -28,6 +28,10 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
  */
 int loop_run(struct loop *l);
 
+/** Sets loop_shared.stop and wakes the loop from a lockstep wait for a sample, so that it
+ *  leaves at once (the main thread, on SIGTERM). */
+void loop_stop(struct loop *l);
+
 void loop_finalise(struct loop *l);
 
 #endif

@@ -203,7 +203,7 @@ int main(int argc, char **argv)
     if (rt.fifo && settings.status_priority > 0 &&
         os_set_realtime(settings.status_priority, msg, sizeof msg) != 0 &&
         rt_refused(&rt, msg, "the status side runs on with normal scheduling") != 0) {
-        atomic_store(&shared.stop, 1);
+        loop_stop(arg.loop);
         pthread_join(th, NULL);
         goto out_status;
     }
@@ -218,7 +218,7 @@ int main(int argc, char **argv)
                 stop_signal == SIGINT ? "SIGINT" : "SIGTERM");
     }
     os_notify("STOPPING=1");
-    atomic_store(&shared.stop, 1);
+    loop_stop(arg.loop);
     pthread_join(th, NULL);
     status_publish_final(&status);
     status_print_summary(&status, stderr);
