@@ -443,6 +443,14 @@ void status_run(struct status *st, const volatile sig_atomic_t *stop)
         if (read_snapshot(st) != 0) {
             continue;
         }
+        /* Ready once the loop runs its periods (with or without a plant: a service must not
+         * fail to start because the rig is off). Before the lockstep slot below: in lockstep
+         * no period runs before the first sample, and a simulator started on READY=1 would
+         * wait for ever. */
+        if (!told_ready && atomic_load(&sh->ready)) {
+            os_notify("READY=1");
+            told_ready = 1;
+        }
         if (s->lockstep) {
             const int64_t periods = st->snap.n.periods;
             /* Once per status period of loop periods (the loop wakes this thread at each). */
@@ -457,12 +465,7 @@ void status_run(struct status *st, const volatile sig_atomic_t *stop)
         if (s->lockstep) {
             atomic_store_explicit(&sh->status_slot, last_published, memory_order_release);
         }
-        /* Ready once the loop runs its periods (with or without a plant: a service must not
-         * fail to start because the rig is off); STATUS= says what it is doing. */
-        if (!told_ready && atomic_load(&sh->ready)) {
-            os_notify("READY=1");
-            told_ready = 1;
-        }
+        /* STATUS= says what it is doing. */
         if (told_ready && st->snap.mode != told_mode) {
             char line[200];
             snprintf(line, sizeof line, "STATUS=%s%s%s", mode_name(st->snap.mode),
