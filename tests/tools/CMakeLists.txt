@@ -7,3 +7,6 @@ pendulum_add_pytest(tools_demo FILE tests/tools/test_demo.py LABELS sim TIMEOUT 
 # the host's timing.
 pendulum_add_pytest(tools_bench_latency FILE tests/tools/test_bench_latency.py LABELS bench
                     TIMEOUT 120 SERIAL)
+# tools/campaign (Dask): bad specs, a small campaign on a LocalCluster, one on a real scheduler
+# and two workers (one killed, then a campaign interrupted and started again), pendulum-pair.
+pendulum_add_pytest(tools_campaign FILE tests/tools/test_campaign.py LABELS sim TIMEOUT 400)
