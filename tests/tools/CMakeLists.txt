@@ -10,3 +10,7 @@ pendulum_add_pytest(tools_bench_latency FILE tests/tools/test_bench_latency.py L
 # tools/campaign (Dask): bad specs, a small campaign on a LocalCluster, one on a real scheduler
 # and two workers (one killed, then a campaign interrupted and started again), pendulum-pair.
 pendulum_add_pytest(tools_campaign FILE tests/tools/test_campaign.py LABELS sim TIMEOUT 400)
+# tools/bench-campaign's figures (a campaign's speed, 1 and 2 workers side by side): reports,
+# never fails on the host's speed; alone on the two cores.
+pendulum_add_pytest(tools_bench_campaign FILE tests/tools/test_bench_campaign.py LABELS bench
+                    TIMEOUT 600 SERIAL)

@@ -76,7 +76,7 @@ def stats(x):
 def _cells(rows, xk, yk):
     """{(x, y): [rows]} when both take few values (a grid), else None."""
     xs, ys = {r[xk] for r in rows}, {r[yk] for r in rows}
-    if len(xs) > 40 or len(ys) > 40:
+    if len(xs) > 100 or len(ys) > 100:
         return None
     cells = {}
     for r in rows:
@@ -97,8 +97,8 @@ def _share_map(ax, rows, xk, yk, what, cmap="RdYlGn"):
             grid[i, j] = np.mean([what(r) for r in rs])
             count[i, j] = len(rs)
         im = ax.imshow(grid, origin="lower", cmap=cmap, vmin=0, vmax=1, aspect="auto")
-        ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs], rotation=45 if len(xs) > 8 else 0)
-        ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
+        ax.set_xticks(range(len(xs)), [f"{x:.3g}" for x in xs], rotation=45 if len(xs) > 8 else 0)
+        ax.set_yticks(range(len(ys)), [f"{y:.3g}" for y in ys])
         if grid.size <= 150:
             for i in range(len(ys)):
                 for j in range(len(xs)):
@@ -140,11 +140,50 @@ def _scatter_roa(ax, rows, xk, yk, panel):
     return sc
 
 
+def _edges(v):
+    """Cell edges around sorted grid values (half way between neighbours)."""
+    v = np.asarray(v, dtype=float)
+    if len(v) == 1:
+        return np.array([v[0] - 0.5, v[0] + 0.5])
+    mid = (v[1:] + v[:-1]) / 2
+    return np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]])
+
+
+def _grid_roa(ax, cells, xk, yk, panel):
+    """A full grid of one run a cell, drawn as cells: the balance's three outcomes, or the
+    time to up with the runs not caught in red."""
+    from matplotlib.colors import ListedColormap
+    xs, ys = sorted({k[0] for k in cells}), sorted({k[1] for k in cells})
+    z = np.full((len(ys), len(xs)), np.nan)
+    for (x, y), (r,) in cells.items():
+        i, j = ys.index(y), xs.index(x)
+        if panel == "balance":
+            z[i, j] = 2 if r["caught_by_balance"] == 1 else 1 if r["caught"] == 1 else 0
+        else:
+            z[i, j] = r["swingup_time_s"] if r["caught"] == 1 else np.nan
+    ex, ey = _edges(xs), _edges(ys)
+    if panel == "balance":
+        cmap = ListedColormap(["#d04040", "#8fb8e8", "#2a9d3a"])
+        ax.pcolormesh(ex, ey, z, cmap=cmap, vmin=-0.5, vmax=2.5)
+        handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in ("#2a9d3a", "#8fb8e8", "#d04040")]
+        ax.legend(handles, ["caught by balance", "not by balance (swung up)", "not caught"],
+                  fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3)
+        return None
+    for (x, y), (r,) in cells.items():
+        if r["caught"] != 1:
+            i, j = xs.index(x), ys.index(y)
+            ax.add_patch(plt.Rectangle((ex[i], ey[j]), ex[i + 1] - ex[i], ey[j + 1] - ey[j],
+                                       color="#d04040"))
+    return ax.pcolormesh(ex, ey, z, cmap="viridis")
+
+
 def roa_map(rows, xk, yk, what, path, title):
     """The region of attraction over one plane of the start state, two panels."""
     fig, axes = plt.subplots(1, 2, figsize=(12, 5), constrained_layout=True)
     per_cell = _cells(rows, xk, yk)
     many = per_cell is not None and max(len(v) for v in per_cell.values()) > 1
+    full = (per_cell is not None and not many and len(per_cell) ==
+            len({k[0] for k in per_cell}) * len({k[1] for k in per_cell}))
     for ax, panel in zip(axes, ("balance", "swing-up")):
         if many:
             # Several runs a start state (other settings varied): the share caught.
@@ -153,27 +192,56 @@ def roa_map(rows, xk, yk, what, path, title):
             fig.colorbar(im, ax=ax, label="share " + ("caught by balance" if panel == "balance"
                                                       else "caught"))
         else:
-            sc = _scatter_roa(ax, rows, xk, yk, panel)
+            sc = (_grid_roa(ax, per_cell, xk, yk, panel) if full
+                  else _scatter_roa(ax, rows, xk, yk, panel))
             if sc is not None:
-                fig.colorbar(sc, ax=ax, label="time to up [s] (came up and stayed)")
+                fig.colorbar(sc, ax=ax, label="time to up [s] (came up and stayed; red: "
+                                              "not caught)")
         ax.set_xlabel(label(xk))
         ax.set_ylabel(label(yk))
         ax.set_title("balance: caught with no swing-up" if panel == "balance"
                      else "swing-up: caught at the end, time to up")
     fig.suptitle(f"{title}: region of attraction over the start state, {what} "
-                 f"({len(rows)} runs)")
+                 f"({len(rows)} runs)" if what not in title else
+                 f"{title}: region of attraction ({len(rows)} runs)")
     fig.savefig(path, dpi=90)
     plt.close(fig)
 
 
+def _median_map(ax, rows, xk, yk, key):
+    """The median of `key` over the runs caught, per grid cell (None: not a grid)."""
+    cells = _cells(rows, xk, yk)
+    if cells is None:
+        return None
+    xs, ys = sorted({k[0] for k in cells}), sorted({k[1] for k in cells})
+    grid = np.full((len(ys), len(xs)), np.nan)
+    for (x, y), rs in cells.items():
+        v = [r[key] for r in rs if r.get("caught") == 1 and r.get(key) is not None]
+        if v:
+            grid[ys.index(y), xs.index(x)] = float(np.median(v))
+    im = ax.imshow(grid, origin="lower", cmap="viridis", aspect="auto")
+    ax.set_xticks(range(len(xs)), [f"{x:.3g}" for x in xs], rotation=45 if len(xs) > 8 else 0)
+    ax.set_yticks(range(len(ys)), [f"{y:.3g}" for y in ys])
+    return im
+
+
 def pair_map(rows, xk, yk, path, title):
+    """The share caught over a pair of settings, and beside it the share caught by balance
+    where any start was, else the median time to up of the runs caught."""
     fig, axes = plt.subplots(1, 2, figsize=(12, 5), constrained_layout=True)
     im = _share_map(axes[0], rows, xk, yk, lambda r: r.get("caught") == 1)
     fig.colorbar(im, ax=axes[0], label="share caught")
-    axes[0].set_title("caught at the end")
-    im = _share_map(axes[1], rows, xk, yk, lambda r: r.get("caught_by_balance") == 1)
-    fig.colorbar(im, ax=axes[1], label="share caught by balance")
-    axes[1].set_title("caught by balance (no swing-up)")
+    axes[0].set_title("caught at the end (share of the cell's runs, and their number)")
+    im = None
+    if not any(r.get("caught_by_balance") == 1 for r in rows):
+        im = _median_map(axes[1], rows, xk, yk, "swingup_time_s")
+        if im is not None:
+            fig.colorbar(im, ax=axes[1], label="time to up [s], median of the runs caught")
+            axes[1].set_title("time to up (blank: none caught)")
+    if im is None:
+        im = _share_map(axes[1], rows, xk, yk, lambda r: r.get("caught_by_balance") == 1)
+        fig.colorbar(im, ax=axes[1], label="share caught by balance")
+        axes[1].set_title("caught by balance (no swing-up)")
     for ax in axes:
         ax.set_xlabel(label(xk))
         ax.set_ylabel(label(yk))
@@ -419,7 +487,8 @@ def _html(title, out, rows, good, failed, keys, figures, maps, sess, parts, reru
             verdict = ("its figures equal the row's" if rr["agrees"] else
                        f"differs from the row: {e(str(rr['differences']))}" if rr["agrees"] is False
                        else f"no summary: {e(rr.get('error', ''))}")
-            h.append(f"<p>Run again ({rr['wall_s']:.1f} s, exit {rr['exit']}): {verdict}</p>")
+            h.append(f"<p>Run again ({rr['wall_s']:.1f} s, exit {rr['exit']}: tools/demo exits 1 "
+                     f"when the rod is not balanced at the end): {verdict}</p>")
             if rr["png"]:
                 h.append(f"<img src='{_img(rr['png'])}'>")
         else:
