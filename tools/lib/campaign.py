@@ -44,6 +44,18 @@ PENDULUM_BUILD_DIR, and root or unprivileged user namespaces):
   PYTHONPATH=$PWD/build/python:$PWD/tools/lib .venv/bin/dask worker tcp://127.0.0.1:8786 \\
       --nworkers 2 --nthreads 1
   tools/campaign SPEC --out DIR --scheduler tcp://127.0.0.1:8786
+The spec (TOML; the manual has it all):
+  title = "..."                        optional, the report's title
+  duration = 10                        s of plant time per run (default 20)
+  scenario = "friction"                optional, a row of tools/lib/scenarios.py to start from
+  [fixed]   "sim.noise.pend_std" = 0.001            the same in every point
+  [grid]    "sim.sim.x0_q2" = [0.05, 0.2, 0.4]      every combination of the lists
+  [random]  count = 50  seed = 1                    count draws, crossed with the grid
+            "sim.plant.fc" = { uniform = [0.0, 3.0] }   also normal = [mean, sigma],
+            "sim.plant.m1" = { normal = [0.36, 0.03] }  loguniform = [lo, hi], choice = [...]
+Keys: ctl.SECTION.KEY (pendulumd --set) and sim.SECTION.KEY (pendulum-sim --set), checked
+against both programs' tables before anything runs; a draw outside its setting's range is
+drawn again. Rows: DIR/results.sqlite, one per point keyed by the hash of its settings.
 The manual: docs/campaigns.md.""")
     p.add_argument("spec", help="the campaign, a TOML file (docs/campaigns.md)")
     p.add_argument("--out", required=True, metavar="DIR",
@@ -67,7 +79,8 @@ The manual: docs/campaigns.md.""")
                    help="Dask retries of a run that timed out or found no namespace (default "
                         "2; a run on a worker that died is moved to another one anyway)")
     p.add_argument("--report-only", action="store_true",
-                   help="run nothing: the report of what DIR holds")
+                   help="run nothing: the maps, report and summary of the spec's points that "
+                        "DIR holds")
     p.add_argument("--no-report", action="store_true", help="no maps, report or summary.json")
     p.add_argument("--worst", type=int, default=3, metavar="N",
                    help="worst points in the report, each run again with tools/demo for its "
@@ -205,10 +218,6 @@ def main(argv=None):
     a = options(argv)
     a.build = os.path.abspath(a.build or os.path.join(os.path.dirname(__file__), "..", "..",
                                                       "build"))
-    if a.report_only:
-        import campaign_report
-        return campaign_report.write(a.out, a.build, worst=a.worst, log=log)
-
     t0 = time.monotonic()
     try:
         programs = cs.Programs(a.build)
@@ -227,6 +236,11 @@ def main(argv=None):
     except RuntimeError as e:
         print(f"tools/campaign: {e}", file=sys.stderr)
         return EXIT_UNAVAILABLE
+
+    if a.report_only:
+        import campaign_report
+        return campaign_report.write(a.out, a.build, spec=spec, points=points, worst=a.worst,
+                                     log=log)
 
     import campaign_db
     db = None
@@ -261,6 +275,9 @@ def main(argv=None):
         try:
             client, cluster = start_engine(a)
             a.n_workers = check_workers(client, a)
+            if cluster is not None:
+                import campaign_run
+                client.run(campaign_run.ignore_sigint)
             where = a.scheduler or f"a LocalCluster of {a.n_workers} workers"
             log(f"running {len(todo)} points on {where}")
             sid = db.start_session(spec, len(points), len(points) - len(todo), a.n_workers,

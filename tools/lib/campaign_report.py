@@ -31,7 +31,7 @@ from campaign_run import DETERMINISTIC, MEASURED  # noqa: E402
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 # The start state's planes: (x, y, what), and the keys that are the start state.
 PLANES = (("sim.sim.x0_q2", "sim.sim.x0_q2dot", "rod angle against rate"),
-          ("sim.sim.x0_q1", "sim.sim.x0_q1dot", "cart position against rate"))
+          ("sim.sim.x0_q1", "sim.sim.x0_q1dot", "cart position against velocity"))
 START_KEYS = {k for x, y, _ in PLANES for k in (x, y)}
 LABELS = {"sim.sim.x0_q2": "initial rod angle [rad] (0 upright)",
           "sim.sim.x0_q2dot": "initial rod rate [rad/s]",

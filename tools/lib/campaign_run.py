@@ -11,6 +11,7 @@ import hashlib
 import json
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import tempfile
@@ -192,3 +193,13 @@ def probe(client_build, isolation="auto"):
         return host, f"no {pair} on this worker (build there, or set PENDULUM_BUILD_DIR)"
     r = subprocess.run([pair, "--check", "--isolation", isolation], capture_output=True, text=True)
     return host, None if r.returncode == 0 else r.stderr.strip()
+
+
+def ignore_sigint():
+    """On a LocalCluster's worker: a terminal's Ctrl-C is the client's (it stops the workers
+    itself), not a traceback from each worker."""
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the worker's main thread: leave it
+        return False
+    return True
