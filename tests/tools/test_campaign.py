@@ -325,6 +325,9 @@ def test_a_campaign_on_a_scheduler_and_workers_killed_and_interrupted(tmp_path):
         workers = {g["worker"] for g in got}
         assert len(workers) == 2, workers  # both took runs, the survivor the rest
         assert leftovers() == []
+        # The killed worker's run left its scratch folder; the next worker to start sweeps it.
+        killed = [n for n in os.listdir(campaign_run.scratch_root())
+                  if n.startswith(f"pendulum-campaign-{a.pid}-")]
 
         # Interrupted (SIGINT, as Ctrl-C) after a few rows, and started again.
         cluster.add_worker()
@@ -346,6 +349,7 @@ def test_a_campaign_on_a_scheduler_and_workers_killed_and_interrupted(tmp_path):
         assert all(g["status"] == "ok" for g in got)
         # The rows of the first start were kept, not run again.
         assert all(g["finished"] == first[g["id"]] for g in got if g["id"] in first)
+        assert not [n for n in killed if os.path.exists(os.path.join(campaign_run.scratch_root(), n))]
         db = sqlite3.connect(os.path.join(out, "results.sqlite"))
         sessions = db.execute("SELECT skipped, ran, interrupted FROM sessions ORDER BY started")
         assert [tuple(s) for s in sessions] == [(0, len(first), 1), (len(first), 24 - len(first), 0)]

@@ -87,6 +87,23 @@ def scratch_root():
     return "/dev/shm" if os.access("/dev/shm", os.W_OK) else tempfile.gettempdir()
 
 
+_swept = False
+
+
+def sweep_scratch(root):
+    """Once a worker process: the scratch folders of runs whose worker was killed mid-run
+    (named by its pid), removed."""
+    global _swept
+    if _swept:
+        return
+    _swept = True
+    for name in os.listdir(root):
+        parts = name.split("-")
+        if name.startswith("pendulum-campaign-") and len(parts) > 3 and parts[2].isdigit():
+            if not os.path.exists(f"/proc/{parts[2]}"):
+                shutil.rmtree(os.path.join(root, name), ignore_errors=True)
+
+
 def row_from_summaries(d, s):
     """The deterministic columns from pendulumd's and pendulum-sim's summary objects (the
     programs' own `--summary`, or tools/demo's summary.json, which holds both)."""
@@ -139,7 +156,8 @@ def run_point(task, client_build, timeout, isolation="auto"):
     that could not be isolated or timed out raises, so that Dask retries it elsewhere."""
     t0 = time.monotonic()
     bdir = build_dir(client_build)
-    scratch = tempfile.mkdtemp(prefix="pendulum-campaign-", dir=scratch_root())
+    sweep_scratch(scratch_root())
+    scratch = tempfile.mkdtemp(prefix=f"pendulum-campaign-{os.getpid()}-", dir=scratch_root())
     try:
         d, s = commands(bdir, task, scratch)
         env = dict(os.environ, LCM_DEFAULT_URL=pendulum_bus.LCM_URL)
