@@ -191,7 +191,8 @@ static void on_force(const lcm_recv_buf_t *rbuf, const char *channel, void *user
     /* One commander: the others' commands are counted (commander.foreign, .replayed), never
      * applied, and do not answer a lockstep sample. */
     const enum cmdr_verdict v =
-        cmdr_follow_check(&s->commander, m.source_id, m.source_start, m.seq, os_mono_ns());
+        cmdr_follow_check_sent(&s->commander, m.source_id, m.source_start, m.seq, m.utime,
+                               os_mono_ns());
     if (v == CMDR_OURS && s->commander.switches != s->told_switches) {
         /* Once per commander taken up: who moves the plant is in the log. */
         fprintf(stderr, PROG ": following the commands of source %016" PRIx64 "\n",
@@ -591,6 +592,9 @@ static int bus_setup(struct sim *s, struct cfg_error *e)
     }
     /* With a key, counters must advance: a replayed command is counted and ignored. */
     cmdr_follow_init(&s->commander, fixed, s->cfg.bus_quiet, s->key.on);
+    /* With a key, nothing sent before this start (a recording of an earlier run) is followed. */
+    if (s->key.on)
+        cmdr_follow_window(&s->commander, os_wall_us(), s->cfg.replay_window);
     s->told_switches = -1;
     return 0;
 }

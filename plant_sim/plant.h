@@ -47,6 +47,7 @@ struct sim_config {
     char commander[24];       /* [bus] the one source to follow (hex id), "": the first heard */
     double bus_quiet;         /* s without the followed source before another is taken up */
     char key_file[256];       /* [auth] the shared key's file or credential name, "": off */
+    double replay_window;     /* [auth] s: how old a signed message may be */
 
     int mode;                 /* enum sim_mode */
     double step;              /* integration step, s */

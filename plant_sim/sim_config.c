@@ -23,6 +23,7 @@ static const struct cfg_key keys[] = {
           "LCM URL (empty: liblcm's default, which honours $LCM_DEFAULT_URL)"),
     BUS_CFG_FOLLOW_KEYS(S),
     BUS_CFG_AUTH_KEY(S, "samples and force commands"),
+    BUS_CFG_REPLAY_WINDOW(S),
 
     CFG_E(S, mode, "sim", "mode", "realtime", mode_names,
           "realtime: against the wall clock; lockstep: one control period per force command"),

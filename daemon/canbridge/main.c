@@ -187,7 +187,8 @@ static void on_force(const lcm_recv_buf_t *rbuf, const char *channel, void *user
         return;
     }
     const int64_t now = os_mono_ns();
-    if (cmdr_follow_check(&cb->commander, m.source_id, m.source_start, m.seq, now) != CMDR_OURS) {
+    if (cmdr_follow_check_sent(&cb->commander, m.source_id, m.source_start, m.seq, m.utime, now) !=
+        CMDR_OURS) {
         /* Not even a SYNC: another source's command does not reach the CAN bus at all. The
          * count goes out with the next periodic PENDULUM_DRIVE. */
         return;
@@ -466,6 +467,8 @@ int main(int argc, char **argv)
     }
     cb.source_start = os_wall_us();
     cmdr_follow_init(&cb.commander, settings.commander_id, settings.bus_quiet, settings.key.on);
+    if (settings.key.on)
+        cmdr_follow_window(&cb.commander, os_wall_us(), settings.replay_window);
     const int64_t now = os_mono_ns();
     bridge_init(&cb.b, &settings.b, now);
     cb.wd_period_ns = os_watchdog_ns() / 2;

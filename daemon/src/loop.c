@@ -183,8 +183,8 @@ static int sample_trusted(struct loop *l, const lcm_recv_buf_t *rbuf,
          * once more); a copy of it changes nothing. */
         return 1;
     }
-    if (cmdr_follow_check(&l->card, m->source_id, m->source_start, m->seq, os_mono_ns()) !=
-        CMDR_OURS) {
+    if (cmdr_follow_check_sent(&l->card, m->source_id, m->source_start, m->seq, m->utime,
+                               os_mono_ns()) != CMDR_OURS) {
         l->snap.cmdr.msgs_replayed++;
         return 0;
     }
@@ -312,6 +312,9 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
     l->snap.cmdr.source_start = os_wall_us();
     cmdr_rivals_init(&l->rivals, id, l->snap.cmdr.source_start, s->commander_timeout);
     cmdr_follow_init(&l->card, 0, s->commander_timeout, 1);
+    /* With a key, no sample sent before this start (a recording) is believed. */
+    if (s->key.on)
+        cmdr_follow_window(&l->card, l->snap.cmdr.source_start, s->replay_window);
     /* The status side may publish before the first period: with who we are, already. */
     snapshot_write(&sh->snap, &l->snap);
     settings_sup_config(s, &l->supc);

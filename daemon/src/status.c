@@ -58,7 +58,8 @@ static void on_drive(const lcm_recv_buf_t *rbuf, const char *channel, void *user
         atomic_fetch_add(&st->sh->drive_malformed, 1);
         return;
     }
-    switch (cmdr_follow_check(&st->bridge, m.source_id, m.source_start, m.seq, os_mono_ns())) {
+    switch (cmdr_follow_check_sent(&st->bridge, m.source_id, m.source_start, m.seq, m.utime,
+                                   os_mono_ns())) {
     case CMDR_OURS:
         break;
     case CMDR_FOREIGN:
@@ -206,6 +207,8 @@ int status_init(struct status *st, const struct daemon_settings *s, struct loop_
     lcm_rx_subscribe(&st->rx, "PENDULUM_OPERATOR", MSG_OPERATOR_CMD, on_operator, st);
     /* One bridge: the first heard after a quiet bus; with a key its counter must advance. */
     cmdr_follow_init(&st->bridge, 0, s->commander_timeout, s->key.on);
+    if (s->key.on)
+        cmdr_follow_window(&st->bridge, os_wall_us(), s->replay_window);
     opcmd_guard_init(&st->operators, &s->key, s->replay_window);
     return 0;
 }

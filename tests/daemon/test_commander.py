@@ -226,3 +226,95 @@ def test_with_a_key_forged_and_replayed_messages_are_counted_and_ignored(tmp_pat
         # ... and PENDULUM_CTRL said so (the whole record: stop() drained the bus).
         assert any(c.msgs_forged > 0 and c.msgs_replayed > 0 for c in ctrl_of(r, me))
         assert modes_between(r, me, t0, t1) == {ctrl_status_t.MODE_BALANCE}
+
+
+def drive_status(source, key, state, reason=""):
+    """A PENDULUM_DRIVE as a bridge would send it, signed with `key` (None: unsigned)."""
+    from pendulum import drive_status_t
+    import pendulum_auth
+    m = drive_status_t()
+    source.stamp(m)
+    m.state = state
+    m.state_name = "FAULT" if state == drive_status_t.STATE_FAULT else "OPERATION_ENABLED"
+    m.fault_reason = reason
+    m.mac = bytes(32)
+    return pendulum_auth.sign(m.encode(), key)
+
+
+def test_with_a_key_forged_drive_status_and_operator_commands_and_replays_after_a_restart(
+        tmp_path):
+    """PENDULUM_DRIVE and PENDULUM_OPERATOR with a key (issue 19): a forged drive FAULT or an
+    unsigned STOP changes nothing and is counted, a flood of them writes no line each; the
+    genuine ones are obeyed, a copy of one is refused; and what was recorded before the
+    daemon's restart is refused after it (its utime is older than the new start)."""
+    import pendulum_auth
+    from pendulum import drive_status_t, operator_cmd_t
+    key = tmp_path / "hmac.key"
+    key.write_bytes(os.urandom(32))
+    key.chmod(0o600)
+    k = key.read_bytes()
+    other = os.urandom(32)
+    auth = ["auth.key_file=%s" % key]
+    pub = tl.lcm_instance()
+    FAULT, ENABLED = drive_status_t.STATE_FAULT, drive_status_t.STATE_OPERATION_ENABLED
+    STOP, START = operator_cmd_t.CMD_STOP, operator_cmd_t.CMD_START
+    mode = lambda r: r.rec.mode()  # noqa: E731
+    with balancing(tmp_path, sim_sets=auth, ctl_sets=auth) as r:
+        bridge = pendulum_auth.Source()
+        pub.publish("PENDULUM_DRIVE", drive_status(bridge, k, ENABLED))  # the bridge followed
+        forger = pendulum_auth.Source()
+        sent = 0
+        for i in range(300):
+            pub.publish("PENDULUM_DRIVE", drive_status(forger, None if i % 2 else other, FAULT,
+                                                       "forged"))
+            pub.publish("PENDULUM_OPERATOR", pendulum_auth.operator_command(STOP, None))
+            pub.publish("PENDULUM_OPERATOR", pendulum_auth.operator_command(STOP, other))
+            sent += 1
+            r.rec.pump(0.002)
+        r.rec.pump(0.3)
+        assert mode(r) == ctrl_status_t.MODE_BALANCE, r.rec.mode_history()
+        # The genuine STOP is obeyed; the same bytes again, after START, are a copy.
+        genuine = pendulum_auth.operator_command(STOP, k)
+        pub.publish("PENDULUM_OPERATOR", genuine)
+        assert r.wait_until(lambda: mode(r) == ctrl_status_t.MODE_STOPPED, 5), r.rec.mode_history()
+        pub.publish("PENDULUM_OPERATOR", pendulum_auth.operator_command(START, k))
+        assert r.wait_until(lambda: mode(r) != ctrl_status_t.MODE_STOPPED, 5)
+        pub.publish("PENDULUM_OPERATOR", genuine)
+        r.rec.pump(0.5)
+        assert mode(r) != ctrl_status_t.MODE_STOPPED, "a copy of a STOP was obeyed"
+        # A genuine drive FAULT from the bridge followed: SAFE, with its words.
+        recorded_fault = drive_status(bridge, k, FAULT, "INTRUSION: an RPDO for node 1")
+        pub.publish("PENDULUM_DRIVE", recorded_fault)
+        assert r.wait_until(lambda: r.rec.ctrl and "the drive link: INTRUSION" in
+                            r.rec.ctrl[-1].reason, 5), r.rec.mode_history()
+        pub.publish("PENDULUM_DRIVE", drive_status(bridge, k, ENABLED))
+        recorded_stop = pendulum_auth.operator_command(STOP, k)  # recorded, never sent
+        first = r.summaries() or {}
+        r.daemon.stop()
+        d1 = r.summaries()["pendulumd"]
+        out1 = r.daemon.output()
+        # A new daemon: what was recorded before its start is refused, however signed.
+        time.sleep(1.2)  # past the 1 s window of the recording's utime
+        r.start_daemon()
+        for _ in range(20):
+            pub.publish("PENDULUM_DRIVE", recorded_fault)
+            pub.publish("PENDULUM_OPERATOR", recorded_stop)
+            r.rec.pump(0.01)
+        r.rec.pump(0.5)
+        last = r.rec.ctrl[-1]
+        assert last.mode != ctrl_status_t.MODE_STOPPED and "INTRUSION" not in last.reason, \
+            r.rec.mode_history()
+        rc = r.stop()
+        d2 = r.summaries()["pendulumd"]
+    del first
+    print("forged: drive %d of %d, operator %d of %d; copy of STOP refused: %d; after the "
+          "restart: drive replayed %d, operator replayed %d of 20 each"
+          % (d1["drive_forged"], sent, d1["commands_forged"], 2 * sent, d1["commands_replayed"],
+             d2["drive_replayed"], d2["commands_replayed"]))
+    assert rc["pendulumd"] == 0
+    assert COUNTED * sent <= d1["drive_forged"] <= sent, d1
+    assert COUNTED * 2 * sent <= d1["commands_forged"] <= 2 * sent, d1
+    assert d1["commands_replayed"] == 1, d1
+    # Counted, and said only as counts: no line per refused command in the journal.
+    assert out1.count("operator command STOP") == 1, out1[-3000:]
+    assert d2["drive_replayed"] == 20 and d2["commands_replayed"] == 20, d2
