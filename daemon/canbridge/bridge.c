@@ -7,8 +7,6 @@
 #include <string.h>
 
 #define NS_PER_S 1000000000.0
-/* A SYNC whose TPDO has not come this many periods after it: the drive missed it. */
-#define TPDO_MISSING_PERIODS 2
 
 static int64_t ns(double s) { return (int64_t)(s * NS_PER_S); }
 
@@ -31,6 +29,8 @@ void bridge_config_default(struct bridge_config *c)
     c->bus_off_hold = 0.2;
     c->lockstep = 0;
     c->torque_tolerance = 10;
+    c->torque_lag = 0.005;
+    c->tpdo_periods = 2;
     c->readback_period = 1.0;
     c->intrusion_warn = 0;
     c->auto_reset = 0;
@@ -216,8 +216,7 @@ static void say(struct bridge *b, const char *fmt, ...)
 static void forget_cycles(struct bridge *b)
 {
     b->pending = 0;
-    b->answered_run = 0;
-    b->applied[0] = b->applied[1] = 0;
+    b->cycles_valid = 0;
     b->operational_seen = 0;
 }
 
@@ -242,7 +241,9 @@ static void send_cycle(struct bridge *b, uint16_t cw, int16_t torque, int64_t no
     queue(b, &f);
     b->syncs++;
     b->cycles[b->cycle_head++ % BRIDGE_CYCLES] =
-        (struct bridge_cycle){cw, torque, (uint8_t)sample, now};
+        (struct bridge_cycle){cw, torque, (uint8_t)sample, now, now};
+    if (b->cycles_valid < BRIDGE_CYCLES)
+        b->cycles_valid++;
     if (b->pending < BRIDGE_CYCLES)
         b->pending++;  /* else the oldest is forgotten: long past its TPDO's time */
 }
@@ -330,7 +331,6 @@ static void enter_enable(struct bridge *b)
 {
     b->phase = BRIDGE_ENABLE;
     b->seen_disabled = 0;
-    b->answered_run = 0;
     b->changed = 1;
 }
 
@@ -522,8 +522,6 @@ static int state_follows(enum cia402_state from, uint16_t cw, enum cia402_state 
     return d.state == to;
 }
 
-static int16_t lo16(int16_t a, int16_t b) { return a < b ? a : b; }
-static int16_t hi16(int16_t a, int16_t b) { return a > b ? a : b; }
 
 /* @return 1 when the TPDO agrees with the SYNC @p c it answers, else 0 (the drive halted). */
 static int in_fault(enum cia402_state s)
@@ -531,8 +529,39 @@ static int in_fault(enum cia402_state s)
     return s == CIA402_FAULT || s == CIA402_FAULT_REACTION;
 }
 
+/* The targets the drive can be following when it answers cycle @p k (its index since the
+ * start) at @p now: the current loop takes up to torque_lag to follow a target, and a drive
+ * that answered late by some time applied what it had that much longer ago. So: every target
+ * sent from (the SYNC's time - its lateness - torque_lag) to the SYNC's own, and the one in
+ * force then; a burst of TPDOs shares the earliest start. @return 0 when the cycles remembered
+ * do not reach back so far (not judged). */
+static int torque_window(struct bridge *b, unsigned k, int64_t now, int *lo, int *hi)
+{
+    const struct bridge_cycle *c = &b->cycles[k % BRIDGE_CYCLES];
+    int64_t from = c->sent_ns - (now - c->sent_ns) - ns(b->c.torque_lag);
+    /* TPDOs in a burst: the drive caught up without its current loop running in between. */
+    if (now - b->tpdo_ns < ns(b->c.period) / 2 && b->window_from_ns < from)
+        from = b->window_from_ns;
+    b->tpdo_ns = now;
+    b->window_from_ns = from;
+    *lo = *hi = c->torque;
+    const unsigned newest = b->cycle_head - 1u;
+    const unsigned back = newest - k;  /* cycles sent after k */
+    for (unsigned j = 1;; j++) {
+        if (back + j >= (unsigned)b->cycles_valid)
+            return 0;
+        const struct bridge_cycle *e = &b->cycles[(k - j) % BRIDGE_CYCLES];
+        if (e->torque < *lo)
+            *lo = e->torque;
+        if (e->torque > *hi)
+            *hi = e->torque;
+        if (e->sent_ns <= from)
+            return 1;  /* the target in force when the window begins */
+    }
+}
+
 static int tpdo_agrees(struct bridge *b, const struct co_tpdo1 *p, const struct bridge_cycle *c,
-                       enum cia402_state was, enum cia402_state s, int64_t now)
+                       unsigned k, enum cia402_state was, enum cia402_state s, int64_t now)
 {
     /* A drive found in FAULT at its boot (after a reset) is reset by the enable sequence; one
      * that falls into FAULT afterwards has a fault of its own. */
@@ -560,19 +589,14 @@ static int tpdo_agrees(struct bridge *b, const struct co_tpdo1 *p, const struct 
              cia402_state_name(was), cia402_state_name(s), c->controlword);
         return 0;
     }
-    if (b->phase == BRIDGE_RUN && b->answered_run >= 2) {
-        /* The current loop moves the torque from the target of the SYNC before last towards
-         * that of the last one, and a drive that samples it after applying this SYNC's has
-         * begun to move towards that: between the three, within the tolerance. */
-        const int tol = b->c.torque_tolerance;
-        const int lo = lo16(lo16(b->applied[0], b->applied[1]), c->torque) - tol;
-        const int hi = hi16(hi16(b->applied[0], b->applied[1]), c->torque) + tol;
-        if (p->torque_actual < lo || p->torque_actual > hi) {
-            halt(b, BRIDGE_FAULT_MISMATCH, now,
-                 "torque actual %d per mille, the last SYNCs applied %d, %d and %d",
-                 p->torque_actual, b->applied[1], b->applied[0], c->torque);
-            return 0;
-        }
+    int lo, hi;
+    if (b->phase == BRIDGE_RUN && s == CIA402_OPERATION_ENABLED &&
+        torque_window(b, k, now, &lo, &hi) &&
+        (p->torque_actual < lo - b->c.torque_tolerance || p->torque_actual > hi + b->c.torque_tolerance)) {
+        halt(b, BRIDGE_FAULT_MISMATCH, now,
+             "torque actual %d per mille, the targets it could follow were %d to %d",
+             p->torque_actual, lo, hi);
+        return 0;
     }
     if ((p->statusword & CIA402_SW_LIMIT) && c->torque >= -b->c.scale.max_permille &&
         c->torque <= b->c.scale.max_permille) {
@@ -621,20 +645,15 @@ static void on_tpdo(struct bridge *b, const struct co_tpdo1 *p, int64_t now)
         b->pending = age;
     else
         b->pending = 1;  /* no match: the oldest is judged, and the echo disagrees */
+    const unsigned k = b->cycle_head - (unsigned)b->pending;
     const struct bridge_cycle c = *oldest_pending(b);
     b->pending--;
     b->operational_seen = 1;
-    if (!tpdo_agrees(b, p, &c, was, s, now)) {
+    if (!tpdo_agrees(b, p, &c, k, was, s, now)) {
         b->mismatches++;
         return;
     }
     const int enabled = s == CIA402_OPERATION_ENABLED;
-    b->applied[1] = b->applied[0];
-    b->applied[0] = enabled ? c.torque : 0;
-    b->answered_run = b->phase == BRIDGE_RUN && enabled &&
-                              c.controlword == CIA402_CW_ENABLE_OPERATION
-                          ? b->answered_run + 1
-                          : 0;
     if (b->phase == BRIDGE_RUN && !enabled) {
         /* The quick stop the bridge itself sent when commands stopped. */
         enter_enable(b);
@@ -792,7 +811,6 @@ static void bus_back(struct bridge *b)
 {
     b->bus = BRIDGE_BUS_ACTIVE;
     b->pending = 0;
-    b->answered_run = 0;
     b->changed = 1;
 }
 
@@ -919,19 +937,19 @@ static void check_tpdos(struct bridge *b, int64_t now)
     const int64_t period = ns(b->c.period);
     if (b->last_tick_ns > 0 && now - b->last_tick_ns > 2 * period) {
         for (int i = 0; i < b->pending; i++)
-            b->cycles[(b->cycle_head - (unsigned)(i + 1)) % BRIDGE_CYCLES].sent_ns = now;
+            b->cycles[(b->cycle_head - (unsigned)(i + 1)) % BRIDGE_CYCLES].wait_ns = now;
     }
     b->last_tick_ns = now;
     const struct bridge_cycle *c = oldest_pending(b);
     if (!c || !watching_tpdos(b))
         return;
-    if (now - c->sent_ns > TPDO_MISSING_PERIODS * period) {
+    if (now - c->wait_ns > b->c.tpdo_periods * period) {
         /* The drive did not answer: whatever it applies now is not known to be ours. Cut the
          * torque (a disabled drive from the next SYNC), and enable it again once it answers.
          * A drive stopped by another node says so in its heartbeat (NMT, which halts it). */
         b->tpdo_missing++;
         fault_reenable(b, BRIDGE_FAULT_TPDO_MISSING);
-        say(b, "a SYNC %.1f ms without its TPDO (%d waiting)", (double)(now - c->sent_ns) * 1e-6,
+        say(b, "a SYNC %.1f ms without its TPDO (%d waiting)", (double)(now - c->wait_ns) * 1e-6,
             b->pending);
         b->changed = 1;
     }
@@ -1048,7 +1066,7 @@ int64_t bridge_tick(struct bridge *b, int64_t now)
     }
     const struct bridge_cycle *c = oldest_pending(b);
     if (c && watching_tpdos(b)) {
-        const int64_t t = c->sent_ns + TPDO_MISSING_PERIODS * period + 1;
+        const int64_t t = c->wait_ns + b->c.tpdo_periods * period + 1;
         if (t < next)
             next = t;
     }

@@ -14,10 +14,13 @@
  *
  * The bridge is the only master of its node: it knows at every SYNC what the drive applied.
  * - Each TPDO answers the oldest SYNC not yet answered, and must agree with what the bridge sent
- *   for it: the sample echo, a state the controlword it sent can lead to, mode 10, and (in RUN)
- *   the torque actual between the targets of the two SYNCs before it and its own (the current
- *   loop's lag), within torque_tolerance, without statusword bit 11. A SYNC still without its TPDO two
- *   periods after it went (time the bridge itself was stalled not counted), a TPDO that
+ *   for it: the sample echo, a state the controlword it sent can lead to, mode 10, and (in RUN,
+ *   enabled) the torque actual among the targets the drive could be following: those sent
+ *   from torque_lag (the current loop's) before its SYNC, plus as long again as its TPDO was
+ *   late (a drive that stalled applies an older one; TPDOs that come in a burst, a stalled
+ *   drive catching up, share the window of the first), within torque_tolerance; and no
+ *   statusword bit 11. A SYNC still without its TPDO
+ *   tpdo_periods (2) after it went (time the bridge itself was stalled not counted), a TPDO that
  *   answers no SYNC, a heartbeat that says the node is not operational, a
  *   boot-up while enabled, a drive FAULT, an EMCY with an error, and a safety object that reads
  *   back other than written (after boot, and again every readback_period) are faults.
@@ -53,7 +56,7 @@
 #define BRIDGE_TX_MAX 12
 #define BRIDGE_SDO_MAX 24
 #define BRIDGE_READBACK_MAX 8
-#define BRIDGE_CYCLES 8            /* SYNCs remembered for their TPDOs (a power of two) */
+#define BRIDGE_CYCLES 32           /* SYNCs remembered (a power of two): 160 ms at 5 ms */
 #define BRIDGE_REASON_MAX 96
 
 struct bridge_config {
@@ -74,6 +77,8 @@ struct bridge_config {
     double bus_off_hold;       /* bus-off clears on a drive frame this long after it, s */
     int lockstep;              /* 1: SYNC only on commands once the first has come */
     int torque_tolerance;      /* per mille: torque actual off its window by more is a fault */
+    double torque_lag;         /* s the current loop may take to follow a target */
+    int tpdo_periods;          /* a SYNC this many periods without its TPDO is a fault (>= 2) */
     double readback_period;    /* s between read-backs of the safety objects in RUN, 0: never */
     int intrusion_warn;        /* 1: another master's frames are a warning, not a fault */
     int auto_reset;            /* 1: a fault of the drive is reset without the operator */
@@ -139,6 +144,7 @@ struct bridge_cycle {
     int16_t torque;
     uint8_t sample8;
     int64_t sent_ns;
+    int64_t wait_ns;           /* its TPDO's deadline counts from here (a stall moves it) */
 };
 
 struct bridge {
@@ -179,8 +185,9 @@ struct bridge {
     unsigned cycle_head;       /* cycles sent since the node was started */
     int pending;               /* of them, not answered yet */
     int64_t last_tick_ns;      /* bridge_tick's last call: a longer gap is a stall of ours */
-    int answered_run;          /* TPDOs in RUN in a row that showed OPERATION_ENABLED */
-    int16_t applied[2];        /* targets of the last two answered SYNCs, [0] the newer */
+    int cycles_valid;          /* of cycles[], those of this node's start (at most all) */
+    int64_t tpdo_ns;           /* the last TPDO's arrival, and the start of the targets it */
+    int64_t window_from_ns;    /*   could have been following */
 
     /* what the bridge sends */
     uint16_t controlword;

@@ -50,6 +50,12 @@ static const struct cfg_key keys[] = {
           "SYNC only on commands once the first has come (the simulator steps on each SYNC)"),
     CFG_I(S, b.torque_tolerance, "bridge", "torque_tolerance", "10", 0, 32767, "per mille",
           "torque actual outside the targets of the two SYNCs before it by more: a fault"),
+    CFG_D(S, b.torque_lag, "bridge", "torque_lag", "0.005", 0, 1, "s",
+          "the drive's current loop follows a target within this: the torque actual may be any "
+          "target sent this long before a SYNC"),
+    CFG_I(S, b.tpdo_periods, "bridge", "tpdo_periods", "2", 2, 1000, "periods",
+          "a SYNC this long without its TPDO: a fault of the link (the torque cut until the "
+          "drive answers again)"),
     CFG_D(S, b.readback_period, "bridge", "readback_period", "1", 0, 3600, "s",
           "the drive's safety objects (mode, torque limit, abort reaction, heartbeat, watchdog) "
           "read back by SDO this often while running (0: only after boot)"),

@@ -41,6 +41,7 @@ struct Drive {
     int8_t mode_display = CO_MODE_CST;
     uint16_t sw_extra = 0;
     int sw_state = -1;      // a state its TPDO claims, whatever it is in (-1: the true one)
+    int frozen = 0;         // a stalled drive: its torque does not move
 
     Drive() { cia402_drive_init(&d); cia402_drive_step(&d); }
 
@@ -86,8 +87,10 @@ struct Drive {
             const int16_t was = torque;
             cia402_drive_controlword(&d, rpdo.controlword);
             cia402_drive_step(&d);
-            torque = cia402_drive_torque_enabled(&d) ? (int16_t)(rpdo.target_torque * torque_scale)
-                                                     : 0;
+            if (!frozen)
+                torque = cia402_drive_torque_enabled(&d)
+                             ? (int16_t)(rpdo.target_torque * torque_scale)
+                             : 0;
             if (!tpdos) return;
             // The torque actual at this SYNC: the one the last SYNC set (a fast current loop).
             uint16_t sw = cia402_drive_statusword(&d);
@@ -717,6 +720,42 @@ TEST_F(Bridge, TorqueOtherThanSentIsAMismatchWithinTwoSyncs)
     EXPECT_EQ(b.fault, BRIDGE_FAULT_MISMATCH);
     EXPECT_NE(std::string(b.reason).find("torque actual 100"), std::string::npos) << b.reason;
     expect_safe();
+}
+
+TEST_F(Bridge, ADriveThatStalledAnswersLateWithTheTorqueItHad)
+{
+    // A drive held up 30 ms (below the bridge's priority, in one CPU's guest): the bridge's
+    // cycles for a new target wait, then come to it at once, and it answers each with the
+    // torque it had, since its current loop did not run meanwhile. (TPDOs missing for 30 ms
+    // would be a fault at the default two periods: here the guest's tpdo_periods.)
+    c.tpdo_periods = 20;
+    bridge_init(&b, &c, now);
+    boot();
+    run(30, 10.0, true);
+    ASSERT_EQ(drive.torque, 200);
+    std::vector<co_frame> held;
+    for (int i = 0; i < 30; i++) {
+        now += MS;
+        if ((now / MS) % 5 == 0) command(-10.0);
+        bridge_tick(&b, now);
+        held.insert(held.end(), b.tx, b.tx + b.ntx);
+        b.ntx = 0;
+    }
+    drive.frozen = 1;
+    std::vector<co_frame> back;
+    for (auto &f : held) drive.rx(f, back);
+    for (auto &f : back) bridge_frame(&b, &f, now);
+    ASSERT_EQ(b.phase, BRIDGE_RUN) << b.reason;
+    EXPECT_EQ(b.torque_actual, 200);
+    drive.frozen = 0;
+    drive.torque = drive.rpdo.target_torque;  // running again, its current loop follows at once
+    run(30, -10.0, true);
+    EXPECT_EQ(b.phase, BRIDGE_RUN) << b.reason;
+    EXPECT_EQ(drive.torque, -200);
+    // A drive that answers on time with a torque it was never sent is still found.
+    drive.frozen = 1;
+    EXPECT_LE(until_halted(30, 10.0), 15 * MS);
+    EXPECT_EQ(b.fault, BRIDGE_FAULT_MISMATCH) << b.reason;
 }
 
 TEST_F(Bridge, ASmallLagWithinTheToleranceIsNoFault)

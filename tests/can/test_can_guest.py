@@ -36,8 +36,11 @@ import lcm
 import pendulum_bus as bus
 import pendulum_testlib as tl
 import pendulum_hil as hil
+import can_attacks as ca
 import demo_can
-from pendulum import ctrl_event_t, ctrl_status_t, drive_status_t, force_cmd_t, plant_truth_t
+import pendulum_auth
+from pendulum import (ctrl_event_t, ctrl_status_t, drive_status_t, force_cmd_t, operator_cmd_t,
+                      plant_truth_t)
 
 IFACE = "vcan0"
 DBC = os.path.join(tl.source_dir(), "daemon", "can", "pendulum.dbc")
@@ -506,6 +509,25 @@ def test_full_loop_lockstep_swings_up_and_balances(logdir):
     assert f["upright_at_end"] and f["rms_angle_last"] < 0.02, f
 
 
+def steady(r, hold, timeout=30):
+    """The rod within 0.1 rad of upright for `hold` s of plant time (the truth) and the daemon
+    balancing (a short gap in the samples, resumed, does not count)."""
+    rec = r.rec
+    seen = {"i": len(rec.truth), "since": None}
+
+    def cond():
+        tr = rec.truth
+        for m in tr[seen["i"]:]:
+            if abs(float(hil.wrap(m.x[1]))) >= 0.1:
+                seen["since"] = None
+            elif seen["since"] is None:
+                seen["since"] = m.t
+        seen["i"] = len(tr)
+        return (seen["since"] is not None and tr[-1].t - seen["since"] >= hold and
+                rec.ctrl and rec.ctrl[-1].mode in (hil.MODES["BALANCE"], hil.MODES["WAITING"]))
+    return r.wait_until(cond, timeout)
+
+
 def nice_threads(n):
     """Every thread of this process (liblcm's receive threads too) at nice n; Linux keeps the
     nice value per thread, and processes started before keep their own."""
@@ -603,24 +625,7 @@ def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
             # Every change of mode as the daemon makes it (the 10 Hz status can miss a SAFE).
             events = []
             r.lc.subscribe("PENDULUM_EVENT", lambda c, d: events.append(ctrl_event_t.decode(d)))
-            BAL, SAFE = hil.MODES["BALANCE"], hil.MODES["SAFE"]
-
-            def steady(hold):
-                """The rod within 0.1 rad of upright for `hold` s of plant time (the truth) and
-                the daemon balancing (a short gap in the samples, resumed, does not count)."""
-                seen = {"i": len(rec.truth), "since": None}
-
-                def cond():
-                    tr = rec.truth
-                    for m in tr[seen["i"]:]:
-                        if abs(float(hil.wrap(m.x[1]))) >= 0.1:
-                            seen["since"] = None
-                        elif seen["since"] is None:
-                            seen["since"] = m.t
-                    seen["i"] = len(tr)
-                    return (seen["since"] is not None and tr[-1].t - seen["since"] >= hold and
-                            rec.ctrl and rec.ctrl[-1].mode in (BAL, hil.MODES["WAITING"]))
-                return r.wait_until(cond, 30)
+            SAFE = hil.MODES["SAFE"]
 
             def drive_cut(n):
                 return lambda: any(e.to_mode == SAFE and e.fault_code & ctrl_status_t.FAULT_DRIVE
@@ -628,7 +633,7 @@ def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
 
             why = lambda: (rec.mode_history(), drive_gaps(rec))
             # Balanced for 4 s: the figures of the real-time loop over CAN.
-            assert steady(4.0), why()
+            assert steady(r, 4.0), why()
             f_rt = hil.figures(rec, last=3.5)
             assert f_rt["max_angle_last"] < 0.1, (f_rt, why())
             FIGURES["realtime"] = {"swingup_time": f_rt["swingup_time"],
@@ -650,7 +655,7 @@ def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
             err_frame(0x40)
             assert r.wait_until(drive_cut(n), 2), why()
             assert any(m.link_fault == drive_status_t.LINK_BUS_OFF for m in rec.drive)
-            assert steady(1.0), why()
+            assert steady(r, 1.0), why()
             # The bridge killed: the emulator's watchdog stops the drive, PENDULUM_DRIVE stops
             # and the daemon goes SAFE on its age; a new bridge brings it all back.
             n = len(events)
@@ -663,7 +668,7 @@ def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
             assert all(abs(m.force) < 1e-6 for m in rec.truth if m.t > t_kill + 0.1), \
                 "the force was not cut at the drive"
             b2 = bridge_proc(logdir, *bsets)
-            assert steady(2.0), why()
+            assert steady(r, 2.0), why()
             rc = r.stop()
             d = r.summaries().get("pendulumd", {})
         finally:
@@ -678,6 +683,78 @@ def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
         FIGURES["realtime"].update({"swingups": d["swingups"], "overruns": d["overruns"],
                                     "periods": d["periods"], "samples_stale": d["samples_stale"],
                                     "latency_us": d["latency_us"], "compute_us": d["compute_us"]})
+
+
+# ---- other nodes on the bus ----
+
+def test_other_nodes_commanding_the_drive_halt_it_within_two_periods(logdir):
+    """Another node's NMT, SDO writes, RPDO and SYNC, a boot-up storm, a TPDO that lies, and
+    error frames claiming bus-off while a foreign node feeds the drive's watchdog, each while
+    the daemon balances in real time (tests/lib/can_attacks.py): the bridge takes the drive to
+    its safe state within two control periods of the attack (the read-back of a change the
+    TPDOs do not show within its period), the cart never has the foreign torque for longer,
+    its force is zero within two periods of the fault, the daemon goes SAFE with the cause,
+    and an operator's FAULT_RESET brings it all back."""
+    results = []
+    limit = 2 * PERIOD * 1e3
+    for warn in (False, True):
+        attacks = [a for a in ca.ATTACKS if a.warn == warn]
+        bsets = demo_can.bridge_sets(False) + (["bridge.intrusion=warn"] if warn else [])
+        b = bridge_proc(logdir, *bsets)
+        dump = Candump(logdir)
+        with hil.HilRun(tl.build_dir(), logdir, lockstep=False, duration=90.0,
+                        sim_sets=demo_can.sim_sets(False),
+                        ctl_sets=demo_can.ctl_sets(False) + ["supervisor.max_retries=30"]) as r:
+            try:
+                r.start()
+                nice_threads(10)
+                events = []
+                r.lc.subscribe("PENDULUM_EVENT", lambda c, d: events.append(ctrl_event_t.decode(d)))
+                rec = r.rec
+                why = lambda: (rec.mode_history(), [e.reason for e in events[-5:]])  # noqa: E731
+                assert steady(r, 2.0), why()
+                spans = []
+                for a in attacks:
+                    n = len(events)
+                    t_attack = time.time()
+                    sender = ca.Sender(IFACE, a)
+                    halted = r.wait_until(lambda: any(
+                        m.phase == drive_status_t.PHASE_HALTED for m in rec.drive[-5:]), a.hold)
+                    rec.pump(0.1)
+                    sender.stop()
+                    t_end = time.time()
+                    cause = rec.drive[-1].fault_reason if rec.drive else ""
+                    safe = [e.reason for e in events[n:] if e.to_mode == hil.MODES["SAFE"]]
+                    spans.append((a, t_attack, t_end, halted, cause, safe))
+                    # The operator: FAULT_RESET, which the bridge takes (the daemon is in SAFE,
+                    # not FAULT: it recovers by itself once the drive is back).
+                    r.lc.publish("PENDULUM_OPERATOR", pendulum_auth.operator_command(
+                        operator_cmd_t.CMD_FAULT_RESET))
+                    assert r.wait_until(lambda: rec.drive and
+                                        rec.drive[-1].phase == drive_status_t.PHASE_RUN, 5), \
+                        (a.name, rec.drive[-1].fault_reason if rec.drive else None)
+                    assert steady(r, 1.0), (a.name, why())
+                rc = r.stop()
+            finally:
+                nice_threads(0)
+                brc = b.stop()
+                rows = dump.stop()
+        assert rc == {"pendulumd": 0, "pendulum-sim": 0} and brc == 0, (rc, brc)
+        rows = [x for x in rows]
+        for a, t0, t1, halted, cause, safe in spans:
+            m = ca.measure(a, rows, rec.truth, t0, t1)
+            m.update({"halted": halted, "cause": cause, "daemon": safe[:1]})
+            results.append(m)
+    FIGURES["attacks"] = results
+    for m, a in zip(results, [a for w in (False, True) for a in ca.ATTACKS if a.warn == w]):
+        print(json.dumps(m))
+        assert m["halted"] and m["cause"].startswith(a.cause), m
+        assert m["time_to_fault_ms"] is not None and m["time_to_fault_ms"] <= a.limit_ms, m
+        if not a.warn:
+            assert m["syncs_to_fault"] <= 2, m
+        assert m.get("foreign_force_ms", 0.0) <= limit, m
+        assert m["zero_after_fault_ms"] <= limit, m
+        assert m["daemon"] and m["daemon"][0].startswith("the drive link: " + a.cause), m
 
 
 # ---- faults ----

@@ -54,7 +54,10 @@ def bridge_sets(lockstep):
     elif in_guest():
         # A freeze of the whole guest by the host (50-260 ms seen on a shared 2-core machine)
         # is, on the emulator's clock, the bridge gone: the RPDO watchdog at 100 ms, not 20.
-        s.append("drive.watchdog_ms=100")
+        # The emulator, one process of the guest's one CPU below the bridge and the daemon,
+        # answers a SYNC 10-60 ms late now and then (0.7 % of them at a quiet moment: its TPDO
+        # p50 0.9 ms, p99 7 ms, max 60 ms): a TPDO is missing after 20 periods, not 2.
+        s += ["drive.watchdog_ms=100", "bridge.tpdo_periods=20"]
     return s
 
 
