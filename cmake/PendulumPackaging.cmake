@@ -92,6 +92,8 @@ endfunction()
 function(pendulum_packaging_finish)
   if(TARGET pendulum-canbridge)
     pendulum_install_program(pendulum-canbridge "bridge between LCM and the drive's CAN link")
+    pendulum_install_config(${CMAKE_SOURCE_DIR}/daemon/canbridge/pendulum-canbridge.ini)
+    pendulum_install_unit(${CMAKE_SOURCE_DIR}/daemon/systemd/pendulum-canbridge.service)
   endif()
 
   install(FILES ${CMAKE_SOURCE_DIR}/README.md DESTINATION ${PENDULUM_DOCDIR})

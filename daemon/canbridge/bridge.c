@@ -218,6 +218,7 @@ static void forget_cycles(struct bridge *b)
     b->pending = 0;
     b->cycles_valid = 0;
     b->operational_seen = 0;
+    b->stopped_itself = 0;
 }
 
 /* The oldest SYNC not yet answered, or NULL. */
@@ -581,10 +582,12 @@ static int tpdo_agrees(struct bridge *b, const struct co_tpdo1 *p, const struct 
              p->mode_display, CO_MODE_CST);
         return 0;
     }
-    /* The drive's own quick stop when the master went quiet (its watchdog's EMCY came first)
-     * is explained; any other change the controlword did not command is not. */
-    if (!state_follows(was, c->controlword, s) &&
-        !(b->fault == BRIDGE_FAULT_WATCHDOG && s == CIA402_QUICK_STOP_ACTIVE)) {
+    /* The drive's own quick stop when the master went quiet (its watchdog's EMCY came first):
+     * to QUICK_STOP_ACTIVE, or from SWITCHED_ON or READY to SWITCH_ON_DISABLED, is explained;
+     * any other change the controlword did not command is not. */
+    const int own_stop = b->stopped_itself && (s == CIA402_QUICK_STOP_ACTIVE ||
+                                               s == CIA402_SWITCH_ON_DISABLED);
+    if (!state_follows(was, c->controlword, s) && !own_stop) {
         halt(b, BRIDGE_FAULT_MISMATCH, now, "the statusword went from %s to %s on controlword 0x%04X",
              cia402_state_name(was), cia402_state_name(s), c->controlword);
         return 0;
@@ -668,6 +671,7 @@ static void on_tpdo(struct bridge *b, const struct co_tpdo1 *p, int64_t now)
             }
             set_fault(b, BRIDGE_FAULT_OK);
             b->phase = BRIDGE_RUN;
+            b->stopped_itself = 0;
             b->changed = 1;
         }
     }
@@ -736,6 +740,7 @@ static void on_emcy(struct bridge *b, const struct co_emcy *e, int64_t now)
     if (e->code == CO_EMCY_NO_ERROR || e->reg == 0 || b->phase == BRIDGE_HALTED)
         return;
     if (emcy_of_the_link(e->code)) {
+        b->stopped_itself = 1;
         fault_reenable(b, BRIDGE_FAULT_WATCHDOG);
         say(b, "the drive stopped itself: EMCY 0x%04X (the master went quiet)", e->code);
     } else {

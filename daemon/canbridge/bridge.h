@@ -179,6 +179,8 @@ struct bridge {
     int64_t last_hb_ns;        /* -1 none yet */
     struct co_watchdog hb;
     int operational_seen;      /* a TPDO came since NMT start: heartbeats must say so */
+    int stopped_itself;        /* the drive's own watchdog stopped it (its EMCY): until it is
+                                  enabled again, a quick stop or a disabled state is no news */
 
     /* the SYNCs sent and not yet answered */
     struct bridge_cycle cycles[BRIDGE_CYCLES];

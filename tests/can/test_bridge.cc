@@ -476,6 +476,16 @@ TEST_F(Bridge, TheDrivesOwnWatchdogIsAFaultOfTheLinkThatRecovers)
     EXPECT_EQ(b.recoveries, 1);
     EXPECT_EQ(b.last_reset, BRIDGE_RESET_LINK);
     EXPECT_EQ(drive.torque, 100);
+    // Again while it is being enabled (SWITCHED_ON, whose own quick stop disables it), with a
+    // missing TPDO's fault said after the EMCY: explained all the same.
+    cia402_drive_quick_stop(&drive.d);
+    bridge_frame(&b, &f, now);
+    run(10, 5.0, true);
+    drive.tpdos = 0;
+    run(15, 5.0, true);
+    drive.tpdos = 1;
+    run(60, 5.0, true);
+    EXPECT_EQ(b.phase, BRIDGE_RUN) << b.reason;
 }
 
 TEST_F(Bridge, DriveFaultHaltsAndOnlyTheOperatorResetsIt)

@@ -371,6 +371,41 @@ def test_emulator_brought_up_by_canopen_basenode402(logdir):
         assert sim.stop() == 0
 
 
+def test_every_eds_object_uploads_from_the_emulator(logdir):
+    """The emulator alone and python canopen's SDO client: every object and sub-index of the EDS
+    uploads with its data type's size, the ones that are no process data with the EDS's
+    default (the emulator at power-on); the EDS and the emulator's dictionary agree (their
+    rows, both ways, are tests/can/test_can_files.py's)."""
+    od = canopen.import_od(EDS, NODE)
+    sim = sim_proc(logdir)
+    net = canopen.Network()
+    net.connect(interface="socketcan", channel=IFACE)
+    differ, done = [], 0
+    try:
+        time.sleep(0.5)
+        node = canopen.RemoteNode(NODE, od)
+        node.sdo.RESPONSE_TIMEOUT = 2.0  # the guest may hold the emulator up that long
+        net.add_node(node)
+        for index in od:
+            obj = od[index]
+            subs = [obj] if isinstance(obj, canopen.objectdictionary.ODVariable) else list(obj.values())
+            for v in subs:
+                raw = node.sdo.upload(v.index, v.subindex)
+                size = len(v.encode_raw(0 if v.data_type not in
+                                        canopen.objectdictionary.datatypes.SIGNED_TYPES else -1))
+                got = v.decode_raw(raw)
+                done += 1
+                if len(raw) != size:
+                    differ.append(("%04X:%d" % (v.index, v.subindex), "size", len(raw), size))
+                elif not v.pdo_mappable and v.default is not None and got != v.default:
+                    differ.append(("%04X:%d" % (v.index, v.subindex), "value", got, v.default))
+    finally:
+        net.disconnect()
+        assert sim.stop() == 0
+    FIGURES["eds_objects_uploaded"] = done
+    assert done >= 40 and not differ, differ
+
+
 # ---- the frames on the bus, and the figures ----
 
 def cyclictest(seconds):

@@ -290,6 +290,8 @@ def run(out_dir, res):
     sub.terminate()
     sub.wait()
     res["bridge"] = bridge(out_dir, env)
+    if len(sys.argv) > 3:
+        res["packaged"] = packaged(out_dir, sys.argv[3], env)
 
 
 def journal_of(unit, since_wall):
@@ -353,6 +355,95 @@ def bridge(out_dir, env):
     return r
 
 
+# Raw messages of some channels as hex, a line each: what the packaged units sign is checked
+# with the key here (python -c RAW_RECORDER URL FILE CHANNEL...).
+RAW_RECORDER = r"""
+import json, sys, lcm
+url, path, channels = sys.argv[1], sys.argv[2], sys.argv[3:]
+lc = lcm.LCM(url)
+out = open(path, "w", buffering=1)
+for ch in channels:
+    lc.subscribe(ch, lambda c, d: out.write(json.dumps([c, d.hex()]) + "\n")).set_queue_capacity(10000)
+while True:
+    lc.handle_timeout(100)
+"""
+TWO_HOSTS_URL = "udpm://239.255.76.67:7667?ttl=1&recv_buf_size=2097152"
+KEY = "/etc/pendulum/hmac.key"
+
+
+def packaged(out_dir, deb, env):
+    """The Debian package installed with dpkg -i, its units with the two-host drop-ins from its
+    examples: without a key they refuse to start and say how to make one; with one, the daemon
+    and the bridge run, sign what they send and take only what is signed, beside the packaged
+    simulator's drive (its own key option)."""
+    r = {"deb": os.path.basename(deb)}
+    sh("systemctl", "stop", "pendulumd", "pendulum-canbridge", "pendulum-cpu-latency")
+    # What the earlier steps installed by hand goes: the package's own units take over.
+    for f in ("pendulumd.service", "pendulum-cpu-latency.service", "pendulum-canbridge.service"):
+        p = os.path.join("/etc/systemd/system", f)
+        if os.path.exists(p):
+            os.remove(p)
+    d = sh("dpkg", "-i", deb, timeout=120)
+    r["dpkg"] = {"rc": d.returncode, "out": (d.stdout + d.stderr).splitlines()[-8:]}
+    if d.returncode != 0:
+        return r
+    examples = "/usr/share/doc/pendulum/examples"
+    for unit, ex in (("pendulumd", "two-hosts.conf.example"),
+                     ("pendulum-canbridge", "canbridge-two-hosts.conf.example")):
+        os.makedirs(f"/etc/systemd/system/{unit}.service.d", exist_ok=True)
+        shutil.copy(os.path.join(examples, ex), f"/etc/systemd/system/{unit}.service.d/two-hosts.conf")
+    sh("systemctl", "daemon-reload")
+    r["units"] = {u: show("FragmentPath", "DropInPaths", unit=u + ".service")
+                  for u in ("pendulumd", "pendulum-canbridge")}
+    # No key: neither starts, and each says how to make one.
+    if os.path.exists(KEY):
+        os.remove(KEY)
+    wall = time.time()
+    for u in ("pendulumd", "pendulum-canbridge"):
+        rc = sh("systemctl", "start", u, timeout=60).returncode
+        r["no_key_" + u] = {"rc": rc, **show("ActiveState", "Result", unit=u + ".service"),
+                            "journal": journal_of(u, wall).splitlines()[-6:]}
+    # The guest's one CPU holds the drive (the simulator, normal scheduling below the real-time
+    # daemon and bridge) up by 10-100 ms now and then: the bridge is told so in its INI file,
+    # as tools/demo tells it in the guest.
+    with open("/etc/pendulum/pendulum-canbridge.ini") as f:
+        ini = f.read()
+    ini = ini.replace("\nwatchdog_ms = 20", "\nwatchdog_ms = 200")
+    ini = ini.replace("\ntpdo_periods = 2", "\ntpdo_periods = 40")
+    with open("/etc/pendulum/pendulum-canbridge.ini", "w") as f:
+        f.write(ini)
+    # The key, as the drop-in's words say; the plant side with the same.
+    old = os.umask(0o077)
+    with open(KEY, "wb") as f:
+        f.write(os.urandom(32))
+    os.umask(old)
+    rec_log = os.path.join(out_dir, "packaged.jsonl")
+    rec = subprocess.Popen([sys.executable, "-c", RAW_RECORDER, TWO_HOSTS_URL, rec_log,
+                            "PENDULUM_FORCE", "PENDULUM_DRIVE", "PENDULUM_CTRL"], env=env)
+    try:
+        sh("systemd-run", "--unit=pendulum-sim-key", "--quiet",
+           f"--setenv=LCM_DEFAULT_URL={TWO_HOSTS_URL}", "/usr/bin/pendulum-sim", "--drive", "can",
+           "--config", "/etc/pendulum/pendulum-sim.ini", "--set", f"auth.key_file={KEY}")
+        wall = time.time()
+        for u in ("pendulum-canbridge", "pendulumd"):
+            rc = sh("systemctl", "start", u, timeout=60).returncode
+            r["keyed_" + u] = {"rc": rc, **show("ActiveState", "SubState", "ExecMainStatus",
+                                                 "NRestarts", unit=u + ".service")}
+        time.sleep(6)
+        for u in ("pendulum-canbridge", "pendulumd"):
+            r["keyed_" + u]["after_6s"] = show("SubState", "NRestarts", unit=u + ".service")
+            r["keyed_" + u]["journal"] = journal_of(u, wall).splitlines()[-8:]
+    finally:
+        sh("systemctl", "stop", "pendulumd", "pendulum-canbridge", "pendulum-sim-key")
+        time.sleep(0.5)
+        rec.kill()
+        rec.wait()
+    r["recorded"] = rec_log
+    with open(KEY, "rb") as f:
+        r["key_hex"] = f.read().hex()
+    return r
+
+
 def stop(force_log, since_wall):
     """SIGTERM: the daemon's zero force goes out last and it exits 0, not by SIGKILL.
     `since_wall`: when this run of the daemon started (time.time())."""
@@ -408,7 +499,7 @@ def main():
     finally:
         # Whatever happened, nothing real-time may keep the guest's one CPU from powering off.
         sh("systemctl", "stop", "pendulumd", "pendulum-sim", "pendulum-canbridge",
-           "pendulum-sim-can")
+           "pendulum-sim-can", "pendulum-sim-key")
         sub = res.pop("_sub", None)
         if sub is not None:
             sub.kill()

@@ -28,9 +28,15 @@ def res():
     script = os.path.join(tl.source_dir(), "tests", "system", "systemd_checks.py")
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="systemd-share-", dir="/tmp") as share:
-        r = subprocess.run([GUEST, "run", "--systemd", "--timeout", "240", "--share", share, "--",
-                            sys.executable, script, out, share],
-                           capture_output=True, text=True, timeout=300)
+        # The Debian package as a user installs it (dpkg -i in the guest's overlay root).
+        c = subprocess.run(["cpack", "-G", "DEB", "--config",
+                            os.path.join(tl.build_dir(), "CPackConfig.cmake"), "-B", share],
+                           capture_output=True, text=True, timeout=240)
+        assert c.returncode == 0, c.stdout + c.stderr
+        deb = next(os.path.join(share, f) for f in os.listdir(share) if f.endswith(".deb"))
+        r = subprocess.run([GUEST, "run", "--systemd", "--timeout", "270", "--share", share, "--",
+                            sys.executable, script, out, share, deb],
+                           capture_output=True, text=True, timeout=330)
         print(r.stdout + r.stderr)
         assert r.returncode == 0, r.stderr[-3000:]
         with open(report) as f:
@@ -196,3 +202,63 @@ def test_canbridge_stops_cleanly(res):
     s = res["bridge"]["stop"]
     assert s["Result"] == "success" and s["ExecMainStatus"] == "0" and not s["sigkill"], s
     assert s["seconds"] < STOP_TIMEOUT_S, s
+
+
+def packaged_messages(p):
+    """The signed messages the packaged units sent, decoded, each with whether its MAC is the
+    key's."""
+    import hashlib
+    import hmac
+    from pendulum import ctrl_status_t, drive_status_t, force_cmd_t
+    key = bytes.fromhex(p["key_hex"])
+    types = {"PENDULUM_FORCE": force_cmd_t, "PENDULUM_DRIVE": drive_status_t,
+             "PENDULUM_CTRL": ctrl_status_t}  # the status is not signed: its MAC is not read
+    out = {k: [] for k in types}
+    for line in open(p["recorded"]):
+        ch, data = json.loads(line)
+        data = bytes.fromhex(data)
+        m = types[ch].decode(data)
+        ok = hmac.new(key, data[:-32], hashlib.sha256).digest() == data[-32:]
+        out[ch].append((m, ok))
+    return out
+
+
+def test_the_package_installs_with_dpkg_and_its_two_host_units_need_a_key(res):
+    p = res.get("packaged")
+    assert p, "the packaged units were not checked"
+    assert p["dpkg"]["rc"] == 0, p["dpkg"]
+    for u in ("pendulumd", "pendulum-canbridge"):
+        assert p["units"][u]["FragmentPath"] == "/lib/systemd/system/%s.service" % u, p["units"]
+        assert "two-hosts.conf" in p["units"][u]["DropInPaths"], p["units"]
+        n = p["no_key_" + u]
+        text = "\n".join(n["journal"])
+        # Failed (Restart=on-failure tries again: it starts once the key is there).
+        assert n["rc"] != 0 and n["Result"] == "exit-code", n
+        assert n["ActiveState"] in ("failed", "activating"), n
+        assert "head -c 32 /dev/urandom > /etc/pendulum/hmac.key" in text, text
+        assert "copy it to the plant host" in text, text
+        k = p["keyed_" + u]
+        assert k["rc"] == 0 and k["after_6s"]["SubState"] == "running", k
+        assert k["after_6s"]["NRestarts"] == k["NRestarts"], k  # no restart while it ran
+
+
+def test_the_packaged_units_sign_what_they_send_and_take_what_is_signed(res):
+    p = res["packaged"]
+    m = packaged_messages(p)
+    forces = [x for x, ok in m["PENDULUM_FORCE"]]
+    drive = [(x, ok) for x, ok in m["PENDULUM_DRIVE"]]
+    ctrl = [x for x, ok in m["PENDULUM_CTRL"]]
+    print("packaged, with a key: %d forces, %d drive status, %d status; drive phases %s"
+          % (len(forces), len(drive), len(ctrl), sorted({x.phase for x, _ in drive})))
+    # Every message of the daemon and the bridge carries the key's MAC.
+    assert len(forces) > 100 and all(ok for _, ok in m["PENDULUM_FORCE"]), len(forces)
+    assert len(drive) > 20 and all(ok for _, ok in drive), len(drive)
+    assert ctrl, "no PENDULUM_CTRL from the packaged daemon"
+    # The bridge took the signed commands (none refused) and drove the drive enabled; the
+    # daemon took the signed drive status (nothing refused on any channel).
+    last = drive[-1][0]
+    assert last.commands_forged == 0 and last.commands_replayed == 0, \
+        (last.commands_forged, last.commands_replayed)
+    assert any(x.phase == x.PHASE_RUN and x.state == x.STATE_OPERATION_ENABLED for x, _ in drive)
+    assert any(f.enable and f.force != 0.0 for f in forces)
+    assert ctrl[-1].msgs_forged == 0 and ctrl[-1].msgs_replayed == 0
