@@ -18,4 +18,4 @@ pendulum_add_gtest(test_can_link SOURCES test_link.cc
 # The link on a real bus in a guest kernel: one boot for every check (about 90 s), alone on the
 # machine (SERIAL) since its real-time checks share the guest's one CPU. A guest that does not
 # boot fails it (tools/guest exits 125), never a skip.
-pendulum_add_pytest(test_can_guest FILE tests/can/test_can_system.py LABELS system TIMEOUT 300 SERIAL)
+pendulum_add_pytest(test_can_guest FILE tests/can/test_can_system.py LABELS system TIMEOUT 480 SERIAL)

@@ -677,7 +677,13 @@ def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
             # The bus while the daemon balances, 2 s of candump through the DBC.
             dump = Candump(logdir)
             rec.pump(2.0)
-            bus = bus_against_commands(dump.stop(), rec.force)
+            rows = dump.stop()
+            # The recorder (Python, below every program it watches on the guest's one CPU) may
+            # still be behind the bus: it takes what was sent before it compares.
+            last = max((cantools.database.load_file(DBC).decode_message(0x201, x[2])["SampleSeq"]
+                        for x in rows if x[1] == 0x201 and not x[3]), default=-1)
+            rec.wait_until(lambda: any(m.sample_seq >= last for _, m in rec.force[-20:]), 10)
+            bus = bus_against_commands(rows, rec.force)
             FIGURES["realtime_bus"] = bus
             # An RPDO a control period; the test's recorder (Python, on the guest's one CPU)
             # kept the commands of 325 of 499 in one run: at least 100 compared.
@@ -694,9 +700,16 @@ def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
             # The bridge killed: the emulator's watchdog stops the drive, PENDULUM_DRIVE stops
             # and the daemon goes SAFE on its age; a new bridge brings it all back.
             n = len(events)
+            wall_kill = time.time()
             b.kill()
             assert r.wait_until(drive_cut(n), 2), why()
-            assert any("no drive status" in e.reason for e in events[n:]), why()
+            cut = [e for e in events[n:] if "no drive status" in e.reason]
+            assert cut, why()
+            # Found within supervisor.drive_timeout (0.1 s) of the bridge's death (its last
+            # PENDULUM_DRIVE came before it), whatever the status side's delay: the event's
+            # publication may add the status thread's wake-up.
+            FIGURES["dead_bridge_found_ms"] = (cut[0].utime * 1e-6 - wall_kill) * 1e3
+            assert FIGURES["dead_bridge_found_ms"] <= 110.0, FIGURES["dead_bridge_found_ms"]
             t_kill = r.sim_time()
             assert r.wait_sim_time(t_kill + 0.2, 2)
             # 100 ms of watchdog after the last RPDO: zero force at the cart from then on.

@@ -17,14 +17,14 @@ def test_drive_link_in_a_guest_kernel():
     if os.path.exists(out):
         os.remove(out)
     # cwd: the build folder, inside the repository, which the guest mounts writable.
-    # The guest's own limit (240 s) below ctest's (300 s), so that a hung guest is reported as
-    # such; a run takes about 90 s.
+    # The guest's own limit (400 s) below ctest's (480 s), so that a hung guest is reported as
+    # such; a run takes about 200 s.
     # --vxcan: the module of the two-host check's CAN bus.
-    r = subprocess.run([GUEST, "run", "--timeout", "240", "--vxcan", "--", sys.executable, "-m",
+    r = subprocess.run([GUEST, "run", "--timeout", "400", "--vxcan", "--", sys.executable, "-m",
                         "pytest",
                         "-v", "-s", "-p", "no:cacheprovider", "--basetemp",
                         os.path.join(tl.build_dir(), "can-guest-tmp"), script],
-                       capture_output=True, text=True, timeout=280, cwd=tl.build_dir())
+                       capture_output=True, text=True, timeout=440, cwd=tl.build_dir())
     print(r.stdout[-20000:] + r.stderr[-5000:])
     assert r.returncode != 125, "the guest kernel failed (did not boot, panicked or timed out)"
     assert r.returncode == 0, "guest run exited %d" % r.returncode

@@ -48,8 +48,10 @@ class Attack:
     find it); `limit_ms`: the longest time to the fault allowed."""
 
     def __init__(self, name, frames, cause, limit_ms=10.0, warn=False, foreign_force=False,
-                 hold=0.5):
-        self.name, self.frames, self.cause = name, frames, cause
+                 hold=0.5, trigger=0):
+        # trigger: the frames whose first one on the bus starts the clock (the part of the
+        # attack that commands the drive)
+        self.name, self.frames, self.cause, self.trigger = name, frames, cause, trigger
         self.limit_ms, self.warn, self.foreign_force, self.hold = limit_ms, warn, foreign_force, hold
 
 
@@ -68,7 +70,7 @@ ATTACKS = [
     Attack("a foreign TPDO claiming SWITCHED_ON at 1 kHz", [(FOREIGN_TPDO, 0.001)], "MISMATCH"),
     Attack("error frames claiming bus-off, a foreign node feeding the drive's watchdog",
            [(BUS_OFF, 0.01), (FOREIGN_RPDO + FOREIGN_SYNC, 0.005)], "INTRUSION",
-           foreign_force=True),
+           foreign_force=True, trigger=1),
     # With intrusion a warning, only the read-back (every second) finds a change the TPDOs do
     # not show, as one made through the drive's own service port would be.
     Attack("SDO write of 0x2003 := 0, intrusion a warning: the read-back",
@@ -140,7 +142,9 @@ def frame_key(data):
 
 
 def attack_frames(attack):
-    return {frame_key(d[i:i + 16]) for d, _ in attack.frames for i in range(0, len(d), 16)}
+    """The frames that start the attack's clock: those of its trigger."""
+    d = attack.frames[attack.trigger][0]
+    return {frame_key(d[i:i + 16]) for i in range(0, len(d), 16)}
 
 
 def measure(attack, rows, truth, t_attack, t_end):
