@@ -8,7 +8,6 @@
  * interface may be absent or down at start and go and come at any time: the bridge reports
  * BUS_DOWN, looks for it every 100 ms, and boots the drive again once it is back.
  */
-#include <getopt.h>
 #include <lcm/lcm.h>
 #include <poll.h>
 #include <stdio.h>
@@ -23,14 +22,13 @@
 #include "pendulum/lcm_rx.h"
 #include "pendulum/msg_guard.h"
 #include "pendulum/opcmd.h"
+#include "pendulum/opts.h"
 #include "pendulum/os.h"
 #include "pendulum_drive_status_t.h"
 #include "pendulum_force_cmd_t.h"
 #include "pendulum_operator_cmd_t.h"
 #include "settings.h"
 
-#define EX_USAGE 64
-#define MAX_SETS 64
 #define LINK_POLL_NS 100000000LL
 #define RX_BURST 32
 #define STACK_PREFAULT (64 * 1024)
@@ -384,104 +382,95 @@ static void say_goodbye(struct canbridge *cb)
     flush_tx(cb, now);
 }
 
-int main(int argc, char **argv)
+/* The bridge's start after its settings: real-time scheduling, locked memory, LCM, its
+ * identity, the CAN link. @return 0, or 1 with the reason on stderr (nothing left open). */
+static int canbridge_init(struct canbridge *cb, const struct canbridge_settings *s)
 {
-    static const struct option opts[] = {
-        {"config", required_argument, NULL, 'c'},
-        {"set", required_argument, NULL, 's'},
-        {"check-config", no_argument, NULL, 'C'},
-        {"help", no_argument, NULL, 'h'},
-        {NULL, 0, NULL, 0},
-    };
-    const char *config_path = NULL;
-    char *sets[MAX_SETS];
-    int nsets = 0, check_only = 0, opt;
-    while ((opt = getopt_long(argc, argv, "c:s:h", opts, NULL)) != -1) {
-        switch (opt) {
-        case 'c': config_path = optarg; break;
-        case 's':
-            if (nsets >= MAX_SETS) {
-                fprintf(stderr, "pendulum-canbridge: more than %d --set options\n", MAX_SETS);
-                return EX_USAGE;
-            }
-            sets[nsets++] = optarg;
-            break;
-        case 'C': check_only = 1; break;
-        case 'h': usage(stdout); return 0;
-        default: usage(stderr); return EX_USAGE;
-        }
-    }
-    if (optind < argc) {
-        fprintf(stderr, "pendulum-canbridge: unexpected argument '%s'\n", argv[optind]);
-        return EX_USAGE;
-    }
-    static struct canbridge_settings settings;
-    static struct cfg cfg;
-    struct cfg_error err;
-    if (canbridge_settings_load(&settings, &cfg, config_path, sets, nsets, &err) != 0) {
-        cfg_error_print(stderr, "pendulum-canbridge", &err);
-        return CFG_EXIT_CONFIG;
-    }
-    if (check_only) {
-        cfg_write(stdout, &cfg);
-        fprintf(stderr, "pendulum-canbridge: configuration is valid\n");
-        return 0;
-    }
-
-    os_handle_stop_signals(&stop_signal);
     char msg[256] = "";
-    if (settings.priority > 0) {
-        if (os_set_realtime(settings.priority, msg, sizeof msg) != 0)
+    if (s->priority > 0) {
+        if (os_set_realtime(s->priority, msg, sizeof msg) != 0)
             fprintf(stderr, "pendulum-canbridge: warning: %s; normal scheduling\n", msg);
         else if (msg[0])
             fprintf(stderr, "pendulum-canbridge: warning: %s\n", msg);
     }
-    if (settings.lock_memory && os_lock_memory(STACK_PREFAULT, msg, sizeof msg) != 0)
+    if (s->lock_memory && os_lock_memory(STACK_PREFAULT, msg, sizeof msg) != 0)
         fprintf(stderr, "pendulum-canbridge: warning: %s\n", msg);
-
-    static struct canbridge cb;
-    cb.s = &settings;
-    cansock_init(&cb.can);
-    cb.last_phase = (enum bridge_phase)-1;
-    cb.last_fault = (enum bridge_fault)-1;
-    cb.lcm = lcm_create(settings.lcm_url[0] ? settings.lcm_url : NULL);
-    if (!cb.lcm) {
+    cb->s = s;
+    cansock_init(&cb->can);
+    cb->last_phase = (enum bridge_phase)-1;
+    cb->last_fault = (enum bridge_fault)-1;
+    if (cmdr_new_id(&cb->source_id) != 0) {
+        fprintf(stderr, "pendulum-canbridge: getrandom: no source id\n");
+        return 1;
+    }
+    cb->source_start = os_wall_us();
+    cb->lcm = lcm_create(s->lcm_url[0] ? s->lcm_url : NULL);
+    if (!cb->lcm) {
         fprintf(stderr, "pendulum-canbridge: cannot create LCM\n");
         return 1;
     }
-    const char *why = lcm_rx_open(&cb.rx, settings.lcm_url);
+    const char *why = lcm_rx_open(&cb->rx, s->lcm_url);
     if (why) {
         fprintf(stderr, "pendulum-canbridge: cannot receive PENDULUM_FORCE: %s\n", why);
-        lcm_destroy(cb.lcm);
+        lcm_destroy(cb->lcm);
         return 1;
     }
     /* Size-bounded; on_force counts what does not decode (force_cmd_t has no string). */
-    lcm_rx_subscribe_unchecked(&cb.rx, "PENDULUM_FORCE", MSG_FORCE_CMD, on_force, &cb);
-    lcm_rx_subscribe(&cb.rx, "PENDULUM_OPERATOR", MSG_OPERATOR_CMD, on_operator, &cb);
-    opcmd_guard_init(&cb.operators, &settings.key, settings.replay_window);
-    if (cmdr_new_id(&cb.source_id) != 0) {
-        fprintf(stderr, "pendulum-canbridge: getrandom: no source id\n");
-        lcm_rx_close(&cb.rx);
-        lcm_destroy(cb.lcm);
-        return 1;
-    }
-    cb.source_start = os_wall_us();
-    cmdr_follow_init(&cb.commander, settings.commander_id, settings.bus_quiet, settings.key.on);
-    if (settings.key.on)
-        cmdr_follow_window(&cb.commander, os_wall_us(), settings.replay_window);
+    lcm_rx_subscribe_unchecked(&cb->rx, "PENDULUM_FORCE", MSG_FORCE_CMD, on_force, cb);
+    lcm_rx_subscribe(&cb->rx, "PENDULUM_OPERATOR", MSG_OPERATOR_CMD, on_operator, cb);
+    opcmd_guard_init(&cb->operators, &s->key, s->replay_window);
+    cmdr_follow_init(&cb->commander, s->commander_id, s->bus_quiet, s->key.on);
+    if (s->key.on)
+        cmdr_follow_window(&cb->commander, os_wall_us(), s->replay_window);
     const int64_t now = os_mono_ns();
-    bridge_init(&cb.b, &settings.b, now);
-    cb.wd_period_ns = os_watchdog_ns() / 2;
-    cb.next_wd_ns = now;
-    check_link(&cb, now);
+    bridge_init(&cb->b, &s->b, now);
+    cb->wd_period_ns = os_watchdog_ns() / 2;
+    cb->next_wd_ns = now;
+    check_link(cb, now);
+    return 0;
+}
+
+static void canbridge_finalise(struct canbridge *cb)
+{
+    say_goodbye(cb);
+    cansock_close(&cb->can);
+    lcm_rx_close(&cb->rx);
+    lcm_destroy(cb->lcm);
+}
+
+int main(int argc, char **argv)
+{
+    static struct opts o;
+    const int rc = opts_parse(&o, "pendulum-canbridge", argc, argv, NULL, 0);
+    if (rc)
+        return rc;
+    if (o.help) {
+        usage(stdout);
+        return 0;
+    }
+    if (o.summary) {
+        fprintf(stderr, "pendulum-canbridge: --summary: this program writes none (see --help)\n");
+        return OPTS_EXIT_USAGE;
+    }
+    static struct canbridge_settings settings;
+    static struct cfg cfg;
+    struct cfg_error err;
+    if (canbridge_settings_load(&settings, &cfg, o.config, o.sets, o.nsets, &err) != 0) {
+        cfg_error_print(stderr, "pendulum-canbridge", &err);
+        return CFG_EXIT_CONFIG;
+    }
+    if (o.check_only) {
+        cfg_write(stdout, &cfg);
+        fprintf(stderr, "pendulum-canbridge: configuration is valid\n");
+        return 0;
+    }
+    os_handle_stop_signals(&stop_signal);
+    static struct canbridge cb;
+    if (canbridge_init(&cb, &settings) != 0)
+        return 1;
     os_notify("READY=1");
-
     run(&cb);
-
     os_notify("STOPPING=1");
-    say_goodbye(&cb);
-    cansock_close(&cb.can);
-    lcm_rx_close(&cb.rx);
-    lcm_destroy(cb.lcm);
+    canbridge_finalise(&cb);
     return 0;
 }
