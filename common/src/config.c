@@ -1,4 +1,5 @@
 #include "pendulum/config.h"
+#include "pendulum/lcm_url.h"
 
 #include <errno.h>
 #include <fcntl.h>
@@ -641,144 +642,15 @@ void cfg_write(FILE *f, const struct cfg *c)
     }
 }
 
-/* ---- the LCM URL: what liblcm 1.5.3 can open, checked without opening it ---- */
-
-/* A decimal integer in [lo, hi], the whole of [s, end). */
-static int int_in(const char *s, const char *end, long lo, long hi)
-{
-    if (s == end || end - s > 18) {
-        return 0;
-    }
-    long v = 0;
-    for (const char *p = s; p < end; p++) {
-        if (*p < '0' || *p > '9') {
-            return 0;
-        }
-        v = v * 10 + (*p - '0');
-    }
-    return v >= lo && v <= hi;
-}
-
-/* udpm's target: empty, or a multicast IPv4 address with an optional :port. */
-static const char *udpm_target(const char *s, const char *end)
-{
-    if (s == end) {
-        return NULL;
-    }
-    const char *colon = memchr(s, ':', (size_t)(end - s));
-    const char *addr_end = colon ? colon : end;
-    int part = 0;
-    const char *p = s;
-    long first = -1;
-    for (;;) {
-        const char *q = p;
-        while (q < addr_end && *q != '.') {
-            q++;
-        }
-        if (part == 4 || !int_in(p, q, 0, 255)) {
-            return "the address is not an IPv4 address a.b.c.d";
-        }
-        if (part == 0) {
-            first = strtol(p, NULL, 10);
-        }
-        part++;
-        if (q == addr_end) {
-            break;
-        }
-        p = q + 1;
-    }
-    if (part != 4) {
-        return "the address is not an IPv4 address a.b.c.d";
-    }
-    if (first < 224 || first > 239) {
-        return "the address is not a multicast address (224.0.0.0 to 239.255.255.255)";
-    }
-    if (colon && !int_in(colon + 1, end, 1, 65535)) {
-        return "the port is not in 1..65535";
-    }
-    return NULL;
-}
+/* ---- the LCM URL (lcm_url.h) ---- */
 
 const char *cfg_lcm_url_check(const char *url)
 {
     if (!url[0]) {
         return NULL; /* liblcm's default ($LCM_DEFAULT_URL or udpm://239.255.76.67:7667) */
     }
-    const char *sep = strstr(url, "://");
-    if (!sep) {
-        return "not an LCM URL (provider://target?options)";
-    }
-    static const char *const providers[] = {"udpm", "mpudpm", "file", "memq", "tcpq", NULL};
-    const size_t n = (size_t)(sep - url);
-    int known = -1;
-    for (int i = 0; providers[i]; i++) {
-        if (strlen(providers[i]) == n && !strncmp(url, providers[i], n)) {
-            known = i;
-        }
-    }
-    if (known < 0) {
-        return "unknown provider: liblcm has udpm, mpudpm, file, memq and tcpq";
-    }
-    const char *target = sep + 3;
-    const char *q = strchr(target, '?');
-    const char *target_end = q ? q : target + strlen(target);
-    const char *provider = providers[known];
-    if (!strcmp(provider, "file") && target == target_end) {
-        return "file:// needs a path";
-    }
-    if (!strcmp(provider, "memq") && target != target_end) {
-        return "memq:// takes no target";
-    }
-    if (!strcmp(provider, "udpm") || !strcmp(provider, "mpudpm")) {
-        const char *why = udpm_target(target, target_end);
-        if (why) {
-            return why;
-        }
-    }
-    if (!q) {
-        return NULL;
-    }
-    /* Options, separated by & or , as liblcm splits them; an unknown one is only a warning
-     * of liblcm's own, so it is refused here. */
-    const char *opt = q + 1;
-    while (*opt) {
-        const char *opt_end = opt + strcspn(opt, "&,");
-        const char *eq = memchr(opt, '=', (size_t)(opt_end - opt));
-        if (opt != opt_end) {
-            if (!eq) {
-                return "an option is not key=value";
-            }
-            const size_t klen = (size_t)(eq - opt);
-            const char *v = eq + 1;
-#define OPT_IS(name) (klen == strlen(name) && !strncmp(opt, name, klen))
-            if (!strcmp(provider, "udpm") || !strcmp(provider, "mpudpm")) {
-                if (OPT_IS("ttl")) {
-                    if (!int_in(v, opt_end, 0, 255)) {
-                        return "ttl must be an integer in 0..255";
-                    }
-                } else if (OPT_IS("recv_buf_size")) {
-                    if (!int_in(v, opt_end, 1, 1L << 31)) {
-                        return "recv_buf_size must be a positive integer (bytes)";
-                    }
-                } else if (!(OPT_IS("nports") && !strcmp(provider, "mpudpm"))) {
-                    return "unknown option (udpm takes ttl and recv_buf_size)";
-                }
-            } else if (!strcmp(provider, "file")) {
-                if (OPT_IS("mode")) {
-                    if (!(opt_end - v == 1 && (*v == 'r' || *v == 'w' || *v == 'a'))) {
-                        return "mode must be r, w or a";
-                    }
-                } else if (!OPT_IS("speed") && !OPT_IS("start_timestamp")) {
-                    return "unknown option (file takes mode, speed and start_timestamp)";
-                }
-            } else {
-                return "this provider takes no options";
-            }
-#undef OPT_IS
-        }
-        opt = *opt_end ? opt_end + 1 : opt_end;
-    }
-    return NULL;
+    struct lcm_url u;
+    return lcm_url_parse(url, &u);
 }
 
 int cfg_lcm_url_fail(const struct cfg *c, const char *url, struct cfg_error *e)

@@ -9,6 +9,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "pendulum/lcm_url.h"
 #include "pendulum/os.h"
 
 /* LCM's udpm wire format (lcm/udpm_util.h): every field big-endian.
@@ -32,48 +33,6 @@ static uint16_t be16(const uint8_t *p)
     return (uint16_t)((uint16_t)p[0] << 8 | p[1]);
 }
 
-/* udpm://ADDRESS:PORT?options: the group, the port and recv_buf_size (0: not given). */
-static const char *parse_url(const char *url, struct in_addr *group, uint16_t *port, int *rcvbuf)
-{
-    static const char prefix[] = "udpm://";
-    if (strncmp(url, prefix, sizeof prefix - 1) != 0) {
-        return "only udpm:// URLs can be received (the bounded receive path reads udpm)";
-    }
-    const char *host = url + sizeof prefix - 1;
-    const char *colon = strchr(host, ':');
-    const char *q = strchr(host, '?');
-    char addr[64];
-    size_t alen = (size_t)((colon && (!q || colon < q) ? colon : q ? q : host + strlen(host)) - host);
-    if (alen == 0 || alen >= sizeof addr) {
-        return "no multicast address in the URL";
-    }
-    memcpy(addr, host, alen);
-    addr[alen] = 0;
-    if (inet_pton(AF_INET, addr, group) != 1 || !IN_MULTICAST(ntohl(group->s_addr))) {
-        return "the URL's address is not an IPv4 multicast group";
-    }
-    *port = 7667;
-    if (colon && (!q || colon < q)) {
-        char *end;
-        long p = strtol(colon + 1, &end, 10);
-        if (end == colon + 1 || p < 1 || p > 65535 || (*end && *end != '?')) {
-            return "the URL's port is not in 1..65535";
-        }
-        *port = (uint16_t)p;
-    }
-    *rcvbuf = 0;
-    for (const char *opt = q ? q + 1 : NULL; opt && *opt;) {
-        const size_t n = strcspn(opt, "&,");
-        static const char key[] = "recv_buf_size=";
-        if (n > sizeof key - 1 && !strncmp(opt, key, sizeof key - 1)) {
-            long v = strtol(opt + sizeof key - 1, NULL, 0);
-            *rcvbuf = v > 0 && v < (1L << 30) ? (int)v : 0;
-        }
-        opt += n + (opt[n] ? 1 : 0);
-    }
-    return NULL;
-}
-
 const char *lcm_rx_open(struct lcm_rx *rx, const char *url)
 {
     memset(rx, 0, sizeof *rx);
@@ -84,13 +43,16 @@ const char *lcm_rx_open(struct lcm_rx *rx, const char *url)
     if (!url || !url[0]) {
         url = DEFAULT_URL;
     }
-    struct in_addr group;
-    uint16_t port;
-    int rcvbuf;
-    const char *why = parse_url(url, &group, &port, &rcvbuf);
+    struct lcm_url u;
+    const char *why = lcm_url_parse(url, &u);
     if (why) {
         return why;
     }
+    if (u.provider != LCM_URL_UDPM) {
+        return "only udpm:// URLs can be received (the bounded receive path reads udpm)";
+    }
+    /* recv_buf_size as liblcm takes it, capped where setsockopt's int would not hold it. */
+    const int rcvbuf = u.recv_buf_size < (1L << 30) ? (int)u.recv_buf_size : 0;
     const int fd = socket(AF_INET, SOCK_DGRAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
     if (fd < 0) {
         return "cannot open a UDP socket";
@@ -112,13 +74,14 @@ const char *lcm_rx_open(struct lcm_rx *rx, const char *url)
     /* The kernel's drop count and its receive time come with each datagram. */
     (void)setsockopt(fd, SOL_SOCKET, SO_RXQ_OVFL, &one, sizeof one);
     (void)setsockopt(fd, SOL_SOCKET, SO_TIMESTAMPNS, &one, sizeof one);
-    struct sockaddr_in a = {.sin_family = AF_INET, .sin_port = htons(port),
+    struct sockaddr_in a = {.sin_family = AF_INET, .sin_port = htons(u.port),
                             .sin_addr.s_addr = htonl(INADDR_ANY)};
     if (bind(fd, (struct sockaddr *)&a, sizeof a) < 0) {
         close(fd);
         return "cannot bind the LCM port";
     }
-    struct ip_mreq mreq = {.imr_multiaddr = group, .imr_interface.s_addr = htonl(INADDR_ANY)};
+    struct ip_mreq mreq = {.imr_multiaddr.s_addr = htonl(u.group),
+                          .imr_interface.s_addr = htonl(INADDR_ANY)};
     if (setsockopt(fd, IPPROTO_IP, IP_ADD_MEMBERSHIP, &mreq, sizeof mreq) < 0) {
         close(fd);
         return "cannot join the LCM multicast group (is there a multicast route?)";

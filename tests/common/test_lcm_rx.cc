@@ -817,12 +817,17 @@ TEST_F(LcmRx, ADrainStopsAtItsTimeLimitAndHandleOneTakesOneMessage)
 TEST_F(LcmRx, OpenRefusesWhatItCannotReceive)
 {
     lcm_rx r;
-    for (const char *url : {"tcpq://127.0.0.1:7700", "udpm://", "udpm://10.0.0.1:7667",
+    for (const char *url : {"tcpq://127.0.0.1:7700", "mpudpm://239.255.76.67:7667",
+                            "udpm://239.255.76.67:7667?ttl=x", "udpm://10.0.0.1:7667",
                             "udpm://239.255.76.67:0", "udpm://239.255.76.67:70000",
                             "udpm://239.255.76.67:76x7", "udpm://not-an-address:7667"}) {
         EXPECT_NE(lcm_rx_open(&r, url), nullptr) << url;
         EXPECT_EQ(lcm_rx_fd(&r), -1) << url;
     }
+    lcm_rx_close(&r);
+    // As liblcm takes it: no target is its default group and port.
+    EXPECT_EQ(lcm_rx_open(&r, "udpm://"), nullptr);
+    EXPECT_GE(lcm_rx_fd(&r), 0);
     lcm_rx_close(&r);
     // A subscription table that is full, a channel name too long.
     lcm_rx *x = rx_.get();
