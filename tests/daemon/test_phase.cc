@@ -123,6 +123,26 @@ TEST(Phase, AGapLongerThanTheBoundStartsAgainAShortOneDoesNot)
     EXPECT_EQ(c.p.fits, 0);
 }
 
+// After k lost samples the one that arrives is one arrival's evidence, not k: its error moves
+// the phase by 1/16 of it and the period by 1/1024 of it shared over the k periods it spans.
+// (Taken whole, k samples of a gap would shift the period k times as far as one late sample.)
+TEST(Phase, AfterLostSamplesOneArrivalCorrectsAsOne)
+{
+    Card c;
+    c.run(1000);
+    ASSERT_TRUE(phase_locked(&c.p));
+    const double at = c.p.at, period = c.p.period;
+    const int64_t k = 10;
+    c.seq += k - 1;  // nine samples lost on the way
+    const double pred = at + (double)k * period;
+    const double err = 200000.0;  // ns late against the prediction: within half a period
+    phase_sample(&c.p, c.seq, (double)c.seq * 1e-3, (int64_t)llround(pred + err));
+    const double e = (double)llround(pred + err) - pred;  // the error as the filter sees it
+    EXPECT_NEAR(c.p.at - pred, e / 16.0, 1e-3);
+    EXPECT_NEAR(c.p.period - period, e / 1024.0 / 10.0, 1e-6);
+    EXPECT_TRUE(phase_locked(&c.p));
+}
+
 TEST(Phase, AnOlderOrRepeatedSampleStartsAgain)
 {
     Card c;
