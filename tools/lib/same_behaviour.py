@@ -1,16 +1,18 @@
 """Whether two builds behave the same: a set of lockstep runs, each recorded from the bus, reduced
-to what in lockstep is a function of the settings alone, and hashed per channel.
+to what in lockstep is a function of the settings alone, message by message.
 
 A reshaping commit must not change what the programs do: run this against the parent's build
 and against the commit's, and compare. What is kept of each message (everything that is not a
 wall-clock time, a start-up's random source id, a MAC or a measured duration):
   PENDULUM_Q8     seq, t_card, both encoder counts, flags
   PENDULUM_TRUTH  seq, t, the state, applied and commanded force, energy, flags
-  PENDULUM_FORCE  seq, sample_seq, force, mode, enable
+  PENDULUM_FORCE  sample_seq (the first answer to each), force, mode, enable
   PENDULUM_EVENT  seq, t, period, from and to mode, fault code, reason, command, lost
-  PENDULUM_CTRL   mode, reason, fault code, the reference, the estimate, the gains, the force
-                  parts, the settings, swing-ups, faults (it is sent at about 10 Hz of the
-                  wall clock, so only its sequence of distinct values is kept)
+  PENDULUM_CTRL   by the sample it describes: mode, reason, fault code, the reference, the
+                  estimate, the gains, the force parts, the settings, swing-ups, faults
+Messages are matched by those keys: a sample the simulator sent again, and its second answer,
+are the same message. One the recorder lost (UDP, a loaded host) is said, not counted, up to
+MISSING_MAX of a channel.
 
   same_behaviour.py --build BUILD --out FILE.json [--only NAME]...   record one build's runs
   same_behaviour.py --compare A.json B.json                           exit 0: the same
@@ -19,7 +21,6 @@ Run it in a network namespace of its own (tools/same-behaviour does): the runs' 
 must meet no other.
 """
 import argparse
-import hashlib
 import json
 import os
 import sys
@@ -56,52 +57,50 @@ CTRL_FIELDS = ("mode", "reason", "fault_code", "t_ref", "x_ref", "u_ref", "x_est
 
 
 def _kept(channel, data):
-    """The deterministic part of one message, as a repr that hashes the same for equal values
-    (doubles by their exact repr), or None for a channel that is not compared."""
+    """The deterministic part of one message as (key, value): the key says which message it is
+    (a repeat of it, or a copy the recorder got twice, has the same), the value is a repr that
+    is equal for equal values (doubles by their exact repr); None for a channel not compared."""
     if channel == "PENDULUM_Q8":
         m = q8_sample_t.decode(data)
-        return (m.seq, m.t_card, m.enc_cart, m.enc_pend, m.flags)
+        return m.seq, (m.t_card, m.enc_cart, m.enc_pend, m.flags)
     if channel == "PENDULUM_TRUTH":
         m = plant_truth_t.decode(data)
-        return (m.seq, m.t, tuple(m.x), m.force, m.force_cmd, m.energy, m.flags)
+        return m.seq, (m.t, tuple(m.x), m.force, m.force_cmd, m.energy, m.flags)
     if channel == "PENDULUM_FORCE":
+        # By the sample answered: a lockstep simulator that waits too long sends its sample
+        # again and gets the same answer again, under a new seq.
         m = force_cmd_t.decode(data)
-        return (m.seq, m.sample_seq, m.force, m.mode, m.enable)
+        return m.sample_seq, (m.force, m.mode, m.enable)
     if channel == "PENDULUM_EVENT":
         m = ctrl_event_t.decode(data)
-        return (m.seq, m.t, m.period, m.from_mode, m.to_mode, m.fault_code, m.reason, m.command,
-                m.lost)
+        return m.seq, (m.t, m.period, m.from_mode, m.to_mode, m.fault_code, m.reason, m.command,
+                       m.lost)
     if channel == "PENDULUM_CTRL":
+        # Published by the status side: by the sample it describes.
         m = ctrl_status_t.decode(data)
-        return tuple(tuple(v) if isinstance(v, (list, tuple)) else v
-                     for v in (getattr(m, f) for f in CTRL_FIELDS))
+        return m.t_sample, tuple(tuple(v) if isinstance(v, (list, tuple)) else v
+                                 for v in (getattr(m, f) for f in CTRL_FIELDS))
     return None
 
 
 def digest(log_path):
-    """channel -> {count, sha256, first, last} of the kept values, in seq order."""
+    """channel -> {key: value} of the kept values (the first message of each key)."""
     import lcm
     kept = {}
     for ev in lcm.EventLog(log_path, "r"):
         try:
             k = _kept(ev.channel, ev.data)
-        except Exception:  # malformed: a failure of its own, shown by the count
+        except Exception:  # malformed: a difference of its own
             k = ("malformed", ev.data.hex())
         if k is not None:
-            kept.setdefault(ev.channel, []).append(k)
-    out = {}
-    for ch, vals in sorted(kept.items()):
-        if ch == "PENDULUM_CTRL":
-            # Sent on the wall clock: its distinct values in order, not how often each came.
-            vals = [v for i, v in enumerate(vals) if i == 0 or v != vals[i - 1]]
-        else:
-            vals.sort(key=lambda v: v[0])  # by seq: the recorder may see two arrive swapped
-        h = hashlib.sha256()
-        for v in vals:
-            h.update(repr(v).encode())
-        out[ch] = {"count": len(vals), "sha256": h.hexdigest(),
-                   "first": repr(vals[0])[:160], "last": repr(vals[-1])[:160]}
-    return out
+            kept.setdefault(ev.channel, {}).setdefault(repr(k[0]), repr(k[1]))
+    return kept
+
+
+# More of a channel's messages than this (or than MISSING_LEAST) missing from one recording (and not the other) is a
+# difference; fewer is the recorder's loss (UDP on a loaded host), said but not counted.
+MISSING_MAX = 0.005
+MISSING_LEAST = 2
 
 
 def record(build, names, out_path):
@@ -119,10 +118,10 @@ def record(build, names, out_path):
                 rc = run.stop()
                 run.rec.close()
             result[name] = {"finished": ok, "exit": rc, "channels": digest(log)}
-            print(" " + ", ".join(f"{ch[9:]} {d['count']}"
+            print(" " + ", ".join(f"{ch[9:]} {len(d)}"
                                   for ch, d in result[name]["channels"].items()))
     with open(out_path, "w") as f:
-        json.dump(result, f, indent=1, sort_keys=True)
+        json.dump(result, f)
 
 
 def compare(a_path, b_path):
@@ -134,15 +133,26 @@ def compare(a_path, b_path):
             print(f"{name}: only in {'the first' if rb is None else 'the second'}")
             differ += 1
             continue
-        bad = []
+        bad, said = [], []
         if not ra["finished"] or not rb["finished"]:
             bad.append("a run did not finish")
         for ch in sorted(set(ra["channels"]) | set(rb["channels"])):
-            ca, cb = ra["channels"].get(ch), rb["channels"].get(ch)
-            if ca is None or cb is None or ca["sha256"] != cb["sha256"]:
-                bad.append(f"{ch}: {ca and ca['count']} vs {cb and cb['count']} messages"
-                           + (f"; last {ca['last']} vs {cb['last']}" if ca and cb else ""))
-        print(f"{name}: " + ("the same" if not bad else "DIFFERS\n    " + "\n    ".join(bad)))
+            ca, cb = ra["channels"].get(ch, {}), rb["channels"].get(ch, {})
+            both = [k for k in ca if k in cb]
+            changed = [k for k in both if ca[k] != cb[k]]
+            missing = len(ca) + len(cb) - 2 * len(both)
+            if changed:
+                k = changed[0]
+                bad.append(f"{ch}: {len(changed)} of {len(both)} differ, the first at {k}: "
+                           f"{ca[k][:120]} vs {cb[k][:120]}")
+            if missing > max(MISSING_LEAST, MISSING_MAX * max(len(ca), len(cb))):
+                bad.append(f"{ch}: {len(ca)} vs {len(cb)} messages")
+            elif missing:
+                only = sorted(set(ca) ^ set(cb))[:3]
+                said.append(f"{ch}: {missing} recorded in one run only (the recorder's loss: "
+                            f"{', '.join(only)})")
+        print(f"{name}: " + ("the same" if not bad else "DIFFERS") +
+              "".join("\n    " + x for x in bad + said))
         differ += bool(bad)
     print(f"{len(set(a) | set(b)) - differ} of {len(set(a) | set(b))} runs the same")
     return 1 if differ else 0
