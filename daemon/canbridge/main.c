@@ -8,32 +8,27 @@
  * interface may be absent or down at start and go and come at any time: the bridge reports
  * BUS_DOWN, looks for it every 100 ms, and boots the drive again once it is back.
  */
-#include <errno.h>
-#include <fcntl.h>
-#include <getopt.h>
-#include <linux/can.h>
-#include <linux/can/raw.h>
 #include <lcm/lcm.h>
-#include <net/if.h>
 #include <poll.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/ioctl.h>
-#include <sys/socket.h>
 #include <time.h>
 #include <unistd.h>
 
 #include "bridge.h"
+#include "pendulum/can_socket.h"
 #include "pendulum/commander.h"
 #include "pendulum/lcm_rx.h"
+#include "pendulum/msg_guard.h"
+#include "pendulum/opcmd.h"
+#include "pendulum/opts.h"
 #include "pendulum/os.h"
 #include "pendulum_drive_status_t.h"
 #include "pendulum_force_cmd_t.h"
+#include "pendulum_operator_cmd_t.h"
 #include "settings.h"
 
-#define EX_USAGE 64
-#define MAX_SETS 64
 #define LINK_POLL_NS 100000000LL
 #define RX_BURST 32
 #define STACK_PREFAULT (64 * 1024)
@@ -47,13 +42,17 @@ struct canbridge {
     struct bridge b;
     lcm_t *lcm;                /* publishing only */
     struct lcm_rx rx;          /* PENDULUM_FORCE */
-    int fd;                    /* the CAN socket, -1 while the link is down */
+    struct can_socket can;     /* closed while the link is down */
     int warned_no_can;
     int64_t next_link_check_ns, next_pub_ns, next_wd_ns, wd_period_ns;
     int64_t seq, forces_bad;
     /* One commander: the controller followed, the others' commands counted and ignored. */
     struct cmdr_follow commander;
     int64_t forces_forged;
+    /* Operator commands (a FAULT_RESET): who may give one. */
+    struct opcmd_guard operators;
+    /* Who this bridge is on PENDULUM_DRIVE: a random id and its start. */
+    int64_t source_id, source_start;
     enum bridge_phase last_phase;
     enum bridge_fault last_fault;
 };
@@ -79,58 +78,43 @@ static void usage(FILE *f)
     canbridge_settings_help(f);
 }
 
-static void close_can(struct canbridge *cb)
-{
-    if (cb->fd >= 0)
-        close(cb->fd);
-    cb->fd = -1;
-}
-
 /* @return 1 when the interface exists and is up with a bound socket, else 0. */
 static int open_can(struct canbridge *cb)
 {
-    const char *ifname = cb->s->interface;
-    int fd = socket(PF_CAN, SOCK_RAW | SOCK_NONBLOCK | SOCK_CLOEXEC, CAN_RAW);
-    if (fd < 0) {
+    /* What this master hears: the drive's frames, and every identifier only a master sends
+     * (another node's use of them is an intrusion, bridge.h). Nothing else reaches the socket,
+     * however much of it the bus carries. */
+    const int node = cb->s->b.node, master = cb->s->b.master_node;
+    const struct cansock_filter filters[] = {
+        {CO_ID_NMT, 0}, {CO_ID_SYNC, 0}, {co_cob_id(CO_FC_EMCY, node), 0},
+        {co_cob_id(CO_FC_TPDO1, node), 0}, {co_cob_id(CO_FC_RPDO1, node), 0},
+        {co_cob_id(CO_FC_SDO_TX, node), 0}, {co_cob_id(CO_FC_SDO_RX, node), 0},
+        {co_cob_id(CO_FC_HEARTBEAT, node), 0}, {co_cob_id(CO_FC_HEARTBEAT, master), 0},
+    };
+    const int nfilters = (int)(sizeof filters / sizeof filters[0]) - (master > 0 ? 0 : 1);
+    char msg[160];
+    const int r = cansock_open(&cb->can, cb->s->interface, filters, nfilters, 1, msg, sizeof msg);
+    if (r == CANSOCK_NO_CAN) {
         if (!cb->warned_no_can)
-            fprintf(stderr, "pendulum-canbridge: no SocketCAN here (%s); retrying\n",
-                    strerror(errno));
+            fprintf(stderr, "pendulum-canbridge: %s; retrying\n", msg);
         cb->warned_no_can = 1;
         return 0;
     }
-    struct ifreq ifr;
-    memset(&ifr, 0, sizeof ifr);
-    snprintf(ifr.ifr_name, sizeof ifr.ifr_name, "%s", ifname);
-    unsigned idx = if_nametoindex(ifname);
-    if (!idx || ioctl(fd, SIOCGIFFLAGS, &ifr) != 0 || !(ifr.ifr_flags & IFF_UP)) {
-        close(fd);
+    if (r == CANSOCK_FAILED)
+        fprintf(stderr, "pendulum-canbridge: %s\n", msg);
+    if (r != 0)
+        return 0;
+    if (!cansock_link_up(&cb->can)) {
+        cansock_close(&cb->can);
         return 0;
     }
-    can_err_mask_t err_mask = CAN_ERR_MASK;
-    struct sockaddr_can addr = {.can_family = AF_CAN, .can_ifindex = (int)idx};
-    if (setsockopt(fd, SOL_CAN_RAW, CAN_RAW_ERR_FILTER, &err_mask, sizeof err_mask) != 0 ||
-        bind(fd, (struct sockaddr *)&addr, sizeof addr) != 0) {
-        fprintf(stderr, "pendulum-canbridge: %s: %s\n", ifname, strerror(errno));
-        close(fd);
-        return 0;
-    }
-    cb->fd = fd;
     cb->warned_no_can = 0;
     return 1;
 }
 
-static int link_up(struct canbridge *cb)
-{
-    struct ifreq ifr;
-    memset(&ifr, 0, sizeof ifr);
-    snprintf(ifr.ifr_name, sizeof ifr.ifr_name, "%s", cb->s->interface);
-    return if_nametoindex(cb->s->interface) != 0 && ioctl(cb->fd, SIOCGIFFLAGS, &ifr) == 0 &&
-           (ifr.ifr_flags & IFF_UP);
-}
-
 static void link_lost(struct canbridge *cb, int64_t now)
 {
-    close_can(cb);
+    cansock_close(&cb->can);
     bridge_link(&cb->b, 0, now);
 }
 
@@ -139,10 +123,10 @@ static void check_link(struct canbridge *cb, int64_t now)
     if (now < cb->next_link_check_ns)
         return;
     cb->next_link_check_ns = now + LINK_POLL_NS;
-    if (cb->fd < 0) {
+    if (cansock_fd(&cb->can) < 0) {
         if (open_can(cb))
             bridge_link(&cb->b, 1, now);
-    } else if (!link_up(cb)) {
+    } else if (!cansock_link_up(&cb->can)) {
         link_lost(cb, now);
     }
 }
@@ -150,21 +134,12 @@ static void check_link(struct canbridge *cb, int64_t now)
 static void flush_tx(struct canbridge *cb, int64_t now)
 {
     for (int i = 0; i < cb->b.ntx; i++) {
-        const struct co_frame *f = &cb->b.tx[i];
-        if (cb->fd < 0) {
-            cb->b.tx_dropped++;
-            continue;
-        }
-        struct can_frame cf;
-        memset(&cf, 0, sizeof cf);
-        cf.can_id = f->id;
-        cf.len = f->len;
-        memcpy(cf.data, f->data, f->len);
-        if (write(cb->fd, &cf, sizeof cf) == (ssize_t)sizeof cf) {
+        const int r = cansock_write(&cb->can, &cb->b.tx[i]);
+        if (r == 0) {
             cb->b.frames_tx++;
         } else {
-            cb->b.tx_dropped++;  /* ENOBUFS: the queue is full (a bus-off controller) */
-            if (errno == ENETDOWN || errno == ENODEV || errno == ENXIO)
+            cb->b.tx_dropped++;  /* the queue is full (a bus-off controller), or no socket */
+            if (r == -2)
                 link_lost(cb, now);
         }
     }
@@ -173,29 +148,26 @@ static void flush_tx(struct canbridge *cb, int64_t now)
 
 static void read_can(struct canbridge *cb, int64_t now)
 {
-    for (int i = 0; i < RX_BURST && cb->fd >= 0; i++) {
-        struct can_frame cf;
-        ssize_t n = read(cb->fd, &cf, sizeof cf);
-        if (n < 0) {
-            if (errno == ENETDOWN || errno == ENODEV || errno == ENXIO)
-                link_lost(cb, now);
+    for (int i = 0; i < RX_BURST && cansock_fd(&cb->can) >= 0; i++) {
+        struct co_frame f;
+        uint32_t err_class;
+        uint8_t err_data[8];
+        switch (cansock_read(&cb->can, &f, &err_class, err_data)) {
+        case CANSOCK_NONE:
             return;
-        }
-        if (n != (ssize_t)sizeof cf || cf.len > 8) {
+        case CANSOCK_GONE:
+            link_lost(cb, now);
+            return;
+        case CANSOCK_BAD:
             cb->b.frames_bad++;
-            continue;
+            break;
+        case CANSOCK_ERROR:
+            bridge_error_frame(&cb->b, err_class, err_data, now);
+            break;
+        case CANSOCK_FRAME:
+            bridge_frame(&cb->b, &f, now);
+            break;
         }
-        if (cf.can_id & CAN_ERR_FLAG) {
-            bridge_error_frame(&cb->b, cf.can_id & CAN_ERR_MASK, cf.data, now);
-            continue;
-        }
-        if (cf.can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG)) {
-            cb->b.frames_bad++;
-            continue;
-        }
-        struct co_frame f = {cf.can_id & CAN_SFF_MASK, cf.len, {0}};
-        memcpy(f.data, cf.data, cf.len);
-        bridge_frame(&cb->b, &f, now);
     }
 }
 
@@ -213,12 +185,37 @@ static void on_force(const lcm_recv_buf_t *rbuf, const char *channel, void *user
         return;
     }
     const int64_t now = os_mono_ns();
-    if (cmdr_follow_check(&cb->commander, m.source_id, m.source_start, m.seq, now) != CMDR_OURS) {
+    if (cmdr_follow_check_sent(&cb->commander, m.source_id, m.source_start, m.seq, m.utime, now) !=
+        CMDR_OURS) {
         /* Not even a SYNC: another source's command does not reach the CAN bus at all. The
          * count goes out with the next periodic PENDULUM_DRIVE. */
         return;
     }
     bridge_command(&cb->b, m.force, m.enable, m.sample_seq, now);
+}
+
+/* PENDULUM_OPERATOR: the operator's FAULT_RESET clears a drive HALTED for a fault of its own or
+ * of its bus (bridge.h); the other commands are the daemon's. */
+static void on_operator(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
+{
+    struct canbridge *cb = user;
+    pendulum_operator_cmd_t m;
+    (void)channel;
+    if (pendulum_operator_cmd_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) < 0)
+        return;
+    if (m.command != PENDULUM_OPERATOR_CMD_T_CMD_FAULT_RESET)
+        return;
+    const enum opcmd_verdict v = opcmd_check(&cb->operators, rbuf->data, rbuf->data_size,
+                                             m.source_id, m.source_start, m.seq, m.utime,
+                                             os_wall_us());
+    if (v != OPCMD_OK)
+        return;  /* counted (opcmd.h), published with the status; no line per message */
+    const enum bridge_fault was = cb->b.fault;
+    char why[BRIDGE_REASON_MAX];
+    memcpy(why, cb->b.reason, sizeof why);
+    if (bridge_reset(&cb->b, os_mono_ns()))
+        fprintf(stderr, "pendulum-canbridge: fault reset by the operator (it was %s: %s): "
+                "booting the drive again\n", bridge_fault_name(was), why);
 }
 
 static void publish(struct canbridge *cb)
@@ -227,6 +224,17 @@ static void publish(struct canbridge *cb)
     pendulum_drive_status_t m;
     memset(&m, 0, sizeof m);
     const enum cia402_state st = bridge_reported_state(b);
+    /* "CAUSE: words", cut to what the message's second string may hold (msg_layouts). */
+    char reason[BRIDGE_REASON_MAX + 32];
+    if (b->fault == BRIDGE_FAULT_OK)
+        reason[0] = '\0';
+    else
+        snprintf(reason, sizeof reason, "%s%s%s", bridge_fault_name(b->fault),
+                 b->reason[0] ? ": " : "", b->reason);
+    const int cut = msg_layouts[MSG_DRIVE_STATUS].string_max[1];
+    if (cut < (int)sizeof reason)
+        reason[cut] = '\0';
+    m.fault_reason = reason;
     m.utime = os_wall_us();
     m.seq = cb->seq++;
     m.statusword = (int16_t)b->statusword;
@@ -254,10 +262,29 @@ static void publish(struct canbridge *cb)
     m.commands_foreign = cb->commander.foreign;
     m.commands_forged = cb->forces_forged;
     m.commands_replayed = cb->commander.replayed;
-    uint8_t buf[640];
+    m.phase = (int8_t)b->phase;
+    m.reset_required = (int8_t)bridge_fault_latches(b->fault);
+    m.last_reset = (int8_t)b->last_reset;
+    m.resets = b->resets;
+    m.warning = (int8_t)b->warning;
+    m.warnings = b->warnings;
+    m.intrusions = b->intrusions;
+    m.sdo_reads_foreign = b->sdo_reads_foreign;
+    m.tpdo_missing = b->tpdo_missing;
+    m.tpdo_extra = b->tpdo_extra;
+    m.mismatches = b->mismatches;
+    m.readbacks = b->readbacks;
+    m.restops = b->restops;
+    m.operator_forged = cb->operators.forged;
+    m.operator_replayed = cb->operators.replayed;
+    m.source_id = cb->source_id;
+    m.source_start = cb->source_start;
+    uint8_t buf[800];
     int len = pendulum_drive_status_t_encode(buf, 0, sizeof buf, &m);
-    if (len > 0)
+    if (len > 0) {
+        auth_sign(&cb->s->key, buf, (size_t)len);
         lcm_publish(cb->lcm, "PENDULUM_DRIVE", buf, (unsigned)len);
+    }
 }
 
 static void notify_status(struct canbridge *cb)
@@ -265,6 +292,23 @@ static void notify_status(struct canbridge *cb)
     const struct bridge *b = &cb->b;
     if (b->phase == cb->last_phase && b->fault == cb->last_fault)
         return;
+    /* The journal's account of each fault and how it ended (a reset prints its own line). */
+    if (b->fault != cb->last_fault && b->fault != BRIDGE_FAULT_OK && b->fault != BRIDGE_FAULT_BOOT)
+        fprintf(stderr, "pendulum-canbridge: fault %s%s%s%s\n", bridge_fault_name(b->fault),
+                b->reason[0] ? ": " : "", b->reason,
+                b->phase == BRIDGE_HALTED
+                    ? (b->c.auto_reset ? "; the drive halted (disabled, NMT stopped) until the "
+                                         "automatic reset"
+                                       : "; the drive halted (disabled, NMT stopped) until an "
+                                         "operator FAULT_RESET")
+                    : "");
+    else if (b->fault == BRIDGE_FAULT_OK && cb->last_fault != BRIDGE_FAULT_OK &&
+             cb->last_fault != BRIDGE_FAULT_BOOT && (int)cb->last_fault >= 0)
+        fprintf(stderr, "pendulum-canbridge: the drive is enabled again after %s (%s)\n",
+                bridge_fault_name(cb->last_fault),
+                b->last_reset == BRIDGE_RESET_OPERATOR ? "reset by the operator"
+                : b->last_reset == BRIDGE_RESET_AUTO   ? "reset automatically"
+                                                       : "the link recovered by itself");
     cb->last_phase = b->phase;
     cb->last_fault = b->fault;
     char msg[128];
@@ -303,20 +347,24 @@ static void run(struct canbridge *cb)
         if (cb->wd_period_ns > 0)
             next = min64(next, cb->next_wd_ns);
 
-        struct pollfd p[2] = {{lcm_fd, POLLIN, 0}, {cb->fd, POLLIN, 0}};
+        const int can_fd = cansock_fd(&cb->can);
+        struct pollfd p[2] = {{lcm_fd, POLLIN, 0}, {can_fd, POLLIN, 0}};
         int64_t wait = next - os_mono_ns();
         struct timespec ts = {0, 0};
         if (wait > 0) {
             ts.tv_sec = wait / 1000000000;
             ts.tv_nsec = wait % 1000000000;
         }
-        int n = ppoll(p, cb->fd >= 0 ? 2 : 1, &ts, NULL);
+        int n = ppoll(p, can_fd >= 0 ? 2 : 1, &ts, NULL);
         if (n <= 0)
             continue;
         now = os_mono_ns();
-        if (p[0].revents & POLLIN)
+        if (p[0].revents & POLLIN) {
             lcm_rx_drain(&cb->rx, now + DRAIN_LIMIT_NS);
-        if (cb->fd >= 0 && (p[1].revents & (POLLIN | POLLERR)))
+            /* One cycle for the newest command of the drain. */
+            bridge_command_end(&cb->b, os_mono_ns());
+        }
+        if (can_fd >= 0 && (p[1].revents & (POLLIN | POLLERR)))
             read_can(cb, now);
         flush_tx(cb, now);
     }
@@ -325,7 +373,7 @@ static void run(struct canbridge *cb)
 /* The last words on the bus: zero torque and a quick stop, so that the drive holds nothing. */
 static void say_goodbye(struct canbridge *cb)
 {
-    if (cb->fd < 0)
+    if (cansock_fd(&cb->can) < 0)
         return;
     const int64_t now = os_mono_ns();
     cb->b.cmd_ns = now - (int64_t)(cb->s->b.quick_stop_after * 1e9) - 1;
@@ -334,92 +382,95 @@ static void say_goodbye(struct canbridge *cb)
     flush_tx(cb, now);
 }
 
-int main(int argc, char **argv)
+/* The bridge's start after its settings: real-time scheduling, locked memory, LCM, its
+ * identity, the CAN link. @return 0, or 1 with the reason on stderr (nothing left open). */
+static int canbridge_init(struct canbridge *cb, const struct canbridge_settings *s)
 {
-    static const struct option opts[] = {
-        {"config", required_argument, NULL, 'c'},
-        {"set", required_argument, NULL, 's'},
-        {"check-config", no_argument, NULL, 'C'},
-        {"help", no_argument, NULL, 'h'},
-        {NULL, 0, NULL, 0},
-    };
-    const char *config_path = NULL;
-    char *sets[MAX_SETS];
-    int nsets = 0, check_only = 0, opt;
-    while ((opt = getopt_long(argc, argv, "c:s:h", opts, NULL)) != -1) {
-        switch (opt) {
-        case 'c': config_path = optarg; break;
-        case 's':
-            if (nsets >= MAX_SETS) {
-                fprintf(stderr, "pendulum-canbridge: more than %d --set options\n", MAX_SETS);
-                return EX_USAGE;
-            }
-            sets[nsets++] = optarg;
-            break;
-        case 'C': check_only = 1; break;
-        case 'h': usage(stdout); return 0;
-        default: usage(stderr); return EX_USAGE;
-        }
-    }
-    if (optind < argc) {
-        fprintf(stderr, "pendulum-canbridge: unexpected argument '%s'\n", argv[optind]);
-        return EX_USAGE;
-    }
-    static struct canbridge_settings settings;
-    static struct cfg cfg;
-    struct cfg_error err;
-    if (canbridge_settings_load(&settings, &cfg, config_path, sets, nsets, &err) != 0) {
-        cfg_error_print(stderr, "pendulum-canbridge", &err);
-        return CFG_EXIT_CONFIG;
-    }
-    if (check_only) {
-        cfg_write(stdout, &cfg);
-        fprintf(stderr, "pendulum-canbridge: configuration is valid\n");
-        return 0;
-    }
-
-    os_handle_stop_signals(&stop_signal);
     char msg[256] = "";
-    if (settings.priority > 0) {
-        if (os_set_realtime(settings.priority, msg, sizeof msg) != 0)
+    if (s->priority > 0) {
+        if (os_set_realtime(s->priority, msg, sizeof msg) != 0)
             fprintf(stderr, "pendulum-canbridge: warning: %s; normal scheduling\n", msg);
         else if (msg[0])
             fprintf(stderr, "pendulum-canbridge: warning: %s\n", msg);
     }
-    if (settings.lock_memory && os_lock_memory(STACK_PREFAULT, msg, sizeof msg) != 0)
+    if (s->lock_memory && os_lock_memory(STACK_PREFAULT, msg, sizeof msg) != 0)
         fprintf(stderr, "pendulum-canbridge: warning: %s\n", msg);
-
-    static struct canbridge cb;
-    cb.s = &settings;
-    cb.fd = -1;
-    cb.last_phase = (enum bridge_phase)-1;
-    cb.lcm = lcm_create(settings.lcm_url[0] ? settings.lcm_url : NULL);
-    if (!cb.lcm) {
+    cb->s = s;
+    cansock_init(&cb->can);
+    cb->last_phase = (enum bridge_phase)-1;
+    cb->last_fault = (enum bridge_fault)-1;
+    if (cmdr_new_id(&cb->source_id) != 0) {
+        fprintf(stderr, "pendulum-canbridge: getrandom: no source id\n");
+        return 1;
+    }
+    cb->source_start = os_wall_us();
+    cb->lcm = lcm_create(s->lcm_url[0] ? s->lcm_url : NULL);
+    if (!cb->lcm) {
         fprintf(stderr, "pendulum-canbridge: cannot create LCM\n");
         return 1;
     }
-    const char *why = lcm_rx_open(&cb.rx, settings.lcm_url);
+    const char *why = lcm_rx_open(&cb->rx, s->lcm_url);
     if (why) {
         fprintf(stderr, "pendulum-canbridge: cannot receive PENDULUM_FORCE: %s\n", why);
-        lcm_destroy(cb.lcm);
+        lcm_destroy(cb->lcm);
         return 1;
     }
     /* Size-bounded; on_force counts what does not decode (force_cmd_t has no string). */
-    lcm_rx_subscribe_unchecked(&cb.rx, "PENDULUM_FORCE", MSG_FORCE_CMD, on_force, &cb);
-    cmdr_follow_init(&cb.commander, settings.commander_id, settings.bus_quiet, settings.key.on);
+    lcm_rx_subscribe_unchecked(&cb->rx, "PENDULUM_FORCE", MSG_FORCE_CMD, on_force, cb);
+    lcm_rx_subscribe(&cb->rx, "PENDULUM_OPERATOR", MSG_OPERATOR_CMD, on_operator, cb);
+    opcmd_guard_init(&cb->operators, &s->key, s->replay_window);
+    cmdr_follow_init(&cb->commander, s->commander_id, s->bus_quiet, s->key.on);
+    if (s->key.on)
+        cmdr_follow_window(&cb->commander, os_wall_us(), s->replay_window);
     const int64_t now = os_mono_ns();
-    bridge_init(&cb.b, &settings.b, now);
-    cb.wd_period_ns = os_watchdog_ns() / 2;
-    cb.next_wd_ns = now;
-    check_link(&cb, now);
+    bridge_init(&cb->b, &s->b, now);
+    cb->wd_period_ns = os_watchdog_ns() / 2;
+    cb->next_wd_ns = now;
+    check_link(cb, now);
+    return 0;
+}
+
+static void canbridge_finalise(struct canbridge *cb)
+{
+    say_goodbye(cb);
+    cansock_close(&cb->can);
+    lcm_rx_close(&cb->rx);
+    lcm_destroy(cb->lcm);
+}
+
+int main(int argc, char **argv)
+{
+    static struct opts o;
+    const int rc = opts_parse(&o, "pendulum-canbridge", argc, argv, NULL, 0);
+    if (rc)
+        return rc;
+    if (o.help) {
+        usage(stdout);
+        return 0;
+    }
+    if (o.summary) {
+        fprintf(stderr, "pendulum-canbridge: --summary: this program writes none (see --help)\n");
+        return OPTS_EXIT_USAGE;
+    }
+    static struct canbridge_settings settings;
+    static struct cfg cfg;
+    struct cfg_error err;
+    if (canbridge_settings_load(&settings, &cfg, o.config, o.sets, o.nsets, &err) != 0) {
+        cfg_error_print(stderr, "pendulum-canbridge", &err);
+        return CFG_EXIT_CONFIG;
+    }
+    if (o.check_only) {
+        cfg_write(stdout, &cfg);
+        fprintf(stderr, "pendulum-canbridge: configuration is valid\n");
+        return 0;
+    }
+    os_handle_stop_signals(&stop_signal);
+    static struct canbridge cb;
+    if (canbridge_init(&cb, &settings) != 0)
+        return 1;
     os_notify("READY=1");
-
     run(&cb);
-
     os_notify("STOPPING=1");
-    say_goodbye(&cb);
-    close_can(&cb);
-    lcm_rx_close(&cb.rx);
-    lcm_destroy(cb.lcm);
+    canbridge_finalise(&cb);
     return 0;
 }

@@ -9,6 +9,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/eventfd.h>
 #include <sys/resource.h>
 #include <unistd.h>
 
@@ -24,6 +25,7 @@
 #include "planner.h"
 #include "supervisor.h"
 #include "pendulum_ctrl_status_t.h"
+#include "pendulum_drive_status_t.h"
 #include "pendulum_force_cmd_t.h"
 #include "pendulum_q8_sample_t.h"
 
@@ -71,6 +73,7 @@ struct loop {
     struct loop_shared *sh;
     lcm_t *lcm;                  /* publishing only: it opens no receive socket, no thread */
     struct lcm_rx rx;            /* PENDULUM_Q8, PENDULUM_FORCE: bounded, preallocated */
+    int stop_fd;                 /* eventfd loop_stop writes: ends lockstep's wait for a sample */
     struct ctl *ctl;
     void *ctl_mem;
     struct est est;
@@ -114,6 +117,8 @@ struct loop {
     struct ctl_output out;       /* the last solve */
     int last_control;            /* the last period solved on the active reference */
     enum mpc_status last_status; /* ... with this status */
+
+    struct drive_view drive;     /* the drive link, as last read (sense_drive) */
 
     /* One commander: the others on PENDULUM_FORCE; with authentication, the card followed. */
     struct cmdr_rivals rivals;
@@ -178,8 +183,8 @@ static int sample_trusted(struct loop *l, const lcm_recv_buf_t *rbuf,
          * once more); a copy of it changes nothing. */
         return 1;
     }
-    if (cmdr_follow_check(&l->card, m->source_id, m->source_start, m->seq, os_mono_ns()) !=
-        CMDR_OURS) {
+    if (cmdr_follow_check_sent(&l->card, m->source_id, m->source_start, m->seq, m->utime,
+                               os_mono_ns()) != CMDR_OURS) {
         l->snap.cmdr.msgs_replayed++;
         return 0;
     }
@@ -289,6 +294,11 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
     l->use_age_ns = -1;
     l->force_seq = 0;
     l->rx.fd = -1;
+    l->stop_fd = eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
+    if (l->stop_fd < 0) {
+        snprintf(msg, msglen, "eventfd: %s", strerror(errno));
+        goto fail;
+    }
     l->status_every = settings_status_every(s);
     plaus_config_default(&l->plc);
     plaus_init(&l->pls);
@@ -302,6 +312,9 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
     l->snap.cmdr.source_start = os_wall_us();
     cmdr_rivals_init(&l->rivals, id, l->snap.cmdr.source_start, s->commander_timeout);
     cmdr_follow_init(&l->card, 0, s->commander_timeout, 1);
+    /* With a key, no sample sent before this start (a recording) is believed. */
+    if (s->key.on)
+        cmdr_follow_window(&l->card, l->snap.cmdr.source_start, s->replay_window);
     /* The status side may publish before the first period: with who we are, already. */
     snapshot_write(&sh->snap, &l->snap);
     settings_sup_config(s, &l->supc);
@@ -347,6 +360,9 @@ void loop_finalise(struct loop *l)
     }
     planner_finalise(l->planner);
     lcm_rx_close(&l->rx);
+    if (l->stop_fd >= 0) {
+        close(l->stop_fd);
+    }
     if (l->lcm) {
         lcm_destroy(l->lcm);
     }
@@ -496,6 +512,28 @@ static void decode_sample(struct loop *l, double *q1, double *q2)
     l->tm.part_ns[LOOP_PART_DECODE] += (int32_t)(os_mono_ns() - t0);
 }
 
+/* How a drive fault ended, as the bridge says (drive_status_t.RESET_*). */
+static const char *drive_reset_words(int last_reset)
+{
+    switch (last_reset) {
+    case PENDULUM_DRIVE_STATUS_T_RESET_OPERATOR: return "reset by the operator";
+    case PENDULUM_DRIVE_STATUS_T_RESET_AUTO: return "reset automatically (bridge.auto_reset)";
+    case PENDULUM_DRIVE_STATUS_T_RESET_LINK: return "the link recovered by itself";
+    default: return "cleared";
+    }
+}
+
+/* The drive link as the status side last took it (a copy kept when the writer is busy). */
+static void sense_drive(struct loop *l, struct sup_input *in)
+{
+    const int was = l->drive.fault;
+    drive_read(&l->sh->drive, &l->drive);
+    in->drive_fault = l->drive.fault;
+    in->drive_code = l->drive.code;
+    in->drive_reason = l->drive.reason;
+    in->drive_back = was && !l->drive.fault ? drive_reset_words(l->drive.last_reset) : NULL;
+}
+
 /* Sense: what came in since the last period (samples, drive, operator), as supervisor input. */
 static void sense(struct loop *l, struct sup_input *in)
 {
@@ -514,8 +552,7 @@ static void sense(struct loop *l, struct sup_input *in)
         in->plant_restarted = 1;
     }
     struct loop_shared *sh = l->sh;
-    in->drive_fault = atomic_load_explicit(&sh->drive_fault, memory_order_relaxed);
-    in->drive_code = atomic_load_explicit(&sh->drive_code, memory_order_relaxed);
+    sense_drive(l, in);
     const long long seen = atomic_load_explicit(&sh->drive_seen_ns, memory_order_relaxed);
     in->drive_age = seen ? (double)(os_mono_ns() - seen) * 1e-9 : INFINITY;
     /* Another controller that started earlier commands this bus: this one refuses. */
@@ -877,11 +914,12 @@ static void run_lockstep(struct loop *l)
     const int fd = lcm_rx_fd(&l->rx);
     start_counting(l);
     while (!atomic_load_explicit(&l->sh->stop, memory_order_relaxed)) {
-        struct pollfd p = {.fd = fd, .events = POLLIN};
-        /* In lockstep the samples are the clock: waiting for one is the loop's sleep. */
-        int r = poll(&p, 1, 50);
+        /* In lockstep the samples are the clock: waiting for one is the loop's sleep. A stop
+         * ends it at once (a campaign stops thousands of daemons), not at the next timeout. */
+        struct pollfd p[2] = {{.fd = fd, .events = POLLIN}, {.fd = l->stop_fd, .events = POLLIN}};
+        int r = poll(p, 2, 50);
         atomic_fetch_add_explicit(&l->sh->heartbeat, 1, memory_order_relaxed);
-        if (r <= 0) {
+        if (r <= 0 || !(p[0].revents & POLLIN)) {
             continue;
         }
         const int64_t wake = os_mono_ns();
@@ -919,6 +957,15 @@ static void run_lockstep(struct loop *l)
         l->plan_wait_ns = 0;
         timing_push(&l->sh->timing, &l->tm);
     }
+}
+
+void loop_stop(struct loop *l)
+{
+    atomic_store(&l->sh->stop, 1);
+    const uint64_t one = 1;
+    /* Non-blocking, and read by no one: one write is all it takes to end the wait. */
+    ssize_t w = write(l->stop_fd, &one, sizeof one);
+    (void)w;
 }
 
 int loop_run(struct loop *l)

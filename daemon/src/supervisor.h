@@ -98,7 +98,8 @@ struct sup_config {
     double stop_accel;        /* m/s^2: the reference's acceleration limit (n_accel g): a cart
                                  moving out that cannot stop inside track_limit at it is
                                  re-centred before a swing-up is planned (0: no such check) */
-    double drive_timeout;     /* s without drive status: SAFE; 0: no drive configured */
+    double drive_timeout;     /* s without drive status: SAFE by then (the period that would
+                                 pass it goes to SAFE); 0: no drive configured */
     double plan_lead;         /* s: a plan is for the state this far ahead (doubled when late) */
     double plan_timeout;      /* s after the first request without a usable plan: SAFE */
     int arm_at_start;         /* armed from the start */
@@ -148,6 +149,8 @@ struct sup_input {
     double x[MODEL_NX];       /* the state estimate */
     int drive_fault;          /* the drive reports FAULT */
     int drive_code;           /* its error code, for the reason */
+    const char *drive_reason; /* the drive link's words for it ("" or NULL: none) */
+    const char *drive_back;   /* the drive fault ended this period: how (NULL: it did not) */
     double drive_age;         /* s since the last drive status (used if cfg drive_timeout > 0) */
     enum sup_plan plan;
     enum ref_status plan_status; /* with SUP_PLAN_FAILED */

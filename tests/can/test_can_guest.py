@@ -19,6 +19,7 @@ Timing in a guest is judged only loosely and against cyclictest in the same gues
 import json
 import os
 import re
+import shutil
 import signal
 import socket
 import struct
@@ -32,10 +33,14 @@ import cantools
 import numpy as np
 import pytest
 import lcm
+import pendulum_bus as bus
 import pendulum_testlib as tl
 import pendulum_hil as hil
+import can_attacks as ca
 import demo_can
-from pendulum import ctrl_event_t, ctrl_status_t, drive_status_t, force_cmd_t, plant_truth_t
+import pendulum_auth
+from pendulum import (ctrl_event_t, ctrl_status_t, drive_status_t, force_cmd_t, operator_cmd_t,
+                      plant_truth_t)
 
 IFACE = "vcan0"
 DBC = os.path.join(tl.source_dir(), "daemon", "can", "pendulum.dbc")
@@ -89,6 +94,36 @@ def needs_socketcan():
         print("figures:", json.dumps(FIGURES, indent=1))
 
 
+def children():
+    """This process's child processes that still run (zombies are gone already)."""
+    out = []
+    for pid in os.listdir("/proc"):
+        try:
+            with open("/proc/%s/stat" % pid) as f:
+                st = f.read().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(st[1]) == os.getpid() and st[0] != "Z":
+            out.append(int(pid))
+    return out
+
+
+@pytest.fixture(autouse=True)
+def nothing_left_running():
+    """A test leaves no process and no LCM receiver of its own behind. Each receiver's thread
+    (liblcm's) reads every datagram of the bus, and in the guest, where every system call is
+    slow, three left over by the tests before it starved the real-time loop's test: its
+    daemon saw no sample for 26-52 ms again and again."""
+    before = bus.lcm_sockets()
+    yield
+    deadline = time.monotonic() + 2.0
+    while (bus.lcm_sockets() - before or children()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    left = bus.lcm_sockets() - before
+    assert not left, "this test left %d LCM receiver(s) open" % len(left)
+    assert not children(), "this test left processes running: %s" % children()
+
+
 @pytest.fixture
 def logdir(tmp_path):
     return str(tmp_path)
@@ -117,10 +152,17 @@ def sim_proc(logdir, *sets, lockstep=False, duration=0):
 
 
 class Candump:
-    """candump -L of vcan0 (error frames too) into a file, parsed into (t, id, data, err)."""
+    """candump -L of vcan0 (error frames too) into a file, parsed into (t, id, data, err).
+
+    In the guest it writes into the guest's own /tmp (a tmpfs) and the file is copied into the
+    log folder at the end: the folder is on hostfs, where each of candump's writes is a slow
+    call into the host, and UML's kernel, which preempts nothing inside a system call, held
+    the real-time programs up behind them (gaps of 10-50 ms in the samples while it ran)."""
 
     def __init__(self, logdir):
-        self.path = os.path.join(logdir, "candump.log")
+        self.keep = os.path.join(logdir, "candump.log")
+        in_guest = os.environ.get("PENDULUM_IN_GUEST") == "uml"
+        self.path = ("/tmp/candump-%d.log" % os.getpid()) if in_guest else self.keep
         self.f = open(self.path, "w")
         self.p = subprocess.Popen(["candump", "-L", IFACE + ",0:0,#FFFFFFFF"],
                                   stdout=self.f, stderr=subprocess.DEVNULL)
@@ -130,6 +172,10 @@ class Candump:
         self.p.send_signal(signal.SIGTERM)
         self.p.wait(5)
         self.f.close()
+        if self.path != self.keep:
+            shutil.copyfile(self.path, self.keep)
+            os.remove(self.path)
+            self.path = self.keep
         rows = []
         for line in open(self.path):
             m = re.match(r"\((\d+\.\d+)\) \S+ ([0-9A-F]+)#([0-9A-F]*)", line.strip())
@@ -144,7 +190,7 @@ class Drives:
     """PENDULUM_DRIVE and PENDULUM_TRUTH, collected in a thread of their own."""
 
     def __init__(self, truth=False):
-        self.lc = lcm.LCM(tl.LCM_URL)
+        self.lc = bus.Bus(tl.LCM_URL)
         self.drive, self.truth = [], []
         self.lc.subscribe("PENDULUM_DRIVE", lambda c, d: self.drive.append(
             (time.monotonic(), drive_status_t.decode(d)))).set_queue_capacity(100000)
@@ -174,6 +220,7 @@ class Drives:
     def close(self):
         self.stop_flag = True
         self.t.join(2)
+        self.lc.close()
 
 
 def command(lc, seq, force, sample_seq=None):
@@ -248,6 +295,8 @@ class Cia402LocalDrive:
         tp["Statusword"].raw = self.SW[s]
         tp["Torque actual value"].raw = t
         tp["Modes of operation display"].raw = self.node.sdo[0x6060].raw
+        # 0x2002, as the EDS has it: the low 8 bits of the sample the RPDO applied named.
+        tp["Sample sequence echo"].raw = self.node.rpdo[1]["Sample sequence"].raw & 0xFF
         tp.transmit()
 
 
@@ -320,6 +369,41 @@ def test_emulator_brought_up_by_canopen_basenode402(logdir):
         net.sync.stop()
         net.disconnect()
         assert sim.stop() == 0
+
+
+def test_every_eds_object_uploads_from_the_emulator(logdir):
+    """The emulator alone and python canopen's SDO client: every object and sub-index of the EDS
+    uploads with its data type's size, the ones that are no process data with the EDS's
+    default (the emulator at power-on); the EDS and the emulator's dictionary agree (their
+    rows, both ways, are tests/can/test_can_files.py's)."""
+    od = canopen.import_od(EDS, NODE)
+    sim = sim_proc(logdir)
+    net = canopen.Network()
+    net.connect(interface="socketcan", channel=IFACE)
+    differ, done = [], 0
+    try:
+        time.sleep(0.5)
+        node = canopen.RemoteNode(NODE, od)
+        node.sdo.RESPONSE_TIMEOUT = 2.0  # the guest may hold the emulator up that long
+        net.add_node(node)
+        for index in od:
+            obj = od[index]
+            subs = [obj] if isinstance(obj, canopen.objectdictionary.ODVariable) else list(obj.values())
+            for v in subs:
+                raw = node.sdo.upload(v.index, v.subindex)
+                size = len(v.encode_raw(0 if v.data_type not in
+                                        canopen.objectdictionary.datatypes.SIGNED_TYPES else -1))
+                got = v.decode_raw(raw)
+                done += 1
+                if len(raw) != size:
+                    differ.append(("%04X:%d" % (v.index, v.subindex), "size", len(raw), size))
+                elif not v.pdo_mappable and v.default is not None and got != v.default:
+                    differ.append(("%04X:%d" % (v.index, v.subindex), "value", got, v.default))
+    finally:
+        net.disconnect()
+        assert sim.stop() == 0
+    FIGURES["eds_objects_uploaded"] = done
+    assert done >= 40 and not differ, differ
 
 
 # ---- the frames on the bus, and the figures ----
@@ -460,6 +544,25 @@ def test_full_loop_lockstep_swings_up_and_balances(logdir):
     assert f["upright_at_end"] and f["rms_angle_last"] < 0.02, f
 
 
+def steady(r, hold, timeout=30):
+    """The rod within 0.1 rad of upright for `hold` s of plant time (the truth) and the daemon
+    balancing (a short gap in the samples, resumed, does not count)."""
+    rec = r.rec
+    seen = {"i": len(rec.truth), "since": None}
+
+    def cond():
+        tr = rec.truth
+        for m in tr[seen["i"]:]:
+            if abs(float(hil.wrap(m.x[1]))) >= 0.1:
+                seen["since"] = None
+            elif seen["since"] is None:
+                seen["since"] = m.t
+        seen["i"] = len(tr)
+        return (seen["since"] is not None and tr[-1].t - seen["since"] >= hold and
+                rec.ctrl and rec.ctrl[-1].mode in (hil.MODES["BALANCE"], hil.MODES["WAITING"]))
+    return r.wait_until(cond, timeout)
+
+
 def nice_threads(n):
     """Every thread of this process (liblcm's receive threads too) at nice n; Linux keeps the
     nice value per thread, and processes started before keep their own."""
@@ -557,24 +660,7 @@ def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
             # Every change of mode as the daemon makes it (the 10 Hz status can miss a SAFE).
             events = []
             r.lc.subscribe("PENDULUM_EVENT", lambda c, d: events.append(ctrl_event_t.decode(d)))
-            BAL, SAFE = hil.MODES["BALANCE"], hil.MODES["SAFE"]
-
-            def steady(hold):
-                """The rod within 0.1 rad of upright for `hold` s of plant time (the truth) and
-                the daemon balancing (a short gap in the samples, resumed, does not count)."""
-                seen = {"i": len(rec.truth), "since": None}
-
-                def cond():
-                    tr = rec.truth
-                    for m in tr[seen["i"]:]:
-                        if abs(float(hil.wrap(m.x[1]))) >= 0.1:
-                            seen["since"] = None
-                        elif seen["since"] is None:
-                            seen["since"] = m.t
-                    seen["i"] = len(tr)
-                    return (seen["since"] is not None and tr[-1].t - seen["since"] >= hold and
-                            rec.ctrl and rec.ctrl[-1].mode in (BAL, hil.MODES["WAITING"]))
-                return r.wait_until(cond, 30)
+            SAFE = hil.MODES["SAFE"]
 
             def drive_cut(n):
                 return lambda: any(e.to_mode == SAFE and e.fault_code & ctrl_status_t.FAULT_DRIVE
@@ -582,7 +668,7 @@ def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
 
             why = lambda: (rec.mode_history(), drive_gaps(rec))
             # Balanced for 4 s: the figures of the real-time loop over CAN.
-            assert steady(4.0), why()
+            assert steady(r, 4.0), why()
             f_rt = hil.figures(rec, last=3.5)
             assert f_rt["max_angle_last"] < 0.1, (f_rt, why())
             FIGURES["realtime"] = {"swingup_time": f_rt["swingup_time"],
@@ -591,7 +677,13 @@ def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
             # The bus while the daemon balances, 2 s of candump through the DBC.
             dump = Candump(logdir)
             rec.pump(2.0)
-            bus = bus_against_commands(dump.stop(), rec.force)
+            rows = dump.stop()
+            # The recorder (Python, below every program it watches on the guest's one CPU) may
+            # still be behind the bus: it takes what was sent before it compares.
+            last = max((cantools.database.load_file(DBC).decode_message(0x201, x[2])["SampleSeq"]
+                        for x in rows if x[1] == 0x201 and not x[3]), default=-1)
+            rec.wait_until(lambda: any(m.sample_seq >= last for _, m in rec.force[-20:]), 10)
+            bus = bus_against_commands(rows, rec.force)
             FIGURES["realtime_bus"] = bus
             # An RPDO a control period; the test's recorder (Python, on the guest's one CPU)
             # kept the commands of 325 of 499 in one run: at least 100 compared.
@@ -604,20 +696,27 @@ def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
             err_frame(0x40)
             assert r.wait_until(drive_cut(n), 2), why()
             assert any(m.link_fault == drive_status_t.LINK_BUS_OFF for m in rec.drive)
-            assert steady(1.0), why()
+            assert steady(r, 1.0), why()
             # The bridge killed: the emulator's watchdog stops the drive, PENDULUM_DRIVE stops
             # and the daemon goes SAFE on its age; a new bridge brings it all back.
             n = len(events)
+            wall_kill = time.time()
             b.kill()
             assert r.wait_until(drive_cut(n), 2), why()
-            assert any("no drive status" in e.reason for e in events[n:]), why()
+            cut = [e for e in events[n:] if "no drive status" in e.reason]
+            assert cut, why()
+            # Found within supervisor.drive_timeout (0.1 s) of the bridge's death (its last
+            # PENDULUM_DRIVE came before it), whatever the status side's delay: the event's
+            # publication may add the status thread's wake-up.
+            FIGURES["dead_bridge_found_ms"] = (cut[0].utime * 1e-6 - wall_kill) * 1e3
+            assert FIGURES["dead_bridge_found_ms"] <= 110.0, FIGURES["dead_bridge_found_ms"]
             t_kill = r.sim_time()
             assert r.wait_sim_time(t_kill + 0.2, 2)
             # 100 ms of watchdog after the last RPDO: zero force at the cart from then on.
             assert all(abs(m.force) < 1e-6 for m in rec.truth if m.t > t_kill + 0.1), \
                 "the force was not cut at the drive"
             b2 = bridge_proc(logdir, *bsets)
-            assert steady(2.0), why()
+            assert steady(r, 2.0), why()
             rc = r.stop()
             d = r.summaries().get("pendulumd", {})
         finally:
@@ -632,6 +731,78 @@ def test_full_loop_realtime_balances_and_rides_out_drive_faults(logdir):
         FIGURES["realtime"].update({"swingups": d["swingups"], "overruns": d["overruns"],
                                     "periods": d["periods"], "samples_stale": d["samples_stale"],
                                     "latency_us": d["latency_us"], "compute_us": d["compute_us"]})
+
+
+# ---- other nodes on the bus ----
+
+def test_other_nodes_commanding_the_drive_halt_it_within_two_periods(logdir):
+    """Another node's NMT, SDO writes, RPDO and SYNC, a boot-up storm, a TPDO that lies, and
+    error frames claiming bus-off while a foreign node feeds the drive's watchdog, each while
+    the daemon balances in real time (tests/lib/can_attacks.py): the bridge takes the drive to
+    its safe state within two control periods of the attack (the read-back of a change the
+    TPDOs do not show within its period), the cart never has the foreign torque for longer,
+    its force is zero within two periods of the fault, the daemon goes SAFE with the cause,
+    and an operator's FAULT_RESET brings it all back."""
+    results = []
+    limit = 2 * PERIOD * 1e3
+    for warn in (False, True):
+        attacks = [a for a in ca.ATTACKS if a.warn == warn]
+        bsets = demo_can.bridge_sets(False) + (["bridge.intrusion=warn"] if warn else [])
+        b = bridge_proc(logdir, *bsets)
+        dump = Candump(logdir)
+        with hil.HilRun(tl.build_dir(), logdir, lockstep=False, duration=90.0,
+                        sim_sets=demo_can.sim_sets(False),
+                        ctl_sets=demo_can.ctl_sets(False) + ["supervisor.max_retries=30"]) as r:
+            try:
+                r.start()
+                nice_threads(10)
+                events = []
+                r.lc.subscribe("PENDULUM_EVENT", lambda c, d: events.append(ctrl_event_t.decode(d)))
+                rec = r.rec
+                why = lambda: (rec.mode_history(), [e.reason for e in events[-5:]])  # noqa: E731
+                assert steady(r, 2.0), why()
+                spans = []
+                for a in attacks:
+                    n = len(events)
+                    t_attack = time.time()
+                    sender = ca.Sender(IFACE, a)
+                    halted = r.wait_until(lambda: any(
+                        m.phase == drive_status_t.PHASE_HALTED for m in rec.drive[-5:]), a.hold)
+                    rec.pump(0.1)
+                    sender.stop()
+                    t_end = time.time()
+                    cause = rec.drive[-1].fault_reason if rec.drive else ""
+                    safe = [e.reason for e in events[n:] if e.to_mode == hil.MODES["SAFE"]]
+                    spans.append((a, t_attack, t_end, halted, cause, safe))
+                    # The operator: FAULT_RESET, which the bridge takes (the daemon is in SAFE,
+                    # not FAULT: it recovers by itself once the drive is back).
+                    r.lc.publish("PENDULUM_OPERATOR", pendulum_auth.operator_command(
+                        operator_cmd_t.CMD_FAULT_RESET))
+                    assert r.wait_until(lambda: rec.drive and
+                                        rec.drive[-1].phase == drive_status_t.PHASE_RUN, 5), \
+                        (a.name, rec.drive[-1].fault_reason if rec.drive else None)
+                    assert steady(r, 1.0), (a.name, why())
+                rc = r.stop()
+            finally:
+                nice_threads(0)
+                brc = b.stop()
+                rows = dump.stop()
+        assert rc == {"pendulumd": 0, "pendulum-sim": 0} and brc == 0, (rc, brc)
+        rows = [x for x in rows]
+        for a, t0, t1, halted, cause, safe in spans:
+            m = ca.measure(a, rows, rec.truth, t0, t1)
+            m.update({"halted": halted, "cause": cause, "daemon": safe[:1]})
+            results.append(m)
+    FIGURES["attacks"] = results
+    for m, a in zip(results, [a for w in (False, True) for a in ca.ATTACKS if a.warn == w]):
+        print(json.dumps(m))
+        assert m["halted"] and m["cause"].startswith(a.cause), m
+        assert m["time_to_fault_ms"] is not None and m["time_to_fault_ms"] <= a.limit_ms, m
+        if not a.warn:
+            assert m["syncs_to_fault"] <= 2, m
+        assert m.get("foreign_force_ms", 0.0) <= limit, m
+        assert m["zero_after_fault_ms"] <= limit, m
+        assert m["daemon"] and m["daemon"][0].startswith("the drive link: " + a.cause), m
 
 
 # ---- faults ----
@@ -657,6 +828,7 @@ def test_bridge_killed_the_watchdog_zeroes_the_torque(logdir):
         truth = list(drives.truth)
     finally:
         stop.set()
+        b.stop()
         assert sim.stop() == 0
         drives.close()
         rows = dump.stop()
