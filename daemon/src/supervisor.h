@@ -1,9 +1,12 @@
 /*
  * The supervisor: which mode the controller is in, why, and what the loop does with the force
  * this period. A pure function of its configuration, its state and one period's inputs
- * (linuxptp fsm.c shape): no I/O, no clock, no allocation, no global state. The loop turns what
- * it sees into a sup_input and carries out the sup_output (daemon/src/loop.c); every transition
- * has a unit test (tests/daemon/test_supervisor.cc).
+ * (linuxptp fsm.c shape): no I/O, no clock, no allocation, no global state. Each period's inputs
+ * are classified into events, which are read against one transition table (supervisor.c,
+ * rows[]: mode, event, guard, next mode, fault code, action, reason); entering a mode, or new
+ * words in one, is the period's event. The loop turns what it sees into a sup_input and carries
+ * out the sup_output (daemon/src/loop.c); every transition has a unit test
+ * (tests/daemon/test_supervisor.cc).
  *
  * Modes are ctrl_status_t.MODE_*, fault codes ctrl_status_t.FAULT_*: the generated type is the
  * one place that defines them.
@@ -50,6 +53,13 @@ enum sup_plan {
     SUP_PLAN_READY,           /* the plan is made, due now: adopt it this period */
     SUP_PLAN_FAILED,          /* no feasible reference from that state (plan_status says why) */
     SUP_PLAN_LATE,            /* it was not ready when due: thrown away */
+};
+
+/** Where a swing-up plan the supervisor wants is (sup_state.planning). */
+enum sup_planning {
+    SUP_PLANNING_NONE = 0,    /* no plan wanted */
+    SUP_PLANNING_ASKED,       /* wanted, to be posted once the planner is free */
+    SUP_PLANNING_POSTED,      /* posted: the planner makes it */
 };
 
 /** What the loop does with the force this period. */
@@ -120,6 +130,7 @@ struct sup_state {
     double clear_time;        /* s the cause of SAFE has been gone */
     double safe_time;         /* s in SAFE */
     int recentring;           /* SAFE: the re-centring move is on */
+    int told_not_armed;       /* WAITING: "not armed" has been said since the mode began */
     int homed;                /* the cart's zero is known (homing done, or homing off) */
     double cart_offset;       /* m: the loop's cart position = counter position + this */
     enum sup_home_phase home_phase;
@@ -130,7 +141,7 @@ struct sup_state {
     int resume_mode;          /* mode before a gap in the samples began, 0 none */
     int resume_planning;      /* ... and it was planning a swing-up */
     double outage_start;      /* loop time the gap began, s */
-    int planning;             /* a swing-up plan is asked for and not adopted yet */
+    enum sup_planning planning; /* a swing-up plan wanted and not adopted yet */
     double plan_since;        /* loop time of the first request of this plan, s */
     double plan_lead;         /* s ahead the next request is for: plan_lead, doubled when late */
 };

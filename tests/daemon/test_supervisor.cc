@@ -123,14 +123,24 @@ sup_state in_mode(const sup_config &c, int mode)
     return s;
 }
 
+// The outputs besides the action, the plan request and the adoption, each 0 unless named here.
+enum Also : unsigned {
+    NONE = 0,
+    START_BALANCE = 1u << 0,    // sup_output.start_balance
+    SWINGUP_STARTED = 1u << 1,  // sup_output.swingup_started
+    FAULT_ENTERED = 1u << 2,    // sup_output.fault_entered
+    CART_ZERO = 1u << 3,        // sup_output.set_cart_zero
+};
+
 struct Expect {
     sup_action action;
     int mode;
-    int fault;
+    int fault;           // checked in every row: 0 is no fault
     int plan_request;
     int adopt;
     int event;
     const char *reason;  // prefix, or nullptr: not checked
+    unsigned also = NONE;
 };
 
 struct Row {
@@ -160,34 +170,34 @@ std::vector<Row> rows()
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr},
         [](const S &s, const sup_output &) { EXPECT_NEAR(s.wait_time, 0.045, 1e-12); });
     add("waiting: start_delay over, armed: plan a swing-up", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.045; in = hanging(); },
-        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"},
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning", SWINGUP_STARTED},
         [](const S &s, const sup_output &o) {
-            EXPECT_EQ(s.planning, 2);
+            EXPECT_EQ(s.planning, SUP_PLANNING_POSTED);
             EXPECT_EQ(o.swingup_started, 1);
             EXPECT_EQ(o.plan_x[1], M_PI);
             EXPECT_DOUBLE_EQ(o.plan_due, 10.01);
             EXPECT_EQ(o.from_mode, WAITING);
         });
     add("waiting: a second commander that started earlier: SAFE at once, no plan", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.5; in = hanging(); in.second_commander = 1; },
-        {SUP_ACT_ZERO, SAFE, F_CMDR, 0, 0, 1, "another controller, started earlier"},
+        {SUP_ACT_ZERO, SAFE, F_CMDR, 0, 0, 1, "another controller, started earlier", FAULT_ENTERED},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.plan_request, 0); EXPECT_EQ(o.swingup_started, 0); EXPECT_EQ(o.fault_entered, 1); });
     add("waiting: a second commander, no plant yet: nothing to say yet", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); in = hanging(); in.have_plant = 0; in.second_commander = 1; },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr});
     add("waiting: rod swinging fast: a swing-up from here, no rest wait", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = hanging(); in.x[1] = 2.5; in.x[3] = 3.0; },
-        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"},
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning", SWINGUP_STARTED},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.plan_x[3], 3.0); EXPECT_EQ(o.start_balance, 0); });
     add("waiting: start_delay over, planner still busy: request waits", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.5; in = hanging(); in.plan = SUP_PLAN_PENDING; },
-        {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 1, "planning"},
-        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, 1); });
+        {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 1, "planning", SWINGUP_STARTED},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, SUP_PLANNING_ASKED); });
     add("waiting: not armed: no motion", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); s.wait_time = 0.5; in = hanging(); },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "not armed: ARM to start"});
-    add("waiting: not armed, said so already: no event", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); s.wait_time = 0.5; std::strcpy(s.reason, "not armed: ARM to start"); in = hanging(); },
+    add("waiting: not armed, said so already: no event", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); s.wait_time = 0.5; std::strcpy(s.reason, "not armed: ARM to start"); s.told_not_armed = 1; in = hanging(); },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr});
     add("waiting: ARM", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); in = hanging(); in.command = SUP_CMD_ARM; },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "armed by the operator"},
         [](const S &s, const sup_output &) { EXPECT_EQ(s.armed, 1); });
     add("waiting: ARM after start_delay: plans at once", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); s.wait_time = 1.0; in = hanging(); in.command = SUP_CMD_ARM; },
-        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"});
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning", SWINGUP_STARTED});
     add("waiting: START when not stopped changes nothing", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); in = hanging(); in.command = SUP_CMD_START; },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr});
     add("waiting: stale samples, already waiting", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); in = hanging(); in.sample_age = 0.5; },
@@ -196,29 +206,29 @@ std::vector<Row> rows()
 
     // --- catch from any state: the balance region (supervisor.c)
     add("waiting: 0.05 rad off upright at rest: BALANCE at once, no swing-up", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(0.05, 0.0); },
-        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "caught in the balance region at 0.050 rad"},
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "caught in the balance region at 0.050 rad", START_BALANCE},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.start_balance, 1); EXPECT_EQ(o.swingup_started, 0); });
     add("waiting: upright from the other side of 2 pi: BALANCE", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(2 * M_PI - 0.1, 0.0); },
-        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "caught"},
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "caught", START_BALANCE},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.start_balance, 1); });
     add("waiting: 0.31 rad at rest: outside, a swing-up", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(0.31, 0.0); },
-        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"},
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning", SWINGUP_STARTED},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.start_balance, 0); });
     add("waiting: 0.2 rad falling at 0.5 rad/s: unstable mode 0.315, outside", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(0.2, 0.5); },
-        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"});
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning", SWINGUP_STARTED});
     add("waiting: 0.2 rad rising at 0.5 rad/s: mode 0.085, caught", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(0.2, -0.5); },
-        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "caught"});
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "caught", START_BALANCE});
     add("waiting: -0.25 rad rising at 2 rad/s: mode 0.21, caught", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(-0.25, 2.0); },
-        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "caught"});
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "caught", START_BALANCE});
     add("waiting: upright, cart at 0.31 m: outside", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(0.0, 0.0); in.x[0] = 0.31; },
-        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"});
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning", SWINGUP_STARTED});
     add("waiting: upright, cart at 0.6 m/s: outside", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.05; in = near_upright(0.0, 0.0); in.x[2] = -0.6; },
-        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"});
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning", SWINGUP_STARTED});
     add("waiting: near upright, start_delay not over: waits", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.wait_time = 0.02; in = near_upright(0.05, 0.0); },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 0, nullptr},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.start_balance, 0); });
     add("safe: recovery inside the balance region: BALANCE, a retry used", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.clear_time = 0.5; in = near_upright(-0.1, 0.3); },
-        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "caught"},
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "caught", START_BALANCE},
         [](const S &s, const sup_output &o) { EXPECT_EQ(o.start_balance, 1); EXPECT_EQ(s.retries_left, 4); });
     add("waiting: not armed, upright: no motion", [](C &c, S &s, I &in) { c.arm_at_start = 0; s = in_mode(c, WAITING); s.wait_time = 0.5; in = near_upright(0.0, 0.0); },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "not armed"},
@@ -234,7 +244,7 @@ std::vector<Row> rows()
         {SUP_ACT_ZERO, HOMING, 0, 0, 0, 1, "homing"},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.start_balance, 0); });
     add("waiting, homing offset: the zero set at once, HOMING to the centre", [](C &c, S &s, I &in) { c.homing = SUP_HOMING_OFFSET; c.homing_offset = -0.3; s = in_mode(c, WAITING); s.wait_time = 0.05; in = hanging(); },
-        {SUP_ACT_ZERO, HOMING, 0, 0, 0, 1, "homing: the cart stood at -0.300 m"},
+        {SUP_ACT_ZERO, HOMING, 0, 0, 0, 1, "homing: the cart stood at -0.300 m", CART_ZERO},
         [](const S &s, const sup_output &o) {
             EXPECT_EQ(o.set_cart_zero, 1);
             EXPECT_EQ(o.cart_offset, -0.3);
@@ -264,7 +274,7 @@ std::vector<Row> rows()
         {SUP_ACT_MOVE, HOMING, 0, 0, 0, 0, nullptr},
         [](const S &s, const sup_output &) { EXPECT_EQ(s.stall_time, 0.0); });
     add("homing: stood 0.1 s after moving: the stop, the zero set, back to the centre", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.1); s.stall_time = 0.095; in = hanging(); in.x[0] = -0.45; in.x[2] = -0.01; },
-        {SUP_ACT_MOVE, HOMING, 0, 0, 0, 1, "homing: the left end stop found"},
+        {SUP_ACT_MOVE, HOMING, 0, 0, 0, 1, "homing: the left end stop found", CART_ZERO},
         [](const S &s, const sup_output &o) {
             EXPECT_EQ(o.set_cart_zero, 1);
             EXPECT_NEAR(o.cart_offset, -0.10, 1e-12);  // the counter's -0.45 is the stop's -0.55
@@ -274,7 +284,7 @@ std::vector<Row> rows()
             EXPECT_NEAR(o.force, 10.0, 1e-12);  // towards the centre at speed: the limit
         });
     add("homing right: the stop found with a zero already moved", [](C &c, S &s, I &in) { c.homing = SUP_HOMING_RIGHT; s = homing_seek(c, 0.0); s.cart_offset = 0.05; s.home_moved = 1; s.stall_time = 0.1; in = hanging(); in.x[0] = 0.35; },
-        {SUP_ACT_MOVE, HOMING, 0, 0, 0, 1, "homing: the right end stop found"},
+        {SUP_ACT_MOVE, HOMING, 0, 0, 0, 1, "homing: the right end stop found", CART_ZERO},
         [](const S &, const sup_output &o) { EXPECT_NEAR(o.cart_offset, 0.55 - 0.30, 1e-12); EXPECT_NEAR(o.force, -10.0, 1e-12); });
     add("homing: returning, the speed falls off near the centre", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); s.homed = 1; s.home_phase = SUP_HOME_RETURN; in = hanging(); in.x[0] = -0.05; in.x[2] = 0.1; },
         {SUP_ACT_MOVE, HOMING, 0, 0, 0, 0, nullptr},
@@ -283,18 +293,18 @@ std::vector<Row> rows()
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "homed: the card's zero is at -0.100 m"},
         [](const S &s, const sup_output &o) { EXPECT_EQ(s.homed, 1); EXPECT_EQ(o.set_cart_zero, 0); EXPECT_EQ(s.wait_time, 0.0); });
     add("homing: no stop within the timeout: SAFE with the reason", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); s.home_time = 10.0; in = hanging(); in.x[0] = -1.5; in.x[2] = -0.16; },
-        {SUP_ACT_ZERO, SAFE, F_HOMING, 0, 0, 1, "homing: no end stop within 10.0 s (the cart moved -1.500 m)"},
+        {SUP_ACT_ZERO, SAFE, F_HOMING, 0, 0, 1, "homing: no end stop within 10.0 s (the cart moved -1.500 m)", FAULT_ENTERED},
         [](const S &s, const sup_output &o) { EXPECT_EQ(o.fault_entered, 1); EXPECT_EQ(s.homed, 0); });
     add("homing: at the timeout still seeks", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); s.home_time = 9.995; in = hanging(); },
         {SUP_ACT_MOVE, HOMING, 0, 0, 0, 0, nullptr});
     add("homing: not back at the centre in time: SAFE", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); s.homed = 1; s.home_phase = SUP_HOME_RETURN; s.home_time = 10.0; in = hanging(); in.x[0] = -0.2; },
-        {SUP_ACT_ZERO, SAFE, F_HOMING, 0, 0, 1, "homing: not back at the centre within 10.0 s"});
+        {SUP_ACT_ZERO, SAFE, F_HOMING, 0, 0, 1, "homing: not back at the centre within 10.0 s", FAULT_ENTERED});
     add("homing: faster than twice the homing speed: SAFE", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); in = hanging(); in.x[2] = -0.41; },
-        {SUP_ACT_ZERO, SAFE, F_HOMING, 0, 0, 1, "homing: the cart at -0.41 m/s"});
+        {SUP_ACT_ZERO, SAFE, F_HOMING, 0, 0, 1, "homing: the cart at -0.41 m/s", FAULT_ENTERED});
     add("homing: a drive fault: SAFE", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); in = hanging(); in.drive_fault = 1; },
-        {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 1, "the drive reports a fault"});
+        {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 1, "the drive reports a fault", FAULT_ENTERED});
     add("homing: an impossible estimate: SAFE", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); in = hanging(); in.x[0] = INFINITY; },
-        {SUP_ACT_ZERO, SAFE, F_STATE, 0, 0, 1, "impossible state"});
+        {SUP_ACT_ZERO, SAFE, F_STATE, 0, 0, 1, "impossible state", FAULT_ENTERED});
     add("homing: stale samples: WAITING, resumed as SAFE", [](C &c, S &s, I &in) { homing_left(c); s = homing_seek(c, 0.0); in = hanging(); in.sample_age = 0.02; },
         {SUP_ACT_ZERO, WAITING, F_STALE, 0, 0, 1, nullptr},
         [](const S &s, const sup_output &) { EXPECT_EQ(s.resume_mode, SAFE); });
@@ -310,7 +320,7 @@ std::vector<Row> rows()
     add("safe, homed: a cart near the end is re-centred", [](C &c, S &s, I &in) { homing_left(c); s = in_mode(c, SAFE); s.homed = 1; s.safe_time = 1.0; in = hanging(); in.x[0] = 0.45; },
         {SUP_ACT_MOVE, SAFE, 0, 0, 0, 1, "re-centring"});
     add("balance, homed: the plant restarted: the zero forgotten", [](C &c, S &s, I &in) { homing_left(c); s = in_mode(c, BALANCE); s.homed = 1; s.cart_offset = -0.1; in = hanging(); in.plant_restarted = 1; },
-        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "the plant restarted"},
+        {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "the plant restarted", CART_ZERO},
         [](const S &s, const sup_output &o) { EXPECT_EQ(s.homed, 0); EXPECT_EQ(o.set_cart_zero, 1); EXPECT_EQ(o.cart_offset, 0.0); });
     add("balance, homing off: the plant restarted: still homed", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = hanging(); in.plant_restarted = 1; },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "the plant restarted"},
@@ -322,23 +332,23 @@ std::vector<Row> rows()
         [](const S &s, const sup_output &) { EXPECT_EQ(s.resume_mode, BALANCE); EXPECT_EQ(s.outage_start, 10.0); });
     add("balance: sample age at the timeout is not stale", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.sample_age = 0.009; },
         {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 0, nullptr});
-    add("swing-up being planned: stale: resumes planning", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; in = hanging(); in.sample_age = 0.02; },
+    add("swing-up being planned: stale: resumes planning", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = SUP_PLANNING_POSTED; in = hanging(); in.sample_age = 0.02; },
         {SUP_ACT_ZERO, WAITING, F_STALE, 0, 0, 1, nullptr},
         [](const S &s, const sup_output &) {
             EXPECT_EQ(s.resume_mode, SWINGUP);
             EXPECT_EQ(s.resume_planning, 1);
-            EXPECT_EQ(s.planning, 0);
+            EXPECT_EQ(s.planning, SUP_PLANNING_NONE);
         });
     add("waiting after a short gap while planning: plans again from here", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.resume_mode = SWINGUP; s.resume_planning = 1; s.outage_start = 9.95; in = hanging(); },
         {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "samples back after a short gap"},
         [](const S &s, const sup_output &o) {
-            EXPECT_EQ(s.planning, 2);
+            EXPECT_EQ(s.planning, SUP_PLANNING_POSTED);
             EXPECT_EQ(s.plan_since, 10.0);
             EXPECT_EQ(o.swingup_started, 0);  // the same swing-up, not another
         });
     add("waiting after a short gap while planning, planner busy: waits for it", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.resume_mode = SWINGUP; s.resume_planning = 1; s.outage_start = 9.95; in = hanging(); in.plan = SUP_PLAN_PENDING; },
         {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 1, "samples back"},
-        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, 1); });
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, SUP_PLANNING_ASKED); });
     add("waiting after a gap that the loop's time stepped back over: a short gap", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.resume_mode = BALANCE; s.outage_start = 10.01; in = balancing(); },
         {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "samples back after a short gap"});
     add("safe: stale: resumes as SAFE", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); in = hanging(); in.sample_age = 0.02; },
@@ -350,43 +360,43 @@ std::vector<Row> rows()
     add("waiting after a short gap in swing-up: swing-up again", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.resume_mode = SWINGUP; s.outage_start = 9.95; in = balancing(); in.last_control = 0; },
         {SUP_ACT_CONTROL, SWINGUP, 0, 0, 0, 1, "samples back"});
     add("waiting after a long gap: SAFE from where it is", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.resume_mode = BALANCE; s.outage_start = 9.8; in = balancing(); },
-        {SUP_ACT_ZERO, SAFE, F_STALE, 0, 0, 1, "samples back after 200 ms"},
+        {SUP_ACT_ZERO, SAFE, F_STALE, 0, 0, 1, "samples back after 200 ms", FAULT_ENTERED},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.fault_entered, 1); });
     add("waiting after a short gap in SAFE: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, WAITING); s.resume_mode = SAFE; s.outage_start = 9.99; in = balancing(); },
-        {SUP_ACT_ZERO, SAFE, F_STALE, 0, 0, 1, "samples back after 10 ms"});
+        {SUP_ACT_ZERO, SAFE, F_STALE, 0, 0, 1, "samples back after 10 ms", FAULT_ENTERED});
     add("balance: plant restarted: waiting, zeroing", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); s.resume_mode = BALANCE; in = hanging(); in.plant_restarted = 1; },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "the plant restarted"},
         [](const S &s, const sup_output &) { EXPECT_EQ(s.resume_mode, 0); });
 
     // --- planning
-    add("planning: pending: zero force, no event", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_PENDING; },
+    add("planning: pending: zero force, no event", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = SUP_PLANNING_POSTED; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_PENDING; },
         {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 0, nullptr});
-    add("planning: ready: adopt and control", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); std::strcpy(s.reason, "planning"); s.planning = 2; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_READY; },
+    add("planning: ready: adopt and control", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); std::strcpy(s.reason, "planning"); s.planning = SUP_PLANNING_POSTED; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_READY; },
         {SUP_ACT_CONTROL, SWINGUP, 0, 0, 1, 1, ""},
-        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, 0); });
-    add("planning: a ready plan not asked for is not adopted", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 1; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_READY; },
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, SUP_PLANNING_NONE); });
+    add("planning: a ready plan not asked for is not adopted", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = SUP_PLANNING_ASKED; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_READY; },
         {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 0, nullptr});
-    add("planning: waiting request posted once the planner is free", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 1; s.plan_since = 9.99; in = hanging(); },
+    add("planning: waiting request posted once the planner is free", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = SUP_PLANNING_ASKED; s.plan_since = 9.99; in = hanging(); },
         {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 0, nullptr},
-        [](const S &s, const sup_output &o) { EXPECT_EQ(s.planning, 2); EXPECT_EQ(o.swingup_started, 0); });
-    add("planning: failed: SAFE, no feasible reference", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_FAILED; in.plan_status = REF_ERR_TRACK; },
-        {SUP_ACT_ZERO, SAFE, F_REF, 0, 0, 1, "no feasible swing-up reference"},
+        [](const S &s, const sup_output &o) { EXPECT_EQ(s.planning, SUP_PLANNING_POSTED); EXPECT_EQ(o.swingup_started, 0); });
+    add("planning: failed: SAFE, no feasible reference", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = SUP_PLANNING_POSTED; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_FAILED; in.plan_status = REF_ERR_TRACK; },
+        {SUP_ACT_ZERO, SAFE, F_REF, 0, 0, 1, "no feasible swing-up reference", FAULT_ENTERED},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.fault_entered, 1); });
-    add("planning: late: thrown away, asked again when free with twice the lead", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.99; s.plan_lead = 0.01; in = hanging(); in.plan = SUP_PLAN_LATE; },
+    add("planning: late: thrown away, asked again when free with twice the lead", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = SUP_PLANNING_POSTED; s.plan_since = 9.99; s.plan_lead = 0.01; in = hanging(); in.plan = SUP_PLAN_LATE; },
         {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 0, nullptr},
-        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, 1); EXPECT_EQ(s.plan_lead, 0.02); });
-    add("planning: the lead doubles up to half the deadline", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.99; s.plan_lead = 0.16; in = hanging(); in.plan = SUP_PLAN_LATE; },
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, SUP_PLANNING_ASKED); EXPECT_EQ(s.plan_lead, 0.02); });
+    add("planning: the lead doubles up to half the deadline", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = SUP_PLANNING_POSTED; s.plan_since = 9.99; s.plan_lead = 0.16; in = hanging(); in.plan = SUP_PLAN_LATE; },
         {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 0, nullptr},
         [](const S &s, const sup_output &) { EXPECT_EQ(s.plan_lead, 0.25); });
-    add("planning: re-posted with the longer lead", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 1; s.plan_since = 9.99; s.plan_lead = 0.04; in = hanging(); },
+    add("planning: re-posted with the longer lead", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = SUP_PLANNING_ASKED; s.plan_since = 9.99; s.plan_lead = 0.04; in = hanging(); },
         {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 0, nullptr},
         [](const S &, const sup_output &o) { EXPECT_DOUBLE_EQ(o.plan_due, 10.04); });
-    add("planning: no plan within the deadline: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.495; in = hanging(); in.plan = SUP_PLAN_PENDING; },
-        {SUP_ACT_ZERO, SAFE, F_REF, 0, 0, 1, "no swing-up plan within 500 ms"});
-    add("planning: at the deadline still waits", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; s.plan_since = 9.5; in = hanging(); in.plan = SUP_PLAN_PENDING; },
+    add("planning: no plan within the deadline: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = SUP_PLANNING_POSTED; s.plan_since = 9.495; in = hanging(); in.plan = SUP_PLAN_PENDING; },
+        {SUP_ACT_ZERO, SAFE, F_REF, 0, 0, 1, "no swing-up plan within 500 ms", FAULT_ENTERED});
+    add("planning: at the deadline still waits", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = SUP_PLANNING_POSTED; s.plan_since = 9.5; in = hanging(); in.plan = SUP_PLAN_PENDING; },
         {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 0, nullptr});
-    add("planning: the cart beyond the limit: SAFE first", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; in = hanging(); in.x[0] = 0.48; in.plan = SUP_PLAN_READY; },
-        {SUP_ACT_ZERO, SAFE, F_TRACK, 0, 0, 1, "cart at 0.480 m"});
+    add("planning: the cart beyond the limit: SAFE first", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = SUP_PLANNING_POSTED; in = hanging(); in.x[0] = 0.48; in.plan = SUP_PLAN_READY; },
+        {SUP_ACT_ZERO, SAFE, F_TRACK, 0, 0, 1, "cart at 0.480 m", FAULT_ENTERED});
 
     // --- swing-up and balance
     add("swing-up: on the reference: control", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); in = hanging(); in.last_control = 1; in.on_swingup = 1; in.track_error = 0.2; },
@@ -397,35 +407,35 @@ std::vector<Row> rows()
     add("swing-up: no control last period: no switch to balance", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); in = balancing(); in.last_control = 0; },
         {SUP_ACT_CONTROL, SWINGUP, 0, 0, 0, 0, nullptr});
     add("swing-up: far off the reference: plan again", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); in = hanging(); in.last_control = 1; in.on_swingup = 1; in.track_error = -1.1; },
-        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"},
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning", SWINGUP_STARTED},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.swingup_started, 1); });
     add("swing-up: solve failed: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); in = hanging(); in.last_control = 1; in.on_swingup = 1; in.solve_status = MPC_ERR_NONFINITE; },
-        {SUP_ACT_ZERO, SAFE, F_SOLVER, 0, 0, 1, "predictive control solve failed"});
+        {SUP_ACT_ZERO, SAFE, F_SOLVER, 0, 0, 1, "predictive control solve failed", FAULT_ENTERED});
     add("balance: upright: control", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); },
         {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 0, nullptr});
     add("balance: fallen: plan a swing-up from here", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.x[1] = -0.7; in.x[3] = -3.0; },
-        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"},
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning", SWINGUP_STARTED},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.plan_x[3], -3.0); });
     add("balance: a lean of 2 pi + 0.5 is not a fall", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.x[1] = 2 * M_PI + 0.5; },
         {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 0, nullptr});
     add("balance: NaN estimate: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.x[2] = NAN; },
-        {SUP_ACT_ZERO, SAFE, F_STATE, 0, 0, 1, "impossible state"});
+        {SUP_ACT_ZERO, SAFE, F_STATE, 0, 0, 1, "impossible state", FAULT_ENTERED});
     add("balance: rod faster than max_rate: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.x[3] = 61.0; },
-        {SUP_ACT_ZERO, SAFE, F_STATE, 0, 0, 1, "impossible state"});
+        {SUP_ACT_ZERO, SAFE, F_STATE, 0, 0, 1, "impossible state", FAULT_ENTERED});
     add("balance: cart beyond the track limit: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.x[0] = -0.471; },
-        {SUP_ACT_ZERO, SAFE, F_TRACK, 0, 0, 1, "cart at -0.471 m"});
+        {SUP_ACT_ZERO, SAFE, F_TRACK, 0, 0, 1, "cart at -0.471 m", FAULT_ENTERED});
     add("balance: drive fault: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.drive_fault = 1; in.drive_code = 0x2310; },
-        {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 1, "the drive reports a fault (error code 0x2310)"});
+        {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 1, "the drive reports a fault (error code 0x2310)", FAULT_ENTERED});
     add("balance: drive silent, drive configured: SAFE", [](C &c, S &s, I &in) { c.drive_timeout = 0.05; s = in_mode(c, BALANCE); in = balancing(); in.drive_age = 0.06; },
-        {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 1, "no drive status for 60 ms"});
+        {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 1, "no drive status for 60 ms", FAULT_ENTERED});
     add("balance: drive never heard of, drive configured: SAFE", [](C &c, S &s, I &in) { c.drive_timeout = 0.05; s = in_mode(c, BALANCE); in = balancing(); in.drive_age = INFINITY; },
-        {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 1, "no drive status"});
+        {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 1, "no drive status", FAULT_ENTERED});
     add("balance: drive silent, no drive configured: control", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.drive_age = INFINITY; },
         {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 0, nullptr});
     add("balance: a second commander on the bus: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.second_commander = 1; },
-        {SUP_ACT_ZERO, SAFE, F_CMDR, 0, 0, 1, "another controller"});
+        {SUP_ACT_ZERO, SAFE, F_CMDR, 0, 0, 1, "another controller", FAULT_ENTERED});
     add("balance: solve failed: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.solve_status = MPC_ERR_NONFINITE; },
-        {SUP_ACT_ZERO, SAFE, F_SOLVER, 0, 0, 1, nullptr});
+        {SUP_ACT_ZERO, SAFE, F_SOLVER, 0, 0, 1, nullptr, FAULT_ENTERED});
 
     // --- SAFE
     add("safe: cause still there: zero, no recovery", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.clear_time = 0.4; in = hanging(); in.drive_fault = 1; },
@@ -434,10 +444,10 @@ std::vector<Row> rows()
     add("safe: cause gone, not long enough", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.clear_time = 0.49; in = hanging(); in.x[3] = 5.0; },
         {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
     add("safe: cause gone long enough: plan a swing-up from here (rod moving)", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.clear_time = 0.495; in = hanging(); in.x[3] = 5.0; },
-        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"},
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning", SWINGUP_STARTED},
         [](const S &s, const sup_output &) { EXPECT_EQ(s.retries_left, 4); });
     add("safe: retries used up: FAULT", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.fault_code = F_TRACK; s.retries_left = 0; s.clear_time = 0.5; in = hanging(); },
-        {SUP_ACT_ZERO, FAULT, F_TRACK, 0, 0, 1, "automatic retries used up"},
+        {SUP_ACT_ZERO, FAULT, F_TRACK, 0, 0, 1, "automatic retries used up", FAULT_ENTERED},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.fault_entered, 1); });
     add("safe: cart near the end after settle_time: re-centring", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.safe_time = 0.5; in = hanging(); in.x[0] = 0.45; },
         {SUP_ACT_MOVE, SAFE, 0, 0, 0, 1, "re-centring the cart from 0.450 m"},
@@ -453,6 +463,22 @@ std::vector<Row> rows()
     add("safe: cart near the end, not settled yet: zero", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.safe_time = 0.4; in = hanging(); in.x[0] = 0.45; },
         {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
     add("safe: disarmed: no re-centring, no recovery", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.armed = 0; s.safe_time = 1.0; s.clear_time = 1.0; in = hanging(); in.x[0] = 0.45; },
+        {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
+    // The re-centring move waits for SAFE's cause to go, as the recovery does: a cart off
+    // centre is not moved while the drive faults, a rival commands or the estimate is wrong.
+    add("safe: cart off centre, the drive still faulted: no re-centring", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.fault_code = F_DRIVE; s.safe_time = 1.0; in = hanging(); in.x[0] = 0.45; in.drive_fault = 1; },
+        {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.recentring, 0); });
+    add("safe: cart off centre, the drive still silent: no re-centring", [](C &c, S &s, I &in) { c.drive_timeout = 0.05; s = in_mode(c, SAFE); s.fault_code = F_DRIVE; s.safe_time = 1.0; in = hanging(); in.x[0] = 0.45; in.drive_age = 0.2; },
+        {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.recentring, 0); });
+    add("safe: cart off centre, a rival still commanding: no re-centring", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.fault_code = F_CMDR; s.safe_time = 1.0; in = hanging(); in.x[0] = -0.45; in.second_commander = 1; },
+        {SUP_ACT_ZERO, SAFE, F_CMDR, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.recentring, 0); });
+    add("safe: cart off centre, the estimate impossible: no re-centring", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.fault_code = F_STATE; s.safe_time = 1.0; in = hanging(); in.x[0] = 0.45; in.x[3] = 70.0; },
+        {SUP_ACT_ZERO, SAFE, F_STATE, 0, 0, 0, nullptr},
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.recentring, 0); });
+    add("safe: re-centring on, the drive faults again: the move stops", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.recentring = 1; s.safe_time = 2.0; in = hanging(); in.x[0] = 0.3 + 0.15; in.drive_fault = 1; },
         {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
     add("safe: drive silent blocks the recovery", [](C &c, S &s, I &in) { c.drive_timeout = 0.05; s = in_mode(c, SAFE); s.clear_time = 1.0; in = hanging(); in.drive_age = 1.0; },
         {SUP_ACT_ZERO, SAFE, 0, 0, 0, 0, nullptr});
@@ -491,11 +517,11 @@ std::vector<Row> rows()
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "started by the operator"},
         [](const S &s, const sup_output &) { EXPECT_EQ(s.interrupted, 1); });
     add("safe: an operator's retry beside used-up retries: plan", [](C &c, S &s, I &in) { s = in_mode(c, SAFE); s.retries_left = 0; s.operator_retry = 1; s.clear_time = 0.5; in = hanging(); },
-        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning"},
+        {SUP_ACT_ZERO, SWINGUP, 0, 1, 0, 1, "planning", SWINGUP_STARTED},
         [](const S &s, const sup_output &) { EXPECT_EQ(s.retries_left, 0); EXPECT_EQ(s.operator_retry, 0); });
-    add("swing-up being planned: DISARM drops the plan", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = 2; in = hanging(); in.plan = SUP_PLAN_READY; in.command = SUP_CMD_DISARM; },
+    add("swing-up being planned: DISARM drops the plan", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = SUP_PLANNING_POSTED; in = hanging(); in.plan = SUP_PLAN_READY; in.command = SUP_CMD_DISARM; },
         {SUP_ACT_ZERO, WAITING, 0, 0, 0, 1, "disarmed"},
-        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, 0); });
+        [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, SUP_PLANNING_NONE); });
     add("fault: DISARM keeps the fault, disarms", [](C &c, S &s, I &in) { s = in_mode(c, FAULT); in = hanging(); in.command = SUP_CMD_DISARM; },
         {SUP_ACT_ZERO, FAULT, 0, 0, 0, 0, nullptr},
         [](const S &s, const sup_output &) { EXPECT_EQ(s.armed, 0); });
@@ -527,15 +553,24 @@ TEST(Supervisor, EveryTransition)
         row.prep(c, s, in);
         sup_output o;
         std::memset(&o, 0x5a, sizeof o);
+        const int from = s.mode;
+        const double plan_x1 = in.x[1];
         sup_step(&c, &s, &in, &o);
         EXPECT_EQ(o.action, row.e.action) << sup_action_name(o.action);
         EXPECT_EQ(s.mode, row.e.mode) << s.reason;
-        if (row.e.fault) {
-            EXPECT_EQ(s.fault_code, row.e.fault);
-        }
+        EXPECT_EQ(s.fault_code, row.e.fault);
         EXPECT_EQ(o.plan_request, row.e.plan_request);
+        if (o.plan_request) {
+            EXPECT_EQ(o.plan_x[1], plan_x1);  // the estimate of this period
+            EXPECT_DOUBLE_EQ(o.plan_due, in.t + s.plan_lead);  // the lead ahead
+        }
         EXPECT_EQ(o.adopt_plan, row.e.adopt);
         EXPECT_EQ(o.event, row.e.event) << s.reason;
+        EXPECT_EQ(o.from_mode, from);
+        EXPECT_EQ(o.start_balance, (row.e.also & START_BALANCE) != 0);
+        EXPECT_EQ(o.swingup_started, (row.e.also & SWINGUP_STARTED) != 0);
+        EXPECT_EQ(o.fault_entered, (row.e.also & FAULT_ENTERED) != 0);
+        EXPECT_EQ(o.set_cart_zero, (row.e.also & CART_ZERO) != 0);
         if (o.action != SUP_ACT_MOVE) {
             EXPECT_EQ(o.force, 0.0);
         }
