@@ -64,7 +64,7 @@ include(${CMAKE_SOURCE_DIR}/cmake/PendulumTesting.cmake)
 include(${CMAKE_SOURCE_DIR}/cmake/PendulumPackaging.cmake)
 
 add_subdirectory(lcmtypes)
-set(_pendulum_dirs common control plant_sim daemon daemon/canbridge tools/lib/pair web)
+set(_pendulum_dirs common control plant_sim daemon daemon/canbridge tools/lib/pair web man)
 if(BUILD_TESTING)
   list(APPEND _pendulum_dirs tests)
 endif()

@@ -11,8 +11,9 @@
 # and the networkd files in /lib/systemd/{system,network} (nothing enabled), the lcm-spy type jar
 # in /usr/share/java, the generated Python module in /usr/share/pendulum/python (not in
 # dist-packages: Debian's python3-pendulum, a date library, owns the name `pendulum` there), the
-# two-host drop-in and network example under /usr/share/doc/pendulum/examples, a man page per
-# program made from its --help by help2man.
+# two-host drop-in and network example under /usr/share/doc/pendulum/examples, the man pages
+# in their sections (man/: programs in 1 and 8, the INI files in 5, whose settings are made from
+# the programs' key tables at build time), gzip'd.
 #
 # The installed unit is the one of daemon/systemd/ with ExecStart pointing at the installed
 # binary; the file in the source tree stays as it is for installing by hand.
@@ -28,34 +29,45 @@ set(PENDULUM_DOCDIR "${CMAKE_INSTALL_DATADIR}/doc/pendulum")
 # The conffiles of the package: every INI file installed through pendulum_install_config().
 set_property(GLOBAL PROPERTY PENDULUM_CONFFILES "")
 
+# gzip -9n: no name or time stamp inside, so that a page is the same from build to build.
+find_program(PENDULUM_GZIP gzip REQUIRED)
+# pendulum-web's page is made from its --help (web/CMakeLists.txt).
 find_program(PENDULUM_HELP2MAN help2man)
-find_program(PENDULUM_GZIP gzip)
-if(NOT PENDULUM_HELP2MAN OR NOT PENDULUM_GZIP)
-  message(WARNING "help2man or gzip not found: no man pages (tools/lib/setup.sh installs help2man)")
+if(NOT PENDULUM_HELP2MAN)
+  message(WARNING "help2man not found: no man page for pendulum-web (tools/lib/setup.sh installs it)")
 endif()
+# The date on every page's .TH line ($SOURCE_DATE_EPOCH when set: a reproducible build).
+string(TIMESTAMP PENDULUM_MAN_DATE "%Y-%m-%d" UTC)
+set(PENDULUM_MAN_DIR ${CMAKE_BINARY_DIR}/man)
+
+# pendulum_man_page(NAME SECTION): build/man/NAME.SECTION, configured (a program's page) or made
+# by a command of man/CMakeLists.txt (a configuration file's), gzip'd at build time and installed
+# into its section.
+function(pendulum_man_page name section)
+  set(page ${PENDULUM_MAN_DIR}/${name}.${section})
+  add_custom_command(OUTPUT ${page}.gz
+    COMMAND ${PENDULUM_GZIP} -9nkf ${page}
+    DEPENDS ${page}
+    COMMENT "Man page ${name}(${section})"
+    VERBATIM)
+  add_custom_target(${name}_man_${section} ALL DEPENDS ${page}.gz)
+  install(FILES ${page}.gz DESTINATION ${CMAKE_INSTALL_MANDIR}/man${section})
+endfunction()
 
 # pendulum_install_program(TARGET "one line of what it does"): the binary to /usr/bin and its
-# man page, made at build time from its --help (the same text a user sees, so it never drifts).
+# man page, man/TARGET.SECTION.in (1: a user's program, 8: a system service's), with this line
+# in its NAME. Its OPTIONS are held to the program's --help by tests/man/test_man_pages.py.
 function(pendulum_install_program target description)
   install(TARGETS ${target} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-  if(NOT PENDULUM_HELP2MAN OR NOT PENDULUM_GZIP)
-    return()
+  file(GLOB src ${CMAKE_SOURCE_DIR}/man/${target}.[0-9].in)
+  list(LENGTH src n)
+  if(NOT n EQUAL 1)
+    message(FATAL_ERROR "${target}: no man page (man/${target}.SECTION.in), or more than one")
   endif()
-  set(dir ${CMAKE_BINARY_DIR}/man)
-  set(page ${dir}/${target}.1.gz)
-  # --version-string: the programs have no --version; -N: no pointer to a Texinfo manual.
-  # gzip -n: no name or time stamp inside, so the page is the same from build to build.
-  add_custom_command(OUTPUT ${page}
-    COMMAND ${CMAKE_COMMAND} -E make_directory ${dir}
-    COMMAND ${PENDULUM_HELP2MAN} -N --no-discard-stderr
-            --version-string=${PROJECT_VERSION} --name=${description}
-            --output=${dir}/${target}.1 $<TARGET_FILE:${target}>
-    COMMAND ${PENDULUM_GZIP} -9nf ${dir}/${target}.1
-    DEPENDS ${target}
-    COMMENT "Man page of ${target} (help2man)"
-    VERBATIM)
-  add_custom_target(${target}_man ALL DEPENDS ${page})
-  install(FILES ${page} DESTINATION ${CMAKE_INSTALL_MANDIR}/man1)
+  string(REGEX REPLACE ".*\\.([0-9])\\.in$" "\\1" section "${src}")
+  set(PENDULUM_MAN_DESCRIPTION "${description}")
+  configure_file(${src} ${PENDULUM_MAN_DIR}/${target}.${section} @ONLY)
+  pendulum_man_page(${target} ${section})
 endfunction()
 
 # pendulum_install_config(FILE): an INI file to /etc/pendulum, listed as a conffile so that an
@@ -97,6 +109,8 @@ function(pendulum_packaging_finish)
   endif()
 
   install(FILES ${CMAKE_SOURCE_DIR}/README.md DESTINATION ${PENDULUM_DOCDIR})
+  # docs/ beside it, so that the README's links and the man pages' pointers hold when installed.
+  install(DIRECTORY ${CMAKE_SOURCE_DIR}/docs/ DESTINATION ${PENDULUM_DOCDIR}/docs)
   install(FILES ${CMAKE_SOURCE_DIR}/cmake/debian/copyright DESTINATION ${PENDULUM_DOCDIR})
   # Debian wants a changelog in every package; CPack writes none. The package is native (built
   # from the project's own tree, no Debian revision): changelog.gz, not changelog.Debian.gz.

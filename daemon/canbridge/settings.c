@@ -77,11 +77,22 @@ static const struct cfg_key keys[] = {
     BUS_CFG_REPLAY_WINDOW(S),
 };
 
-int canbridge_settings_load(struct canbridge_settings *s, struct cfg *c, const char *config_path,
-                            char *const *sets, int nsets, struct cfg_error *e)
+const struct cfg_key *canbridge_settings_table(size_t *n)
+{
+    *n = sizeof keys / sizeof keys[0];
+    return keys;
+}
+
+void canbridge_settings_defaults(struct canbridge_settings *s)
 {
     memset(s, 0, sizeof *s);
     bridge_config_default(&s->b);
+}
+
+int canbridge_settings_load(struct canbridge_settings *s, struct cfg *c, const char *config_path,
+                            char *const *sets, int nsets, struct cfg_error *e)
+{
+    canbridge_settings_defaults(s);
     if (cfg_init(c, keys, sizeof keys / sizeof keys[0], s, e) != 0)
         return -1;
     if (config_path && cfg_load_file(c, config_path, e) != 0)
@@ -111,7 +122,7 @@ void canbridge_settings_help(FILE *f)
     static struct canbridge_settings s;
     static struct cfg c;
     struct cfg_error e;
-    bridge_config_default(&s.b);
+    canbridge_settings_defaults(&s);
     if (cfg_init(&c, keys, sizeof keys / sizeof keys[0], &s, &e) == 0)
         cfg_print_help(f, &c);
 }

@@ -29,4 +29,11 @@ int canbridge_settings_load(struct canbridge_settings *s, struct cfg *c, const c
                             char *const *sets, int nsets, struct cfg_error *e);
 void canbridge_settings_help(FILE *f);
 
+/** The key table itself (@p n rows), for what is made from it (the man page's settings). */
+const struct cfg_key *canbridge_settings_table(size_t *n);
+
+/** Zeroes @p s and writes the bridge's defaults, as canbridge_settings_load starts (before the
+ *  table's own). */
+void canbridge_settings_defaults(struct canbridge_settings *s);
+
 #endif

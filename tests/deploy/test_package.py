@@ -14,7 +14,7 @@ import pendulum_testlib as tl
 
 PROGRAMS = ["pendulumd", "pendulum-sim", "pendulum-mpc", "pendulum-cpu-latency"]
 CONFFILES = ["/etc/pendulum/pendulumd.ini", "/etc/pendulum/pendulum-sim.ini",
-             "/etc/pendulum/pendulum-web.ini"]
+             "/etc/pendulum/pendulum-web.ini", "/etc/pendulum/pendulum-canbridge.ini"]
 UNITS = ["lib/systemd/system/pendulumd.service", "lib/systemd/system/pendulum-cpu-latency.service",
          "lib/systemd/system/pendulum-web.service",
          "lib/systemd/network/pendulum-lcm-lo.network",
@@ -126,14 +126,36 @@ def test_web_from_the_scratch_root(root):
     assert r.returncode == 0 and "usage: pendulum-web" in r.stdout, r.stderr
 
 
+# Every program's page in its section, and one for each INI file (their settings made from the
+# programs' tables at build time: tests/man/test_man_pages.py checks the pages themselves).
+MAN_PAGES = {"1": ["pendulum-sim", "pendulum-mpc", "pendulum-web"],
+             "5": ["pendulumd.conf", "pendulum-sim.conf", "pendulum-canbridge.conf"],
+             "8": ["pendulumd", "pendulum-canbridge", "pendulum-cpu-latency"]}
+
+
 def test_man_pages(root):
+    found = {}
+    for sec, names in MAN_PAGES.items():
+        for name in names:
+            page = root / "usr/share/man" / ("man" + sec) / (name + "." + sec + ".gz")
+            assert page.is_file(), page
+            text = gzip.decompress(page.read_bytes()).decode()
+            th = re.search(r'^\.TH (\S+) "?(\d)"? ', text, re.M)
+            assert th and th.group(1).replace("\\-", "-") == name.upper() and th.group(2) == sec, \
+                text[:300]
+            # As lintian and a user's man read it: no warning of groff's.
+            r = subprocess.run(["man", "--warnings", "-l", str(page)], capture_output=True,
+                               text=True, timeout=60, env=dict(os.environ, MANWIDTH="80"))
+            assert r.returncode == 0 and r.stderr == "" and r.stdout, (page, r.stderr)
+            found[name] = sec
+    # Nothing else, and a page for every program.
+    installed = {p.name for p in (root / "usr/share/man").glob("man*/*")}
+    assert installed == {f"{n}.{s}.gz" for n, s in found.items()}, installed
     for name in programs() + ["pendulum-web"]:
-        page = root / "usr/share/man/man1" / (name + ".1.gz")
-        assert page.is_file(), name
-        text = gzip.decompress(page.read_bytes()).decode()
-        assert re.search(r'^\.TH %s "?1"? ' % re.escape(name.upper()), text, re.M), text[:300]
-        # From the program's own --help: its options are in it.
-        assert "\\-\\-help" in text or "--help" in text, name
+        assert name in found, name
+    # The pages point at the documentation, which is installed beside the README.
+    for doc in ("README.md", "docs/daemon.md", "docs/can-link.md", "docs/summary.md"):
+        assert (root / "usr/share/doc/pendulum" / doc).is_file(), doc
 
 
 def test_lcm_types(root):

@@ -2,7 +2,7 @@
 # configure and build. Idempotent: a second run installs nothing and rebuilds only what changed.
 # Sourced, not run; expects $PENDULUM_ROOT.
 
-# Each package and why it is here (README.md, "Dependencies", says the same).
+# Each package and why it is here (docs/design.md, "Dependencies and why", says the same).
 PENDULUM_APT_PACKAGES=(
   cmake ninja-build gcc g++ pkg-config   # the build
   libeigen3-dev                          # the dense and structured MPC solvers (Eigen shim)
@@ -16,7 +16,8 @@ PENDULUM_APT_PACKAGES=(
   rt-tests                               # cyclictest, the yardstick for loop timing
   python3-venv                           # the project virtual environment
   dpkg-dev file                          # cpack -G DEB: dpkg-shlibdeps for Depends, file for ELF
-  help2man                               # the man pages, made from each program's --help
+  help2man                               # pendulum-web's man page, made from its --help
+  man-db groff-base                      # man --warnings: every page renders without a warning
   lintian                                # the package's check (tests/deploy/test_package.py)
   nettle-dev                             # HMAC-SHA256 of the optional message authentication
   chromium chromium-driver               # the web view's tests: a real headless browser (Selenium)
