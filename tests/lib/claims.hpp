@@ -1,5 +1,5 @@
 // The claimed figures and test limits of tests/claims.json, for the C++ tests: one place for
-// the README's figures and the tests' limits, so that they cannot drift apart.
+// the claimed figures (docs/figures.md) and the tests' limits, so that they cannot drift apart.
 #ifndef PENDULUM_TEST_CLAIMS_HPP
 #define PENDULUM_TEST_CLAIMS_HPP
 
@@ -49,7 +49,8 @@ inline void check(const std::string &key, double actual)
     if (!physics) {
         EXPECT_GE(actual, measured / 3.0)
             << key << ": " << actual << " is far better than the claimed " << measured
-            << ": the claim is stale; update tests/claims.json and the README (tools/claims)";
+            << ": the claim is stale; update tests/claims.json and docs/figures.md "
+               "(tools/claims --write)";
     }
 }
 

@@ -20,7 +20,7 @@ def check(key, actual):
     if "physics" not in c:
         assert actual >= c["measured"] / 3.0, (
             f"{key}: {actual:.6g} is far better than the claimed {c['measured']}: the claim is "
-            f"stale; update tests/claims.json and the README (tools/claims --readme)")
+            f"stale; update tests/claims.json and docs/figures.md (tools/claims --write)")
 
 
 def host_stalled(f):

@@ -1,5 +1,5 @@
 """tests/claims.json: every limit is near its claim (at most 3x, or a physical bound that says
-why), and the README's table of figures is the one tools/claims makes from it."""
+why), and the table of claims in docs/figures.md is the one tools/claims makes from it."""
 import importlib.machinery
 import importlib.util
 import json
@@ -30,9 +30,9 @@ def test_every_limit_is_within_three_times_its_claim():
     assert not loose, "\n".join(loose)
 
 
-def test_the_readme_table_is_made_from_the_claims():
+def test_the_table_in_the_docs_is_made_from_the_claims():
     tool = load_tool()
-    with open(os.path.join(SRC, "README.md")) as f:
+    with open(os.path.join(SRC, "docs", "figures.md")) as f:
         text = f.read()
-    assert tool.readme_with_table(text, tool.table()) == text, \
-        "README.md's figures differ from tests/claims.json: run tools/claims --readme"
+    assert tool.page_with_table(text, tool.table()) == text, \
+        "docs/figures.md's claims differ from tests/claims.json: run tools/claims --write"
