@@ -3,6 +3,8 @@ pendulum_add_pytest(tools_skips FILE tests/tools/test_skips.py LABELS unit TIMEO
 pendulum_add_pytest(tools_claims FILE tests/tools/test_claims.py LABELS unit TIMEOUT 60)
 # tools/figures: docs/figures.md as the tool wrote it, and a page made from a real run.
 pendulum_add_pytest(tools_figures FILE tests/tools/test_figures.py LABELS unit TIMEOUT 120)
+# The README as a front page, and every link, tool and man page the documentation names.
+pendulum_add_pytest(tools_docs FILE tests/tools/test_docs.py LABELS unit TIMEOUT 60)
 # tools/demo's run (lockstep, so sim) and its clean exits.
 pendulum_add_pytest(tools_demo FILE tests/tools/test_demo.py LABELS sim TIMEOUT 300)
 # tools/bench-latency's run (real time beside cyclictest, about 15 s): reports, never fails on
