@@ -156,7 +156,7 @@ set(CPACK_DEBIAN_PACKAGE_PRIORITY optional)
 # The run-time libraries of the programs, found by dpkg-shlibdeps (GLib, inih, cJSON, libstdc++).
 set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
 set(CPACK_DEBIAN_PACKAGE_GENERATE_SHLIBS OFF)
-# iproute2 for the networkd-less set-up of the README; the Python module needs LCM's Python
+# iproute2 for the networkd-less set-up of docs/two-hosts.md; the Python module needs LCM's Python
 # binding, which Debian has only in a version too old for the project (1.3.1): suggested.
 set(CPACK_DEBIAN_PACKAGE_RECOMMENDS "iproute2")
 set(CPACK_DEBIAN_PACKAGE_SUGGESTS "python3, default-jre-headless")

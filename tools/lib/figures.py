@@ -128,16 +128,57 @@ def head_campaign(d):
 
 
 def head_can(d):
-    rt = d.get("realtime", {})
-    return [("cyclictest in the same guest", quantiles(d.get("cyclictest_us"), keys=("avg", "max"))),
+    rt, ls = d.get("realtime", {}), d.get("lockstep", {})
+    cyc = d.get("cyclictest_5ms_prio45") or {}
+    attacks = d.get("attacks") or []
+    rows = [("cyclictest in the same guest (5 ms, FIFO 45), avg / max",
+             "%s / %s us" % (num(cyc.get("avg_us")), num(cyc.get("max_us"))) if cyc else None),
             ("SYNC period, mean / std / min / max",
              " / ".join(num(get(d, "sync_period_ms", k)) for k in ("mean", "std", "min", "max")) + " ms"),
             ("PENDULUM_FORCE to the TPDO of the torque applied",
              quantiles(d.get("force_to_tpdo_us"), keys=("p50", "p99", "max"))),
-            ("real time over CAN: swing-up time", num(rt.get("swingup_time")) + " s"
-             if rt.get("swingup_time") is not None else None),
+            ("the drive's RPDO watchdog after the bridge died (20 ms set)",
+             num(d.get("watchdog_reaction_ms")) + " ms" if d.get("watchdog_reaction_ms") else None),
+            ("a dead bridge found by the daemon",
+             num(d.get("dead_bridge_found_ms")) + " ms" if d.get("dead_bridge_found_ms") else None),
+            ("lockstep over CAN: swing-up time, rms angle over the last 5 s",
+             "%s s, %s rad" % (num(ls.get("swingup_time")), num(ls.get("rms_angle_last")))),
+            ("real time over CAN: swing-up time, swing-ups", "%s s, %s" % (
+                num(rt.get("swingup_time")), num(rt.get("swingups")))),
             ("real time over CAN: wake-up latency", quantiles(rt.get("latency_us"))),
             ("real time over CAN: compute", quantiles(rt.get("compute_us")))]
+    for a in attacks:
+        rows.append(("attack: " + str(a.get("attack")),
+                     "fault after %s ms (%s SYNCs), |F| at most %s N, halted %s" % (
+                         num(a.get("time_to_fault_ms")), num(a.get("syncs_to_fault")),
+                         num(a.get("max_abs_force_n")), num(a.get("halted")))))
+    return rows
+
+
+def head_guest(d):
+    j = d.get("sync_jitter") or {}
+    return [("a 5 ms SYNC from SCHED_FIFO: period std, p99 and max deviation",
+             "%s / %s / %s us" % (num(j.get("period_std_us")), num(j.get("period_dev_us_p99")),
+                                  num(j.get("period_dev_us_max"))) if j else None),
+            ("cyclictest beside it, avg / max",
+             "%s / %s us" % (num(j.get("cyclictest_avg_us")), num(j.get("cyclictest_max_us")))
+             if j else None),
+            ("locked memory of the real-time check", num(get(d, "realtime", "vm_lck_kb")) + " kB"
+             if get(d, "realtime", "vm_lck_kb") is not None else None)]
+
+
+def head_web(d):
+    rows = []
+    for k in ("quiet", "loaded"):
+        x = d.get(k) or {}
+        rows += [("%s: the daemon's compute, mean / worst p99" % k,
+                  "%s / %s us" % (num(x.get("compute_mean_us")), num(x.get("compute_p99_us_max")))),
+                 ("%s: page latency" % k,
+                  quantiles(x.get("page_latency"), unit="ms", keys=("p50_ms", "p99_ms", "max_ms"))),
+                 ("%s: overruns" % k, num(x.get("overruns")))]
+    return rows + [("clients", num(d.get("clients"))),
+                   ("the rod's largest angle under load", num(d.get("max_angle_loaded")) + " rad"
+                    if d.get("max_angle_loaded") is not None else None)]
 
 
 def head_systemd(d):
@@ -152,11 +193,12 @@ def head_systemd(d):
             ("killed: to a new process", num(get(d, "killed", "to_new_fork_s")) + " s"
              if get(d, "killed", "to_new_fork_s") is not None else None),
             ("systemctl stop", num(get(d, "stop", "unit_stop_s")) + " s"
-             if get(d, "stop", "unit_stop_s") is not None else None)]
-
-
-def head_generic(d):
-    return []
+             if get(d, "stop", "unit_stop_s") is not None else None),
+            ("pendulum-canbridge: start to active (running)",
+             num(get(d, "bridge", "start", "seconds")) + " s"
+             if get(d, "bridge", "start", "seconds") is not None else None),
+            ("the whole boot of checks", num(d.get("seconds")) + " s"
+             if d.get("seconds") is not None else None)]
 
 
 SOURCES = [
@@ -182,10 +224,10 @@ SOURCES = [
            "PID 1 in the guest kernel, the daemon's and the bridge's units", head_systemd),
     Source("guest", "guest_kernel", "guest-checks.json",
            "The guest kernel", "`tests/system/test_guest.py`: one boot of the checks of tools/guest",
-           head_generic),
+           head_guest),
     Source("web", "web_load", "web-figures.json",
            "The web view under load", "`tests/web/test_web_load.py`: browsers and Foxglove clients "
-           "on a running demo", head_generic),
+           "on a running demo", head_web),
 ]
 BY_NAME = {s.name: s for s in SOURCES}
 UNITS = ["pendulumd", "pendulum-cpu-latency", "pendulum-canbridge", "pendulum-web"]
