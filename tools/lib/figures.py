@@ -262,7 +262,9 @@ def commit():
     def git(*args):
         return subprocess.run(["git", "-C", ROOT, *args], capture_output=True, text=True).stdout
     sha = git("rev-parse", "HEAD").strip()
-    dirty = any(not l.startswith("??") for l in git("status", "--porcelain").splitlines())
+    # The page this tool writes is not a change of what it measures.
+    dirty = any(not l.startswith("??") and not l.endswith(" docs/figures.md")
+                for l in git("status", "--porcelain").splitlines())
     return {"sha": sha, "subject": git("log", "-1", "--format=%s").strip(), "dirty": dirty}
 
 
