@@ -116,7 +116,7 @@ struct sup_ctx {
 };
 
 /* The row's next mode, beside the modes themselves. */
-enum { SAME = -1, BACK = -2, MOTION = -3 };
+enum { SAME = -1, BACK = -2, MOTION = -3, PLAN = -4 };
 /* The fault code a row keeps. */
 #define KEEP (-1)
 /* What follows a row: the next event; the end of the period; the same event again in the new
@@ -127,7 +127,8 @@ struct sup_row {
     unsigned modes;            /* a bit per mode (M(...)) */
     enum sup_event event;
     int (*guard)(const struct sup_ctx *c);   /* NULL: always */
-    int next;                  /* a mode, SAME, BACK (where a gap began) or MOTION (start_motion) */
+    int next;                  /* a mode, SAME, BACK (where a gap began), MOTION (start_motion) or
+                                  PLAN (plan_swing_up): the last two chosen by the action */
     int fault;                 /* the fault code of the mode entered (KEEP: as it is) */
     enum sup_then then;
     void (*action)(struct sup_ctx *c);       /* after the mode is entered (NULL: none) */
@@ -204,6 +205,7 @@ static void enter(struct sup_ctx *c, int mode, int fault_code, const char *why)
     st->clear_time = 0.0;
     st->safe_time = 0.0;
     st->recentring = 0;
+    st->brake_first = 0;
     st->told_not_armed = 0;
     st->planning = SUP_PLANNING_NONE;
     c->entered |= M(mode);
@@ -250,11 +252,19 @@ static int cause_gone(const struct sup_ctx *c)
     return c->valid && !c->in->drive_fault && !drive_silent(c) && !c->in->second_commander;
 }
 
-/* The cart far enough inside the track limit not to be caught at its edge again (without a
- * known zero the position means nothing: the homing finds the centre). */
+/* The cart can stop inside the track limit at the reference's acceleration limit. */
+static int stops_inside(const struct sup_ctx *c)
+{
+    const double *x = c->in->x;
+    return ref_cart_stops_inside(x[0], x[2], c->cfg->stop_accel, c->cfg->track_limit);
+}
+
+/* The cart far enough inside the track limit not to be caught at its edge again, and able to
+ * stop there (without a known zero the position means nothing: the homing finds the centre). */
 static int centred(const struct sup_ctx *c)
 {
-    return !c->st->homed || fabs(c->in->x[0]) < c->cfg->track_limit - CENTRED_MARGIN;
+    return !c->st->homed ||
+           (fabs(c->in->x[0]) < c->cfg->track_limit - CENTRED_MARGIN && stops_inside(c));
 }
 
 /* --- guards: pure functions of the context */
@@ -290,11 +300,13 @@ static int g_drive_back(const struct sup_ctx *c)
     return c->in->drive_back && c->st->fault_code == PENDULUM_CTRL_STATUS_T_FAULT_DRIVE;
 }
 
-/* SAFE: the cause gone and settle_time of zero force passed, but the cart near an end. */
+/* SAFE: the cause gone and settle_time of zero force passed, but the cart near an end; a cart
+ * whose stop made this SAFE is braked at once (for any other cause the estimate may be what is
+ * wrong). */
 static int g_recentre(const struct sup_ctx *c)
 {
     return c->st->armed && cause_gone(c) && !centred(c) &&
-           c->st->safe_time >= c->cfg->settle_time;
+           (c->st->safe_time >= c->cfg->settle_time || c->st->brake_first);
 }
 
 /* SAFE: the cause gone settle_time, the cart centred. */
@@ -483,9 +495,20 @@ static void want_plan(struct sup_ctx *c)
     post_plan(c);
 }
 
-/* A new swing-up from the estimated state (SWINGUP entered, "planning a swing-up reference"). */
-static void a_swing_up(struct sup_ctx *c)
+/* A new swing-up from the estimated state (PLAN): zero force until the plan is ready. A cart
+ * moving out faster than it can stop inside the track limit has none (the planner's every try
+ * leaves the track): SAFE's re-centring brakes and centres it first. */
+static void plan_swing_up(struct sup_ctx *c)
 {
+    const double *x = c->in->x;
+    if (!stops_inside(c)) {
+        enter(c, SAFE, FAULT_TRACK, "");
+        say(c, "cart at %.3f m moving out at %.2f m/s cannot stop inside the track limit %.3f m: "
+            "re-centring first", x[0], x[2], c->cfg->track_limit);
+        c->st->brake_first = 1;
+        return;
+    }
+    enter(c, SWINGUP, 0, "planning a swing-up reference");
     c->out->swingup_started = 1;
     want_plan(c);
 }
@@ -543,8 +566,7 @@ static void start_motion(struct sup_ctx *c)
             x[3]);
         c->out->start_balance = 1;
     } else {
-        enter(c, SWINGUP, 0, "planning a swing-up reference");
-        a_swing_up(c);
+        plan_swing_up(c);
     }
 }
 
@@ -753,8 +775,8 @@ static const struct sup_row rows[] = {
     {M(SWINGUP),           EV_CONTROL,      g_plan_overdue,   SAFE,    FAULT_REFERENCE, DONE,  a_plan_overdue,   NULL},
     {M(SWINGUP),           EV_CONTROL,      g_asked,          SAME,    0,               DONE,  NULL,             NULL},
     {MOVING,               EV_CONTROL,      g_solve_failed,   SAFE,    FAULT_SOLVER,    DONE,  a_solve_failed,   NULL},
-    {M(BALANCE),           EV_CONTROL,      g_fallen,         SWINGUP, 0,               DONE,  a_swing_up,       "planning a swing-up reference"},
-    {M(SWINGUP),           EV_CONTROL,      g_off_reference,  SWINGUP, 0,               DONE,  a_swing_up,       "planning a swing-up reference"},
+    {M(BALANCE),           EV_CONTROL,      g_fallen,         PLAN,    0,               DONE,  plan_swing_up,    NULL},
+    {M(SWINGUP),           EV_CONTROL,      g_off_reference,  PLAN,    0,               DONE,  plan_swing_up,    NULL},
     {M(SWINGUP),           EV_CONTROL,      g_swingup_over,   BALANCE, 0,               ALSO,  NULL,             ""},
     {MOVING,               EV_CONTROL,      NULL,             SAME,    0,               DONE,  a_control,        NULL},
     {M(HOMING),            EV_CONTROL,      g_overspeed,      SAFE,    FAULT_HOMING,    DONE,  a_overspeed,      NULL},
