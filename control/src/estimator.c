@@ -156,12 +156,14 @@ void est_reset(struct est *e, const double x[MODEL_NX])
     }
     e->prev_q[0] = x[0];
     e->prev_q[1] = x[1];
-    e->missed = 0;
+    e->since = 0.0;
     e->initialised = 1;
     e->held[0] = 0;
     e->held[1] = 0;
     e->q_scale = 1.0;
     e->n_hist = 0;
+    e->meas_dt = 0.0;
+    e->meas_since = 0.0;
     e->noise_var[0] = e->cfg.meas_std_q1 * e->cfg.meas_std_q1;
     e->noise_var[1] = e->cfg.meas_std_q2 * e->cfg.meas_std_q2;
 }
@@ -205,12 +207,12 @@ static void est_model(const struct est *e, struct model_params *m)
     m->fc = e->d[1];
 }
 
-/* Time update over one period: the state along the model with the force held (the drive's
- * and the bias), and the covariance grown by the linearised dynamics and the process noise,
- * into e->x and e->P. b and fc are constant in the model: random walks in the noise. */
-static void est_predict(struct est *e, double u_prev)
+/* Time update over h (a period, or the time to an off-grid sample): the state along the model
+ * with the force held (the drive's and the bias), and the covariance grown by the linearised
+ * dynamics and the process noise, into e->x and e->P. b and fc are constant in the model:
+ * random walks in the noise. */
+static void est_predict(struct est *e, double u_prev, double h)
 {
-    const double h = e->cfg.Tc;
     enum { N = EST_NS };
     double A[16], Bc[4], A6[N * N], A2[N * N], A3[N * N], F[N * N], FP[N * N], Ft[N * N];
     double *P = e->P;
@@ -292,25 +294,33 @@ static void est_predict(struct est *e, double u_prev)
  * variance of white noise on them. Its running mean over about a second, / 6, is the noise
  * variance when that exceeds the configured one (the quantisation): a noisy encoder is then
  * trusted less without being told, instead of its noise reaching the force through the rates.
+ * Measurements h and h0 apart, r = h / h0, take out the speed with q - q1 - r (q1 - q0), whose
+ * noise is 1 + (1 + r)^2 + r^2 times the variance (6 at equal spacing): 2 ms of a cart at 1 m/s
+ * is not noise.
  */
-static void est_learn_noise(struct est *e, double q1, double q2)
+static void est_learn_noise(struct est *e, double q1, double q2, double h)
 {
     const double q[2] = {q1, q2};
     const double r0[2] = {e->cfg.meas_std_q1 * e->cfg.meas_std_q1,
                           e->cfg.meas_std_q2 * e->cfg.meas_std_q2};
     if (e->n_hist == 2) {
-        const double alpha = e->cfg.Tc / EST_NOISE_TIME;
+        const double alpha = h / EST_NOISE_TIME;
+        const double r = h / e->meas_dt;
+        const double gain = r == 1.0 ? 6.0 : 1.0 + (1.0 + r) * (1.0 + r) + r * r;
         for (int a = 0; a < 2; a++) {
-            double d2 = q[a] - 2.0 * e->meas_hist[1][a] + e->meas_hist[0][a];
+            double d2 = r == 1.0 ? q[a] - 2.0 * e->meas_hist[1][a] + e->meas_hist[0][a]
+                                 : q[a] - e->meas_hist[1][a] -
+                                       r * (e->meas_hist[1][a] - e->meas_hist[0][a]);
             if (a == 1) {
                 d2 = model_wrap_angle(d2);
             }
             /* Clipped at 3 sigma: a kick is one large second difference, noise is many. */
-            const double d2sq = fmin(d2 * d2, 9.0 * 6.0 * e->noise_var[a]);
-            const double learned = e->noise_var[a] + alpha * (d2sq / 6.0 - e->noise_var[a]);
+            const double d2sq = fmin(d2 * d2, 9.0 * gain * e->noise_var[a]);
+            const double learned = e->noise_var[a] + alpha * (d2sq / gain - e->noise_var[a]);
             e->noise_var[a] = fmax(learned, r0[a]);
         }
     }
+    e->meas_dt = h;
     e->meas_hist[0][0] = e->meas_hist[1][0];
     e->meas_hist[0][1] = e->meas_hist[1][1];
     e->meas_hist[1][0] = q1;
@@ -328,14 +338,16 @@ static void est_clamp_disturbance(struct est *e)
     e->d[1] = fmax(0.0, fmin(e->cfg.friction_max, e->d[1]));
 }
 
-static void est_kalman(struct est *e, double q1, double q2, double u_prev)
+static void est_kalman(struct est *e, double q1, double q2, double u_prev, double h)
 {
     enum { N = EST_NS };
-    est_predict(e, u_prev);
+    est_predict(e, u_prev, h);
     double Pn[N * N];
     memcpy(Pn, e->P, sizeof Pn);
 
-    est_learn_noise(e, q1, q2);
+    /* The noise is learned from the measurements' own spacing, predictions between included. */
+    est_learn_noise(e, q1, q2, e->meas_since + h);
+    e->meas_since = 0.0;
     /* Update with H = [I 0]: S = P[0:2,0:2] + R, K = P[:,0:2] S^-1. */
     const double r1 = e->noise_var[0];
     const double r2 = e->noise_var[1];
@@ -418,11 +430,14 @@ static void est_kalman(struct est *e, double q1, double q2, double u_prev)
     }
 }
 
-static void est_differentiate(struct est *e, double q1, double q2)
+static void est_differentiate(struct est *e, double q1, double q2, double h_last)
 {
     /* The difference spans the periods without a measurement too. */
-    const double h = e->cfg.Tc * (double)(1 + e->missed);
-    e->missed = 0;
+    const double h = e->since + h_last;
+    e->since = 0.0;
+    if (!(h > 0.0)) {
+        return;
+    }
     /* Exact discretisation of a first-order low-pass at the cut-off. */
     const double alpha = 1.0 - exp(-2.0 * M_PI * e->cfg.diff_cutoff_hz * h);
     const double v1 = (q1 - e->prev_q[0]) / h;
@@ -438,13 +453,20 @@ static void est_differentiate(struct est *e, double q1, double q2)
 void est_update(struct est *e, double q1_meas, double q2_meas, double u_prev,
                 double xhat[MODEL_NX])
 {
+    est_update_after(e, e->cfg.Tc, q1_meas, q2_meas, u_prev, xhat);
+}
+
+void est_update_after(struct est *e, double h, double q1_meas, double q2_meas, double u_prev,
+                      double xhat[MODEL_NX])
+{
     if (!isfinite(q1_meas) || !isfinite(q2_meas)) {
         /* A lost sample: carry the model forward, its uncertainty growing (the differentiator
          * holds, and remembers the gap), rather than correct with garbage. */
         if (e->initialised && e->cfg.kind == EST_KALMAN) {
-            est_predict(e, u_prev);
+            est_predict(e, u_prev, h);
+            e->meas_since += h;
         } else if (e->initialised) {
-            e->missed++;
+            e->since += h;
         }
         if (!(isfinite(e->x[0]) && isfinite(e->x[1]) && isfinite(e->x[2]) && isfinite(e->x[3]))) {
             memset(e->x, 0, sizeof e->x);
@@ -461,9 +483,9 @@ void est_update(struct est *e, double q1_meas, double q2_meas, double u_prev,
         const double x0[MODEL_NX] = {q1_meas, q2_meas, 0.0, 0.0};
         est_reset(e, x0);
     } else if (e->cfg.kind == EST_KALMAN) {
-        est_kalman(e, q1_meas, q2_meas, u_prev);
+        est_kalman(e, q1_meas, q2_meas, u_prev, h);
     } else {
-        est_differentiate(e, q1_meas, q2_meas);
+        est_differentiate(e, q1_meas, q2_meas, h);
     }
     /* A diverged filter must not hand NaN to the controller: start again from the measurement. */
     if (!(isfinite(e->x[0]) && isfinite(e->x[1]) && isfinite(e->x[2]) && isfinite(e->x[3]) &&

@@ -40,6 +40,8 @@
 /* Free-running, how much of a small error against the card's clock the loop's time takes up
  * per period (the sampling phase wanders across a card period and must add no jitter). */
 #define CARD_DRIFT_GAIN 0.01
+/* A sample's card time within this of the loop's grid is on it, s. */
+#define GRID_TOL 1e-9
 /* The loop's period must be a whole number of the card's, to this fraction, for a phase. */
 #define PHASE_RATIO_TOL 0.01
 
@@ -613,9 +615,18 @@ static void estimate_sample(struct loop *l, struct sup_input *in)
          * as a simulator on a stalled host does), under the force last sent for as long as
          * the drive holds a command, then none. Without a sample it predicts one period. */
         int64_t steps = 1;
+        double h_last = Tc;
         if (fresh) {
-            steps = llround((l->sample.t_card - l->est_card) / Tc);
+            const double dt = l->sample.t_card - l->est_card;
+            steps = llround(dt / Tc);
             steps = steps < 1 ? 1 : steps > GAP_PREDICT_MAX + 1 ? GAP_PREDICT_MAX + 1 : steps;
+            /* The sample is corrected at the time it was taken: a card whose period does not
+             * divide the loop's (500 Hz against 200 Hz, 2.5 samples a period) gives the newest
+             * sample 4 and 6 ms apart by turns, and taken a period apart each, the rates swing
+             * by the position's error over a period, every other period (the force chattered
+             * by +-10 N). Off the grid by less than a nanosecond is on it. */
+            h_last = dt - (double)(steps - 1) * Tc;
+            h_last = fabs(h_last - Tc) < GRID_TOL || !(h_last > 0.0) ? Tc : h_last;
         }
         for (int64_t i = 0; i < steps; i++) {
             const double since_command = (double)(i + 1) * Tc;
@@ -625,7 +636,7 @@ static void estimate_sample(struct loop *l, struct sup_input *in)
             } else {
                 double q1, q2;
                 decode_sample(l, &q1, &q2);
-                est_update(&l->est, q1, q2, u, x);
+                est_update_after(&l->est, h_last, q1, q2, u, x);
             }
         }
         if (fresh) {
@@ -716,6 +727,15 @@ static void supervise(struct loop *l, struct sup_input *in, struct sup_output *o
     }
 }
 
+/* The time the estimate stands for, on the loop's clock: the reference is read there, so that
+ * the state and its reference are of one instant. In phase with the card, and in lockstep, the
+ * loop's time itself; free-running, up to a card period off it (a sample taken between two
+ * wake-ups), and the reference's rates times that would be an error of the state's. */
+static double estimate_time(const struct loop *l)
+{
+    return l->zeroed ? l->est_card + l->card_to_loop : l->t;
+}
+
 /* The state a plan is made for: the estimate predicted over the lead under the zero force the
  * loop sends while it plans (the estimated bias and friction still act), in steps of at most
  * 1 ms of RK4 (a few us each). */
@@ -745,7 +765,7 @@ static void act(struct loop *l, const struct sup_input *in, const struct sup_out
         l->cart_offset = out->cart_offset;
     }
     if (out->start_balance) {
-        ctl_start_balance(l->ctl, in->x, l->t);
+        ctl_start_balance(l->ctl, in->x, estimate_time(l));
     }
     if (out->plan_request) {
         double xp[4];
@@ -765,7 +785,7 @@ static void act(struct loop *l, const struct sup_input *in, const struct sup_out
     case SUP_ACT_CONTROL:
         break;
     }
-    enum mpc_status st = ctl_step(l->ctl, l->t, in->x, &l->out);
+    enum mpc_status st = ctl_step(l->ctl, estimate_time(l), in->x, &l->out);
     l->tm.part_ns[LOOP_PART_REFERENCE] = clamp_ns(l->out.ns_reference);
     l->tm.part_ns[LOOP_PART_JACOBIANS] = clamp_ns(l->out.ns_jacobians);
     l->tm.part_ns[LOOP_PART_SOLVE] = clamp_ns(l->out.ns_solve);

@@ -445,3 +445,81 @@ TEST(Estimator, ShiftOfTheCartZeroMovesTheEstimateOnly)
         EXPECT_LT(worst, 1e-9);
     }
 }
+
+namespace {
+
+// A card latching every `card` s, read by a loop every Tc: each period gets the newest sample,
+// taken at or before the wake-up. Returns the rms rate errors against the true state at each
+// sample's time, for the update at the sample's own spacing and for one that takes every
+// sample a period apart (the daemon before it read the card's time).
+struct Spaced {
+    double rms_v2_after, rms_v2_period, rms_v1_after, rms_v1_period;
+};
+
+Spaced card_run(double card, double seconds)
+{
+    model_params p;
+    model_params_default(&p);
+    est_config c;
+    est_config_default(&c, default_q8());
+    est after, period;
+    EXPECT_EQ(est_init(&after, &c, &p), nullptr);
+    EXPECT_EQ(est_init(&period, &c, &p), nullptr);
+    double x[4] = {0.0, M_PI, 0.0, 0.0};
+    est_reset(&after, x);
+    est_reset(&period, x);
+    const double h = 0.0005;  // the plant's step: both the card's and the loop's grids on it
+    const long per_card = std::lround(card / h), per_loop = std::lround(c.Tc / h);
+    double latched[4] = {0.0, M_PI, 0.0, 0.0}, t_latch = 0.0, t_used = 0.0;
+    double u = 0.0, u_prev = 0.0;
+    double s2a = 0, s2p = 0, s1a = 0, s1p = 0;
+    int n = 0;
+    for (long i = 1; i <= std::lround(seconds / h); i++) {
+        model_rk4_step(&p, x, u, h);
+        if (i % per_card == 0) {
+            std::copy(x, x + 4, latched);
+            t_latch = i * h;
+        }
+        if (i % per_loop != 0) {
+            continue;
+        }
+        const double t = i * h;
+        const double q1 = quantise(latched[0], kCart), q2 = quantise(latched[1], kRod);
+        double xa[4], xp[4];
+        est_update_after(&after, t_latch - t_used, q1, q2, u_prev, xa);
+        est_update(&period, q1, q2, u_prev, xp);
+        t_used = t_latch;
+        if (t > 1.0) {
+            s2a += (xa[3] - latched[3]) * (xa[3] - latched[3]);
+            s2p += (xp[3] - latched[3]) * (xp[3] - latched[3]);
+            s1a += (xa[2] - latched[2]) * (xa[2] - latched[2]);
+            s1p += (xp[2] - latched[2]) * (xp[2] - latched[2]);
+            n++;
+        }
+        // A swing of the rod's size in a swing-up: rates of several rad/s.
+        u_prev = u;
+        u = 25.0 * std::sin(2.0 * M_PI * 0.7 * t) - 20.0 * x[0] - 10.0 * x[2];
+    }
+    return {std::sqrt(s2a / n), std::sqrt(s2p / n), std::sqrt(s1a / n), std::sqrt(s1p / n)};
+}
+
+}  // namespace
+
+// A 500 Hz card read at 200 Hz: the newest sample is 4 and 6 ms after the last by turns. Taken
+// a period apart, the rates carry the positions' error over a period, every other period (in
+// the guest kernel's runs the force chattered by +-10 N); at the samples' own spacing they are
+// as good as on a card whose period divides the loop's.
+TEST(Estimator, ASampleIsCorrectedAtTheTimeItWasTaken)
+{
+    const Spaced on_grid = card_run(0.001, 8.0);
+    const Spaced off_grid = card_run(0.002, 8.0);
+    std::printf("rms q2dot error, rad/s: 1 kHz card %.4f (a period apart %.4f); 500 Hz card "
+                "%.4f (a period apart %.4f); q1dot m/s: %.5f (%.5f)\n",
+                on_grid.rms_v2_after, on_grid.rms_v2_period, off_grid.rms_v2_after,
+                off_grid.rms_v2_period, off_grid.rms_v1_after, off_grid.rms_v1_period);
+    // On the grid the two are one update (the spacing a period up to rounding).
+    EXPECT_NEAR(on_grid.rms_v2_after, on_grid.rms_v2_period, 1e-9);
+    EXPECT_LT(off_grid.rms_v2_after, 1.25 * on_grid.rms_v2_after);
+    EXPECT_GT(off_grid.rms_v2_period, 2.0 * off_grid.rms_v2_after);
+    EXPECT_GT(off_grid.rms_v1_period, 2.5 * off_grid.rms_v1_after);
+}

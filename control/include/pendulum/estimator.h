@@ -76,12 +76,14 @@ struct est {
     double P[EST_NS * EST_NS]; /* covariance of (x, b, fc), row-major; the 4 x 4 block of x
                             * alone when the disturbance is not estimated (the rest is 0) */
     double prev_q[2];      /* differentiator memory */
-    int missed;            /* differentiator: periods since the last measurement */
+    double since;          /* differentiator: s of predictions since the last measurement */
     int initialised;
     int held[2];           /* the last update held b, fc (the cart may be stuck or slow) */
     double q_scale;        /* process noise multiplier for the next prediction, >= 1: grown
                             * by an innovation far outside its expected spread */
     double meas_hist[2][2];/* the last two measured positions (cart, rod) */
+    double meas_dt;        /* s between them */
+    double meas_since;     /* s since the last of them */
     int n_hist;            /* how many of them there are, 0..2 */
     double noise_var[2];   /* learned measurement noise variance (cart, rod), >= cfg's */
 };
@@ -109,6 +111,15 @@ void est_shift_cart(struct est *e, double dq1);
  */
 void est_update(struct est *e, double q1_meas, double q2_meas, double u_prev,
                 double xhat[MODEL_NX]);
+
+/**
+ * As est_update, but @p h seconds (> 0) after the last update instead of one period: a
+ * measurement taken off the period's grid (a card whose sample period does not divide the
+ * control period, a sample late) is corrected at the time it was taken, not a period on from
+ * the last. est_update(e, ...) is est_update_after(e, e->cfg.Tc, ...).
+ */
+void est_update_after(struct est *e, double h, double q1_meas, double q2_meas, double u_prev,
+                      double xhat[MODEL_NX]);
 
 /** The estimated bias force b (N, on the cart, beside the drive's) and Coulomb friction level
  * fc (N): with the disturbance off, 0 and model.fc. Either pointer may be NULL. */
