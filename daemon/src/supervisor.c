@@ -618,7 +618,12 @@ static void a_drive_code(struct sup_ctx *c)
 
 static void a_drive_silent(struct sup_ctx *c)
 {
-    say(c, "no drive status for %.0f ms", fmin(c->in->drive_age, 1e6) * 1e3);
+    if (isinf(c->in->drive_age)) {
+        say(c, "no drive status yet (supervisor.drive_timeout is set: is pendulum-canbridge "
+            "running?)");
+    } else {
+        say(c, "no drive status for %.0f ms", c->in->drive_age * 1e3);
+    }
 }
 
 static void a_adopt(struct sup_ctx *c)
@@ -768,7 +773,7 @@ static const struct sup_row rows[] = {
     {MOVING|M(HOMING),     EV_DRIVE_FAULT,  g_moves,          SAFE,    FAULT_DRIVE,     DONE,  a_drive_code,     NULL},
     {MOVING|M(HOMING),     EV_DRIVE_SILENT, g_moves,          SAFE,    FAULT_DRIVE,     DONE,  a_drive_silent,   NULL},
     {MOVING,               EV_RIVAL,        NULL,             SAFE,    FAULT_RIVAL,     DONE,  NULL,             SECOND_COMMANDER},
-    {M(SWINGUP),           EV_PLAN_READY,   g_posted,         SWINGUP, 0,               DONE,  a_adopt,          ""},
+    {M(SWINGUP),           EV_PLAN_READY,   g_posted,         SWINGUP, 0,               DONE,  a_adopt,          "following the swing-up reference"},
     {M(SWINGUP),           EV_PLAN_FAILED,  g_posted,         SAFE,    FAULT_REFERENCE, DONE,  a_plan_failed,    NULL},
     {M(SWINGUP),           EV_PLAN_LATE,    g_posted,         SAME,    0,               NEXT,  a_plan_later,     NULL},
     {M(SWINGUP),           EV_PLAN_FREE,    g_asked,          SAME,    0,               NEXT,  a_post,           NULL},
@@ -777,7 +782,7 @@ static const struct sup_row rows[] = {
     {MOVING,               EV_CONTROL,      g_solve_failed,   SAFE,    FAULT_SOLVER,    DONE,  a_solve_failed,   NULL},
     {M(BALANCE),           EV_CONTROL,      g_fallen,         PLAN,    0,               DONE,  plan_swing_up,    NULL},
     {M(SWINGUP),           EV_CONTROL,      g_off_reference,  PLAN,    0,               DONE,  plan_swing_up,    NULL},
-    {M(SWINGUP),           EV_CONTROL,      g_swingup_over,   BALANCE, 0,               ALSO,  NULL,             ""},
+    {M(SWINGUP),           EV_CONTROL,      g_swingup_over,   BALANCE, 0,               ALSO,  NULL,             "the swing-up reference is over: balancing"},
     {MOVING,               EV_CONTROL,      NULL,             SAME,    0,               DONE,  a_control,        NULL},
     {M(HOMING),            EV_CONTROL,      g_overspeed,      SAFE,    FAULT_HOMING,    DONE,  a_overspeed,      NULL},
     {M(HOMING),            EV_CONTROL,      g_seek_late,      SAFE,    FAULT_HOMING,    DONE,  a_seek_late,      NULL},

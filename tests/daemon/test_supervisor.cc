@@ -373,7 +373,7 @@ std::vector<Row> rows()
     add("planning: pending: zero force, no event", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = SUP_PLANNING_POSTED; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_PENDING; },
         {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 0, nullptr});
     add("planning: ready: adopt and control", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); std::strcpy(s.reason, "planning"); s.planning = SUP_PLANNING_POSTED; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_READY; },
-        {SUP_ACT_CONTROL, SWINGUP, 0, 0, 1, 1, ""},
+        {SUP_ACT_CONTROL, SWINGUP, 0, 0, 1, 1, "following the swing-up reference"},
         [](const S &s, const sup_output &) { EXPECT_EQ(s.planning, SUP_PLANNING_NONE); });
     add("planning: a ready plan not asked for is not adopted", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); s.planning = SUP_PLANNING_ASKED; s.plan_since = 9.99; in = hanging(); in.plan = SUP_PLAN_READY; },
         {SUP_ACT_ZERO, SWINGUP, 0, 0, 0, 0, nullptr});
@@ -403,7 +403,7 @@ std::vector<Row> rows()
     add("swing-up: on the reference: control", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); in = hanging(); in.last_control = 1; in.on_swingup = 1; in.track_error = 0.2; },
         {SUP_ACT_CONTROL, SWINGUP, 0, 0, 0, 0, nullptr});
     add("swing-up: reference ended: balance", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); in = balancing(); },
-        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, nullptr},
+        {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 1, "the swing-up reference is over: balancing"},
         [](const S &, const sup_output &o) { EXPECT_EQ(o.from_mode, SWINGUP); });
     add("swing-up: no control last period: no switch to balance", [](C &c, S &s, I &in) { s = in_mode(c, SWINGUP); in = balancing(); in.last_control = 0; },
         {SUP_ACT_CONTROL, SWINGUP, 0, 0, 0, 0, nullptr});
@@ -430,7 +430,7 @@ std::vector<Row> rows()
     add("balance: drive silent, drive configured: SAFE", [](C &c, S &s, I &in) { c.drive_timeout = 0.05; s = in_mode(c, BALANCE); in = balancing(); in.drive_age = 0.06; },
         {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 1, "no drive status for 60 ms", FAULT_ENTERED});
     add("balance: drive never heard of, drive configured: SAFE", [](C &c, S &s, I &in) { c.drive_timeout = 0.05; s = in_mode(c, BALANCE); in = balancing(); in.drive_age = INFINITY; },
-        {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 1, "no drive status", FAULT_ENTERED});
+        {SUP_ACT_ZERO, SAFE, F_DRIVE, 0, 0, 1, "no drive status yet (supervisor.drive_timeout is set", FAULT_ENTERED});
     add("balance: drive silent, no drive configured: control", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.drive_age = INFINITY; },
         {SUP_ACT_CONTROL, BALANCE, 0, 0, 0, 0, nullptr});
     add("balance: a second commander on the bus: SAFE", [](C &c, S &s, I &in) { s = in_mode(c, BALANCE); in = balancing(); in.second_commander = 1; },
