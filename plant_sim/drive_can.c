@@ -197,24 +197,50 @@ static int32_t sext(uint32_t v, uint8_t size)
     return size == 1 ? (int8_t)v : size == 2 ? (int16_t)v : (int32_t)v;
 }
 
-/* A write of a row that exists, is writable and has the right length.
- * @return 0 written, else the abort code. */
-static uint32_t od_write(struct dcan *d, const struct co_sdo *s)
+/* 0x1400:xx or 0x1800:xx: the predefined COB-ID only, synchronous on every SYNC. */
+static uint32_t od_write_pdo_comm(struct dcan *d, const struct co_sdo *s)
+{
+    const uint32_t v = s->value;
+    const int r = s->index == CO_OD_RPDO1_COMM;
+    const uint32_t id = r ? co_cob_id(CO_FC_RPDO1, d->c.node) : co_cob_id(CO_FC_TPDO1, d->c.node);
+    if (s->sub == 1) {
+        if ((v & 0x7FFFFFFFu) != id) return CO_SDO_ABORT_RANGE;  /* the predefined id only */
+        *(r ? &d->rpdo_cob : &d->tpdo_cob) = v;
+        return 0;
+    }
+    if (v != 1) return CO_SDO_ABORT_RANGE;  /* synchronous, every SYNC */
+    *(r ? &d->rpdo_type : &d->tpdo_type) = (uint8_t)v;
+    return 0;
+}
+
+/* 0x1600:xx or 0x1A00:xx: the link's own mapping only, written as CiA 301 has it. */
+static uint32_t od_write_pdo_map(struct dcan *d, const struct co_sdo *s)
+{
+    const uint32_t v = s->value;
+    const int r = s->index == CO_OD_RPDO1_MAP;
+    uint32_t *m = r ? d->rmap : d->tmap;
+    const uint32_t *ours = r ? co_rpdo1_map : co_tpdo1_map;
+    const int n = r ? CO_RPDO1_NMAP : CO_TPDO1_NMAP;
+    if (s->sub == 0) {
+        if (v != 0 && v != (uint32_t)n) return CO_SDO_ABORT_RANGE;
+        m[0] = v;
+        return 0;
+    }
+    if (m[0] != 0) return CO_SDO_ABORT_STATE;  /* CiA 301: clear the count first */
+    if (!map_ok(v, ours, n, s->sub)) return CO_SDO_ABORT_RANGE;
+    m[s->sub] = v;
+    return 0;
+}
+
+/* The communication objects the master configures: SYNC, heartbeats, overflow, watchdog. */
+static uint32_t od_write_comm(struct dcan *d, const struct co_sdo *s)
 {
     const uint32_t v = s->value;
     switch (s->index) {
-    case CO_OD_MODES_OF_OPERATION:
-        if (v != CO_MODE_CST && v != 0) return CO_SDO_ABORT_RANGE;  /* CST only (0: none) */
-        d->mode = (int8_t)v;
-        return 0;
     case CO_OD_PRODUCER_HB_TIME: d->hb_ms = (uint16_t)v; return 0;
     case CO_OD_WATCHDOG_TIME:
         d->watchdog_ms = (uint16_t)v;
         co_watchdog_init(&d->rpdo_wd, (int64_t)d->watchdog_ms * MS_NS);
-        return 0;
-    case CO_OD_MAX_TORQUE:
-        if (v < 1 || v > 32767) return CO_SDO_ABORT_RANGE;
-        d->max_torque = (uint16_t)v;
         return 0;
     case CO_OD_CONSUMER_HB_TIME:
         d->consumer = v;
@@ -228,41 +254,36 @@ static uint32_t od_write(struct dcan *d, const struct co_sdo *s)
         if (v == 1 || v > CO_SYNC_OVERFLOW) return CO_SDO_ABORT_RANGE;
         d->sync_overflow = (uint8_t)v;
         return 0;
+    default:
+        return CO_SDO_ABORT_READONLY;  /* not reached: od_write passes only these */
+    }
+}
+
+/* A write of a row that exists, is writable and has the right length.
+ * @return 0 written, else the abort code. */
+static uint32_t od_write(struct dcan *d, const struct co_sdo *s)
+{
+    const uint32_t v = s->value;
+    switch (s->index) {
+    case CO_OD_MODES_OF_OPERATION:
+        if (v != CO_MODE_CST && v != 0) return CO_SDO_ABORT_RANGE;  /* CST only (0: none) */
+        d->mode = (int8_t)v;
+        return 0;
+    case CO_OD_MAX_TORQUE:
+        if (v < 1 || v > 32767) return CO_SDO_ABORT_RANGE;
+        d->max_torque = (uint16_t)v;
+        return 0;
     case CO_OD_ABORT_CONNECTION: {
         const int32_t o = sext(v, 2);
         if (o < CO_ABORT_NONE || o > CO_ABORT_QUICK_STOP) return CO_SDO_ABORT_RANGE;
         d->abort_option = (int16_t)o;
         return 0;
     }
-    case CO_OD_RPDO1_COMM:
-    case CO_OD_TPDO1_COMM: {
-        const int r = s->index == CO_OD_RPDO1_COMM;
-        const uint32_t id = r ? co_cob_id(CO_FC_RPDO1, d->c.node) : co_cob_id(CO_FC_TPDO1, d->c.node);
-        if (s->sub == 1) {
-            if ((v & 0x7FFFFFFFu) != id) return CO_SDO_ABORT_RANGE;  /* the predefined id only */
-            *(r ? &d->rpdo_cob : &d->tpdo_cob) = v;
-            return 0;
-        }
-        if (v != 1) return CO_SDO_ABORT_RANGE;  /* synchronous, every SYNC */
-        *(r ? &d->rpdo_type : &d->tpdo_type) = (uint8_t)v;
-        return 0;
-    }
-    case CO_OD_RPDO1_MAP:
-    case CO_OD_TPDO1_MAP: {
-        const int r = s->index == CO_OD_RPDO1_MAP;
-        uint32_t *m = r ? d->rmap : d->tmap;
-        const uint32_t *ours = r ? co_rpdo1_map : co_tpdo1_map;
-        const int n = r ? CO_RPDO1_NMAP : CO_TPDO1_NMAP;
-        if (s->sub == 0) {
-            if (v != 0 && v != (uint32_t)n) return CO_SDO_ABORT_RANGE;
-            m[0] = v;
-            return 0;
-        }
-        if (m[0] != 0) return CO_SDO_ABORT_STATE;  /* CiA 301: clear the count first */
-        if (!map_ok(v, ours, n, s->sub)) return CO_SDO_ABORT_RANGE;
-        m[s->sub] = v;
-        return 0;
-    }
+    case CO_OD_PRODUCER_HB_TIME: case CO_OD_WATCHDOG_TIME: case CO_OD_CONSUMER_HB_TIME:
+    case CO_OD_SYNC_COB_ID: case CO_OD_CYCLE_PERIOD: case CO_OD_SYNC_OVERFLOW:
+        return od_write_comm(d, s);
+    case CO_OD_RPDO1_COMM: case CO_OD_TPDO1_COMM: return od_write_pdo_comm(d, s);
+    case CO_OD_RPDO1_MAP: case CO_OD_TPDO1_MAP: return od_write_pdo_map(d, s);
     case CO_OD_CONTROLWORD:
         cia402_drive_controlword(&d->sm, (uint16_t)v);
         return 0;

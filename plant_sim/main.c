@@ -720,25 +720,10 @@ static int write_summary(const struct sim *s, int status)
     return summary_close(&j);
 }
 
-int main(int argc, char **argv)
+/* LCM: liblcm to publish, the bounded receive path (lcm_rx.h) for PENDULUM_FORCE.
+ * @return 0, or 1 with the reason on stderr (nothing left open). */
+static int open_bus(struct sim *s)
 {
-    struct sim *s = &sim;
-    int check_only = 0;
-    const int rc = configure(s, argc, argv, &check_only);
-    if (rc >= 0) {
-        return rc;
-    }
-    if (check_only) {
-        cfg_write(stdout, &s->cfgt);
-        return 0;
-    }
-    /* The card's source for this power-on: a random id and the start. */
-    if (cmdr_new_id(&s->source_id) != 0) {
-        fprintf(stderr, PROG ": getrandom: %s\n", strerror(errno));
-        return 1;
-    }
-    s->source_start = os_wall_us();
-    qnt_hist_init(&s->late, s->late_bins, LATE_BINS, LATE_BIN_US);
     s->lcm = lcm_create(s->cfg.lcm_url[0] ? s->cfg.lcm_url : NULL);
     if (!s->lcm) {
         fprintf(stderr, PROG ": lcm_create(%s) failed\n",
@@ -754,25 +739,51 @@ int main(int argc, char **argv)
     /* Bounded by the type's size only: on_force tells another type from damage itself, and
      * force_cmd_t has no string for the decoder to allocate. */
     lcm_rx_subscribe_unchecked(&s->rx, CH_FORCE, MSG_FORCE_CMD, on_force, s);
+    return 0;
+}
+
+static void close_bus(struct sim *s)
+{
+    lcm_rx_close(&s->rx);
+    lcm_destroy(s->lcm);
+}
+
+/* SCHED_FIFO for the real-time loop when asked; refused, it runs on without. LCM receives in
+ * this thread (lcm_rx.h): liblcm starts no reader thread here. */
+static void take_realtime(const struct sim *s)
+{
+    if (s->cfg.mode != SIM_REALTIME || s->cfg.rt_priority <= 0) {
+        return;
+    }
+    char msg[256];
+    if (os_set_realtime(s->cfg.rt_priority, msg, sizeof msg) != 0) {
+        fprintf(stderr, PROG ": warning: %s; running without real-time priority\n", msg);
+    } else if (msg[0]) {
+        fprintf(stderr, PROG ": %s\n", msg);
+    }
+}
+
+/* The start after the configuration: the card's source, the bus, the signals, the plant, the
+ * judge, the drive. @return 0, or 1 with the reason on stderr (nothing left open). */
+static int sim_init(struct sim *s)
+{
+    /* The card's source for this power-on: a random id and the start. */
+    if (cmdr_new_id(&s->source_id) != 0) {
+        fprintf(stderr, PROG ": getrandom: %s\n", strerror(errno));
+        return 1;
+    }
+    s->source_start = os_wall_us();
+    qnt_hist_init(&s->late, s->late_bins, LATE_BINS, LATE_BIN_US);
+    if (open_bus(s) != 0) {
+        return 1;
+    }
     os_handle_stop_signals(&stop_flag);
     signal(SIGUSR1, on_usr1);
-
-    /* LCM receives in this thread (lcm_rx.h): liblcm starts no reader thread here. */
-    if (s->cfg.mode == SIM_REALTIME && s->cfg.rt_priority > 0) {
-        char msg[256];
-        if (os_set_realtime(s->cfg.rt_priority, msg, sizeof msg) != 0) {
-            fprintf(stderr, PROG ": warning: %s; running without real-time priority\n", msg);
-        } else if (msg[0]) {
-            fprintf(stderr, PROG ": %s\n", msg);
-        }
-    }
-
+    take_realtime(s);
     plant_init(&s->pl, &s->cfg);
     if (judge_init(&s->judge, &s->cfg.judge, sim_config_truth_interval(&s->cfg)) != 0) {
         fprintf(stderr, PROG ": cannot allocate the judge's window: %s\n", strerror(errno));
-        lcm_rx_close(&s->rx);
-        lcm_destroy(s->lcm);
-        return 1;
+        goto out_bus;
     }
     dcan_init(&s->dc, &s->cfg.can, os_mono_ns());
     cansock_init(&s->can);
@@ -781,12 +792,31 @@ int main(int argc, char **argv)
         if (dcan_link_open(&s->can, &s->dc, s->cfg.can_interface, msg, sizeof msg) != 0) {
             fprintf(stderr, PROG ": drive.source = can: %s\n", msg);
             judge_finalise(&s->judge);
-            lcm_rx_close(&s->rx);
-            lcm_destroy(s->lcm);
-            return 1;
+            goto out_bus;
         }
     }
     s->timed_out = 1; /* no command yet: zero force */
+    return 0;
+out_bus:
+    close_bus(s);
+    return 1;
+}
+
+int main(int argc, char **argv)
+{
+    struct sim *s = &sim;
+    int check_only = 0;
+    const int rc = configure(s, argc, argv, &check_only);
+    if (rc >= 0) {
+        return rc;
+    }
+    if (check_only) {
+        cfg_write(stdout, &s->cfgt);
+        return 0;
+    }
+    if (sim_init(s) != 0) {
+        return 1;
+    }
     fprintf(stderr, PROG ": %s, step %g s, %s %g s, stops at +-%g m\n",
             s->cfg.mode == SIM_LOCKSTEP ? "lockstep" : "real time", s->cfg.step,
             s->cfg.mode == SIM_LOCKSTEP ? "control period" : "sample period",
@@ -799,8 +829,7 @@ int main(int argc, char **argv)
     os_notify("STOPPING=1");
     print_counters(stderr, s);
     cansock_close(&s->can);
-    lcm_rx_close(&s->rx);
-    lcm_destroy(s->lcm);
+    close_bus(s);
     const int summary_failed = s->summary_path && write_summary(s, status) != 0;
     if (summary_failed) {
         fprintf(stderr, PROG ": cannot write the summary %s: %s\n", s->summary_path,

@@ -44,64 +44,94 @@ static const char *trim(char *s)
     return s;
 }
 
+static int parse_double(const struct cfg_key *k, const char *text, char *slot,
+                        struct cfg_error *e)
+{
+    char *end = NULL;
+    errno = 0;
+    double v = strtod(text, &end);
+    if (end == text || *end != '\0' || errno == ERANGE || !isfinite(v)) {
+        set_msg(e, "%s.%s: '%s' is not a finite number (%s)", k->section, k->key, text,
+                k->unit[0] ? k->unit : "no unit");
+        return -1;
+    }
+    if (v < k->min || v > k->max) {
+        set_msg(e, "%s.%s: %g%s%s is outside [%g, %g]", k->section, k->key, v,
+                k->unit[0] ? " " : "", k->unit, k->min, k->max);
+        return -1;
+    }
+    memcpy(slot, &v, sizeof v);
+    return 0;
+}
+
+static int parse_int(const struct cfg_key *k, const char *text, char *slot, struct cfg_error *e)
+{
+    char *end = NULL;
+    errno = 0;
+    long v = strtol(text, &end, 10);
+    if (end == text || *end != '\0' || errno == ERANGE) {
+        set_msg(e, "%s.%s: '%s' is not an integer", k->section, k->key, text);
+        return -1;
+    }
+    if ((double)v < k->min || (double)v > k->max) {
+        set_msg(e, "%s.%s: %ld is outside [%g, %g]", k->section, k->key, v, k->min, k->max);
+        return -1;
+    }
+    int iv = (int)v;
+    memcpy(slot, &iv, sizeof iv);
+    return 0;
+}
+
+static int parse_bool(const struct cfg_key *k, const char *text, char *slot, struct cfg_error *e)
+{
+    static const char *const yes[] = {"1", "true", "yes", "on"};
+    static const char *const no[] = {"0", "false", "no", "off"};
+    for (int i = 0; i < 4; i++) {
+        int v = -1;
+        if (!strcasecmp(text, yes[i])) {
+            v = 1;
+        } else if (!strcasecmp(text, no[i])) {
+            v = 0;
+        }
+        if (v >= 0) {
+            memcpy(slot, &v, sizeof v);
+            return 0;
+        }
+    }
+    set_msg(e, "%s.%s: '%s' is not a boolean (true/false, yes/no, on/off, 1/0)", k->section,
+            k->key, text);
+    return -1;
+}
+
+static int parse_enum(const struct cfg_key *k, const char *text, char *slot, struct cfg_error *e)
+{
+    for (int i = 0; k->names[i]; i++) {
+        if (!strcmp(text, k->names[i])) {
+            memcpy(slot, &i, sizeof i);
+            return 0;
+        }
+    }
+    char list[256] = "";
+    for (int i = 0; k->names[i]; i++) {
+        strncat(list, i ? ", " : "", sizeof list - strlen(list) - 1);
+        strncat(list, k->names[i], sizeof list - strlen(list) - 1);
+    }
+    set_msg(e, "%s.%s: '%s' is not one of: %s", k->section, k->key, text, list);
+    return -1;
+}
+
 /* Parses @p text into the key's slot. Writes the reason into e->msg on failure. */
 static int parse_value(const struct cfg *c, const struct cfg_key *k, const char *text,
                        struct cfg_error *e)
 {
     char *slot = (char *)c->target + k->offset;
-    char *end = NULL;
-
     switch (k->type) {
-    case CFG_DOUBLE: {
-        errno = 0;
-        double v = strtod(text, &end);
-        if (end == text || *end != '\0' || errno == ERANGE || !isfinite(v)) {
-            set_msg(e, "%s.%s: '%s' is not a finite number (%s)", k->section, k->key, text,
-                    k->unit[0] ? k->unit : "no unit");
-            return -1;
-        }
-        if (v < k->min || v > k->max) {
-            set_msg(e, "%s.%s: %g%s%s is outside [%g, %g]", k->section, k->key, v,
-                    k->unit[0] ? " " : "", k->unit, k->min, k->max);
-            return -1;
-        }
-        memcpy(slot, &v, sizeof v);
-        return 0;
-    }
-    case CFG_INT: {
-        errno = 0;
-        long v = strtol(text, &end, 10);
-        if (end == text || *end != '\0' || errno == ERANGE) {
-            set_msg(e, "%s.%s: '%s' is not an integer", k->section, k->key, text);
-            return -1;
-        }
-        if ((double)v < k->min || (double)v > k->max) {
-            set_msg(e, "%s.%s: %ld is outside [%g, %g]", k->section, k->key, v, k->min, k->max);
-            return -1;
-        }
-        int iv = (int)v;
-        memcpy(slot, &iv, sizeof iv);
-        return 0;
-    }
-    case CFG_BOOL: {
-        static const char *const yes[] = {"1", "true", "yes", "on"};
-        static const char *const no[] = {"0", "false", "no", "off"};
-        for (int i = 0; i < 4; i++) {
-            int v = -1;
-            if (!strcasecmp(text, yes[i])) {
-                v = 1;
-            } else if (!strcasecmp(text, no[i])) {
-                v = 0;
-            }
-            if (v >= 0) {
-                memcpy(slot, &v, sizeof v);
-                return 0;
-            }
-        }
-        set_msg(e, "%s.%s: '%s' is not a boolean (true/false, yes/no, on/off, 1/0)", k->section,
-                k->key, text);
-        return -1;
-    }
+    case CFG_DOUBLE:
+        return parse_double(k, text, slot, e);
+    case CFG_INT:
+        return parse_int(k, text, slot, e);
+    case CFG_BOOL:
+        return parse_bool(k, text, slot, e);
     case CFG_STRING:
         if (strlen(text) >= k->size) {
             set_msg(e, "%s.%s: longer than %zu characters", k->section, k->key, k->size - 1);
@@ -110,21 +140,7 @@ static int parse_value(const struct cfg *c, const struct cfg_key *k, const char 
         strcpy(slot, text);
         return 0;
     case CFG_ENUM:
-        for (int i = 0; k->names[i]; i++) {
-            if (!strcmp(text, k->names[i])) {
-                memcpy(slot, &i, sizeof i);
-                return 0;
-            }
-        }
-        {
-            char list[256] = "";
-            for (int i = 0; k->names[i]; i++) {
-                strncat(list, i ? ", " : "", sizeof list - strlen(list) - 1);
-                strncat(list, k->names[i], sizeof list - strlen(list) - 1);
-            }
-            set_msg(e, "%s.%s: '%s' is not one of: %s", k->section, k->key, text, list);
-        }
-        return -1;
+        return parse_enum(k, text, slot, e);
     }
     set_msg(e, "%s.%s: unknown type", k->section, k->key);
     return -1;
@@ -369,9 +385,10 @@ int cfg_load_text(struct cfg *c, const char *name, char *text, size_t len, struc
     return c->failed ? -1 : 0;
 }
 
-int cfg_load_file(struct cfg *c, const char *path, struct cfg_error *e)
+/* The file opened for reading, if it is a regular file no larger than CFG_FILE_MAX.
+ * @return the descriptor, or -1 with the reason in @p e. */
+static int open_config_file(const char *path, struct cfg_error *e)
 {
-    snprintf(e->where, sizeof e->where, "%s", path);
     /* O_NONBLOCK: opening a FIFO must not wait for a writer before it can be refused. */
     const int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC | O_NOCTTY);
     if (fd < 0) {
@@ -381,56 +398,68 @@ int cfg_load_file(struct cfg *c, const char *path, struct cfg_error *e)
     struct stat st;
     if (fstat(fd, &st) != 0) {
         set_msg(e, "cannot stat: %s", strerror(errno));
-        close(fd);
-        return -1;
-    }
-    if (S_ISDIR(st.st_mode)) {
+    } else if (S_ISDIR(st.st_mode)) {
         set_msg(e, "is a directory, not a configuration file");
-        close(fd);
-        return -1;
-    }
-    if (!S_ISREG(st.st_mode)) {
+    } else if (!S_ISREG(st.st_mode)) {
         set_msg(e, "not a regular file (a device, FIFO or socket cannot be a configuration)");
-        close(fd);
-        return -1;
-    }
-    if (st.st_size > CFG_FILE_MAX) {
+    } else if (st.st_size > CFG_FILE_MAX) {
         set_msg(e, "larger than %d bytes: not a configuration file", CFG_FILE_MAX);
-        close(fd);
-        return -1;
+    } else {
+        return fd;
     }
+    close(fd);
+    return -1;
+}
+
+/* The whole of @p fd, NUL-terminated, in a buffer the caller frees; its length in @p len.
+ * @return NULL with the reason in @p e. */
+static char *read_config_text(int fd, size_t *len, struct cfg_error *e)
+{
     /* One byte more than the limit: a file that grew since fstat is caught too. */
     char *text = malloc(CFG_FILE_MAX + 2);
     if (!text) {
         set_msg(e, "out of memory");
-        close(fd);
-        return -1;
+        return NULL;
     }
-    size_t len = 0;
+    size_t n = 0;
     for (;;) {
-        const ssize_t got = read(fd, text + len, CFG_FILE_MAX + 1 - len);
+        const ssize_t got = read(fd, text + n, CFG_FILE_MAX + 1 - n);
         if (got < 0 && errno == EINTR) {
             continue;
         }
         if (got < 0) {
             set_msg(e, "cannot read: %s", strerror(errno));
             free(text);
-            close(fd);
-            return -1;
+            return NULL;
         }
-        if (got == 0 || len + (size_t)got > CFG_FILE_MAX) {
-            len += (size_t)got;
+        n += (size_t)got;
+        if (got == 0 || n > CFG_FILE_MAX) {
             break;
         }
-        len += (size_t)got;
     }
-    close(fd);
-    if (len > CFG_FILE_MAX) {
+    if (n > CFG_FILE_MAX) {
         set_msg(e, "larger than %d bytes: not a configuration file", CFG_FILE_MAX);
         free(text);
+        return NULL;
+    }
+    text[n] = '\0';
+    *len = n;
+    return text;
+}
+
+int cfg_load_file(struct cfg *c, const char *path, struct cfg_error *e)
+{
+    snprintf(e->where, sizeof e->where, "%s", path);
+    const int fd = open_config_file(path, e);
+    if (fd < 0) {
         return -1;
     }
-    text[len] = '\0';
+    size_t len = 0;
+    char *text = read_config_text(fd, &len, e);
+    close(fd);
+    if (!text) {
+        return -1;
+    }
     const int rc = cfg_load_text(c, path, text, len, e);
     free(text);
     return rc;

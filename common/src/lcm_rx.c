@@ -242,7 +242,18 @@ static int tiled(const struct lcm_rx_frag *f)
     return at == f->size;
 }
 
-static int on_fragment(struct lcm_rx *rx, int i, int truncated)
+/* One fragment's header, and where its data starts once fragment 0's channel is skipped. */
+struct frag_head {
+    uint32_t seqno, size, offset;
+    uint16_t no, count;
+    const uint8_t *data;
+    int dlen;
+    int sub;                  /* fragment 0: its subscription; else -1 */
+};
+
+/* Reads and judges datagram @p i's fragment header (counting what it refuses).
+ * @return 1 when the fragment may be stored, else 0. */
+static int fragment_head(struct lcm_rx *rx, int i, int truncated, struct frag_head *h)
 {
     const uint8_t *b = rx->buf[i];
     const int len = rx->len[i];
@@ -250,54 +261,60 @@ static int on_fragment(struct lcm_rx *rx, int i, int truncated)
         rx->n.not_lcm++;
         return 0;
     }
-    const uint32_t seqno = be32(b + 4), size = be32(b + 8), offset = be32(b + 12);
-    const uint16_t no = be16(b + 16), count = be16(b + 18);
-    const uint8_t *data = b + LONG_HEADER;
-    int dlen = len - LONG_HEADER;
-    int sub = -1;
-    if (no == 0) {
-        const int clen = channel_at(data, dlen);
+    *h = (struct frag_head){be32(b + 4), be32(b + 8), be32(b + 12), be16(b + 16), be16(b + 18),
+                            b + LONG_HEADER, len - LONG_HEADER, -1};
+    if (h->no == 0) {
+        const int clen = channel_at(h->data, h->dlen);
         if (clen < 0) {
             rx->n.not_lcm++;
             return 0;
         }
-        sub = find_sub(rx, data);
-        if (sub < 0) {
+        h->sub = find_sub(rx, h->data);
+        if (h->sub < 0) {
             rx->n.foreign++;
             return 0;
         }
         /* The claim is judged before anything is copied: 4 MB or 128 MB cost nothing here. */
-        if (size > (uint32_t)rx->subs[sub].max_size || truncated) {
-            return oversized(rx, sub);
+        if (h->size > (uint32_t)rx->subs[h->sub].max_size || truncated) {
+            return oversized(rx, h->sub);
         }
-        data += clen + 1;
-        dlen -= clen + 1;
-    } else if (size > (uint32_t)rx->largest) {
+        h->data += clen + 1;
+        h->dlen -= clen + 1;
+    } else if (h->size > (uint32_t)rx->largest) {
         /* Not a message any subscription here could take (its channel came in fragment 0). */
         rx->n.foreign++;
         return 0;
     }
-    if (count == 0 || count > LCM_RX_FRAGS_MAX || no >= count || size == 0 || offset > size ||
-        (uint32_t)dlen > size - offset) {
+    if (h->count == 0 || h->count > LCM_RX_FRAGS_MAX || h->no >= h->count || h->size == 0 ||
+        h->offset > h->size || (uint32_t)h->dlen > h->size - h->offset) {
         rx->n.fragments_bad++;
         return 0;
     }
+    return 1;
+}
+
+static int on_fragment(struct lcm_rx *rx, int i, int truncated)
+{
+    struct frag_head h;
+    if (!fragment_head(rx, i, truncated, &h)) {
+        return 0;
+    }
     struct lcm_rx_frag *f =
-        frag_slot(rx, rx->from_addr[i], rx->from_port[i], seqno, size, count);
-    const uint64_t bit = 1ull << no;
+        frag_slot(rx, rx->from_addr[i], rx->from_port[i], h.seqno, h.size, h.count);
+    const uint64_t bit = 1ull << h.no;
     if (f->have & bit) {
         rx->n.fragments_bad++;
         return 0;
     }
-    memcpy(f->data + offset, data, (size_t)dlen);
+    memcpy(f->data + h.offset, h.data, (size_t)h.dlen);
     f->have |= bit;
-    f->from[no] = (uint16_t)offset;
-    f->to[no] = (uint16_t)(offset + (uint32_t)dlen);
+    f->from[h.no] = (uint16_t)h.offset;
+    f->to[h.no] = (uint16_t)(h.offset + (uint32_t)h.dlen);
     f->recv_utime = rx->stamp_us[i];
-    if (no == 0) {
-        f->sub = sub;
+    if (h.no == 0) {
+        f->sub = h.sub;
     }
-    const uint64_t all = count == 64 ? ~0ull : (1ull << count) - 1;
+    const uint64_t all = h.count == 64 ? ~0ull : (1ull << h.count) - 1;
     if (f->have != all) {
         return 0;
     }

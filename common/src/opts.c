@@ -28,21 +28,17 @@ static int add_set(struct opts *o, const char *prog, const char *pattern, const 
     return 0;
 }
 
-int opts_parse(struct opts *o, const char *prog, int argc, char **argv,
-               const struct opts_alias *aliases, int naliases)
+/* getopt_long's table: the shared options, then one entry per shorthand. */
+static void option_table(struct option *table, const struct opts_alias *aliases, int naliases)
 {
-    struct option table[5 + MAX_ALIASES + 1] = {
+    static const struct option shared[5] = {
         {"config", required_argument, NULL, OPT_CONFIG},
         {"set", required_argument, NULL, OPT_SET},
         {"check-config", no_argument, NULL, OPT_CHECK},
         {"summary", required_argument, NULL, OPT_SUMMARY},
         {"help", no_argument, NULL, OPT_HELP},
     };
-    memset(o, 0, sizeof *o);
-    if (naliases > MAX_ALIASES) {
-        fprintf(stderr, "%s: too many option shorthands\n", prog);
-        return OPTS_EXIT_USAGE;
-    }
+    memcpy(table, shared, sizeof shared);
     for (int i = 0; i < naliases; i++) {
         table[5 + i] = (struct option){aliases[i].name,
                                        strstr(aliases[i].assignment, "%s") ? required_argument
@@ -50,44 +46,58 @@ int opts_parse(struct opts *o, const char *prog, int argc, char **argv,
                                        NULL, OPT_ALIAS + i};
     }
     table[5 + naliases] = (struct option){NULL, 0, NULL, 0};
+}
 
+/* One option getopt_long returned; @p arg as the user wrote it. @return 0 or OPTS_EXIT_USAGE. */
+static int take_option(struct opts *o, const char *prog, int opt, const char *arg,
+                       const struct opts_alias *aliases, const struct option *table)
+{
+    switch (opt) {
+    case OPT_CONFIG:
+        if (o->config) {
+            fprintf(stderr, "%s: --config given twice\n", prog);
+            return OPTS_EXIT_USAGE;
+        }
+        o->config = optarg;
+        return 0;
+    case OPT_SET:
+        return add_set(o, prog, optarg, NULL);
+    case OPT_CHECK:
+        o->check_only = 1;
+        return 0;
+    case OPT_SUMMARY:
+        o->summary = optarg;
+        return 0;
+    case OPT_HELP:
+        o->help = 1;
+        return 0;
+    case ':':
+        fprintf(stderr, "%s: option '%s' needs a value (see --help)\n", prog, arg);
+        return OPTS_EXIT_USAGE;
+    case '?':
+        fprintf(stderr, "%s: unknown option '%s' (see --help)\n", prog, arg);
+        return OPTS_EXIT_USAGE;
+    default:
+        return add_set(o, prog, aliases[opt - OPT_ALIAS].assignment,
+                       table[5 + opt - OPT_ALIAS].has_arg ? optarg : NULL);
+    }
+}
+
+int opts_parse(struct opts *o, const char *prog, int argc, char **argv,
+               const struct opts_alias *aliases, int naliases)
+{
+    struct option table[5 + MAX_ALIASES + 1];
+    memset(o, 0, sizeof *o);
+    if (naliases > MAX_ALIASES) {
+        fprintf(stderr, "%s: too many option shorthands\n", prog);
+        return OPTS_EXIT_USAGE;
+    }
+    option_table(table, aliases, naliases);
     opterr = 0;  /* the reasons below name the option as the user wrote it */
     optind = 1;
     int opt;
     while ((opt = getopt_long(argc, argv, ":c:s:h", table, NULL)) != -1) {
-        const char *arg = argv[optind - 1];
-        int rc = 0;
-        switch (opt) {
-        case OPT_CONFIG:
-            if (o->config) {
-                fprintf(stderr, "%s: --config given twice\n", prog);
-                return OPTS_EXIT_USAGE;
-            }
-            o->config = optarg;
-            break;
-        case OPT_SET:
-            rc = add_set(o, prog, optarg, NULL);
-            break;
-        case OPT_CHECK:
-            o->check_only = 1;
-            break;
-        case OPT_SUMMARY:
-            o->summary = optarg;
-            break;
-        case OPT_HELP:
-            o->help = 1;
-            break;
-        case ':':
-            fprintf(stderr, "%s: option '%s' needs a value (see --help)\n", prog, arg);
-            return OPTS_EXIT_USAGE;
-        case '?':
-            fprintf(stderr, "%s: unknown option '%s' (see --help)\n", prog, arg);
-            return OPTS_EXIT_USAGE;
-        default:
-            rc = add_set(o, prog, aliases[opt - OPT_ALIAS].assignment,
-                         table[5 + opt - OPT_ALIAS].has_arg ? optarg : NULL);
-            break;
-        }
+        const int rc = take_option(o, prog, opt, argv[optind - 1], aliases, table);
         if (rc) {
             return rc;
         }

@@ -611,6 +611,47 @@ static int tpdo_agrees(struct bridge *b, const struct co_tpdo1 *p, const struct 
     return 1;
 }
 
+/* It answers the oldest waiting SYNC whose RPDO named the sample it echoes: those before that
+ * one went unanswered (lost, or missed by a drive that stalled). None such: another RPDO was
+ * applied (the echo check says so). @return the cycle it answers; pending then counts it. */
+static unsigned answered_cycle(struct bridge *b, uint8_t sample8)
+{
+    int age = b->pending;
+    while (age > 1 && b->cycles[(b->cycle_head - (unsigned)age) % BRIDGE_CYCLES].sample8 !=
+                          sample8)
+        age--;
+    if (age > 1 || b->cycles[(b->cycle_head - 1u) % BRIDGE_CYCLES].sample8 == sample8)
+        b->pending = age;
+    else
+        b->pending = 1;  /* no match: the oldest is judged, and the echo disagrees */
+    return b->cycle_head - (unsigned)b->pending;
+}
+
+/* A TPDO that agrees with what was sent moves the phase: RUN back to ENABLE when the drive
+ * is no longer enabled (the bridge's own quick stop), ENABLE to RUN once it is again. */
+static void follow_agreed_state(struct bridge *b, enum cia402_state s)
+{
+    const int enabled = s == CIA402_OPERATION_ENABLED;
+    if (b->phase == BRIDGE_RUN && !enabled) {
+        /* The quick stop the bridge itself sent when commands stopped. */
+        enter_enable(b);
+        b->seen_disabled = 1;
+    } else if (b->phase == BRIDGE_ENABLE) {
+        if (!enabled) {
+            b->seen_disabled = 1;
+        } else if (b->seen_disabled && !cause_present(b)) {
+            if (b->fault != BRIDGE_FAULT_OK && b->fault != BRIDGE_FAULT_BOOT) {
+                b->recoveries++;
+                b->last_reset = BRIDGE_RESET_LINK;
+            }
+            set_fault(b, BRIDGE_FAULT_OK);
+            b->phase = BRIDGE_RUN;
+            b->stopped_itself = 0;
+            b->changed = 1;
+        }
+    }
+}
+
 static void on_tpdo(struct bridge *b, const struct co_tpdo1 *p, int64_t now)
 {
     const enum cia402_state was = b->state;
@@ -637,18 +678,7 @@ static void on_tpdo(struct bridge *b, const struct co_tpdo1 *p, int64_t now)
              "another node poses as the drive");
         return;
     }
-    /* It answers the oldest waiting SYNC whose RPDO named the sample it echoes: those before
-     * that one went unanswered (lost, or missed by a drive that stalled). None such: another
-     * RPDO was applied (the echo check below says so). */
-    int age = b->pending;
-    while (age > 1 && b->cycles[(b->cycle_head - (unsigned)age) % BRIDGE_CYCLES].sample8 !=
-                          p->sample_seq8)
-        age--;
-    if (age > 1 || b->cycles[(b->cycle_head - 1u) % BRIDGE_CYCLES].sample8 == p->sample_seq8)
-        b->pending = age;
-    else
-        b->pending = 1;  /* no match: the oldest is judged, and the echo disagrees */
-    const unsigned k = b->cycle_head - (unsigned)b->pending;
+    const unsigned k = answered_cycle(b, p->sample_seq8);
     const struct bridge_cycle c = *oldest_pending(b);
     b->pending--;
     b->operational_seen = 1;
@@ -656,25 +686,7 @@ static void on_tpdo(struct bridge *b, const struct co_tpdo1 *p, int64_t now)
         b->mismatches++;
         return;
     }
-    const int enabled = s == CIA402_OPERATION_ENABLED;
-    if (b->phase == BRIDGE_RUN && !enabled) {
-        /* The quick stop the bridge itself sent when commands stopped. */
-        enter_enable(b);
-        b->seen_disabled = 1;
-    } else if (b->phase == BRIDGE_ENABLE) {
-        if (!enabled) {
-            b->seen_disabled = 1;
-        } else if (b->seen_disabled && !cause_present(b)) {
-            if (b->fault != BRIDGE_FAULT_OK && b->fault != BRIDGE_FAULT_BOOT) {
-                b->recoveries++;
-                b->last_reset = BRIDGE_RESET_LINK;
-            }
-            set_fault(b, BRIDGE_FAULT_OK);
-            b->phase = BRIDGE_RUN;
-            b->stopped_itself = 0;
-            b->changed = 1;
-        }
-    }
+    follow_agreed_state(b, s);
 }
 
 static const char *nmt_name(enum co_nmt_state st)

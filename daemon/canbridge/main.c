@@ -218,65 +218,84 @@ static void on_operator(const lcm_recv_buf_t *rbuf, const char *channel, void *u
                 "booting the drive again\n", bridge_fault_name(was), why);
 }
 
-static void publish(struct canbridge *cb)
+/* "CAUSE: words" of the link's fault into @p reason, cut to what the message's second string
+ * may hold (msg_layouts); empty while there is none. */
+static void fault_reason(const struct bridge *b, char *reason, size_t size)
 {
-    const struct bridge *b = &cb->b;
-    pendulum_drive_status_t m;
-    memset(&m, 0, sizeof m);
-    const enum cia402_state st = bridge_reported_state(b);
-    /* "CAUSE: words", cut to what the message's second string may hold (msg_layouts). */
-    char reason[BRIDGE_REASON_MAX + 32];
     if (b->fault == BRIDGE_FAULT_OK)
         reason[0] = '\0';
     else
-        snprintf(reason, sizeof reason, "%s%s%s", bridge_fault_name(b->fault),
+        snprintf(reason, size, "%s%s%s", bridge_fault_name(b->fault),
                  b->reason[0] ? ": " : "", b->reason);
     const int cut = msg_layouts[MSG_DRIVE_STATUS].string_max[1];
-    if (cut < (int)sizeof reason)
+    if (cut < (int)size)
         reason[cut] = '\0';
+}
+
+/* What the drive reports and the bridge makes of it: its state, its torque, the link's phase
+ * and fault. */
+static void drive_state(const struct canbridge *cb, pendulum_drive_status_t *m)
+{
+    const struct bridge *b = &cb->b;
+    const enum cia402_state st = bridge_reported_state(b);
+    m->statusword = (int16_t)b->statusword;
+    m->controlword = (int16_t)b->controlword;
+    m->state = (int8_t)st;
+    m->state_name = (char *)cia402_state_name(st);
+    m->op_mode = b->op_mode;
+    m->torque_target = b->torque_target;
+    m->torque_actual = b->torque_actual;
+    m->force_actual = bridge_force_actual(b);
+    m->error_code = (int16_t)b->error_code;
+    m->heartbeat_age_us = b->last_hb_ns < 0 ? -1 : (os_mono_ns() - b->last_hb_ns) / 1000;
+    m->bus_state = (int8_t)b->bus;
+    m->link_fault = (int8_t)b->fault;
+    m->emcy_code = (int16_t)b->emcy_code;
+    m->sample_seq = b->sample_seq;
+    m->phase = (int8_t)b->phase;
+    m->reset_required = (int8_t)bridge_fault_latches(b->fault);
+    m->last_reset = (int8_t)b->last_reset;
+    m->warning = (int8_t)b->warning;
+}
+
+/* The counters: the CAN bus's, the commands' (one commander, authentication), the link's. */
+static void drive_counters(const struct canbridge *cb, pendulum_drive_status_t *m)
+{
+    const struct bridge *b = &cb->b;
+    m->frames_rx = b->frames_rx;
+    m->frames_tx = b->frames_tx;
+    m->frames_bad = b->frames_bad + cb->forces_bad + lcm_rx_counters(&cb->rx)->oversized;
+    m->error_frames = b->error_frames;
+    m->emcy_count = b->emcy_count;
+    m->recoveries = b->recoveries;
+    m->commander_id = cb->commander.id;
+    m->commands_foreign = cb->commander.foreign;
+    m->commands_forged = cb->forces_forged;
+    m->commands_replayed = cb->commander.replayed;
+    m->resets = b->resets;
+    m->warnings = b->warnings;
+    m->intrusions = b->intrusions;
+    m->sdo_reads_foreign = b->sdo_reads_foreign;
+    m->tpdo_missing = b->tpdo_missing;
+    m->tpdo_extra = b->tpdo_extra;
+    m->mismatches = b->mismatches;
+    m->readbacks = b->readbacks;
+    m->restops = b->restops;
+    m->operator_forged = cb->operators.forged;
+    m->operator_replayed = cb->operators.replayed;
+}
+
+static void publish(struct canbridge *cb)
+{
+    pendulum_drive_status_t m;
+    memset(&m, 0, sizeof m);
+    char reason[BRIDGE_REASON_MAX + 32];
+    fault_reason(&cb->b, reason, sizeof reason);
     m.fault_reason = reason;
     m.utime = os_wall_us();
     m.seq = cb->seq++;
-    m.statusword = (int16_t)b->statusword;
-    m.controlword = (int16_t)b->controlword;
-    m.state = (int8_t)st;
-    m.state_name = (char *)cia402_state_name(st);
-    m.op_mode = b->op_mode;
-    m.torque_target = b->torque_target;
-    m.torque_actual = b->torque_actual;
-    m.force_actual = bridge_force_actual(b);
-    m.error_code = (int16_t)b->error_code;
-    m.frames_rx = b->frames_rx;
-    m.frames_tx = b->frames_tx;
-    m.frames_bad = b->frames_bad + cb->forces_bad + lcm_rx_counters(&cb->rx)->oversized;
-    const int64_t now = os_mono_ns();
-    m.heartbeat_age_us = b->last_hb_ns < 0 ? -1 : (now - b->last_hb_ns) / 1000;
-    m.bus_state = (int8_t)b->bus;
-    m.link_fault = (int8_t)b->fault;
-    m.emcy_code = (int16_t)b->emcy_code;
-    m.error_frames = b->error_frames;
-    m.emcy_count = b->emcy_count;
-    m.sample_seq = b->sample_seq;
-    m.recoveries = b->recoveries;
-    m.commander_id = cb->commander.id;
-    m.commands_foreign = cb->commander.foreign;
-    m.commands_forged = cb->forces_forged;
-    m.commands_replayed = cb->commander.replayed;
-    m.phase = (int8_t)b->phase;
-    m.reset_required = (int8_t)bridge_fault_latches(b->fault);
-    m.last_reset = (int8_t)b->last_reset;
-    m.resets = b->resets;
-    m.warning = (int8_t)b->warning;
-    m.warnings = b->warnings;
-    m.intrusions = b->intrusions;
-    m.sdo_reads_foreign = b->sdo_reads_foreign;
-    m.tpdo_missing = b->tpdo_missing;
-    m.tpdo_extra = b->tpdo_extra;
-    m.mismatches = b->mismatches;
-    m.readbacks = b->readbacks;
-    m.restops = b->restops;
-    m.operator_forged = cb->operators.forged;
-    m.operator_replayed = cb->operators.replayed;
+    drive_state(cb, &m);
+    drive_counters(cb, &m);
     m.source_id = cb->source_id;
     m.source_start = cb->source_start;
     uint8_t buf[800];

@@ -2,7 +2,7 @@
  * pendulumd: swings the PS600 pendulum up and balances it with the paper's LTV predictive
  * control, at 200 Hz under SCHED_FIFO, over LCM.
  *
- * Start-up and shutdown read as two lists (main() below):
+ * Start-up and shutdown read as two lists (configure() and run_daemon(), then stop_daemon()):
  *   start-up: command line, settings_load, stop signals, loop_init (controller, estimator,
  *             planner thread), lock memory, status_init (its LCM, the event fd), loop thread;
  *             then status_run, the status side, until a stop signal;
@@ -131,106 +131,144 @@ static int start_loop_thread(pthread_t *th, struct rt_arg *arg)
     return rc;
 }
 
-int main(int argc, char **argv)
+/* The command line and the settings. @return -1 to run, else the exit status (--help,
+ * --check-config, a bad command line or configuration). */
+static int configure(struct opts *o, struct daemon_settings *s, struct cfg *cfg, int argc,
+                     char **argv)
 {
     static const struct opts_alias aliases[] = {{"lockstep", "loop.lockstep=true"}};
-    static struct opts o;
-    int rc = opts_parse(&o, "pendulumd", argc, argv, aliases, 1);
+    const int rc = opts_parse(o, "pendulumd", argc, argv, aliases, 1);
     if (rc) {
         return rc;
     }
-    if (o.help) {
+    if (o->help) {
         usage(stdout);
         return 0;
     }
-
-    static struct daemon_settings settings;
-    static struct cfg cfg;
     struct cfg_error err;
-    if (settings_load(&settings, &cfg, o.config, o.sets, o.nsets, &err) != 0) {
+    if (settings_load(s, cfg, o->config, o->sets, o->nsets, &err) != 0) {
         cfg_error_print(stderr, "pendulumd", &err);
         return CFG_EXIT_CONFIG;
     }
-    if (o.check_only) {
-        cfg_write(stdout, &cfg);
+    if (o->check_only) {
+        cfg_write(stdout, cfg);
         fprintf(stderr, "pendulumd: configuration is valid\n");
         return 0;
     }
+    return -1;
+}
 
-    /* Start-up, in order; shutdown is the same list in reverse, from the label reached. */
-    static struct loop_shared shared = {.event_fd = -1};
-    static struct status status;
-    const struct rt_policy_plan rt = rt_policy_of(&settings);
-    struct rt_arg arg = {.s = &settings, .rt = rt, .sh = &shared, .rc = 0};
-    pthread_t th;
+/* Memory is locked before the status side opens LCM. Neither side lets liblcm receive
+ * (lcm_rx.h): no receive thread of liblcm's, and nothing it would allocate, gets locked.
+ * @return -1 to stop. */
+static int lock_memory(const struct rt_policy_plan *rt)
+{
     char msg[256];
-    int cpu_latency_fd = -1;
-    rc = 1;
-    os_handle_stop_signals(&stop_signal);
-    arg.loop = loop_init(&settings, &shared, msg, sizeof msg);
-    if (!arg.loop) {
-        fprintf(stderr, "pendulumd: %s\n", msg);
-        goto out;
+    if (rt->lock && os_lock_memory(STACK_PREFAULT, msg, sizeof msg) != 0 &&
+        rt_refused(rt, msg, "running on without locked memory") != 0) {
+        return -1;
     }
-    /* Memory is locked before the status side opens LCM. Neither side lets liblcm receive
-     * (lcm_rx.h): no receive thread of liblcm's, and nothing it would allocate, gets locked. */
-    if (rt.lock && os_lock_memory(STACK_PREFAULT, msg, sizeof msg) != 0 &&
-        rt_refused(&rt, msg, "running on without locked memory") != 0) {
-        goto out_loop;
-    }
-    if (status_init(&status, &settings, &shared) != 0) {
-        fprintf(stderr, "pendulumd: cannot open LCM (%s)\n",
-                settings.lcm_url[0] ? settings.lcm_url : "default URL");
-        goto out_loop;
-    }
-    /* A tuning, not a need: refused, the loop runs as before (slower), whatever loop.realtime.
-     * Lockstep runs at the simulator's pace and does not ask. */
-    if (rt.fifo && !settings.lockstep && settings.cpu_latency >= 0) {
-        cpu_latency_fd = os_hold_cpu_latency(settings.cpu_latency, msg, sizeof msg);
-        if (cpu_latency_fd < 0) {
-            fprintf(stderr, "pendulumd: warning: CPU wake-up latency not held (%s); idle CPUs "
-                    "halt and the loop wakes them cold (loop.cpu_latency = -1 silences this)\n", msg);
-        } else {
-            status.cpu_latency_held_us = settings.cpu_latency;
-        }
-    }
-    if (start_loop_thread(&th, &arg) != 0) {
-        fprintf(stderr, "pendulumd: cannot start the loop thread\n");
-        goto out_status;
-    }
-    /* The status side reads PENDULUM_DRIVE for the loop's drive check: on a loaded host, at
-     * normal priority, it was read up to 110 ms late (the CAN guest test). */
-    if (rt.fifo && settings.status_priority > 0 &&
-        os_set_realtime(settings.status_priority, msg, sizeof msg) != 0 &&
-        rt_refused(&rt, msg, "the status side runs on with normal scheduling") != 0) {
-        loop_stop(arg.loop);
-        pthread_join(th, NULL);
-        goto out_status;
-    }
-    fprintf(stderr, "pendulumd: running: period %.1f ms, case %d, lambda %g, T %.0f ms, N %d, %s\n",
-            settings.period * 1e3, settings.mpc_case, settings.lambda, settings.T * 1e3,
-            settings.horizon, settings.lockstep ? "lockstep" : "real time");
+    return 0;
+}
 
-    status_run(&status, &stop_signal);
+/* A tuning, not a need: refused, the loop runs as before (slower), whatever loop.realtime.
+ * Lockstep runs at the simulator's pace and does not ask. @return the request's fd, or -1. */
+static int hold_cpu_latency(const struct daemon_settings *s, const struct rt_policy_plan *rt,
+                            struct status *status)
+{
+    if (!rt->fifo || s->lockstep || s->cpu_latency < 0) {
+        return -1;
+    }
+    char msg[256];
+    const int fd = os_hold_cpu_latency(s->cpu_latency, msg, sizeof msg);
+    if (fd < 0) {
+        fprintf(stderr, "pendulumd: warning: CPU wake-up latency not held (%s); idle CPUs "
+                "halt and the loop wakes them cold (loop.cpu_latency = -1 silences this)\n", msg);
+    } else {
+        status->cpu_latency_held_us = s->cpu_latency;
+    }
+    return fd;
+}
 
+/* The status side reads PENDULUM_DRIVE for the loop's drive check: on a loaded host, at normal
+ * priority, it was read up to 110 ms late (the CAN guest test). @return -1 to stop. */
+static int status_realtime(const struct daemon_settings *s, const struct rt_policy_plan *rt)
+{
+    char msg[256];
+    if (rt->fifo && s->status_priority > 0 &&
+        os_set_realtime(s->status_priority, msg, sizeof msg) != 0 &&
+        rt_refused(rt, msg, "the status side runs on with normal scheduling") != 0) {
+        return -1;
+    }
+    return 0;
+}
+
+/* From a stop signal (or the loop's end) to the summary: STOPPING=1, the loop stopped and
+ * joined, the last status, the figures. @return the exit status. */
+static int stop_daemon(struct status *status, struct rt_arg *arg, pthread_t th,
+                       const char *summary)
+{
+    int rc = 1;
     if (stop_signal) {
         fprintf(stderr, "pendulumd: %s: sending zero force and stopping\n",
                 stop_signal == SIGINT ? "SIGINT" : "SIGTERM");
     }
     os_notify("STOPPING=1");
-    loop_stop(arg.loop);
+    loop_stop(arg->loop);
     pthread_join(th, NULL);
-    status_publish_final(&status);
-    status_print_summary(&status, stderr);
-    if (arg.rc == 0) {
+    status_publish_final(status);
+    status_print_summary(status, stderr);
+    if (arg->rc == 0) {
         fprintf(stderr, "pendulumd: stopped, last force sent was zero\n");
         rc = 0;
-    } else if (arg.rc != -2) {
-        fprintf(stderr, "pendulumd: the loop could not open LCM: %s\n", shared.rx_error);
+    } else if (arg->rc != -2) {
+        fprintf(stderr, "pendulumd: the loop could not open LCM: %s\n", arg->sh->rx_error);
     }
-    if (o.summary && status_write_summary(&status, o.summary, rc) != 0) {
-        fprintf(stderr, "pendulumd: cannot write the summary %s: %s\n", o.summary, strerror(errno));
+    if (summary && status_write_summary(status, summary, rc) != 0) {
+        fprintf(stderr, "pendulumd: cannot write the summary %s: %s\n", summary, strerror(errno));
     }
+    return rc;
+}
+
+/* Start-up, in order; shutdown is the same list in reverse, from the label reached. */
+static int run_daemon(const struct daemon_settings *s, const char *summary)
+{
+    static struct loop_shared shared = {.event_fd = -1};
+    static struct status status;
+    struct rt_arg arg = {.s = s, .rt = rt_policy_of(s), .sh = &shared, .rc = 0};
+    pthread_t th;
+    char msg[256];
+    int cpu_latency_fd = -1;
+    int rc = 1;
+    os_handle_stop_signals(&stop_signal);
+    arg.loop = loop_init(s, &shared, msg, sizeof msg);
+    if (!arg.loop) {
+        fprintf(stderr, "pendulumd: %s\n", msg);
+        goto out;
+    }
+    if (lock_memory(&arg.rt) != 0) {
+        goto out_loop;
+    }
+    if (status_init(&status, s, &shared) != 0) {
+        fprintf(stderr, "pendulumd: cannot open LCM (%s)\n",
+                s->lcm_url[0] ? s->lcm_url : "default URL");
+        goto out_loop;
+    }
+    cpu_latency_fd = hold_cpu_latency(s, &arg.rt, &status);
+    if (start_loop_thread(&th, &arg) != 0) {
+        fprintf(stderr, "pendulumd: cannot start the loop thread\n");
+        goto out_status;
+    }
+    if (status_realtime(s, &arg.rt) != 0) {
+        loop_stop(arg.loop);
+        pthread_join(th, NULL);
+        goto out_status;
+    }
+    fprintf(stderr, "pendulumd: running: period %.1f ms, case %d, lambda %g, T %.0f ms, N %d, %s\n",
+            s->period * 1e3, s->mpc_case, s->lambda, s->T * 1e3, s->horizon,
+            s->lockstep ? "lockstep" : "real time");
+    status_run(&status, &stop_signal);
+    rc = stop_daemon(&status, &arg, th, summary);
 out_status:
     os_release_cpu_latency(cpu_latency_fd);
     status_finalise(&status);
@@ -238,4 +276,16 @@ out_loop:
     loop_finalise(arg.loop);
 out:
     return rc;
+}
+
+int main(int argc, char **argv)
+{
+    static struct opts o;
+    static struct daemon_settings settings;
+    static struct cfg cfg;
+    const int rc = configure(&o, &settings, &cfg, argc, argv);
+    if (rc >= 0) {
+        return rc;
+    }
+    return run_daemon(&settings, o.summary);
 }

@@ -342,11 +342,18 @@ void status_publish_final(struct status *st)
     }
 }
 
-/* PENDULUM_CTRL with the timing of the last window, or with @p whole_run, of the whole run. */
-static void publish_ctrl(struct status *st, int whole_run)
+/* The timing fields of PENDULUM_CTRL: latency and compute min / mean / p99 / max, sample to
+ * force and sample age at use p50 / p99 / max, us. */
+struct ctrl_timing {
+    double lat[4], comp[4], s2f[3], age[3];
+};
+
+/* The loop's timings since the last pass into the whole-run figures; into @p f the figures of
+ * these (the window), or with @p whole_run those of the whole run. */
+static void take_timing(struct status *st, int whole_run, struct ctrl_timing *f)
 {
     static double lat[TIMING_RING], comp[TIMING_RING], s2f[TIMING_RING], age[TIMING_RING];
-    int n = 0, na = 0;
+    int n = 0, na = 0, nf = 0;
     struct timing tm;
     while (n < TIMING_RING && timing_pop(&st->sh->timing, &tm)) {
         lat[n] = tm.latency_ns * 1e-3;
@@ -363,89 +370,112 @@ static void publish_ctrl(struct status *st, int whole_run)
         }
         n++;
     }
-    int nf = 0;
     int32_t v;
     while (nf < TIMING_RING && latency_pop(&st->sh->sample_to_force, &v)) {
         s2f[nf] = v * 1e-3;
         qnt_hist_add(&st->s2f_run, s2f[nf]);
         nf++;
     }
-    double ls[4], cs[4], fs[3], as[3];
     if (whole_run) {
-        run_stats(&st->lat_run, ls);
-        run_stats(&st->comp_run, cs);
-        run_p50_p99_max(&st->s2f_run, fs);
-        run_p50_p99_max(&st->age_run, as);
+        run_stats(&st->lat_run, f->lat);
+        run_stats(&st->comp_run, f->comp);
+        run_p50_p99_max(&st->s2f_run, f->s2f);
+        run_p50_p99_max(&st->age_run, f->age);
     } else {
-        window_stats(lat, n, ls);
-        window_stats(comp, n, cs);
-        window_p50_p99_max(s2f, nf, fs);
-        window_p50_p99_max(age, na, as);
+        window_stats(lat, n, f->lat);
+        window_stats(comp, n, f->comp);
+        window_p50_p99_max(s2f, nf, f->s2f);
+        window_p50_p99_max(age, na, f->age);
     }
+}
 
-    struct loop_snapshot snap = st->snap;
+/* What the controller does: mode and reason, reference, estimate, gain, force, settings. */
+static void ctrl_control(const struct status *st, const struct loop_snapshot *snap,
+                         pendulum_ctrl_status_t *m)
+{
+    m->mode = (int8_t)snap->mode;
+    m->mode_name = (char *)mode_name(snap->mode);
+    m->reason = (char *)snap->reason;
+    m->fault_code = snap->fault_code;
+    m->t_ref = snap->out.t_ref;
+    memcpy(m->x_ref, snap->out.x_ref, sizeof m->x_ref);
+    m->u_ref = snap->out.u_ff;
+    memcpy(m->x_est, snap->x_est, sizeof m->x_est);
+    m->x_est[1] = model_wrap_angle(snap->x_est[1]);
+    m->t_sample = snap->t_sample;
+    memcpy(m->dx, snap->out.dx, sizeof m->dx);
+    m->n_gain = (int8_t)snap->out.n_gain;
+    memcpy(m->khat, snap->out.khat, sizeof m->khat);
+    m->u_ff = snap->out.u_ff;
+    m->u_fb = snap->out.u_fb;
+    m->u = snap->have_output ? snap->out.u : 0.0;
+    m->mpc_case = (int8_t)st->s->mpc_case;
+    m->input_weight = st->s->lambda;
+    m->T_pred = st->s->T;
+    m->horizon = (int16_t)st->s->horizon;
+    m->period = st->s->period;
+}
+
+/* The counters, and who commands (one commander). */
+static void ctrl_counters(const struct status *st, const struct loop_snapshot *snap,
+                          pendulum_ctrl_status_t *m)
+{
+    m->periods = snap->n.periods;
+    m->overruns = snap->n.overruns;
+    m->samples_received = snap->n.samples_received;
+    m->samples_stale = snap->n.samples_stale;
+    m->samples_lost = snap->n.samples_lost;
+    m->samples_reordered = snap->n.samples_reordered;
+    m->msgs_malformed = malformed_total(st, snap);
+    m->swingups = snap->n.swingups;
+    m->faults = snap->n.faults;
+    m->retries_left = snap->n.retries_left;
+    m->loop_allocations = snap->n.loop_allocations;
+    m->loop_page_faults = snap->n.loop_page_faults;
+    m->source_id = snap->cmdr.source_id;
+    m->source_start = snap->cmdr.source_start;
+    m->commander = (int8_t)snap->cmdr.role;
+    m->other_source_id = snap->cmdr.other_id;
+    m->other_source_start = snap->cmdr.other_start;
+    m->forces_foreign = snap->cmdr.forces_foreign;
+    m->msgs_forged = forged_total(st, snap);
+    m->msgs_replayed = replayed_total(st, snap);
+    m->phase_locked = (int8_t)snap->phase_locked;
+    m->card_period = snap->card_period;
+    m->phase_locks = snap->n.phase_locks;
+}
+
+static void ctrl_timing(const struct ctrl_timing *f, pendulum_ctrl_status_t *m)
+{
+    m->latency_min_us = f->lat[0];
+    m->latency_mean_us = f->lat[1];
+    m->latency_p99_us = f->lat[2];
+    m->latency_max_us = f->lat[3];
+    m->compute_min_us = f->comp[0];
+    m->compute_mean_us = f->comp[1];
+    m->compute_p99_us = f->comp[2];
+    m->compute_max_us = f->comp[3];
+    m->sample_to_force_p50_us = f->s2f[0];
+    m->sample_to_force_p99_us = f->s2f[1];
+    m->sample_to_force_max_us = f->s2f[2];
+    m->sample_age_p50_us = f->age[0];
+    m->sample_age_p99_us = f->age[1];
+    m->sample_age_max_us = f->age[2];
+}
+
+/* PENDULUM_CTRL with the timing of the last window, or with @p whole_run, of the whole run. */
+static void publish_ctrl(struct status *st, int whole_run)
+{
+    struct ctrl_timing f;
+    take_timing(st, whole_run, &f);
+    const struct loop_snapshot snap = st->snap;
     pendulum_ctrl_status_t m;
     memset(&m, 0, sizeof m);
     m.utime = os_wall_us();
     m.seq = st->seq++;
-    m.mode = (int8_t)snap.mode;
-    m.mode_name = (char *)mode_names[snap.mode >= 0 && snap.mode < N_MODES ? snap.mode : 0];
-    m.reason = snap.reason;
-    m.fault_code = snap.fault_code;
-    m.t_ref = snap.out.t_ref;
-    memcpy(m.x_ref, snap.out.x_ref, sizeof m.x_ref);
-    m.u_ref = snap.out.u_ff;
-    memcpy(m.x_est, snap.x_est, sizeof m.x_est);
-    m.x_est[1] = model_wrap_angle(snap.x_est[1]);
-    m.t_sample = snap.t_sample;
-    memcpy(m.dx, snap.out.dx, sizeof m.dx);
-    m.n_gain = (int8_t)snap.out.n_gain;
-    memcpy(m.khat, snap.out.khat, sizeof m.khat);
-    m.u_ff = snap.out.u_ff;
-    m.u_fb = snap.out.u_fb;
-    m.u = snap.have_output ? snap.out.u : 0.0;
-    m.mpc_case = (int8_t)st->s->mpc_case;
-    m.input_weight = st->s->lambda;
-    m.T_pred = st->s->T;
-    m.horizon = (int16_t)st->s->horizon;
-    m.period = st->s->period;
-    m.latency_min_us = ls[0];
-    m.latency_mean_us = ls[1];
-    m.latency_p99_us = ls[2];
-    m.latency_max_us = ls[3];
-    m.compute_min_us = cs[0];
-    m.compute_mean_us = cs[1];
-    m.compute_p99_us = cs[2];
-    m.compute_max_us = cs[3];
-    m.periods = snap.n.periods;
-    m.overruns = snap.n.overruns;
-    m.samples_received = snap.n.samples_received;
-    m.samples_stale = snap.n.samples_stale;
-    m.samples_lost = snap.n.samples_lost;
-    m.samples_reordered = snap.n.samples_reordered;
-    m.msgs_malformed = malformed_total(st, &snap);
-    m.swingups = snap.n.swingups;
-    m.faults = snap.n.faults;
-    m.retries_left = snap.n.retries_left;
-    m.loop_allocations = snap.n.loop_allocations;
-    m.loop_page_faults = snap.n.loop_page_faults;
-    m.source_id = snap.cmdr.source_id;
-    m.source_start = snap.cmdr.source_start;
-    m.commander = (int8_t)snap.cmdr.role;
-    m.other_source_id = snap.cmdr.other_id;
-    m.other_source_start = snap.cmdr.other_start;
-    m.forces_foreign = snap.cmdr.forces_foreign;
-    m.msgs_forged = forged_total(st, &snap);
-    m.msgs_replayed = replayed_total(st, &snap);
-    m.sample_to_force_p50_us = fs[0];
-    m.sample_to_force_p99_us = fs[1];
-    m.sample_to_force_max_us = fs[2];
-    m.sample_age_p50_us = as[0];
-    m.sample_age_p99_us = as[1];
-    m.sample_age_max_us = as[2];
-    m.phase_locked = (int8_t)snap.phase_locked;
-    m.card_period = snap.card_period;
-    m.phase_locks = snap.n.phase_locks;
+    ctrl_control(st, &snap, &m);
+    ctrl_counters(st, &snap, &m);
+    ctrl_timing(&f, &m);
     pendulum_ctrl_status_t_publish(st->lcm, "PENDULUM_CTRL", &m);
 }
 
@@ -611,6 +641,57 @@ static void summary_rx(struct summary *j, const char *name, const struct lcm_rx_
     summary_end(j);
 }
 
+/* The counters under the names PENDULUM_CTRL gives them, and more. */
+static void summary_counters(struct summary *j, const struct status *st,
+                             const struct loop_snapshot *snap)
+{
+    const struct loop_counters *n = &snap->n;
+    summary_int(j, "periods", n->periods);
+    summary_int(j, "overruns", n->overruns);
+    summary_int(j, "samples_received", n->samples_received);
+    summary_int(j, "samples_stale", n->samples_stale);
+    summary_int(j, "samples_lost", n->samples_lost);
+    summary_int(j, "samples_reordered", n->samples_reordered);
+    summary_int(j, "msgs_malformed", malformed_total(st, snap));
+    summary_int(j, "samples_implausible", n->samples_implausible);
+    summary_int(j, "swingups", n->swingups);
+    summary_int(j, "faults", n->faults);
+    summary_int(j, "retries_left", n->retries_left);
+    summary_int(j, "loop_allocations", n->loop_allocations);
+    summary_int(j, "loop_page_faults", n->loop_page_faults);
+    summary_int(j, "source_id", snap->cmdr.source_id);
+    summary_int(j, "commander", snap->cmdr.role);
+    summary_int(j, "other_source_id", snap->cmdr.other_id);
+    summary_int(j, "forces_foreign", snap->cmdr.forces_foreign);
+    summary_int(j, "msgs_forged", forged_total(st, snap));
+    summary_int(j, "msgs_replayed", replayed_total(st, snap));
+    /* ... and by channel: PENDULUM_DRIVE (and another bridge's), PENDULUM_OPERATOR */
+    summary_int(j, "drive_forged", atomic_load(&st->sh->drive_forged));
+    summary_int(j, "drive_replayed", atomic_load(&st->sh->drive_replayed));
+    summary_int(j, "drive_foreign", atomic_load(&st->sh->drive_foreign));
+    summary_int(j, "commands_forged", atomic_load(&st->sh->commands_forged));
+    summary_int(j, "commands_replayed", atomic_load(&st->sh->commands_replayed));
+    summary_int(j, "phase_locks", n->phase_locks);
+    summary_int(j, "forces_superseded", n->forces_superseded);
+    summary_int(j, "sample_waits", n->sample_waits);
+    summary_int(j, "sender_failed", n->sender_failed);
+}
+
+/* Where a period's compute time went, and how much of it is the control itself. */
+static void summary_parts(struct summary *j, const struct status *st)
+{
+    summary_object(j, "compute_parts_us");
+    double control = 0.0, rest = 0.0;
+    for (int i = 0; i < STATUS_PARTS; i++) {
+        summary_timing(j, part_names[i], &st->part_run[i]);
+        const double mean = qnt_hist_mean(&st->part_run[i]);
+        *(part_is_control[i] ? &control : &rest) += mean;
+    }
+    summary_end(j);
+    summary_num(j, "control_mean_us", st->comp_run.n ? control : NAN);
+    summary_num(j, "non_control_mean_us", st->comp_run.n ? rest : NAN);
+}
+
 int status_write_summary(struct status *st, const char *path, int exit_status)
 {
     read_snapshot(st);
@@ -619,51 +700,20 @@ int status_write_summary(struct status *st, const char *path, int exit_status)
     if (summary_open(&j, path, "pendulumd") != 0) {
         return -1;
     }
-    const int m = snap.mode >= 0 && snap.mode < N_MODES ? snap.mode : 0;
     summary_object(&j, "pendulumd");
     summary_str(&j, "timing", st->s->lockstep ? "lockstep" : "realtime");
     summary_int(&j, "exit_status", exit_status);
     summary_int(&j, "mode", snap.mode);
-    summary_str(&j, "mode_name", mode_names[m]);
+    summary_str(&j, "mode_name", mode_name(snap.mode));
     summary_str(&j, "reason", snap.reason);
     summary_int(&j, "fault_code", snap.fault_code);
-    /* The counters under the names PENDULUM_CTRL gives them. */
-    const struct loop_counters *n = &snap.n;
-    summary_int(&j, "periods", n->periods);
-    summary_int(&j, "overruns", n->overruns);
-    summary_int(&j, "samples_received", n->samples_received);
-    summary_int(&j, "samples_stale", n->samples_stale);
-    summary_int(&j, "samples_lost", n->samples_lost);
-    summary_int(&j, "samples_reordered", n->samples_reordered);
-    summary_int(&j, "msgs_malformed", malformed_total(st, &snap));
-    summary_int(&j, "samples_implausible", n->samples_implausible);
-    summary_int(&j, "swingups", n->swingups);
-    summary_int(&j, "faults", n->faults);
-    summary_int(&j, "retries_left", n->retries_left);
-    summary_int(&j, "loop_allocations", n->loop_allocations);
-    summary_int(&j, "loop_page_faults", n->loop_page_faults);
-    summary_int(&j, "source_id", snap.cmdr.source_id);
-    summary_int(&j, "commander", snap.cmdr.role);
-    summary_int(&j, "other_source_id", snap.cmdr.other_id);
-    summary_int(&j, "forces_foreign", snap.cmdr.forces_foreign);
-    summary_int(&j, "msgs_forged", forged_total(st, &snap));
-    summary_int(&j, "msgs_replayed", replayed_total(st, &snap));
-    /* ... and by channel: PENDULUM_DRIVE (and another bridge's), PENDULUM_OPERATOR */
-    summary_int(&j, "drive_forged", atomic_load(&st->sh->drive_forged));
-    summary_int(&j, "drive_replayed", atomic_load(&st->sh->drive_replayed));
-    summary_int(&j, "drive_foreign", atomic_load(&st->sh->drive_foreign));
-    summary_int(&j, "commands_forged", atomic_load(&st->sh->commands_forged));
-    summary_int(&j, "commands_replayed", atomic_load(&st->sh->commands_replayed));
-    summary_int(&j, "phase_locks", n->phase_locks);
-    summary_int(&j, "forces_superseded", n->forces_superseded);
-    summary_int(&j, "sample_waits", n->sample_waits);
-    summary_int(&j, "sender_failed", n->sender_failed);
+    summary_counters(&j, st, &snap);
     /* What mlockall holds resident: the loop's needs, not every thread's arena and stack. */
     summary_int(&j, "vm_locked_kb", os_locked_kb());
     summary_int(&j, "cpu_latency_held_us", st->cpu_latency_held_us);
     /* Periods missing from the timing figures (the status thread fell 20 s behind). */
     summary_int(&j, "untimed_periods", atomic_load(&st->sh->timing.dropped));
-    summary_rx(&j, "rx_loop", &n->rx);
+    summary_rx(&j, "rx_loop", &snap.n.rx);
     summary_rx(&j, "rx_status", lcm_rx_counters(&st->rx));
     summary_timing(&j, "latency_us", &st->lat_run);
     summary_timing(&j, "compute_us", &st->comp_run);
@@ -671,17 +721,7 @@ int status_write_summary(struct status *st, const char *path, int exit_status)
     summary_timing(&j, "sample_age_us", &st->age_run);
     summary_int(&j, "phase_locked", snap.phase_locked);
     summary_num(&j, "card_period", snap.card_period);
-    /* Where a period's compute time went, and how much of it is the control itself. */
-    summary_object(&j, "compute_parts_us");
-    double control = 0.0, rest = 0.0;
-    for (int i = 0; i < STATUS_PARTS; i++) {
-        summary_timing(&j, part_names[i], &st->part_run[i]);
-        const double mean = qnt_hist_mean(&st->part_run[i]);
-        *(part_is_control[i] ? &control : &rest) += mean;
-    }
-    summary_end(&j);
-    summary_num(&j, "control_mean_us", st->comp_run.n ? control : NAN);
-    summary_num(&j, "non_control_mean_us", st->comp_run.n ? rest : NAN);
+    summary_parts(&j, st);
     summary_end(&j);
     return summary_close(&j);
 }
