@@ -16,6 +16,7 @@
 #include "pendulum/auth.h"
 #include "pendulum/bus_config.h"
 #include "pendulum/commander.h"
+#include "pendulum/sender.h"
 #include "pendulum/lcm_rx.h"
 #include "pendulum/opts.h"
 #include "pendulum/os.h"
@@ -53,7 +54,6 @@ struct counters {
     int64_t force_timeouts; /* times the held force ran out */
     int64_t queue_overflow; /* delayed samples dropped because the queue was full */
     int64_t send_errors;    /* Q8 or truth messages the socket refused (counted, not retried) */
-    int64_t forged;         /* authentication on: force commands without a valid MAC */
 };
 
 /* Wake-up lateness of the real-time loop against its step deadlines: the simulator's own
@@ -98,8 +98,9 @@ struct sim {
     struct dcan dc; /* drive.source = can: the emulated CiA 402 drive (drive_can.c) */
     struct can_socket can; /* ... and its socket (drive_link.c) */
 
-    /* One commander: the controller followed, the others counted; the card's own source. */
-    struct cmdr_follow commander;
+    /* One commander: the controller followed, the others and the forged counted (sender.h);
+     * the card's own source. */
+    struct sender_guard commander;
     int64_t source_id, source_start;
     struct auth_key key;
     int64_t told_switches; /* the commander last named in the log (its switch count), -1 none */
@@ -142,9 +143,9 @@ static void print_counters(FILE *f, const struct sim *s)
             s->n.republished, s->n.force_timeouts, s->n.queue_overflow, s->pl.count.endstop_hits,
             s->pl.count.dac_saturated, s->pl.count.amp_saturated,
             qnt_hist_mean(&s->late), qnt_hist_quantile(&s->late, 0.99),
-            s->late.n ? s->late.max : 0.0, s->n.send_errors, (uint64_t)s->commander.id,
-            s->commander.foreign, (uint64_t)s->commander.foreign_id, s->n.forged,
-            s->commander.replayed);
+            s->late.n ? s->late.max : 0.0, s->n.send_errors, (uint64_t)s->commander.follow.id,
+            s->commander.follow.foreign, (uint64_t)s->commander.follow.foreign_id,
+            s->commander.forged, s->commander.follow.replayed);
     fflush(f);
 }
 
@@ -159,53 +160,58 @@ static int64_t be64(const uint8_t *p)
     return (int64_t)v;
 }
 
+/* A force command as decoded, or not: the fingerprint of another of our types is a message on
+ * the wrong channel (counted as foreign); anything else that does not decode to the byte
+ * (garbage, truncation, trailing bytes) is damage. @return 1 when @p m holds it. */
+static int force_decoded(struct sim *s, const lcm_recv_buf_t *rbuf, pendulum_force_cmd_t *m)
+{
+    const int n = pendulum_force_cmd_t_decode(rbuf->data, 0, (int)rbuf->data_size, m);
+    if (n >= 0 && (uint32_t)n == rbuf->data_size) {
+        return 1;
+    }
+    const int64_t h = n < 0 && rbuf->data_size >= 8 ? be64(rbuf->data) : 0;
+    if (h != 0 && (h == __pendulum_q8_sample_t_get_hash() ||
+                   h == __pendulum_plant_truth_t_get_hash() ||
+                   h == __pendulum_ctrl_status_t_get_hash() ||
+                   h == __pendulum_drive_status_t_get_hash())) {
+        s->n.foreign++;
+    } else {
+        s->n.malformed++;
+    }
+    return 0;
+}
+
+/* Who moves the plant goes into the log: once per commander taken up, and at the first command
+ * of another source (the rest are counted: --summary, SIGUSR1). */
+static void tell_commander(struct sim *s, enum sender_verdict v, int64_t source_id)
+{
+    const struct cmdr_follow *f = &s->commander.follow;
+    if (v == SENDER_OURS && f->switches != s->told_switches) {
+        fprintf(stderr, PROG ": following the commands of source %016" PRIx64 "\n",
+                (uint64_t)f->id);
+        s->told_switches = f->switches;
+    }
+    if (v == SENDER_FOREIGN && f->foreign == 1) {
+        fprintf(stderr, PROG ": ignoring the commands of source %016" PRIx64
+                        ", not the commander %016" PRIx64 "\n",
+                (uint64_t)source_id, (uint64_t)f->id);
+    }
+}
+
 static void on_force(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
 {
     struct sim *s = user;
     pendulum_force_cmd_t m;
     (void)channel;
-
-    const int n = pendulum_force_cmd_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m);
-    if (n < 0) {
-        /* The fingerprint of another of our types is a message on the wrong channel; anything
-         * else (garbage, truncation) is damage. */
-        const int64_t h = rbuf->data_size >= 8 ? be64(rbuf->data) : 0;
-        if (h != 0 && (h == __pendulum_q8_sample_t_get_hash() ||
-                       h == __pendulum_plant_truth_t_get_hash() ||
-                       h == __pendulum_ctrl_status_t_get_hash() ||
-                       h == __pendulum_drive_status_t_get_hash())) {
-            s->n.foreign++;
-        } else {
-            s->n.malformed++;
-        }
+    if (!force_decoded(s, rbuf, &m)) {
         return;
     }
-    if ((uint32_t)n != rbuf->data_size) {
-        s->n.malformed++;
-        return;
-    }
-    if (!auth_verify(&s->key, rbuf->data, rbuf->data_size)) {
-        s->n.forged++;
-        return;
-    }
-    /* One commander: the others' commands are counted (commander.foreign, .replayed), never
-     * applied, and do not answer a lockstep sample. */
-    const enum cmdr_verdict v =
-        cmdr_follow_check_sent(&s->commander, m.source_id, m.source_start, m.seq, m.utime,
-                               os_mono_ns());
-    if (v == CMDR_OURS && s->commander.switches != s->told_switches) {
-        /* Once per commander taken up: who moves the plant is in the log. */
-        fprintf(stderr, PROG ": following the commands of source %016" PRIx64 "\n",
-                (uint64_t)s->commander.id);
-        s->told_switches = s->commander.switches;
-    }
-    if (v == CMDR_FOREIGN && s->commander.foreign == 1) {
-        /* The first of another source's commands; the rest are counted (--summary, SIGUSR1). */
-        fprintf(stderr, PROG ": ignoring the commands of source %016" PRIx64
-                        ", not the commander %016" PRIx64 "\n",
-                (uint64_t)m.source_id, (uint64_t)s->commander.id);
-    }
-    if (v != CMDR_OURS) {
+    /* One commander: the others' commands are counted, never applied, and do not answer a
+     * lockstep sample. */
+    const enum sender_verdict v = sender_check(&s->commander, rbuf->data, rbuf->data_size,
+                                               &SENDER_STAMP(m), os_mono_ns());
+    tell_commander(s, v, m.source_id);
+    if (v != SENDER_OURS) {
         return;
     }
     if (!isfinite(m.force)) {
@@ -590,11 +596,12 @@ static int bus_setup(struct sim *s, struct cfg_error *e)
         bus_cfg_key_fail(&s->cfgt, s->cfg.key_file, &s->key, e) != 0) {
         return -1;
     }
-    /* With a key, counters must advance: a replayed command is counted and ignored. */
-    cmdr_follow_init(&s->commander, fixed, s->cfg.bus_quiet, s->key.on);
-    /* With a key, nothing sent before this start (a recording of an earlier run) is followed. */
-    if (s->key.on)
-        cmdr_follow_window(&s->commander, os_wall_us(), s->cfg.replay_window);
+    const struct sender_policy commander = {.key = &s->key, .fixed_id = fixed,
+                                            .quiet_s = s->cfg.bus_quiet,
+                                            .window_s = s->cfg.replay_window,
+                                            .self_start_us = os_wall_us(),
+                                            .follow_unsigned = 1};
+    sender_guard_init(&s->commander, &commander);
     s->told_switches = -1;
     return 0;
 }
@@ -689,11 +696,11 @@ static int write_summary(const struct sim *s, int status)
         {"amp_saturated", s->pl.count.amp_saturated},
         /* One commander: the source followed (0: none yet), commands of other sources, times
          * another was taken up after a quiet bus; with authentication, the refused ones. */
-        {"commander_id", s->commander.id},
-        {"commands_foreign", s->commander.foreign},
-        {"commander_switches", s->commander.switches},
-        {"commands_forged", n->forged},
-        {"commands_replayed", s->commander.replayed},
+        {"commander_id", s->commander.follow.id},
+        {"commands_foreign", s->commander.follow.foreign},
+        {"commander_switches", s->commander.follow.switches},
+        {"commands_forged", s->commander.forged},
+        {"commands_replayed", s->commander.follow.replayed},
         {"rx_datagrams", lcm_rx_counters(&s->rx)->datagrams},
         {"rx_oversized", lcm_rx_counters(&s->rx)->oversized},
         {"rx_not_lcm", lcm_rx_counters(&s->rx)->not_lcm},

@@ -24,6 +24,7 @@
 #include "pendulum/opcmd.h"
 #include "pendulum/opts.h"
 #include "pendulum/os.h"
+#include "pendulum/sender.h"
 #include "pendulum_drive_status_t.h"
 #include "pendulum_force_cmd_t.h"
 #include "pendulum_operator_cmd_t.h"
@@ -46,9 +47,9 @@ struct canbridge {
     int warned_no_can;
     int64_t next_link_check_ns, next_pub_ns, next_wd_ns, wd_period_ns;
     int64_t seq, forces_bad;
-    /* One commander: the controller followed, the others' commands counted and ignored. */
-    struct cmdr_follow commander;
-    int64_t forces_forged;
+    /* One commander: the controller followed, the others' and the forged commands counted and
+     * ignored (sender.h). */
+    struct sender_guard commander;
     /* Operator commands (a FAULT_RESET): who may give one. */
     struct opcmd_guard operators;
     /* Who this bridge is on PENDULUM_DRIVE: a random id and its start. */
@@ -180,13 +181,9 @@ static void on_force(const lcm_recv_buf_t *rbuf, const char *channel, void *user
         cb->forces_bad++;
         return;
     }
-    if (!auth_verify(&cb->s->key, rbuf->data, rbuf->data_size)) {
-        cb->forces_forged++;
-        return;
-    }
     const int64_t now = os_mono_ns();
-    if (cmdr_follow_check_sent(&cb->commander, m.source_id, m.source_start, m.seq, m.utime, now) !=
-        CMDR_OURS) {
+    if (sender_check(&cb->commander, rbuf->data, rbuf->data_size, &SENDER_STAMP(m), now) !=
+        SENDER_OURS) {
         /* Not even a SYNC: another source's command does not reach the CAN bus at all. The
          * count goes out with the next periodic PENDULUM_DRIVE. */
         return;
@@ -268,10 +265,10 @@ static void drive_counters(const struct canbridge *cb, pendulum_drive_status_t *
     m->error_frames = b->error_frames;
     m->emcy_count = b->emcy_count;
     m->recoveries = b->recoveries;
-    m->commander_id = cb->commander.id;
-    m->commands_foreign = cb->commander.foreign;
-    m->commands_forged = cb->forces_forged;
-    m->commands_replayed = cb->commander.replayed;
+    m->commander_id = cb->commander.follow.id;
+    m->commands_foreign = cb->commander.follow.foreign;
+    m->commands_forged = cb->commander.forged;
+    m->commands_replayed = cb->commander.follow.replayed;
     m->resets = b->resets;
     m->warnings = b->warnings;
     m->intrusions = b->intrusions;
@@ -438,9 +435,12 @@ static int canbridge_init(struct canbridge *cb, const struct canbridge_settings 
     lcm_rx_subscribe_unchecked(&cb->rx, "PENDULUM_FORCE", MSG_FORCE_CMD, on_force, cb);
     lcm_rx_subscribe(&cb->rx, "PENDULUM_OPERATOR", MSG_OPERATOR_CMD, on_operator, cb);
     opcmd_guard_init(&cb->operators, &s->key, s->replay_window);
-    cmdr_follow_init(&cb->commander, s->commander_id, s->bus_quiet, s->key.on);
-    if (s->key.on)
-        cmdr_follow_window(&cb->commander, os_wall_us(), s->replay_window);
+    const struct sender_policy commander = {.key = &s->key, .fixed_id = s->commander_id,
+                                            .quiet_s = s->bus_quiet,
+                                            .window_s = s->replay_window,
+                                            .self_start_us = os_wall_us(),
+                                            .follow_unsigned = 1};
+    sender_guard_init(&cb->commander, &commander);
     const int64_t now = os_mono_ns();
     bridge_init(&cb->b, &s->b, now);
     cb->wd_period_ns = os_watchdog_ns() / 2;

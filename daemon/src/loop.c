@@ -20,6 +20,7 @@
 #include "pendulum/lcm_rx.h"
 #include "pendulum/os.h"
 #include "pendulum/q8.h"
+#include "pendulum/sender.h"
 #include "phase.h"
 #include "plausible.h"
 #include "planner.h"
@@ -122,7 +123,7 @@ struct loop {
 
     /* One commander: the others on PENDULUM_FORCE; with authentication, the card followed. */
     struct cmdr_rivals rivals;
-    struct cmdr_follow card;
+    struct sender_guard card;
     struct rusage ru0;
     int64_t alloc0;
 };
@@ -165,30 +166,25 @@ static int64_t align_deadline(struct loop *l, int64_t next, int64_t now)
 }
 
 /* With authentication on, a sample counts only with the card's MAC and a counter that advances
- * (a card powered up again is a new source, started later). Off: every sample is trusted. */
+ * (a card powered up again is a new source, started later); lockstep's copy of the newest
+ * sample (on_q8 answers it once more) changes nothing. Off: every sample is trusted. */
 static int sample_trusted(struct loop *l, const lcm_recv_buf_t *rbuf,
                           const pendulum_q8_sample_t *m)
 {
-    const struct auth_key *k = &l->s->key;
-    if (!k->on) {
+    switch (sender_check(&l->card, rbuf->data, rbuf->data_size, &SENDER_STAMP(*m),
+                         os_mono_ns())) {
+    case SENDER_OURS:
+    case SENDER_AGAIN:
         return 1;
-    }
-    if (!auth_verify(k, rbuf->data, rbuf->data_size)) {
+    case SENDER_FORGED:
         l->snap.cmdr.msgs_forged++;
         return 0;
+    case SENDER_FOREIGN:
+    case SENDER_REPLAYED:
+        break;
     }
-    const struct cmdr_follow *c = &l->card;
-    if (c->have && m->source_id == c->id && m->source_start == c->start && m->seq == c->last_seq) {
-        /* The newest sample again: lockstep re-sends the sample it waits on (on_q8 answers it
-         * once more); a copy of it changes nothing. */
-        return 1;
-    }
-    if (cmdr_follow_check_sent(&l->card, m->source_id, m->source_start, m->seq, m->utime,
-                               os_mono_ns()) != CMDR_OURS) {
-        l->snap.cmdr.msgs_replayed++;
-        return 0;
-    }
-    return 1;
+    l->snap.cmdr.msgs_replayed++;
+    return 0;
 }
 
 static void on_q8(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
@@ -311,10 +307,9 @@ struct loop *loop_init(const struct daemon_settings *s, struct loop_shared *sh, 
     l->snap.cmdr.source_id = id;
     l->snap.cmdr.source_start = os_wall_us();
     cmdr_rivals_init(&l->rivals, id, l->snap.cmdr.source_start, s->commander_timeout);
-    cmdr_follow_init(&l->card, 0, s->commander_timeout, 1);
-    /* With a key, no sample sent before this start (a recording) is believed. */
-    if (s->key.on)
-        cmdr_follow_window(&l->card, l->snap.cmdr.source_start, s->replay_window);
+    const struct sender_policy card = {.key = &s->key, .quiet_s = s->commander_timeout,
+        .window_s = s->replay_window, .self_start_us = l->snap.cmdr.source_start, .newest_again = 1};
+    sender_guard_init(&l->card, &card);
     /* The status side may publish before the first period: with who we are, already. */
     snapshot_write(&sh->snap, &l->snap);
     settings_sup_config(s, &l->supc);

@@ -7,11 +7,11 @@
 #include <sys/eventfd.h>
 #include <unistd.h>
 
-#include "pendulum/auth.h"
 #include "pendulum/commander.h"
 #include "pendulum/msg_guard.h"
 #include "pendulum/opcmd.h"
 #include "pendulum/os.h"
+#include "pendulum/sender.h"
 #include "pendulum/summary.h"
 #include "pendulum_ctrl_status_t.h"
 #include "pendulum_ctrl_event_t.h"
@@ -41,34 +41,44 @@ static int64_t arrival_ns(const lcm_recv_buf_t *rbuf)
 }
 
 /* PENDULUM_DRIVE (lcm_rx checked it against msg_layouts first): with a key, only the signed
- * status of the one bridge followed (the first heard after a quiet bus) counts. */
+ * status of the one bridge followed (the first heard after a quiet bus) counts. @return 1
+ * when @p m, decoded, is to be taken; else the refusal is counted and @p m cleaned up. */
+static int drive_taken(struct status *st, const lcm_recv_buf_t *rbuf, pendulum_drive_status_t *m)
+{
+    if (pendulum_drive_status_t_decode(rbuf->data, 0, (int)rbuf->data_size, m) < 0) {
+        /* The generated decoder leaves a string it has read behind when a later field fails. */
+        pendulum_drive_status_t_decode_cleanup(m);
+        atomic_fetch_add(&st->sh->drive_malformed, 1);
+        return 0;
+    }
+    atomic_long *refused = NULL;
+    switch (sender_check(&st->bridge, rbuf->data, rbuf->data_size, &SENDER_STAMP(*m),
+                         os_mono_ns())) {
+    case SENDER_OURS:
+    case SENDER_AGAIN:
+        return 1;
+    case SENDER_FORGED:
+        refused = &st->sh->drive_forged;
+        break;
+    case SENDER_FOREIGN:
+        refused = &st->sh->drive_foreign;
+        break;
+    case SENDER_REPLAYED:
+        refused = &st->sh->drive_replayed;
+        break;
+    }
+    atomic_fetch_add(refused, 1);
+    pendulum_drive_status_t_decode_cleanup(m);
+    return 0;
+}
+
 static void on_drive(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
 {
     struct status *st = user;
     pendulum_drive_status_t m;
     (void)channel;
     memset(&m, 0, sizeof m);
-    if (!auth_verify(&st->s->key, rbuf->data, rbuf->data_size)) {
-        atomic_fetch_add(&st->sh->drive_forged, 1);
-        return;
-    }
-    if (pendulum_drive_status_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) < 0) {
-        /* The generated decoder leaves a string it has read behind when a later field fails. */
-        pendulum_drive_status_t_decode_cleanup(&m);
-        atomic_fetch_add(&st->sh->drive_malformed, 1);
-        return;
-    }
-    switch (cmdr_follow_check_sent(&st->bridge, m.source_id, m.source_start, m.seq, m.utime,
-                                   os_mono_ns())) {
-    case CMDR_OURS:
-        break;
-    case CMDR_FOREIGN:
-        atomic_fetch_add(&st->sh->drive_foreign, 1);
-        pendulum_drive_status_t_decode_cleanup(&m);
-        return;
-    case CMDR_REPLAYED:
-        atomic_fetch_add(&st->sh->drive_replayed, 1);
-        pendulum_drive_status_t_decode_cleanup(&m);
+    if (!drive_taken(st, rbuf, &m)) {
         return;
     }
     struct drive_view v = {
@@ -206,9 +216,10 @@ int status_init(struct status *st, const struct daemon_settings *s, struct loop_
     lcm_rx_subscribe(&st->rx, "PENDULUM_DRIVE", MSG_DRIVE_STATUS, on_drive, st);
     lcm_rx_subscribe(&st->rx, "PENDULUM_OPERATOR", MSG_OPERATOR_CMD, on_operator, st);
     /* One bridge: the first heard after a quiet bus; with a key its counter must advance. */
-    cmdr_follow_init(&st->bridge, 0, s->commander_timeout, s->key.on);
-    if (s->key.on)
-        cmdr_follow_window(&st->bridge, os_wall_us(), s->replay_window);
+    const struct sender_policy bridge = {.key = &s->key, .quiet_s = s->commander_timeout,
+                                         .window_s = s->replay_window,
+                                         .self_start_us = os_wall_us(), .follow_unsigned = 1};
+    sender_guard_init(&st->bridge, &bridge);
     opcmd_guard_init(&st->operators, &s->key, s->replay_window);
     return 0;
 }

@@ -14,6 +14,7 @@
 #include "pendulum/lcm_rx.h"
 #include "pendulum/opcmd.h"
 #include "pendulum/quantile.h"
+#include "pendulum/sender.h"
 #include "settings.h"
 #include "shared.h"
 
@@ -43,7 +44,7 @@ struct status {
     int told_role;               /* the commander role and other source last logged */
     int64_t told_other;
     int cpu_latency_held_us;     /* the PM QoS request main() holds, -1: none */
-    struct cmdr_follow bridge;   /* the CAN bridge followed on PENDULUM_DRIVE */
+    struct sender_guard bridge;  /* the CAN bridge followed on PENDULUM_DRIVE */
     struct opcmd_guard operators;/* who may give an operator command */
 };
 
