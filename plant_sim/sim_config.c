@@ -6,6 +6,7 @@
 #include "plant.h"
 #include "pendulum/bus_config.h"
 #include "pendulum/model_config.h"
+#include "pendulum/q8_config.h"
 
 #define S struct sim_config
 
@@ -57,24 +58,13 @@ static const struct cfg_key keys[] = {
     CFG_D(S, track_margin, "track", "margin", "0.05", 0, 1, "m",
           "usable track end to the hard end stop"),
 
-    CFG_I(S, q8.counter_bits, "q8", "counter_bits", "24", 8, 31, "bits",
-          "encoder counter width (counters wrap)"),
-    CFG_D(S, q8.cart_m_per_count, "q8", "cart_m_per_count", "22.75e-6", 1e-9, 0.01, "m",
-          "cart travel per encoder count"),
-    CFG_I(S, q8.pend_counts_per_rev, "q8", "pend_counts_per_rev", "4096", 4, 1 << 24, "counts",
-          "pendulum encoder counts per revolution"),
+    Q8_CFG_ENCODER_KEYS(S, q8, "q8"),
     CFG_D(S, enc_phase, "q8", "enc_phase", "0.5", 0, 0.999999, "counts",
           "fraction of a count at which the power-on position sits (floor quantisation)"),
     CFG_E(S, pend_zero, "q8", "pend_zero", "hanging", pend_zero_names,
           "pendulum counter zero: hanging (powered on hanging, then moved to sim.x0_q2) or "
           "start (powered on at sim.x0_q2, wherever that is)"),
-    CFG_I(S, q8.dac_bits, "q8", "dac_bits", "16", 2, 24, "bits", "analog output resolution"),
-    CFG_D(S, q8.dac_volts_max, "q8", "dac_volts_max", "10", 0.1, 100, "V",
-          "analog output range, +-"),
-    CFG_D(S, q8.amp_newton_per_volt, "q8", "amp_newton_per_volt", "5", 0.01, 1000, "N/V",
-          "drive amplifier gain"),
-    CFG_D(S, q8.amp_force_max, "q8", "amp_force_max", "45", 0.1, 10000, "N",
-          "drive amplifier saturation, +-"),
+    Q8_CFG_OUTPUT_KEYS(S, q8, "q8"),
 
     CFG_E(S, drive, "drive", "source", "lcm", drive_names,
           "where the force comes from: lcm (PENDULUM_FORCE, as the Q8 analog output) or can"),
@@ -160,8 +150,10 @@ const struct cfg_key *sim_config_keys(size_t *n)
 int sim_config_init(struct cfg *c, struct sim_config *s, struct cfg_error *e)
 {
     size_t n;
-    /* The [plant] rows take the library's defaults (the paper's Table 2). */
+    /* The [plant] and [q8] rows take the libraries' defaults (the paper's Table 2, the rig's
+     * card). */
     model_params_default(&s->plant);
+    q8_config_default(&s->q8);
     const struct cfg_key *k = sim_config_keys(&n);
     return cfg_init(c, k, n, s, e);
 }

@@ -529,6 +529,31 @@ int cfg_is_set(const struct cfg *c, const char *section, const char *key)
     return find_key(c, section, key, &idx) && c->origin[idx].file != NULL;
 }
 
+const char *cfg_check_ranges(const struct cfg_key *keys, size_t n, const void *target, char *why,
+                             size_t whylen)
+{
+    for (size_t i = 0; i < n; i++) {
+        const struct cfg_key *k = &keys[i];
+        const char *slot = (const char *)target + k->offset;
+        double v;
+        int iv;
+        if (k->type == CFG_DOUBLE) {
+            memcpy(&v, slot, sizeof v);
+        } else if (k->type == CFG_INT) {
+            memcpy(&iv, slot, sizeof iv);
+            v = iv;
+        } else {
+            continue;
+        }
+        if (!(v >= k->min && v <= k->max)) {
+            snprintf(why, whylen, "%s must be in [%g, %g]%s%s", k->key, k->min, k->max,
+                     k->unit[0] ? " " : "", k->unit);
+            return k->key;
+        }
+    }
+    return NULL;
+}
+
 void cfg_error_print(FILE *f, const char *prog, const struct cfg_error *e)
 {
     fprintf(f, "%s: %s: %s\n", prog, e->where, e->msg);

@@ -1,8 +1,9 @@
 #include "pendulum/q8.h"
 
+#include <stdio.h>
 #include <string.h>
 
-#include "pendulum/config.h"
+#include "pendulum/q8_config.h"
 
 #include <math.h>
 #include <stddef.h>
@@ -19,35 +20,32 @@ void q8_config_default(struct q8_config *c)
     c->amp_force_max = 45.0;
 }
 
+/* The rows both programs' tables embed (q8_config.h), over a struct q8_config alone. */
+struct q8_alone {
+    struct q8_config q8;
+};
+static const struct cfg_key q8_rows[] = {
+    Q8_CFG_ENCODER_KEYS(struct q8_alone, q8, "q8"),
+    Q8_CFG_OUTPUT_KEYS(struct q8_alone, q8, "q8"),
+};
+
 /* The first setting that is wrong: its key in @p key, the reason returned. */
 const char *q8_config_check_key(const struct q8_config *c, const char **key)
 {
-    const char *bad = NULL, *why = NULL;
-    if (c->counter_bits < 8 || c->counter_bits > 31) {
-        bad = "counter_bits", why = "counter_bits must be in [8, 31]";
-    } else if (!(c->cart_m_per_count > 0.0) || !isfinite(c->cart_m_per_count)) {
-        bad = "cart_m_per_count", why = "cart_m_per_count must be positive";
-    } else if (c->pend_counts_per_rev < 4) {
-        bad = "pend_counts_per_rev", why = "pend_counts_per_rev must be at least 4";
-    } else if ((int64_t)c->pend_counts_per_rev > ((int64_t)1 << (c->counter_bits - 1))) {
+    static _Thread_local char why[160];
+    const char *bad = cfg_check_ranges(q8_rows, sizeof q8_rows / sizeof q8_rows[0], c, why,
+                                       sizeof why);
+    if (!bad && (int64_t)c->pend_counts_per_rev > ((int64_t)1 << (c->counter_bits - 1))) {
         /* q8_unwrap_step takes the shortest way round the counter: only a counter that holds two
          * revolutions tells every move of up to half a turn either way, whatever a gap lasted. */
-        bad = "counter_bits", why = "counter_bits is too small for pend_counts_per_rev: the counter "
-                                    "must hold two revolutions (2^counter_bits >= 2 "
-                                    "pend_counts_per_rev)";
-    } else if (c->dac_bits < 2 || c->dac_bits > 24) {
-        bad = "dac_bits", why = "dac_bits must be in [2, 24]";
-    } else if (!(c->dac_volts_max > 0.0) || !isfinite(c->dac_volts_max)) {
-        bad = "dac_volts_max", why = "dac_volts_max must be positive";
-    } else if (!(c->amp_newton_per_volt > 0.0) || !isfinite(c->amp_newton_per_volt)) {
-        bad = "amp_newton_per_volt", why = "amp_newton_per_volt must be positive";
-    } else if (!(c->amp_force_max > 0.0) || !isfinite(c->amp_force_max)) {
-        bad = "amp_force_max", why = "amp_force_max must be positive";
+        bad = "counter_bits";
+        snprintf(why, sizeof why, "counter_bits is too small for pend_counts_per_rev: the "
+                 "counter must hold two revolutions (2^counter_bits >= 2 pend_counts_per_rev)");
     }
     if (key && bad) {
         *key = bad;
     }
-    return why;
+    return bad ? why : NULL;
 }
 
 int q8_config_check_cfg(const struct cfg *c, const struct q8_config *q8, struct cfg_error *e)

@@ -2,6 +2,7 @@
 
 #include "pendulum/bus_config.h"
 #include "pendulum/model_config.h"
+#include "pendulum/q8_config.h"
 #include "pendulum/os.h"
 
 #include <math.h>
@@ -154,11 +155,7 @@ static const struct cfg_key keys[] = {
     CFG_D(S, est.meas_std_q2, "estimator", "pend_std", NULL, 1e-6, 1, "rad",
           "rod angle noise (at least; more is learned from the samples)"),
 
-    CFG_I(S, q8.counter_bits, "q8", "counter_bits", "24", 8, 31, "bits", "encoder counter width"),
-    CFG_D(S, q8.cart_m_per_count, "q8", "cart_m_per_count", "22.75e-6", 1e-9, 1e-2, "m",
-          "cart encoder resolution"),
-    CFG_I(S, q8.pend_counts_per_rev, "q8", "pend_counts_per_rev", "4096", 16, 1 << 24, "counts",
-          "pendulum encoder counts per revolution"),
+    Q8_CFG_ENCODER_KEYS(S, q8, "q8"),
 };
 
 static const size_t n_keys = sizeof keys / sizeof keys[0];

@@ -6,6 +6,7 @@
 
 extern "C" {
 #include "pendulum/q8.h"
+#include "pendulum/q8_config.h"
 }
 
 namespace {
@@ -49,6 +50,43 @@ TEST_F(Q8, CheckRejectsNonsense)
     EXPECT_EQ(q8_config_check(&b), nullptr);
     b.counter_bits = 12;
     EXPECT_NE(q8_config_check(&b), nullptr);
+}
+
+// The library's check holds a struct to the rows both programs' tables embed: each row's
+// range, its ends in, one step beyond them out and named.
+struct Q8Alone {
+    q8_config q8;
+};
+
+TEST_F(Q8, CheckIsTheRowsRanges)
+{
+    const cfg_key rows[] = {Q8_CFG_ENCODER_KEYS(Q8Alone, q8, "q8"),
+                            Q8_CFG_OUTPUT_KEYS(Q8Alone, q8, "q8")};
+    for (const cfg_key &k : rows) {
+        const double step = k.type == CFG_INT ? 1.0 : 1e-6 * std::fabs(k.min) + 1e-12;
+        const double ends[4][2] = {{k.min, 1}, {k.max, 1}, {k.min - step, 0},
+                                   {k.max + (k.type == CFG_INT ? 1.0 : 1e-6 * k.max), 0}};
+        for (const auto &e : ends) {
+            Q8Alone t{c};
+            // A counter wide enough for any resolution, a resolution any counter holds.
+            t.q8.counter_bits = 31;
+            t.q8.pend_counts_per_rev = 4;
+            char *slot = reinterpret_cast<char *>(&t) + k.offset;
+            if (k.type == CFG_INT) {
+                *reinterpret_cast<int *>(slot) = static_cast<int>(e[0]);
+            } else {
+                *reinterpret_cast<double *>(slot) = e[0];
+            }
+            const char *key = nullptr;
+            const char *why = q8_config_check_key(&t.q8, &key);
+            if (e[1] != 0) {
+                EXPECT_EQ(why, nullptr) << k.key << " = " << e[0] << ": " << why;
+            } else {
+                ASSERT_NE(why, nullptr) << k.key << " = " << e[0];
+                EXPECT_STREQ(key, k.key) << why;
+            }
+        }
+    }
 }
 
 TEST_F(Q8, CountsWrapLikeA24BitCounter)

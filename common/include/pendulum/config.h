@@ -112,6 +112,15 @@ int cfg_fail(const struct cfg *c, const char *section, const char *key, struct c
 int cfg_is_set(const struct cfg *c, const char *section, const char *key);
 
 /**
+ * A library's check of a struct that @p n rows describe, made without a file (its own rows,
+ * built with the macros above on a struct that holds it first): the first row whose value in
+ * @p target is outside its [min, max] (CFG_DOUBLE: or not finite). Other types pass.
+ * @return that row's key, with "KEY must be in [MIN, MAX] UNIT" in @p why; NULL when none is.
+ */
+const char *cfg_check_ranges(const struct cfg_key *keys, size_t n, const void *target, char *why,
+                             size_t whylen);
+
+/**
  * An LCM URL as liblcm 1.5.3 would take it, checked without opening anything (a file:// URL
  * would create its file): "" (liblcm's default), udpm://[a.b.c.d[:port]][?ttl=N&recv_buf_size=B]
  * with a multicast address, mpudpm://, file://PATH[?mode=r|w|a...], memq://, tcpq://.

@@ -37,8 +37,9 @@ struct q8_config {
 /** The PS600 rig: 24-bit counters, 22.75 um and 4096 counts/rev, 16-bit +-10 V, 5 N/V, 45 N. */
 void q8_config_default(struct q8_config *c);
 
-/** @return NULL when @p c is usable, else a static string naming what is wrong. Besides each
- *  member's range: 2^counter_bits >= 2 pend_counts_per_rev (the unwrap's half-turn). */
+/** @return NULL when @p c is usable, else why not (in a buffer of this thread's, good until its
+ *  next call). Each member in the range of its row (q8_config.h), and 2^counter_bits >= 2
+ *  pend_counts_per_rev (the unwrap's half-turn). */
 const char *q8_config_check(const struct q8_config *c);
 
 /** q8_config_check, naming the key of [q8] that is wrong in @p key. */
