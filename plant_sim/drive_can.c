@@ -12,9 +12,7 @@ void dcan_config_default(struct dcan_config *c)
     c->hb_ms = 100;
     c->watchdog_ms = 20;
     c->current_lag = 0.0005;
-    c->scale.rated_torque = 0.5;
-    c->scale.force_per_torque = 100.0;
-    c->scale.max_permille = 900;
+    co_scale_default(&c->scale);
 }
 
 static void queue(struct dcan *d, const struct co_frame *f)

@@ -5,6 +5,7 @@
 
 #include "plant.h"
 #include "pendulum/bus_config.h"
+#include "pendulum/canopen_config.h"
 #include "pendulum/model_config.h"
 #include "pendulum/q8_config.h"
 
@@ -72,19 +73,14 @@ static const struct cfg_key keys[] = {
           "real time: a command is held at most this long, then zero force"),
     CFG_S(S, can_interface, "can", "interface", "vcan0",
           "drive.source = can: the SocketCAN interface of the emulated drive"),
-    CFG_I(S, can.node, "can", "node", "1", 1, 127, "", "the emulated drive's node id"),
-    CFG_I(S, can.hb_ms, "can", "heartbeat_ms", "100", 0, 60000, "ms",
+    CFG_I(S, can.node, "can", "node", NULL, 1, 127, "", "the emulated drive's node id"),
+    CFG_I(S, can.hb_ms, "can", "heartbeat_ms", NULL, 0, 60000, "ms",
           "heartbeat period at power-on (0x1017; the bridge writes its own)"),
-    CFG_I(S, can.watchdog_ms, "can", "watchdog_ms", "20", 0, 60000, "ms",
+    CFG_I(S, can.watchdog_ms, "can", "watchdog_ms", NULL, 0, 60000, "ms",
           "RPDO timeout at power-on (0x2003; the bridge writes its own): quick stop, EMCY"),
-    CFG_D(S, can.current_lag, "can", "current_lag", "0.0005", 0, 1, "s",
+    CFG_D(S, can.current_lag, "can", "current_lag", NULL, 0, 1, "s",
           "time constant of the drive's current loop (first order; 0: none)"),
-    CFG_D(S, can.scale.rated_torque, "can", "rated_torque", "0.5", 1e-6, 1e6, "N m",
-          "the motor's rated torque (0x6076): what 1000 per mille means"),
-    CFG_D(S, can.scale.force_per_torque, "can", "force_per_torque", "100", 1e-6, 1e6, "N/(N m)",
-          "cart force per unit motor torque (1 / pulley radius)"),
-    CFG_I(S, can.scale.max_permille, "can", "max_torque", "900", 1, 32767, "per mille",
-          "torque limit at power-on (0x6072)"),
+    CO_SCALE_CFG_KEYS(S, can.scale, "can", "torque limit at power-on (0x6072)"),
 
     CFG_D(S, lockstep_republish, "lockstep", "republish", "0.1", 0.001, 10, "s",
           "re-send the awaited sample after this long without an answer (wall clock)"),
@@ -150,10 +146,11 @@ const struct cfg_key *sim_config_keys(size_t *n)
 int sim_config_init(struct cfg *c, struct sim_config *s, struct cfg_error *e)
 {
     size_t n;
-    /* The [plant] and [q8] rows take the libraries' defaults (the paper's Table 2, the rig's
-     * card). */
+    /* The [plant], [q8] and [can] rows take the libraries' defaults (the paper's Table 2, the
+     * rig's card and drive). */
     model_params_default(&s->plant);
     q8_config_default(&s->q8);
+    dcan_config_default(&s->can);
     const struct cfg_key *k = sim_config_keys(&n);
     return cfg_init(c, k, n, s, e);
 }

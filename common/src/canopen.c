@@ -2,7 +2,10 @@
 #include "pendulum/canopen.h"
 
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
+
+#include "pendulum/canopen_config.h"
 
 const uint32_t co_rpdo1_map[CO_RPDO1_NMAP] = {
     CO_MAP(CO_OD_CONTROLWORD, 0, 16),
@@ -300,15 +303,26 @@ enum co_status co_tpdo1_decode(const struct co_frame *f, int node, struct co_tpd
     return CO_OK;
 }
 
+void co_scale_default(struct co_scale *s)
+{
+    s->rated_torque = 0.5;
+    s->force_per_torque = 100.0;
+    s->max_permille = 900;
+}
+
+/* The rows both programs' tables embed (canopen_config.h), over a struct co_scale alone. */
+struct scale_alone {
+    struct co_scale scale;
+};
+static const struct cfg_key scale_rows[] = {
+    CO_SCALE_CFG_KEYS(struct scale_alone, scale, "drive", "torque limit"),
+};
+
 const char *co_scale_check(const struct co_scale *s)
 {
-    if (!(s->rated_torque > 0.0) || !isfinite(s->rated_torque))
-        return "rated torque must be positive and finite";
-    if (!(s->force_per_torque > 0.0) || !isfinite(s->force_per_torque))
-        return "force per torque must be positive and finite";
-    if (s->max_permille < 1 || s->max_permille > 32767)
-        return "torque limit must be in 1..32767 per mille";
-    return NULL;
+    static _Thread_local char why[128];
+    const size_t n = sizeof scale_rows / sizeof scale_rows[0];
+    return cfg_check_ranges(scale_rows, n, s, why, sizeof why) ? why : NULL;
 }
 
 double co_permille_to_force(const struct co_scale *s, int permille)

@@ -34,9 +34,7 @@ void bridge_config_default(struct bridge_config *c)
     c->readback_period = 1.0;
     c->intrusion_warn = 0;
     c->auto_reset = 0;
-    c->scale.rated_torque = 0.5;
-    c->scale.force_per_torque = 100.0;
-    c->scale.max_permille = 900;
+    co_scale_default(&c->scale);
 }
 
 const char *bridge_config_check(const struct bridge_config *c, const char **key)

@@ -153,6 +153,19 @@ TEST_F(Link, ConsumerHeartbeatLossStopsTheDrive)
     EXPECT_TRUE(hb_emcy);
 }
 
+// The bridge commands the torque with the scale the emulated drive has at power-on: the rig's
+// one default (co_scale_default), not two copies of it.
+TEST_F(Link, BothEndsStartFromTheRigsScale)
+{
+    co_scale rig;
+    co_scale_default(&rig);
+    for (const co_scale *s : {&bc.scale, &dc.scale}) {
+        EXPECT_EQ(s->rated_torque, rig.rated_torque);
+        EXPECT_EQ(s->force_per_torque, rig.force_per_torque);
+        EXPECT_EQ(s->max_permille, rig.max_permille);
+    }
+}
+
 TEST(DriveEmulator, CurrentLoopIsFirstOrder)
 {
     dcan_config c;

@@ -6,10 +6,12 @@
 #include <cstdint>
 #include <initializer_list>
 #include <limits>
+#include <string>
 #include <vector>
 
 extern "C" {
 #include "pendulum/canopen.h"
+#include "pendulum/canopen_config.h"
 }
 
 namespace {
@@ -288,6 +290,48 @@ TEST_F(Scale, ConfigCheck)
     EXPECT_NE(co_scale_check(&b), nullptr);
     b.max_permille = 0;
     EXPECT_NE(co_scale_check(&b), nullptr);
+}
+
+struct ScaleAlone {
+    co_scale scale;
+};
+
+// The rig's scale, the one default the bridge and the drive emulator both start from.
+TEST_F(Scale, DefaultIsTheRigAndPassesItsRows)
+{
+    co_scale d;
+    co_scale_default(&d);
+    EXPECT_DOUBLE_EQ(d.rated_torque, s.rated_torque);
+    EXPECT_DOUBLE_EQ(d.force_per_torque, s.force_per_torque);
+    EXPECT_EQ(d.max_permille, s.max_permille);
+    EXPECT_EQ(co_scale_check(&d), nullptr);
+}
+
+// The library's check holds a struct to the rows both programs' tables embed.
+TEST_F(Scale, CheckIsTheRowsRanges)
+{
+    const cfg_key rows[] = {CO_SCALE_CFG_KEYS(ScaleAlone, scale, "drive", "torque limit")};
+    for (const cfg_key &k : rows) {
+        const double step = k.type == CFG_INT ? 1.0 : 1e-3 * k.min;
+        const double up = k.type == CFG_INT ? 1.0 : 1e-3 * k.max;
+        const double ends[4][2] = {{k.min, 1}, {k.max, 1}, {k.min - step, 0}, {k.max + up, 0}};
+        for (const auto &e : ends) {
+            ScaleAlone t{s};
+            char *slot = reinterpret_cast<char *>(&t) + k.offset;
+            if (k.type == CFG_INT) {
+                *reinterpret_cast<int *>(slot) = static_cast<int>(e[0]);
+            } else {
+                *reinterpret_cast<double *>(slot) = e[0];
+            }
+            const char *why = co_scale_check(&t.scale);
+            if (e[1] != 0) {
+                EXPECT_EQ(why, nullptr) << k.key << " = " << e[0] << ": " << why;
+            } else {
+                ASSERT_NE(why, nullptr) << k.key << " = " << e[0];
+                EXPECT_NE(std::string(why).find(k.key), std::string::npos) << why;
+            }
+        }
+    }
 }
 
 TEST_F(Scale, BothWaysAndRounding)

@@ -208,11 +208,14 @@ enum co_status co_tpdo1_decode(const struct co_frame *f, int node, struct co_tpd
 
 /* ---- torque scaling (per mille of rated torque <-> cart force) ---- */
 struct co_scale {
-    double rated_torque;      /* the motor's rated torque (0x6076), N m, > 0 */
+    double rated_torque;      /* the motor's rated torque (0x6076), N m */
     double force_per_torque;  /* cart force per unit motor torque, N/(N m) (1/pulley radius) */
-    int max_permille;         /* torque limit 0x6072, per mille, 1..32767 */
+    int max_permille;         /* torque limit 0x6072, per mille */
 };
-/** @return NULL when usable, else a static string naming what is wrong. */
+/** The rig's: 0.5 N m rated, 100 N per N m (a 10 mm pulley), a limit of 900 per mille. */
+void co_scale_default(struct co_scale *s);
+/** @return NULL when each member is in the range of its row (canopen_config.h), else why not
+ *  (in a buffer of this thread's, good until its next call). */
 const char *co_scale_check(const struct co_scale *s);
 /** The cart force, N, of @p permille of rated torque (exact: no limit applied). */
 double co_permille_to_force(const struct co_scale *s, int permille);
