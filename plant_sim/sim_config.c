@@ -21,8 +21,7 @@ static const char *const pend_zero_names[] = {"hanging", "start", NULL};
 
 /* One row per key: the file, --set, --help and --check-config all read this table. */
 static const struct cfg_key keys[] = {
-    CFG_S(S, lcm_url, "lcm", "url", "",
-          "LCM URL (empty: liblcm's default, which honours $LCM_DEFAULT_URL)"),
+    BUS_CFG_LCM_URL(S),
     BUS_CFG_FOLLOW_KEYS(S),
     BUS_CFG_AUTH_KEY(S, "samples and force commands"),
     BUS_CFG_REPLAY_WINDOW(S),

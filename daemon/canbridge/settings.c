@@ -70,7 +70,7 @@ static const struct cfg_key keys[] = {
           "SCHED_FIFO priority (0: normal scheduling); below the daemon's loop"),
     CFG_B(S, lock_memory, "bridge", "lock_memory", "true", "mlockall at start"),
 
-    CFG_S(S, lcm_url, "lcm", "url", "", "LCM URL (empty: $LCM_DEFAULT_URL or liblcm's default)"),
+    BUS_CFG_LCM_URL(S),
     BUS_CFG_FOLLOW_KEYS(S),
     BUS_CFG_AUTH_KEY(S, "force commands, operator commands and PENDULUM_DRIVE"),
     BUS_CFG_REPLAY_WINDOW(S),

@@ -120,7 +120,7 @@ static const struct cfg_key keys[] = {
     CFG_I(S, status_priority, "status", "priority", "0", 0, 98, "",
           "SCHED_FIFO priority of the status side, below loop.priority (it reads PENDULUM_DRIVE "
           "for the loop's drive check: a rig with a drive sets it); 0: normal scheduling"),
-    CFG_S(S, lcm_url, "lcm", "url", "", "LCM URL (empty: $LCM_DEFAULT_URL or liblcm's default)"),
+    BUS_CFG_LCM_URL(S),
     CFG_D(S, commander_timeout, "bus", "commander_timeout", "0.5", 0.01, 60, "s",
           "another controller on PENDULUM_FORCE unheard this long is gone; while it is heard "
           "and started earlier, this one does not command (SAFE, FAULT_COMMANDER)"),

@@ -1,8 +1,9 @@
 /*
- * The configuration rows every program on the bus shares: [bus] commander and quiet for a
- * receiver that follows one commander (the plant simulator, the CAN bridge), [auth] key_file
- * for all three, and their checks after loading, reported against the line that set the key.
- * One home for their names, ranges and help, as model_config.h is for the model's.
+ * The configuration rows every program on the bus shares: [lcm] url, [bus] commander and
+ * quiet for a receiver that follows one commander (the plant simulator, the CAN bridge),
+ * [auth] key_file and replay_window for all three, and their checks after loading, reported
+ * against the line that set the key. One home for their names, ranges and help, as
+ * model_config.h is for the model's.
  */
 #ifndef PENDULUM_BUS_CONFIG_H
 #define PENDULUM_BUS_CONFIG_H
@@ -11,6 +12,10 @@
 
 #include "pendulum/auth.h"
 #include "pendulum/config.h"
+
+/* For member `lcm_url` (char[N]) of T: the bus every program is on. */
+#define BUS_CFG_LCM_URL(T)                                                                       \
+    CFG_S(T, lcm_url, "lcm", "url", "", "LCM URL (empty: $LCM_DEFAULT_URL or liblcm's default)")
 
 /* For members `commander` (char[24], a hex source id or "") and `bus_quiet` (double, s) of T. */
 #define BUS_CFG_FOLLOW_KEYS(T)                                                                   \
