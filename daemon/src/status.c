@@ -419,6 +419,8 @@ static void ctrl_control(const struct status *st, const struct loop_snapshot *sn
     memcpy(m->khat, snap->out.khat, sizeof m->khat);
     m->u_ff = snap->out.u_ff;
     m->u_fb = snap->out.u_fb;
+    m->dist_bias = snap->dist_bias;
+    m->dist_friction = snap->dist_friction;
     m->u = snap->have_output ? snap->out.u : 0.0;
     m->mpc_case = (int8_t)st->s->mpc_case;
     m->input_weight = st->s->lambda;
@@ -732,6 +734,9 @@ int status_write_summary(struct status *st, const char *path, int exit_status)
     summary_timing(&j, "sample_age_us", &st->age_run);
     summary_int(&j, "phase_locked", snap.phase_locked);
     summary_num(&j, "card_period", snap.card_period);
+    /* What the estimator learned of the cart (PENDULUM_CTRL's dist_bias, dist_friction). */
+    summary_num(&j, "dist_bias", snap.dist_bias);
+    summary_num(&j, "dist_friction", snap.dist_friction);
     summary_parts(&j, st);
     summary_end(&j);
     return summary_close(&j);
