@@ -5,7 +5,9 @@
 
 #include "plant.h"
 #include "pendulum/bus_config.h"
+#include "pendulum/canopen_config.h"
 #include "pendulum/model_config.h"
+#include "pendulum/q8_config.h"
 
 #define S struct sim_config
 
@@ -19,8 +21,7 @@ static const char *const pend_zero_names[] = {"hanging", "start", NULL};
 
 /* One row per key: the file, --set, --help and --check-config all read this table. */
 static const struct cfg_key keys[] = {
-    CFG_S(S, lcm_url, "lcm", "url", "",
-          "LCM URL (empty: liblcm's default, which honours $LCM_DEFAULT_URL)"),
+    BUS_CFG_LCM_URL(S),
     BUS_CFG_FOLLOW_KEYS(S),
     BUS_CFG_AUTH_KEY(S, "samples and force commands"),
     BUS_CFG_REPLAY_WINDOW(S),
@@ -60,24 +61,13 @@ static const struct cfg_key keys[] = {
     CFG_D(S, track_margin, "track", "margin", "0.05", 0, 1, "m",
           "usable track end to the hard end stop"),
 
-    CFG_I(S, q8.counter_bits, "q8", "counter_bits", "24", 8, 31, "bits",
-          "encoder counter width (counters wrap)"),
-    CFG_D(S, q8.cart_m_per_count, "q8", "cart_m_per_count", "22.75e-6", 1e-9, 0.01, "m",
-          "cart travel per encoder count"),
-    CFG_I(S, q8.pend_counts_per_rev, "q8", "pend_counts_per_rev", "4096", 4, 1 << 24, "counts",
-          "pendulum encoder counts per revolution"),
+    Q8_CFG_ENCODER_KEYS(S, q8, "q8"),
     CFG_D(S, enc_phase, "q8", "enc_phase", "0.5", 0, 0.999999, "counts",
           "fraction of a count at which the power-on position sits (floor quantisation)"),
     CFG_E(S, pend_zero, "q8", "pend_zero", "hanging", pend_zero_names,
           "pendulum counter zero: hanging (powered on hanging, then moved to sim.x0_q2) or "
           "start (powered on at sim.x0_q2, wherever that is)"),
-    CFG_I(S, q8.dac_bits, "q8", "dac_bits", "16", 2, 24, "bits", "analog output resolution"),
-    CFG_D(S, q8.dac_volts_max, "q8", "dac_volts_max", "10", 0.1, 100, "V",
-          "analog output range, +-"),
-    CFG_D(S, q8.amp_newton_per_volt, "q8", "amp_newton_per_volt", "5", 0.01, 1000, "N/V",
-          "drive amplifier gain"),
-    CFG_D(S, q8.amp_force_max, "q8", "amp_force_max", "45", 0.1, 10000, "N",
-          "drive amplifier saturation, +-"),
+    Q8_CFG_OUTPUT_KEYS(S, q8, "q8"),
 
     CFG_E(S, drive, "drive", "source", "lcm", drive_names,
           "where the force comes from: lcm (PENDULUM_FORCE, as the Q8 analog output) or can"),
@@ -85,19 +75,14 @@ static const struct cfg_key keys[] = {
           "real time: a command is held at most this long, then zero force"),
     CFG_S(S, can_interface, "can", "interface", "vcan0",
           "drive.source = can: the SocketCAN interface of the emulated drive"),
-    CFG_I(S, can.node, "can", "node", "1", 1, 127, "", "the emulated drive's node id"),
-    CFG_I(S, can.hb_ms, "can", "heartbeat_ms", "100", 0, 60000, "ms",
+    CFG_I(S, can.node, "can", "node", NULL, 1, 127, "", "the emulated drive's node id"),
+    CFG_I(S, can.hb_ms, "can", "heartbeat_ms", NULL, 0, 60000, "ms",
           "heartbeat period at power-on (0x1017; the bridge writes its own)"),
-    CFG_I(S, can.watchdog_ms, "can", "watchdog_ms", "20", 0, 60000, "ms",
+    CFG_I(S, can.watchdog_ms, "can", "watchdog_ms", NULL, 0, 60000, "ms",
           "RPDO timeout at power-on (0x2003; the bridge writes its own): quick stop, EMCY"),
-    CFG_D(S, can.current_lag, "can", "current_lag", "0.0005", 0, 1, "s",
+    CFG_D(S, can.current_lag, "can", "current_lag", NULL, 0, 1, "s",
           "time constant of the drive's current loop (first order; 0: none)"),
-    CFG_D(S, can.scale.rated_torque, "can", "rated_torque", "0.5", 1e-6, 1e6, "N m",
-          "the motor's rated torque (0x6076): what 1000 per mille means"),
-    CFG_D(S, can.scale.force_per_torque, "can", "force_per_torque", "100", 1e-6, 1e6, "N/(N m)",
-          "cart force per unit motor torque (1 / pulley radius)"),
-    CFG_I(S, can.scale.max_permille, "can", "max_torque", "900", 1, 32767, "per mille",
-          "torque limit at power-on (0x6072)"),
+    CO_SCALE_CFG_KEYS(S, can.scale, "can", "torque limit at power-on (0x6072)"),
 
     CFG_D(S, lockstep_republish, "lockstep", "republish", "0.1", 0.001, 10, "s",
           "re-send the awaited sample after this long without an answer (wall clock)"),
@@ -163,8 +148,11 @@ const struct cfg_key *sim_config_keys(size_t *n)
 int sim_config_init(struct cfg *c, struct sim_config *s, struct cfg_error *e)
 {
     size_t n;
-    /* The [plant] rows take the library's defaults (the paper's Table 2). */
+    /* The [plant], [q8] and [can] rows take the libraries' defaults (the paper's Table 2, the
+     * rig's card and drive). */
     model_params_default(&s->plant);
+    q8_config_default(&s->q8);
+    dcan_config_default(&s->can);
     const struct cfg_key *k = sim_config_keys(&n);
     return cfg_init(c, k, n, s, e);
 }

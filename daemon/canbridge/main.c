@@ -24,6 +24,7 @@
 #include "pendulum/opcmd.h"
 #include "pendulum/opts.h"
 #include "pendulum/os.h"
+#include "pendulum/sender.h"
 #include "pendulum_drive_status_t.h"
 #include "pendulum_force_cmd_t.h"
 #include "pendulum_operator_cmd_t.h"
@@ -46,9 +47,9 @@ struct canbridge {
     int warned_no_can;
     int64_t next_link_check_ns, next_pub_ns, next_wd_ns, wd_period_ns;
     int64_t seq, forces_bad;
-    /* One commander: the controller followed, the others' commands counted and ignored. */
-    struct cmdr_follow commander;
-    int64_t forces_forged;
+    /* One commander: the controller followed, the others' and the forged commands counted and
+     * ignored (sender.h). */
+    struct sender_guard commander;
     /* Operator commands (a FAULT_RESET): who may give one. */
     struct opcmd_guard operators;
     /* Who this bridge is on PENDULUM_DRIVE: a random id and its start. */
@@ -180,13 +181,9 @@ static void on_force(const lcm_recv_buf_t *rbuf, const char *channel, void *user
         cb->forces_bad++;
         return;
     }
-    if (!auth_verify(&cb->s->key, rbuf->data, rbuf->data_size)) {
-        cb->forces_forged++;
-        return;
-    }
     const int64_t now = os_mono_ns();
-    if (cmdr_follow_check_sent(&cb->commander, m.source_id, m.source_start, m.seq, m.utime, now) !=
-        CMDR_OURS) {
+    if (sender_check(&cb->commander, rbuf->data, rbuf->data_size, &SENDER_STAMP(m), now) !=
+        SENDER_OURS) {
         /* Not even a SYNC: another source's command does not reach the CAN bus at all. The
          * count goes out with the next periodic PENDULUM_DRIVE. */
         return;
@@ -218,65 +215,84 @@ static void on_operator(const lcm_recv_buf_t *rbuf, const char *channel, void *u
                 "booting the drive again\n", bridge_fault_name(was), why);
 }
 
-static void publish(struct canbridge *cb)
+/* "CAUSE: words" of the link's fault into @p reason, cut to what the message's second string
+ * may hold (msg_layouts); empty while there is none. */
+static void fault_reason(const struct bridge *b, char *reason, size_t size)
 {
-    const struct bridge *b = &cb->b;
-    pendulum_drive_status_t m;
-    memset(&m, 0, sizeof m);
-    const enum cia402_state st = bridge_reported_state(b);
-    /* "CAUSE: words", cut to what the message's second string may hold (msg_layouts). */
-    char reason[BRIDGE_REASON_MAX + 32];
     if (b->fault == BRIDGE_FAULT_OK)
         reason[0] = '\0';
     else
-        snprintf(reason, sizeof reason, "%s%s%s", bridge_fault_name(b->fault),
+        snprintf(reason, size, "%s%s%s", bridge_fault_name(b->fault),
                  b->reason[0] ? ": " : "", b->reason);
     const int cut = msg_layouts[MSG_DRIVE_STATUS].string_max[1];
-    if (cut < (int)sizeof reason)
+    if (cut < (int)size)
         reason[cut] = '\0';
+}
+
+/* What the drive reports and the bridge makes of it: its state, its torque, the link's phase
+ * and fault. */
+static void drive_state(const struct canbridge *cb, pendulum_drive_status_t *m)
+{
+    const struct bridge *b = &cb->b;
+    const enum cia402_state st = bridge_reported_state(b);
+    m->statusword = (int16_t)b->statusword;
+    m->controlword = (int16_t)b->controlword;
+    m->state = (int8_t)st;
+    m->state_name = (char *)cia402_state_name(st);
+    m->op_mode = b->op_mode;
+    m->torque_target = b->torque_target;
+    m->torque_actual = b->torque_actual;
+    m->force_actual = bridge_force_actual(b);
+    m->error_code = (int16_t)b->error_code;
+    m->heartbeat_age_us = b->last_hb_ns < 0 ? -1 : (os_mono_ns() - b->last_hb_ns) / 1000;
+    m->bus_state = (int8_t)b->bus;
+    m->link_fault = (int8_t)b->fault;
+    m->emcy_code = (int16_t)b->emcy_code;
+    m->sample_seq = b->sample_seq;
+    m->phase = (int8_t)b->phase;
+    m->reset_required = (int8_t)bridge_fault_latches(b->fault);
+    m->last_reset = (int8_t)b->last_reset;
+    m->warning = (int8_t)b->warning;
+}
+
+/* The counters: the CAN bus's, the commands' (one commander, authentication), the link's. */
+static void drive_counters(const struct canbridge *cb, pendulum_drive_status_t *m)
+{
+    const struct bridge *b = &cb->b;
+    m->frames_rx = b->frames_rx;
+    m->frames_tx = b->frames_tx;
+    m->frames_bad = b->frames_bad + cb->forces_bad + lcm_rx_counters(&cb->rx)->oversized;
+    m->error_frames = b->error_frames;
+    m->emcy_count = b->emcy_count;
+    m->recoveries = b->recoveries;
+    m->commander_id = cb->commander.follow.id;
+    m->commands_foreign = cb->commander.follow.foreign;
+    m->commands_forged = cb->commander.forged;
+    m->commands_replayed = cb->commander.follow.replayed;
+    m->resets = b->resets;
+    m->warnings = b->warnings;
+    m->intrusions = b->intrusions;
+    m->sdo_reads_foreign = b->sdo_reads_foreign;
+    m->tpdo_missing = b->tpdo_missing;
+    m->tpdo_extra = b->tpdo_extra;
+    m->mismatches = b->mismatches;
+    m->readbacks = b->readbacks;
+    m->restops = b->restops;
+    m->operator_forged = cb->operators.forged;
+    m->operator_replayed = cb->operators.replayed;
+}
+
+static void publish(struct canbridge *cb)
+{
+    pendulum_drive_status_t m;
+    memset(&m, 0, sizeof m);
+    char reason[BRIDGE_REASON_MAX + 32];
+    fault_reason(&cb->b, reason, sizeof reason);
     m.fault_reason = reason;
     m.utime = os_wall_us();
     m.seq = cb->seq++;
-    m.statusword = (int16_t)b->statusword;
-    m.controlword = (int16_t)b->controlword;
-    m.state = (int8_t)st;
-    m.state_name = (char *)cia402_state_name(st);
-    m.op_mode = b->op_mode;
-    m.torque_target = b->torque_target;
-    m.torque_actual = b->torque_actual;
-    m.force_actual = bridge_force_actual(b);
-    m.error_code = (int16_t)b->error_code;
-    m.frames_rx = b->frames_rx;
-    m.frames_tx = b->frames_tx;
-    m.frames_bad = b->frames_bad + cb->forces_bad + lcm_rx_counters(&cb->rx)->oversized;
-    const int64_t now = os_mono_ns();
-    m.heartbeat_age_us = b->last_hb_ns < 0 ? -1 : (now - b->last_hb_ns) / 1000;
-    m.bus_state = (int8_t)b->bus;
-    m.link_fault = (int8_t)b->fault;
-    m.emcy_code = (int16_t)b->emcy_code;
-    m.error_frames = b->error_frames;
-    m.emcy_count = b->emcy_count;
-    m.sample_seq = b->sample_seq;
-    m.recoveries = b->recoveries;
-    m.commander_id = cb->commander.id;
-    m.commands_foreign = cb->commander.foreign;
-    m.commands_forged = cb->forces_forged;
-    m.commands_replayed = cb->commander.replayed;
-    m.phase = (int8_t)b->phase;
-    m.reset_required = (int8_t)bridge_fault_latches(b->fault);
-    m.last_reset = (int8_t)b->last_reset;
-    m.resets = b->resets;
-    m.warning = (int8_t)b->warning;
-    m.warnings = b->warnings;
-    m.intrusions = b->intrusions;
-    m.sdo_reads_foreign = b->sdo_reads_foreign;
-    m.tpdo_missing = b->tpdo_missing;
-    m.tpdo_extra = b->tpdo_extra;
-    m.mismatches = b->mismatches;
-    m.readbacks = b->readbacks;
-    m.restops = b->restops;
-    m.operator_forged = cb->operators.forged;
-    m.operator_replayed = cb->operators.replayed;
+    drive_state(cb, &m);
+    drive_counters(cb, &m);
     m.source_id = cb->source_id;
     m.source_start = cb->source_start;
     uint8_t buf[800];
@@ -419,9 +435,12 @@ static int canbridge_init(struct canbridge *cb, const struct canbridge_settings 
     lcm_rx_subscribe_unchecked(&cb->rx, "PENDULUM_FORCE", MSG_FORCE_CMD, on_force, cb);
     lcm_rx_subscribe(&cb->rx, "PENDULUM_OPERATOR", MSG_OPERATOR_CMD, on_operator, cb);
     opcmd_guard_init(&cb->operators, &s->key, s->replay_window);
-    cmdr_follow_init(&cb->commander, s->commander_id, s->bus_quiet, s->key.on);
-    if (s->key.on)
-        cmdr_follow_window(&cb->commander, os_wall_us(), s->replay_window);
+    const struct sender_policy commander = {.key = &s->key, .fixed_id = s->commander_id,
+                                            .quiet_s = s->bus_quiet,
+                                            .window_s = s->replay_window,
+                                            .self_start_us = os_wall_us(),
+                                            .follow_unsigned = 1};
+    sender_guard_init(&cb->commander, &commander);
     const int64_t now = os_mono_ns();
     bridge_init(&cb->b, &s->b, now);
     cb->wd_period_ns = os_watchdog_ns() / 2;
